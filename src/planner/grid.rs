@@ -1,0 +1,436 @@
+//! The coverage grid over the final area, its active mask and the centred
+//! expansion of PLANNER.md §5 (eqs 9–10).
+//!
+//! Cells are indexed x-major (`ix * ny + iy`, PLANNER.md §9), so one column
+//! of the grid is a contiguous run of bits in a [`Bitset`].
+
+use super::Vec2;
+use super::config::PlannerConfig;
+
+/// Size and placement of the grid in the local frame (x east, y north).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GridGeom {
+    pub nx: usize,
+    pub ny: usize,
+    /// Cell side, m.
+    pub cell: f64,
+    /// West edge of the grid, m.
+    pub x0: f64,
+    /// South edge of the grid, m.
+    pub y0: f64,
+}
+
+impl GridGeom {
+    /// A grid covering the rectangle `[x0, x0 + w] × [y0, y0 + h]`.
+    pub fn covering(x0: f64, y0: f64, w: f64, h: f64, cell: f64) -> Self {
+        let nx = ((w / cell) - 1e-9).ceil().max(1.0) as usize;
+        let ny = ((h / cell) - 1e-9).ceil().max(1.0) as usize;
+        GridGeom { nx, ny, cell, x0, y0 }
+    }
+
+    pub fn cells(&self) -> usize {
+        self.nx * self.ny
+    }
+
+    pub fn index(&self, ix: usize, iy: usize) -> usize {
+        ix * self.ny + iy
+    }
+
+    pub fn split(&self, idx: usize) -> (usize, usize) {
+        (idx / self.ny, idx % self.ny)
+    }
+
+    pub fn cx(&self, ix: usize) -> f64 {
+        self.x0 + (ix as f64 + 0.5) * self.cell
+    }
+
+    pub fn cy(&self, iy: usize) -> f64 {
+        self.y0 + (iy as f64 + 0.5) * self.cell
+    }
+
+    /// Centre of cell `idx`.
+    pub fn centre(&self, idx: usize) -> Vec2 {
+        let (ix, iy) = self.split(idx);
+        Vec2::new(self.cx(ix), self.cy(iy))
+    }
+
+    /// The cell holding point `p`, if it is on the grid.
+    pub fn cell_at(&self, p: Vec2) -> Option<usize> {
+        let fx = ((p.x - self.x0) / self.cell).floor();
+        let fy = ((p.y - self.y0) / self.cell).floor();
+        if fx < 0.0 || fy < 0.0 || fx >= self.nx as f64 || fy >= self.ny as f64 {
+            return None;
+        }
+        Some(self.index(fx as usize, fy as usize))
+    }
+
+    /// Fractional column coordinate of `x` (cell centres at k + 0.5).
+    pub fn fx(&self, x: f64) -> f64 {
+        (x - self.x0) / self.cell
+    }
+
+    pub fn fy(&self, y: f64) -> f64 {
+        (y - self.y0) / self.cell
+    }
+}
+
+/// A fixed-size set of bits, 64 a word.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Bitset {
+    words: Vec<u64>,
+    len: usize,
+}
+
+impl Bitset {
+    pub fn new(len: usize) -> Self {
+        Bitset {
+            words: vec![0; len.div_ceil(64)],
+            len,
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    pub fn words(&self) -> &[u64] {
+        &self.words
+    }
+
+    pub fn words_mut(&mut self) -> &mut [u64] {
+        &mut self.words
+    }
+
+    pub fn get(&self, i: usize) -> bool {
+        self.words[i / 64] >> (i % 64) & 1 == 1
+    }
+
+    pub fn set(&mut self, i: usize) {
+        self.words[i / 64] |= 1 << (i % 64);
+    }
+
+    pub fn count_ones(&self) -> usize {
+        self.words.iter().map(|w| w.count_ones() as usize).sum()
+    }
+
+    /// Sets bits `a..=b`; returns how many were newly set.
+    pub fn set_range(&mut self, a: usize, b: usize) -> usize {
+        let mut added = 0;
+        for_range_words(a, b, |w, mask| {
+            added += (mask & !self.words[w]).count_ones() as usize;
+            self.words[w] |= mask;
+        });
+        added
+    }
+}
+
+/// Calls `f(word, mask)` for every word touched by bit range `a..=b`, with the
+/// mask of the bits of the range in that word.
+#[inline]
+pub fn for_range_words(a: usize, b: usize, mut f: impl FnMut(usize, u64)) {
+    if a > b {
+        return;
+    }
+    let (wa, wb) = (a / 64, b / 64);
+    for w in wa..=wb {
+        let lo = if w == wa { a % 64 } else { 0 };
+        let hi = if w == wb { b % 64 } else { 63 };
+        let mask = (u64::MAX >> (63 - hi)) & (u64::MAX << lo);
+        f(w, mask);
+    }
+}
+
+/// The lowest bit index in `a..=b` set in `yes` and clear in `no`.
+#[inline]
+pub fn next_candidate(yes: &[u64], no: &[u64], a: usize, b: usize) -> Option<usize> {
+    if a > b {
+        return None;
+    }
+    let (wa, wb) = (a / 64, b / 64);
+    for w in wa..=wb {
+        let lo = if w == wa { a % 64 } else { 0 };
+        let hi = if w == wb { b % 64 } else { 63 };
+        let mask = (u64::MAX >> (63 - hi)) & (u64::MAX << lo);
+        let bits = yes[w] & !no[w] & mask;
+        if bits != 0 {
+            return Some(w * 64 + bits.trailing_zeros() as usize);
+        }
+    }
+    None
+}
+
+/// The highest bit index in `a..=b` set in `yes` and clear in `no`.
+#[inline]
+pub fn prev_candidate(yes: &[u64], no: &[u64], a: usize, b: usize) -> Option<usize> {
+    if a > b {
+        return None;
+    }
+    let (wa, wb) = (a / 64, b / 64);
+    for w in (wa..=wb).rev() {
+        let lo = if w == wa { a % 64 } else { 0 };
+        let hi = if w == wb { b % 64 } else { 63 };
+        let mask = (u64::MAX >> (63 - hi)) & (u64::MAX << lo);
+        let bits = yes[w] & !no[w] & mask;
+        if bits != 0 {
+            return Some(w * 64 + 63 - bits.leading_zeros() as usize);
+        }
+    }
+    None
+}
+
+/// Inclusive cell-index ranges of a rectangle of cells.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct CellRect {
+    pub ix0: usize,
+    pub ix1: usize,
+    pub iy0: usize,
+    pub iy1: usize,
+}
+
+impl CellRect {
+    pub fn cells(&self) -> usize {
+        (self.ix1 - self.ix0 + 1) * (self.iy1 - self.iy0 + 1)
+    }
+}
+
+/// The monitored area on its grid: which cells are active now, and how the
+/// active set grows with time (a centred rectangle, eqs 9–10).
+#[derive(Clone, Debug)]
+pub struct Area {
+    pub geom: GridGeom,
+    active: Bitset,
+    active_count: usize,
+    final_count: usize,
+    initial: CellRect,
+    final_rect: CellRect,
+    /// Current layers added on every side.
+    layers: usize,
+    /// Layers per second (Δd / (2·cell)).
+    layer_rate: f64,
+    current: CellRect,
+}
+
+impl Area {
+    /// The centred growing rectangle of the configuration, centred on the
+    /// local origin.
+    pub fn from_config(cfg: &PlannerConfig) -> Self {
+        let fw = cfg.area_final.w;
+        let fh = cfg.area_final.h;
+        let geom = GridGeom::covering(-fw / 2.0, -fh / 2.0, fw, fh, cfg.cell);
+        let ni_x = ((cfg.area_initial.w / cfg.cell).round() as usize).clamp(1, geom.nx);
+        let ni_y = ((cfg.area_initial.h / cfg.cell).round() as usize).clamp(1, geom.ny);
+        let lx = (geom.nx - ni_x) / 2;
+        let ly = (geom.ny - ni_y) / 2;
+        let initial = CellRect {
+            ix0: lx,
+            ix1: lx + ni_x - 1,
+            iy0: ly,
+            iy1: ly + ni_y - 1,
+        };
+        let final_rect = CellRect {
+            ix0: 0,
+            ix1: geom.nx - 1,
+            iy0: 0,
+            iy1: geom.ny - 1,
+        };
+        let layer_rate = cfg.growth / (2.0 * cfg.cell);
+        let mut area = Area {
+            geom,
+            active: Bitset::new(geom.cells()),
+            active_count: 0,
+            final_count: final_rect.cells(),
+            initial,
+            final_rect,
+            layers: 0,
+            layer_rate,
+            current: initial,
+        };
+        if layer_rate == 0.0 {
+            // static: the whole final area from the start
+            area.current = final_rect;
+            area.initial = final_rect;
+        }
+        area.fill(area.current);
+        area
+    }
+
+    fn fill(&mut self, r: CellRect) {
+        for ix in r.ix0..=r.ix1 {
+            let a = self.geom.index(ix, r.iy0);
+            let b = self.geom.index(ix, r.iy1);
+            self.active_count += self.active.set_range(a, b);
+        }
+    }
+
+    fn rect_at(&self, layers: usize) -> CellRect {
+        CellRect {
+            ix0: self.initial.ix0.saturating_sub(layers),
+            ix1: (self.initial.ix1 + layers).min(self.final_rect.ix1),
+            iy0: self.initial.iy0.saturating_sub(layers),
+            iy1: (self.initial.iy1 + layers).min(self.final_rect.iy1),
+        }
+    }
+
+    /// Grows the active area to its extent at time `t`; returns true if any
+    /// cell became active. Growth never shrinks the area.
+    pub fn update(&mut self, t: f64) -> bool {
+        if self.is_final() {
+            return false;
+        }
+        let want = (self.layer_rate * t + 1e-9).floor().max(0.0) as usize;
+        if want <= self.layers {
+            return false;
+        }
+        self.layers = want;
+        let r = self.rect_at(want);
+        let before = self.active_count;
+        self.fill(r);
+        self.current = r;
+        self.active_count > before
+    }
+
+    /// True once the active area is the final area.
+    pub fn is_final(&self) -> bool {
+        self.active_count == self.final_count
+    }
+
+    /// The time at which the area reaches its final size.
+    pub fn growth_end(&self) -> f64 {
+        let need = [
+            self.initial.ix0 - self.final_rect.ix0,
+            self.final_rect.ix1 - self.initial.ix1,
+            self.initial.iy0 - self.final_rect.iy0,
+            self.final_rect.iy1 - self.initial.iy1,
+        ]
+        .into_iter()
+        .max()
+        .unwrap_or(0);
+        if need == 0 {
+            0.0
+        } else {
+            need as f64 / self.layer_rate
+        }
+    }
+
+    pub fn active(&self) -> &Bitset {
+        &self.active
+    }
+
+    pub fn is_active(&self, idx: usize) -> bool {
+        self.active.get(idx)
+    }
+
+    pub fn active_count(&self) -> usize {
+        self.active_count
+    }
+
+    pub fn final_count(&self) -> usize {
+        self.final_count
+    }
+
+    /// Bounding rectangle of the active cells.
+    pub fn bounds(&self) -> CellRect {
+        self.current
+    }
+
+    /// Outline of the current active rectangle in metres: (x_min, y_min, x_max, y_max).
+    pub fn current_outline(&self) -> [f64; 4] {
+        let g = &self.geom;
+        let r = self.current;
+        [
+            g.x0 + r.ix0 as f64 * g.cell,
+            g.y0 + r.iy0 as f64 * g.cell,
+            g.x0 + (r.ix1 + 1) as f64 * g.cell,
+            g.y0 + (r.iy1 + 1) as f64 * g.cell,
+        ]
+    }
+
+    /// Outline of the final area in metres.
+    pub fn final_outline(&self) -> [f64; 4] {
+        let g = &self.geom;
+        [
+            g.x0,
+            g.y0,
+            g.x0 + g.nx as f64 * g.cell,
+            g.y0 + g.ny as f64 * g.cell,
+        ]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_expansion_3600_to_10000() {
+        let cfg = PlannerConfig::default();
+        let mut area = Area::from_config(&cfg);
+        assert_eq!(area.active_count(), 3600);
+        assert_eq!(area.active().count_ones(), 3600);
+        let mut prev = 3600;
+        for k in 1..=400 {
+            let t = k as f64 * cfg.dt;
+            area.update(t);
+            assert!(area.active_count() >= prev, "growth never shrinks");
+            prev = area.active_count();
+            if t < 20.0 - 1e-9 {
+                assert!(area.active_count() < 10_000, "full too early at t={t}");
+            } else {
+                assert_eq!(area.active_count(), 10_000, "not full at t={t}");
+            }
+            // centred: one cell on every side per metre of growth
+            if k == 10 {
+                assert_eq!(area.active_count(), 62 * 62);
+            }
+        }
+        assert_eq!(area.active().count_ones(), 10_000);
+        assert!((area.growth_end() - 20.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn static_area_is_full_at_start() {
+        let cfg = PlannerConfig {
+            area_initial: super::super::config::Extent::square(50.0),
+            growth: 0.0,
+            ..PlannerConfig::default()
+        };
+        let area = Area::from_config(&cfg);
+        assert_eq!(area.active_count(), 10_000);
+        assert!(area.is_final());
+        assert_eq!(area.growth_end(), 0.0);
+    }
+
+    #[test]
+    fn candidate_search() {
+        let mut yes = Bitset::new(300);
+        let no = Bitset::new(300);
+        yes.set(5);
+        yes.set(130);
+        yes.set(299);
+        assert_eq!(next_candidate(yes.words(), no.words(), 0, 299), Some(5));
+        assert_eq!(next_candidate(yes.words(), no.words(), 6, 299), Some(130));
+        assert_eq!(next_candidate(yes.words(), no.words(), 6, 129), None);
+        assert_eq!(prev_candidate(yes.words(), no.words(), 0, 298), Some(130));
+        assert_eq!(prev_candidate(yes.words(), no.words(), 0, 299), Some(299));
+        assert_eq!(prev_candidate(yes.words(), no.words(), 6, 129), None);
+        let mut b = Bitset::new(200);
+        assert_eq!(b.set_range(10, 140), 131);
+        assert_eq!(b.set_range(0, 20), 10);
+        assert_eq!(b.count_ones(), 141);
+    }
+
+    #[test]
+    fn geometry_round_trip() {
+        let g = GridGeom::covering(-25.0, -25.0, 50.0, 50.0, 0.5);
+        assert_eq!((g.nx, g.ny), (100, 100));
+        for idx in [0, 1, 99, 100, 5050, 9999] {
+            assert_eq!(g.cell_at(g.centre(idx)), Some(idx));
+        }
+        assert_eq!(g.cell_at(Vec2::new(-25.1, 0.0)), None);
+        assert_eq!(g.cell_at(Vec2::new(0.0, 25.0)), None);
+    }
+}

@@ -1,0 +1,479 @@
+//! The coordinate-coverage planner (PLANNER.md): pure — no I/O, no clock, no
+//! tokio, no global state; deterministic given its inputs.
+//!
+//! [`Planner::step`] takes the time `t` and every vessel's observed state (or
+//! `None` for a vessel that is not there: lost, or not yet seen) and returns
+//! guidance per vessel. One tick runs, in PLANNER.md §9's order: growth →
+//! sense → merge → (coverage, read by the caller) → target selection →
+//! control. The vessel model ([`crate::vessel`]) is not part of the planner.
+
+pub mod config;
+pub mod field;
+pub mod grid;
+pub mod lawnmower;
+pub mod mirror;
+pub mod naive;
+pub mod target;
+
+use serde::{Deserialize, Serialize};
+
+pub use config::{Action, ConfigError, Extent, PlannerConfig};
+use field::{FieldConsts, Kin};
+use grid::Area;
+use lawnmower::Sweep;
+pub use mirror::{FastMaps, MapEngine};
+pub use naive::NaiveMaps;
+use target::SelectQuery;
+
+/// A point or vector in the local frame, metres (x east, y north).
+pub type Vec2 = nalgebra::Vector2<f64>;
+
+/// Which coverage method drives the vessels.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// The paper: per-vessel maps merged within d_c, anti-flocking field,
+    /// revenue-function targets.
+    Paper,
+    /// The paper's method with one map for all (perfect communication).
+    Shared,
+    /// Boustrophedon strips, planned centrally (baseline).
+    Lawnmower,
+}
+
+impl Method {
+    pub const ALL: [Method; 3] = [Method::Paper, Method::Shared, Method::Lawnmower];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Paper => "paper",
+            Method::Shared => "shared",
+            Method::Lawnmower => "lawnmower",
+        }
+    }
+}
+
+impl std::str::FromStr for Method {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Method::ALL
+            .into_iter()
+            .find(|m| m.name() == s)
+            .ok_or_else(|| format!("unknown method {s:?}; choose from paper, shared, lawnmower"))
+    }
+}
+
+impl std::fmt::Display for Method {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// What the planner is told about one vessel each tick.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Observation {
+    pub position: Vec2,
+    /// Velocity over ground, m/s (speed·(cos ψ, sin ψ) for a boat without sway).
+    pub velocity: Vec2,
+    /// Heading ψ, radians from east, counter-clockwise.
+    pub heading_rad: f64,
+}
+
+/// The planner's output for one vessel (PLANNER.md §3).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Guidance {
+    /// Desired velocity v_d, m/s.
+    pub velocity: [f64; 2],
+    /// Desired heading ψ_d, radians from east, counter-clockwise.
+    pub heading_rad: f64,
+    /// Desired speed U_d, m/s.
+    pub speed_mps: f64,
+    /// The virtual target p_i^t (the current waypoint for the lawnmower).
+    pub target: [f64; 2],
+    /// True when the vessel has nothing left to do and holds (U_d = 0).
+    pub holding: bool,
+}
+
+/// Why a vessel chose a new target (PLANNER.md §6's five triggers).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct TriggerCounts {
+    pub reached: u64,
+    pub covered: u64,
+    pub conflict: u64,
+    pub merged: u64,
+    pub timeout: u64,
+}
+
+/// The planner's per-vessel state.
+#[derive(Clone, Debug, Default)]
+struct Slot {
+    seen: bool,
+    present: bool,
+    /// p_i^t
+    target: Vec2,
+    target_cell: Option<usize>,
+    target_since: f64,
+    holding: bool,
+    banned: Vec<u32>,
+    reselections: u64,
+    triggers: TriggerCounts,
+    sweep: Option<Sweep>,
+}
+
+/// Read-only view of one vessel's planner state.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct VesselInfo {
+    pub target: Option<[f64; 2]>,
+    pub holding: bool,
+    /// Target changes after the first selection.
+    pub reselections: u64,
+    pub triggers: TriggerCounts,
+    pub banned_cells: usize,
+    /// Covered active cells in this vessel's own map.
+    pub known_cells: usize,
+    /// Cells this vessel's own sensor has swept.
+    pub swept_cells: usize,
+}
+
+/// Coverage of the union of all maps.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Coverage {
+    pub covered_cells: usize,
+    pub active_cells: usize,
+    pub final_cells: usize,
+    /// Covered / active cells of the current area.
+    pub current: f64,
+    /// Covered / cells of the final area.
+    pub of_final: f64,
+    /// True once the area has reached its final size.
+    pub area_final: bool,
+}
+
+/// The planner; `E` is the map engine ([`FastMaps`] unless testing).
+pub struct Planner<E: MapEngine = FastMaps> {
+    cfg: PlannerConfig,
+    method: Method,
+    field: FieldConsts,
+    area: Area,
+    maps: E,
+    slots: Vec<Slot>,
+    lanes: Vec<f64>,
+    // per-tick scratch, kept to avoid allocating every tick
+    positions: Vec<Option<Vec2>>,
+    neighbours: Vec<Vec<usize>>,
+    added: Vec<usize>,
+    changed: Vec<bool>,
+    out: Vec<Option<Guidance>>,
+}
+
+impl<E: MapEngine> Planner<E> {
+    /// A planner for `vessels` vessel slots over the configuration's
+    /// rectangle (centred on the local origin).
+    pub fn new(cfg: PlannerConfig, method: Method, vessels: usize) -> Result<Self, ConfigError> {
+        cfg.validate()?;
+        let area = Area::from_config(&cfg);
+        Ok(Self::with_area(cfg, method, area, vessels))
+    }
+
+    /// A planner over a prepared area (the configuration must be valid).
+    pub fn with_area(cfg: PlannerConfig, method: Method, area: Area, vessels: usize) -> Self {
+        let maps = E::new(area.geom, vessels, method == Method::Shared);
+        let [x0, _, x1, _] = area.final_outline();
+        let lanes = lawnmower::lane_positions(x0, x1, 2.0 * cfg.d_s, vessels);
+        Planner {
+            field: FieldConsts::new(&cfg),
+            cfg,
+            method,
+            area,
+            maps,
+            slots: vec![Slot::default(); vessels],
+            lanes,
+            positions: vec![None; vessels],
+            neighbours: vec![Vec::new(); vessels],
+            added: vec![0; vessels],
+            changed: vec![false; vessels],
+            out: vec![None; vessels],
+        }
+    }
+
+    pub fn config(&self) -> &PlannerConfig {
+        &self.cfg
+    }
+
+    pub fn method(&self) -> Method {
+        self.method
+    }
+
+    pub fn area(&self) -> &Area {
+        &self.area
+    }
+
+    pub fn maps(&self) -> &E {
+        &self.maps
+    }
+
+    pub fn vessels(&self) -> usize {
+        self.slots.len()
+    }
+
+    /// Neighbour lists (within d_c) of the last tick.
+    pub fn neighbours(&self) -> &[Vec<usize>] {
+        &self.neighbours
+    }
+
+    pub fn coverage(&self) -> Coverage {
+        let covered = self.maps.union_count();
+        let active = self.area.active_count();
+        let fin = self.area.final_count();
+        Coverage {
+            covered_cells: covered,
+            active_cells: active,
+            final_cells: fin,
+            current: covered as f64 / active.max(1) as f64,
+            of_final: covered as f64 / fin.max(1) as f64,
+            area_final: self.area.is_final(),
+        }
+    }
+
+    /// True once the area is at its final size and the union covers at least
+    /// the completion threshold of it (PLANNER.md §7).
+    pub fn complete(&self) -> bool {
+        let c = self.coverage();
+        c.area_final && c.of_final >= self.cfg.completion
+    }
+
+    pub fn vessel(&self, i: usize) -> VesselInfo {
+        let s = &self.slots[i];
+        let target = if self.method == Method::Lawnmower {
+            s.sweep.as_ref().map(|w| [w.waypoint().x, w.waypoint().y])
+        } else {
+            (s.seen && !s.holding).then_some([s.target.x, s.target.y])
+        };
+        VesselInfo {
+            target,
+            holding: s.holding,
+            reselections: s.reselections,
+            triggers: s.triggers,
+            banned_cells: s.banned.len(),
+            known_cells: self.maps.own_count(i),
+            swept_cells: self.maps.swept_count(i),
+        }
+    }
+
+    /// One planner tick at time `t` (s). `obs[i]` is vessel i's state, or
+    /// `None` if it is absent this tick (it then neither senses, merges nor
+    /// counts as anyone's neighbour; its map is kept). Returns the guidance
+    /// for every present vessel.
+    pub fn step(&mut self, t: f64, obs: &[Option<Observation>]) -> &[Option<Guidance>] {
+        assert_eq!(obs.len(), self.slots.len(), "one observation slot per vessel");
+        let n = self.slots.len();
+        // growth
+        self.area.update(t);
+        for (i, o) in obs.iter().enumerate() {
+            self.positions[i] = o.map(|o| o.position);
+            let s = &mut self.slots[i];
+            match o {
+                Some(o) if !s.seen => {
+                    s.seen = true;
+                    s.target = o.position; // PLANNER.md §9: p_i^t(0) = p_i(0)
+                    s.target_since = t;
+                }
+                Some(_) if !s.present => s.target_since = t, // rejoined: restart the timer
+                _ => {}
+            }
+            s.present = o.is_some();
+        }
+        // sense
+        self.maps.sense(&self.area, &self.positions, self.cfg.d_s, &mut self.added);
+        // neighbours (eq 5): symmetric, sorted
+        for nb in &mut self.neighbours {
+            nb.clear();
+        }
+        for i in 0..n {
+            let Some(pi) = self.positions[i] else { continue };
+            for j in i + 1..n {
+                if let Some(pj) = self.positions[j]
+                    && (pj - pi).norm() < self.cfg.d_c
+                {
+                    self.neighbours[i].push(j);
+                    self.neighbours[j].push(i);
+                }
+            }
+        }
+        for nb in &mut self.neighbours {
+            nb.sort_unstable();
+        }
+        // merge
+        self.maps.merge(&self.neighbours, &mut self.changed);
+        if self.method == Method::Shared {
+            // trigger (4) with one map: another vessel added cells this tick
+            let total: usize = self.added.iter().sum();
+            for i in 0..n {
+                self.changed[i] = self.positions[i].is_some() && total > self.added[i];
+            }
+        }
+        match self.method {
+            Method::Paper | Method::Shared => self.select_targets(t),
+            Method::Lawnmower => self.start_sweeps(),
+        }
+        self.control(obs);
+        &self.out
+    }
+
+    fn start_sweeps(&mut self) {
+        let n = self.slots.len();
+        let [_, y0, _, y1] = self.area.final_outline();
+        for i in 0..n {
+            if let (Some(p), None) = (self.positions[i], &self.slots[i].sweep) {
+                let lanes = lawnmower::strip(&self.lanes, i, n);
+                self.slots[i].sweep = Some(Sweep::new(lanes, y0, y1, p));
+            }
+        }
+    }
+
+    /// Target selection with the five re-selection triggers (PLANNER.md §6, §9).
+    fn select_targets(&mut self, t: f64) {
+        let n = self.slots.len();
+        let ds = self.cfg.d_s;
+        // the targets as they were before this tick's selection (synchronous)
+        let prev: Vec<Option<Vec2>> = self
+            .slots
+            .iter()
+            .map(|s| (s.present && !s.holding).then_some(s.target))
+            .collect();
+        let mut excluded = Vec::new();
+        let mut nb_pos = Vec::new();
+        for i in 0..n {
+            let Some(p) = self.positions[i] else { continue };
+            excluded.clear();
+            let reselect;
+            if self.slots[i].holding {
+                // nothing to do unless this vessel's own map has uncovered active cells
+                reselect = self.maps.own_count(i) < self.area.active_count();
+            } else {
+                let s = &self.slots[i];
+                let di = (p - s.target).norm();
+                // (3) a neighbour, closer to its own target, aims within d_s of ours
+                for &j in &self.neighbours[i] {
+                    if let (Some(tj), Some(pj)) = (prev[j], self.positions[j]) {
+                        let dj = (pj - tj).norm();
+                        if (tj - s.target).norm() <= ds && (dj < di || (dj == di && j < i)) {
+                            excluded.push(tj);
+                        }
+                    }
+                }
+                let reached = di <= ds; // (1)
+                let covered = s.target_cell.is_some_and(|c| self.maps.covered(i, c)); // (2)
+                let conflict = !excluded.is_empty(); // (3)
+                let merged = self.changed[i]; // (4)
+                let timeout = t - s.target_since >= self.cfg.target_timeout; // (5)
+                reselect = reached || covered || conflict || merged || timeout;
+                let s = &mut self.slots[i];
+                let tc = &mut s.triggers;
+                tc.reached += reached as u64;
+                tc.covered += covered as u64;
+                tc.conflict += conflict as u64;
+                tc.merged += merged as u64;
+                if timeout {
+                    tc.timeout += 1;
+                    if let Some(c) = s.target_cell
+                        && let Err(k) = s.banned.binary_search(&(c as u32))
+                    {
+                        s.banned.insert(k, c as u32);
+                    }
+                }
+            }
+            if !reselect {
+                continue;
+            }
+            nb_pos.clear();
+            nb_pos.extend(self.neighbours[i].iter().filter_map(|&j| self.positions[j]));
+            let s = &self.slots[i];
+            let mut q = SelectQuery {
+                p,
+                q: s.target,
+                neighbours: &nb_pos,
+                excluded: &excluded,
+                banned: &s.banned,
+                d_s: ds,
+                k1: self.cfg.k1,
+                k2: self.cfg.k2,
+                voronoi: true,
+            };
+            let mut chosen = self.maps.select(&self.area, i, &q);
+            if chosen.is_none() {
+                q.voronoi = false; // fallback: drop the local-Voronoi condition
+                chosen = self.maps.select(&self.area, i, &q);
+            }
+            let s = &mut self.slots[i];
+            match chosen {
+                Some(c) => {
+                    if s.target_cell != Some(c) {
+                        if s.target_cell.is_some() {
+                            s.reselections += 1;
+                        }
+                        s.target_cell = Some(c);
+                        s.target = self.area.geom.centre(c);
+                        s.target_since = t;
+                    }
+                    s.holding = false;
+                }
+                None => {
+                    s.holding = true;
+                    s.target_cell = None;
+                }
+            }
+        }
+    }
+
+    fn control(&mut self, obs: &[Option<Observation>]) {
+        let mut nbk = Vec::new();
+        for i in 0..self.slots.len() {
+            let Some(o) = obs[i] else {
+                self.out[i] = None;
+                continue;
+            };
+            let me = Kin {
+                p: o.position,
+                v: o.velocity,
+            };
+            let s = &mut self.slots[i];
+            let g = if let Some(sweep) = s.sweep.as_mut() {
+                let h = sweep.heading(o.position);
+                let wp = sweep.waypoint();
+                Guidance {
+                    velocity: [self.cfg.u_max * h.cos(), self.cfg.u_max * h.sin()],
+                    heading_rad: h,
+                    speed_mps: self.cfg.u_max,
+                    target: [wp.x, wp.y],
+                    holding: false,
+                }
+            } else if s.holding {
+                Guidance {
+                    velocity: [0.0, 0.0],
+                    heading_rad: o.heading_rad,
+                    speed_mps: 0.0,
+                    target: [s.target.x, s.target.y],
+                    holding: true,
+                }
+            } else {
+                nbk.clear();
+                nbk.extend(self.neighbours[i].iter().filter_map(|&j| {
+                    obs[j].map(|oj| Kin {
+                        p: oj.position,
+                        v: oj.velocity,
+                    })
+                }));
+                let c = field::control(&self.cfg, &self.field, me, o.heading_rad, &nbk, s.target);
+                Guidance {
+                    velocity: [c.velocity.x, c.velocity.y],
+                    heading_rad: c.heading_rad,
+                    speed_mps: c.speed_mps,
+                    target: [s.target.x, s.target.y],
+                    holding: false,
+                }
+            };
+            self.out[i] = Some(g);
+        }
+    }
+}

@@ -1,0 +1,622 @@
+//! Headless runs: the planner and the vessel model, no network, no clock,
+//! as fast as the CPU goes. Produces the metrics of PLANNER.md §7 for one run
+//! and the median/IQR summary of many, and optionally a per-tick trace.
+
+use std::collections::BTreeMap;
+use std::io::Write;
+
+use rand_chacha::ChaCha8Rng;
+use rand_chacha::rand_core::{RngCore, SeedableRng};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use crate::planner::{ConfigError, FastMaps, Method, Observation, Planner, PlannerConfig, Vec2};
+use crate::vessel::{Vessel, VesselParams};
+
+/// Coverage milestones reported by every run, in percent. 30–90 are over the
+/// current area; 99 (completion) is over the final area once it has grown.
+pub const MILESTONES: [u32; 6] = [30, 45, 60, 75, 90, 99];
+
+/// A vessel's initial state, as `--init FILE` lists them.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InitialState {
+    pub x: f64,
+    pub y: f64,
+    pub vx: f64,
+    pub vy: f64,
+}
+
+/// Errors of `simulate` that are the user's input.
+#[derive(Debug, Error)]
+pub enum SimulateError {
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error("--init: {0}")]
+    Init(String),
+    #[error("{flag}: {message}")]
+    Flag { flag: &'static str, message: String },
+}
+
+/// One headless run.
+#[derive(Clone, Debug)]
+pub struct RunSpec {
+    pub method: Method,
+    pub seed: u64,
+    pub vessels: usize,
+    pub cfg: PlannerConfig,
+    /// Exact initial states; otherwise drawn from `seed`.
+    pub init: Option<Vec<InitialState>>,
+    /// Give up at this simulated time, s.
+    pub max_time: f64,
+    /// Record a per-tick trace.
+    pub trace: bool,
+}
+
+/// The initial states of a run: uniform positions in the initial area and
+/// velocities uniform in [−1, 1]² m/s (the paper's set-up), from the seed.
+pub fn initial_states(cfg: &PlannerConfig, vessels: usize, seed: u64) -> Vec<InitialState> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut uni = |a: f64, b: f64| a + (b - a) * ((rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64);
+    let (w, h) = (cfg.area_initial.w, cfg.area_initial.h);
+    (0..vessels)
+        .map(|_| InitialState {
+            x: uni(-w / 2.0, w / 2.0),
+            y: uni(-h / 2.0, h / 2.0),
+            vx: uni(-1.0, 1.0),
+            vy: uni(-1.0, 1.0),
+        })
+        .collect()
+}
+
+/// Times (s) at which each milestone of [`MILESTONES`] was first reached.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Milestones {
+    pub t30: Option<f64>,
+    pub t45: Option<f64>,
+    pub t60: Option<f64>,
+    pub t75: Option<f64>,
+    pub t90: Option<f64>,
+    pub t99: Option<f64>,
+}
+
+impl Milestones {
+    fn slot(&mut self, k: usize) -> &mut Option<f64> {
+        match k {
+            0 => &mut self.t30,
+            1 => &mut self.t45,
+            2 => &mut self.t60,
+            3 => &mut self.t75,
+            4 => &mut self.t90,
+            _ => &mut self.t99,
+        }
+    }
+
+    pub fn get(&self, k: usize) -> Option<f64> {
+        [self.t30, self.t45, self.t60, self.t75, self.t90, self.t99][k]
+    }
+}
+
+/// The metrics of one run (PLANNER.md §7).
+#[derive(Clone, Debug, Serialize)]
+pub struct RunResult {
+    pub method: Method,
+    pub seed: u64,
+    pub vessels: usize,
+    pub completed: bool,
+    /// Time to completion (99 % of the final area), s.
+    pub t99: Option<f64>,
+    pub milestones: Milestones,
+    /// Simulated time at the end of the run, s.
+    pub sim_time: f64,
+    /// Covered fraction of the final area at the end.
+    pub final_coverage: f64,
+    pub path_length_total: f64,
+    pub path_length: Vec<f64>,
+    /// Σ cells each vessel swept itself / covered cells (≥ 1).
+    pub overlap: f64,
+    /// Smallest distance between two vessels over the run, m.
+    pub min_separation: f64,
+    /// The same from t = 5 s on (after the random starts have spread).
+    pub min_separation_after_5s: f64,
+    /// Target changes after each vessel's first target.
+    pub reselections: u64,
+    /// Share of vessel control steps with the rudder at its limit.
+    pub rudder_saturation_share: f64,
+    /// T_lb = (C·A_final − A_seen_at_start) / (n·2·d_s·U_max), s.
+    pub lower_bound: f64,
+    /// When the area reaches its final size, s (a second lower bound).
+    pub growth_end: f64,
+    /// The initial states used (for repeating the run with `--init`).
+    pub init: Vec<InitialState>,
+}
+
+/// One tick of a trace.
+#[derive(Clone, Debug, Serialize)]
+pub struct TraceTick {
+    pub t: f64,
+    /// Covered fraction of the current area.
+    pub coverage: f64,
+    pub vessels: Vec<TraceVessel>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct TraceVessel {
+    pub x: f64,
+    pub y: f64,
+    pub heading: f64,
+    pub speed: f64,
+    pub target: Option<[f64; 2]>,
+}
+
+/// Runs one headless simulation.
+pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError> {
+    let cfg = &spec.cfg;
+    let n = spec.vessels;
+    let init = match &spec.init {
+        Some(v) => v.clone(),
+        None => initial_states(cfg, n, spec.seed),
+    };
+    if init.len() != n {
+        return Err(SimulateError::Init(format!("{} initial states for {n} vessels", init.len())));
+    }
+    let mut planner: Planner<FastMaps> = Planner::new(cfg.clone(), spec.method, n)?;
+    let params = VesselParams::from_config(cfg);
+    let mut boats: Vec<Vessel> = init.iter().map(|s| Vessel::new(params, s.x, s.y, s.vx, s.vy)).collect();
+    let mut obs = vec![None; n];
+    let mut milestones = Milestones::default();
+    let mut path = vec![0.0; n];
+    let mut min_sep = f64::INFINITY;
+    let mut min_sep_5 = f64::INFINITY;
+    let mut saturated = 0u64;
+    let mut control_steps = 0u64;
+    let mut seen_at_start = 0usize;
+    let mut trace = Vec::new();
+    let mut t = 0.0;
+    let max_ticks = (spec.max_time / cfg.dt).ceil() as u64;
+    for k in 0..=max_ticks {
+        t = k as f64 * cfg.dt;
+        for (o, b) in obs.iter_mut().zip(&boats) {
+            let (vx, vy) = b.velocity();
+            *o = Some(Observation {
+                position: Vec2::new(b.state.x, b.state.y),
+                velocity: Vec2::new(vx, vy),
+                heading_rad: b.state.heading,
+            });
+        }
+        let guidance = planner.step(t, &obs).to_vec();
+        let cov = planner.coverage();
+        if k == 0 {
+            seen_at_start = cov.covered_cells;
+        }
+        for (m, pct) in MILESTONES.iter().enumerate().take(5) {
+            let slot = milestones.slot(m);
+            if slot.is_none() && cov.current >= *pct as f64 / 100.0 {
+                *slot = Some(t);
+            }
+        }
+        for i in 0..n {
+            for j in i + 1..n {
+                let d = (boats[i].state.x - boats[j].state.x).hypot(boats[i].state.y - boats[j].state.y);
+                min_sep = min_sep.min(d);
+                if t >= 5.0 {
+                    min_sep_5 = min_sep_5.min(d);
+                }
+            }
+        }
+        if spec.trace {
+            trace.push(TraceTick {
+                t,
+                coverage: cov.current,
+                vessels: boats
+                    .iter()
+                    .enumerate()
+                    .map(|(i, b)| TraceVessel {
+                        x: b.state.x,
+                        y: b.state.y,
+                        heading: b.state.heading,
+                        speed: b.state.speed,
+                        target: planner.vessel(i).target,
+                    })
+                    .collect(),
+            });
+        }
+        if planner.complete() {
+            milestones.t99 = Some(t);
+            break;
+        }
+        if k == max_ticks {
+            break;
+        }
+        for (i, b) in boats.iter_mut().enumerate() {
+            if let Some(g) = guidance[i] {
+                path[i] += b.step(g.heading_rad, g.speed_mps);
+                saturated += b.rudder_saturated() as u64;
+                control_steps += 1;
+            }
+        }
+    }
+    let cov = planner.coverage();
+    let cell_area = cfg.cell * cfg.cell;
+    let a_final = cov.final_cells as f64 * cell_area;
+    let lower_bound = ((cfg.completion * a_final - seen_at_start as f64 * cell_area)
+        / (n as f64 * 2.0 * cfg.d_s * cfg.u_max))
+        .max(0.0);
+    let swept: usize = (0..n).map(|i| planner.vessel(i).swept_cells).sum();
+    let reselections = (0..n).map(|i| planner.vessel(i).reselections).sum();
+    let result = RunResult {
+        method: spec.method,
+        seed: spec.seed,
+        vessels: n,
+        completed: milestones.t99.is_some(),
+        t99: milestones.t99,
+        milestones,
+        sim_time: t,
+        final_coverage: cov.of_final,
+        path_length_total: path.iter().sum(),
+        path_length: path,
+        overlap: swept as f64 / cov.covered_cells.max(1) as f64,
+        min_separation: min_sep,
+        min_separation_after_5s: min_sep_5,
+        reselections,
+        rudder_saturation_share: saturated as f64 / control_steps.max(1) as f64,
+        lower_bound,
+        growth_end: planner.area().growth_end(),
+        init,
+    };
+    Ok((result, trace))
+}
+
+/// Runs many specs in parallel on all cores, calling `progress` after each.
+pub fn run_all(
+    specs: &[RunSpec],
+    progress: impl Fn() + Sync,
+) -> Result<Vec<(RunResult, Vec<TraceTick>)>, SimulateError> {
+    specs
+        .par_iter()
+        .map(|s| {
+            let r = run(s);
+            progress();
+            r
+        })
+        .collect()
+}
+
+/// Median and interquartile range of a sample.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Stat {
+    pub median: f64,
+    pub q1: f64,
+    pub q3: f64,
+    pub n: usize,
+}
+
+impl Stat {
+    /// Quantiles by linear interpolation between order statistics; `None`
+    /// for an empty sample. Non-finite values are left out.
+    pub fn of(values: impl IntoIterator<Item = f64>) -> Option<Stat> {
+        let mut v: Vec<f64> = values.into_iter().filter(|x| x.is_finite()).collect();
+        if v.is_empty() {
+            return None;
+        }
+        v.sort_by(f64::total_cmp);
+        let q = |p: f64| {
+            let h = (v.len() - 1) as f64 * p;
+            let (lo, hi) = (h.floor() as usize, h.ceil() as usize);
+            v[lo] + (v[hi] - v[lo]) * (h - lo as f64)
+        };
+        Some(Stat {
+            median: q(0.5),
+            q1: q(0.25),
+            q3: q(0.75),
+            n: v.len(),
+        })
+    }
+}
+
+/// Summary of one method's runs.
+#[derive(Clone, Debug, Serialize)]
+pub struct MethodSummary {
+    pub method: Method,
+    pub runs: usize,
+    pub completed: usize,
+    /// Medians/IQR over the runs that reached each milestone.
+    pub milestones: BTreeMap<String, Option<Stat>>,
+    pub t99_over_lower_bound: Option<Stat>,
+    pub path_length_total: Option<Stat>,
+    pub overlap: Option<Stat>,
+    pub min_separation: Option<Stat>,
+    pub min_separation_after_5s: Option<Stat>,
+    pub reselections: Option<Stat>,
+    pub rudder_saturation_share: Option<Stat>,
+    pub lower_bound: Option<Stat>,
+}
+
+/// Summarises results per method, in the order the methods first appear.
+pub fn summarize(results: &[RunResult]) -> Vec<MethodSummary> {
+    let mut methods: Vec<Method> = Vec::new();
+    for r in results {
+        if !methods.contains(&r.method) {
+            methods.push(r.method);
+        }
+    }
+    methods
+        .into_iter()
+        .map(|m| {
+            let rs: Vec<&RunResult> = results.iter().filter(|r| r.method == m).collect();
+            let stat = |f: &dyn Fn(&RunResult) -> f64| Stat::of(rs.iter().map(|r| f(r)));
+            let milestones = MILESTONES
+                .iter()
+                .enumerate()
+                .map(|(k, pct)| {
+                    (
+                        format!("t{pct}"),
+                        Stat::of(rs.iter().filter_map(|r| r.milestones.get(k))),
+                    )
+                })
+                .collect();
+            MethodSummary {
+                method: m,
+                runs: rs.len(),
+                completed: rs.iter().filter(|r| r.completed).count(),
+                milestones,
+                t99_over_lower_bound: Stat::of(
+                    rs.iter()
+                        .filter_map(|r| r.t99.map(|t| t / r.lower_bound.max(1e-9))),
+                ),
+                path_length_total: stat(&|r| r.path_length_total),
+                overlap: stat(&|r| r.overlap),
+                min_separation: stat(&|r| r.min_separation),
+                min_separation_after_5s: stat(&|r| r.min_separation_after_5s),
+                reselections: stat(&|r| r.reselections as f64),
+                rudder_saturation_share: stat(&|r| r.rudder_saturation_share),
+                lower_bound: stat(&|r| r.lower_bound),
+            }
+        })
+        .collect()
+}
+
+fn fmt_stat(s: &Option<Stat>, scale: f64, prec: usize) -> String {
+    match s {
+        None => "–".to_string(),
+        Some(s) => format!(
+            "{:.p$} [{:.p$}–{:.p$}]",
+            s.median * scale,
+            s.q1 * scale,
+            s.q3 * scale,
+            p = prec
+        ),
+    }
+}
+
+/// The readable table: one column per method, median [IQR] per metric.
+pub fn table(summaries: &[MethodSummary]) -> String {
+    let mut rows: Vec<(String, Vec<String>)> = Vec::new();
+    rows.push((
+        "completed".into(),
+        summaries
+            .iter()
+            .map(|s| format!("{}/{}", s.completed, s.runs))
+            .collect(),
+    ));
+    for pct in MILESTONES {
+        let key = format!("t{pct}");
+        let label = if pct == 99 {
+            "time to 99 % [s]".to_string()
+        } else {
+            format!("time to {pct} % [s]")
+        };
+        rows.push((
+            label,
+            summaries
+                .iter()
+                .map(|s| fmt_stat(s.milestones.get(&key).unwrap_or(&None), 1.0, 1))
+                .collect(),
+        ));
+    }
+    let mut add = |label: &str, f: &dyn Fn(&MethodSummary) -> String| {
+        rows.push((label.to_string(), summaries.iter().map(f).collect()));
+    };
+    add("t99 / lower bound", &|s| fmt_stat(&s.t99_over_lower_bound, 1.0, 2));
+    add("lower bound [s]", &|s| fmt_stat(&s.lower_bound, 1.0, 1));
+    add("path length, total [m]", &|s| fmt_stat(&s.path_length_total, 1.0, 0));
+    add("overlap", &|s| fmt_stat(&s.overlap, 1.0, 2));
+    add("min separation [m]", &|s| fmt_stat(&s.min_separation, 1.0, 2));
+    add("min separation after 5 s [m]", &|s| {
+        fmt_stat(&s.min_separation_after_5s, 1.0, 2)
+    });
+    add("target re-selections", &|s| fmt_stat(&s.reselections, 1.0, 0));
+    add("rudder saturated [%]", &|s| fmt_stat(&s.rudder_saturation_share, 100.0, 1));
+    let w0 = rows.iter().map(|r| r.0.chars().count()).max().unwrap_or(0);
+    let mut widths: Vec<usize> = summaries.iter().map(|s| s.method.name().len()).collect();
+    for (_, cells) in &rows {
+        for (k, c) in cells.iter().enumerate() {
+            widths[k] = widths[k].max(c.chars().count());
+        }
+    }
+    let mut out = String::new();
+    let pad = |s: &str, w: usize| format!("{s}{}", " ".repeat(w.saturating_sub(s.chars().count())));
+    out.push_str(&pad("median [IQR]", w0));
+    for (k, s) in summaries.iter().enumerate() {
+        out.push_str("  ");
+        out.push_str(&pad(s.method.name(), widths[k]));
+    }
+    out.push('\n');
+    for (label, cells) in &rows {
+        out.push_str(&pad(label, w0));
+        for (k, c) in cells.iter().enumerate() {
+            out.push_str("  ");
+            out.push_str(&pad(c, widths[k]));
+        }
+        out.push('\n');
+    }
+    out
+}
+
+/// Writes traces as JSON lines (one tick a line) or, for a `.csv` path, CSV
+/// (one vessel-tick a row).
+pub fn write_trace(
+    w: &mut impl Write,
+    csv: bool,
+    runs: &[(RunResult, Vec<TraceTick>)],
+) -> std::io::Result<()> {
+    if csv {
+        writeln!(w, "run,method,seed,t,coverage,vessel,x,y,heading,speed,target_x,target_y")?;
+    }
+    for (k, (r, ticks)) in runs.iter().enumerate() {
+        for tick in ticks {
+            if csv {
+                for (i, v) in tick.vessels.iter().enumerate() {
+                    let (tx, ty) = v.target.map_or((String::new(), String::new()), |t| {
+                        (format!("{:.3}", t[0]), format!("{:.3}", t[1]))
+                    });
+                    writeln!(
+                        w,
+                        "{k},{},{},{:.2},{:.5},{i},{:.3},{:.3},{:.4},{:.3},{tx},{ty}",
+                        r.method, r.seed, tick.t, tick.coverage, v.x, v.y, v.heading, v.speed
+                    )?;
+                }
+            } else {
+                let line = serde_json::json!({
+                    "run": k, "method": r.method, "seed": r.seed,
+                    "t": tick.t, "coverage": tick.coverage, "vessels": tick.vessels,
+                });
+                writeln!(w, "{line}")?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Parses `--seeds`: a count K (seeds 1..=K), a list `3,7,9`, or a range
+/// `10..20` (half-open) / `10..=20`.
+pub fn parse_seeds(s: &str) -> Result<Vec<u64>, String> {
+    let bad = || format!("{s:?} is not a seed count (e.g. 20), list (1,5,9) or range (10..20)");
+    let num = |x: &str| x.trim().parse::<u64>().map_err(|_| bad());
+    let seeds: Vec<u64> = if let Some((a, b)) = s.split_once("..=") {
+        (num(a)?..=num(b)?).collect()
+    } else if let Some((a, b)) = s.split_once("..") {
+        (num(a)?..num(b)?).collect()
+    } else if s.contains(',') {
+        s.split(',').map(num).collect::<Result<_, _>>()?
+    } else {
+        let k = num(s)?;
+        (1..=k).collect()
+    };
+    if seeds.is_empty() {
+        return Err(format!("{s:?} selects no seed"));
+    }
+    if seeds.len() > 100_000 {
+        return Err(format!("{s:?} selects {} seeds; at most 100000", seeds.len()));
+    }
+    Ok(seeds)
+}
+
+/// Parses `--area INITIAL:FINAL`, each a side (`30`) or `WxH` (`30x20`).
+pub fn parse_area(s: &str) -> Result<(crate::planner::Extent, crate::planner::Extent), String> {
+    use crate::planner::Extent;
+    let one = |x: &str| -> Result<Extent, String> {
+        let num = |v: &str| {
+            v.trim()
+                .parse::<f64>()
+                .ok()
+                .filter(|f| f.is_finite() && *f > 0.0)
+                .ok_or_else(|| format!("{s:?}: {v:?} is not a positive length in metres"))
+        };
+        match x.split_once('x') {
+            Some((w, h)) => Ok(Extent { w: num(w)?, h: num(h)? }),
+            None => Ok(Extent::square(num(x)?)),
+        }
+    };
+    let (a, b) = s
+        .split_once(':')
+        .ok_or_else(|| format!("{s:?} is not INITIAL:FINAL, e.g. 30:50 or 30x20:50x40"))?;
+    Ok((one(a)?, one(b)?))
+}
+
+/// Reads an `--init` file: a JSON list of `{x, y, vx, vy}`.
+pub fn parse_init(text: &str) -> Result<Vec<InitialState>, SimulateError> {
+    let v: Vec<InitialState> = serde_json::from_str(text).map_err(|e| SimulateError::Init(e.to_string()))?;
+    if v.is_empty() {
+        return Err(SimulateError::Init("the list is empty".into()));
+    }
+    for (k, s) in v.iter().enumerate() {
+        if ![s.x, s.y, s.vx, s.vy].iter().all(|f| f.is_finite()) {
+            return Err(SimulateError::Init(format!("entry {k} has a non-finite number")));
+        }
+    }
+    Ok(v)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn seeds_and_areas_parse() {
+        assert_eq!(parse_seeds("3").unwrap(), vec![1, 2, 3]);
+        assert_eq!(parse_seeds("4,9").unwrap(), vec![4, 9]);
+        assert_eq!(parse_seeds("10..13").unwrap(), vec![10, 11, 12]);
+        assert_eq!(parse_seeds("10..=11").unwrap(), vec![10, 11]);
+        assert!(parse_seeds("x").is_err());
+        assert!(parse_seeds("5..5").is_err());
+        let (a, b) = parse_area("30x20:50").unwrap();
+        assert_eq!((a.w, a.h, b.w, b.h), (30.0, 20.0, 50.0, 50.0));
+        assert!(parse_area("30").is_err());
+        assert!(parse_area("-1:5").is_err());
+    }
+
+    #[test]
+    fn stat_quantiles() {
+        let s = Stat::of([1.0, 2.0, 3.0, 4.0, 5.0]).unwrap();
+        assert_eq!((s.q1, s.median, s.q3, s.n), (2.0, 3.0, 4.0, 5));
+        let s = Stat::of([4.0, 1.0]).unwrap();
+        assert_eq!(s.median, 2.5);
+        assert!(Stat::of([f64::INFINITY]).is_none());
+    }
+
+    #[test]
+    fn init_file_is_checked() {
+        assert_eq!(parse_init(r#"[{"x":1,"y":2,"vx":0,"vy":0.5}]"#).unwrap().len(), 1);
+        assert!(parse_init("[]").is_err());
+        assert!(parse_init(r#"[{"x":1,"y":2}]"#).is_err());
+        assert!(parse_init("{").is_err());
+    }
+
+    #[test]
+    fn initial_states_are_deterministic_and_inside() {
+        let cfg = PlannerConfig::default();
+        let a = initial_states(&cfg, 5, 7);
+        assert_eq!(a, initial_states(&cfg, 5, 7));
+        assert_ne!(a, initial_states(&cfg, 5, 8));
+        for s in a {
+            assert!(s.x.abs() <= 15.0 && s.y.abs() <= 15.0);
+            assert!(s.vx.abs() <= 1.0 && s.vy.abs() <= 1.0);
+        }
+    }
+
+    #[test]
+    fn a_run_is_deterministic_and_completes() {
+        let spec = RunSpec {
+            method: Method::Paper,
+            seed: 3,
+            vessels: 5,
+            cfg: PlannerConfig::default(),
+            init: None,
+            max_time: 400.0,
+            trace: false,
+        };
+        let (a, _) = run(&spec).unwrap();
+        let (b, _) = run(&spec).unwrap();
+        assert!(a.completed, "{a:?}");
+        assert_eq!(a.t99, b.t99);
+        assert_eq!(a.path_length_total, b.path_length_total);
+        // completion never before the area is full (20 s with the defaults)
+        assert!(a.t99.unwrap() >= 20.0);
+        assert!(a.overlap >= 1.0);
+        assert!(a.lower_bound > 0.0 && a.lower_bound < a.t99.unwrap());
+        let m = &a.milestones;
+        assert!(m.t30.unwrap() <= m.t45.unwrap() && m.t90.unwrap() <= m.t99.unwrap());
+    }
+}
