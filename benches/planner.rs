@@ -1,1 +1,208 @@
-fn main() {}
+//! Planner tick benchmarks (PLANNER.md §8): the bitset engine beside the
+//! exhaustive O(vessels × cells) oracle, on the same ticks in the same run,
+//! with peak heap memory; and a whole default `simulate` run.
+//!
+//! `cargo bench --bench planner` prints medians and ratios. Pass `quick` to
+//! shorten every measurement (`cargo bench --bench planner -- quick`).
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::hint::black_box;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::time::{Duration, Instant};
+
+use usv_gcs::planner::{
+    Extent, FastMaps, MapEngine, Method, NaiveMaps, Observation, Planner, PlannerConfig, Vec2,
+};
+use usv_gcs::simulate::{self, RunSpec};
+use usv_gcs::vessel::{Vessel, VesselParams};
+
+/// Counts live and peak heap bytes.
+struct Counting;
+static LIVE: AtomicUsize = AtomicUsize::new(0);
+static PEAK: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        let p = unsafe { System.alloc(l) };
+        if !p.is_null() {
+            let now = LIVE.fetch_add(l.size(), Ordering::Relaxed) + l.size();
+            PEAK.fetch_max(now, Ordering::Relaxed);
+        }
+        p
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        unsafe { System.dealloc(p, l) };
+        LIVE.fetch_sub(l.size(), Ordering::Relaxed);
+    }
+    unsafe fn alloc_zeroed(&self, l: Layout) -> *mut u8 {
+        let p = unsafe { System.alloc_zeroed(l) };
+        if !p.is_null() {
+            let now = LIVE.fetch_add(l.size(), Ordering::Relaxed) + l.size();
+            PEAK.fetch_max(now, Ordering::Relaxed);
+        }
+        p
+    }
+}
+
+#[global_allocator]
+static ALLOC: Counting = Counting;
+
+fn reset_peak() {
+    PEAK.store(LIVE.load(Ordering::Relaxed), Ordering::Relaxed);
+}
+
+fn peak_above(base: usize) -> usize {
+    PEAK.load(Ordering::Relaxed).saturating_sub(base)
+}
+
+fn median(mut v: Vec<Duration>) -> Duration {
+    v.sort();
+    v[v.len() / 2]
+}
+
+/// A static square area of `side` m with `n` boats spread over it.
+struct Scene {
+    cfg: PlannerConfig,
+    boats: Vec<Vessel>,
+}
+
+impl Scene {
+    fn new(n: usize, side: f64) -> Self {
+        let cfg = PlannerConfig {
+            area_initial: Extent::square(side),
+            area_final: Extent::square(side),
+            growth: 0.0,
+            ..PlannerConfig::default()
+        };
+        let params = VesselParams::from_config(&cfg);
+        let boats = simulate::initial_states(&cfg, n, 42)
+            .into_iter()
+            .map(|s| Vessel::new(params, s.x, s.y, s.vx, s.vy))
+            .collect();
+        Scene { cfg, boats }
+    }
+
+    fn observe(&self) -> Vec<Option<Observation>> {
+        self.boats
+            .iter()
+            .map(|b| {
+                let (vx, vy) = b.velocity();
+                Some(Observation {
+                    position: Vec2::new(b.state.x, b.state.y),
+                    velocity: Vec2::new(vx, vy),
+                    heading_rad: b.state.heading,
+                })
+            })
+            .collect()
+    }
+}
+
+/// Times `ticks` planner ticks (the vessel model runs between them, untimed).
+fn run_ticks<E: MapEngine>(
+    scene: &mut Scene,
+    planner: &mut Planner<E>,
+    t0: usize,
+    ticks: usize,
+) -> Vec<Duration> {
+    let mut times = Vec::with_capacity(ticks);
+    for k in t0..t0 + ticks {
+        let t = k as f64 * scene.cfg.dt;
+        let obs = scene.observe();
+        let start = Instant::now();
+        let g = black_box(planner.step(t, &obs)).to_vec();
+        times.push(start.elapsed());
+        for (b, g) in scene.boats.iter_mut().zip(g) {
+            if let Some(g) = g {
+                b.step(g.heading_rad, g.speed_mps);
+            }
+        }
+    }
+    times
+}
+
+fn mib(b: usize) -> f64 {
+    b as f64 / (1024.0 * 1024.0)
+}
+
+fn case(label: &str, n: usize, side: f64, lockstep: usize, steady: usize) {
+    // Same ticks for both engines: two identical scenes from the same start
+    // (the engines give identical guidance, so the boats move identically).
+    let mut sf = Scene::new(n, side);
+    let mut sn = Scene::new(n, side);
+    let cells = (side / sf.cfg.cell).powi(2) as usize;
+    let mut fast: Planner<FastMaps> = Planner::new(sf.cfg.clone(), Method::Paper, n).unwrap();
+    let mut fast_times = Vec::new();
+    let mut naive_times = Vec::new();
+    let base = LIVE.load(Ordering::Relaxed);
+    let mut naive: Planner<NaiveMaps> = Planner::new(sn.cfg.clone(), Method::Paper, n).unwrap();
+    let naive_mem = LIVE.load(Ordering::Relaxed).saturating_sub(base);
+    for k in 0..lockstep {
+        fast_times.extend(run_ticks(&mut sf, &mut fast, k, 1));
+        naive_times.extend(run_ticks(&mut sn, &mut naive, k, 1));
+    }
+    drop(naive);
+    // tick 0 (first sensing, every pair new) is not typical: leave it out
+    let fm = median(fast_times[1..].to_vec());
+    let nm = median(naive_times[1..].to_vec());
+    // the fast engine alone, further into the run, with its peak memory
+    let live_before = LIVE.load(Ordering::Relaxed);
+    let mut sf2 = Scene::new(n, side);
+    reset_peak();
+    let mut fast2: Planner<FastMaps> = Planner::new(sf2.cfg.clone(), Method::Paper, n).unwrap();
+    run_ticks(&mut sf2, &mut fast2, 0, 50);
+    let steady_times = run_ticks(&mut sf2, &mut fast2, 50, steady);
+    let fast_peak = peak_above(live_before);
+    let cov = fast2.coverage();
+    println!(
+        "{label}: {n} vessels, {side}×{side} m, {cells} cells\n  \
+         same {} ticks:   fast median {:>10.1?}   naive median {:>10.1?}   naive/fast = {:.0}×\n  \
+         fast, ticks 50..{}: median {:>10.1?} (min {:.1?}, max {:.1?}); coverage {:.1} %\n  \
+         peak heap: fast {:.1} MiB, naive maps {:.1} MiB",
+        lockstep - 1,
+        fm,
+        nm,
+        nm.as_secs_f64() / fm.as_secs_f64(),
+        50 + steady,
+        median(steady_times.clone()),
+        steady_times.iter().min().unwrap(),
+        steady_times.iter().max().unwrap(),
+        cov.of_final * 100.0,
+        mib(fast_peak),
+        mib(naive_mem),
+    );
+}
+
+fn whole_run(reps: usize) {
+    let spec = RunSpec {
+        method: Method::Paper,
+        seed: 1,
+        vessels: 5,
+        cfg: PlannerConfig::default(),
+        init: None,
+        max_time: 600.0,
+        trace: false,
+    };
+    let mut times = Vec::new();
+    let mut t99 = None;
+    for _ in 0..reps {
+        let start = Instant::now();
+        let (r, _) = simulate::run(black_box(&spec)).unwrap();
+        times.push(start.elapsed());
+        t99 = r.t99;
+    }
+    println!(
+        "whole default simulate run (5 vessels, growing 30→50 m, seed 1, t99 = {:.1} s simulated): median {:.1?} over {reps} runs",
+        t99.unwrap_or(f64::NAN),
+        median(times)
+    );
+}
+
+fn main() {
+    let quick = std::env::args().any(|a| a == "quick");
+    let s = |full: usize, q: usize| if quick { q } else { full };
+    println!("planner tick = growth + sense + merge + target selection + control, all vessels\n");
+    case("(a)", 5, 50.0, s(301, 31), s(600, 100));
+    case("(b)", 20, 200.0, s(61, 11), s(600, 100));
+    case("(c)", 100, 1000.0, s(6, 3), s(300, 50));
+    whole_run(s(20, 3));
+}

@@ -11,7 +11,11 @@ use usv_gcs::planner::{Method, PlannerConfig};
 use usv_gcs::simulate::{self, RunSpec, SimulateError};
 
 #[derive(Parser)]
-#[command(name = "usv-gcs", version, about = "MAVLink ground-control mission service for USV fleets")]
+#[command(
+    name = "usv-gcs",
+    version,
+    about = "MAVLink ground-control mission service for USV fleets"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -36,10 +40,10 @@ struct SimulateArgs {
     #[arg(long, value_parser = simulate::parse_area, conflicts_with = "static_side")]
     area: Option<(usv_gcs::planner::Extent, usv_gcs::planner::Extent)>,
     /// Growth of each side per second, m/s (default 1.0).
-    #[arg(long, conflicts_with = "static_side")]
+    #[arg(long, conflicts_with = "static_side", allow_negative_numbers = true)]
     growth: Option<f64>,
     /// A static square area of this side, m.
-    #[arg(long = "static", value_name = "SIDE")]
+    #[arg(long = "static", value_name = "SIDE", allow_negative_numbers = true)]
     static_side: Option<f64>,
     /// Method(s), comma-separated: paper, shared, lawnmower.
     #[arg(long, default_value = "paper", value_delimiter = ',')]
@@ -54,7 +58,7 @@ struct SimulateArgs {
     #[arg(long, value_name = "FILE")]
     init: Option<PathBuf>,
     /// Give up a run at this simulated time, s.
-    #[arg(long, default_value_t = 600.0)]
+    #[arg(long, default_value_t = 600.0, allow_negative_numbers = true)]
     max_time: f64,
     /// Print one JSON object per run and a summary (JSON lines) instead of the table.
     #[arg(long)]
@@ -116,14 +120,18 @@ fn usage(msg: impl Into<String>) -> Failure {
 fn simulate_cmd(a: SimulateArgs) -> Result<(), Failure> {
     let mut cfg = match &a.config {
         Some(path) => {
-            let text = std::fs::read_to_string(path).map_err(|e| usage(format!("--config {}: {e}", path.display())))?;
-            PlannerConfig::from_toml(&text).map_err(|e| usage(format!("--config {}: {e}", path.display())))?
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| usage(format!("--config {}: {e}", path.display())))?;
+            PlannerConfig::from_toml(&text)
+                .map_err(|e| usage(format!("--config {}: {e}", path.display())))?
         }
         None => PlannerConfig::default(),
     };
     if let Some(side) = a.static_side {
         if !(side.is_finite() && side > 0.0) {
-            return Err(usage(format!("--static {side}: must be a positive side length in metres")));
+            return Err(usage(format!(
+                "--static {side}: must be a positive side length in metres"
+            )));
         }
         cfg.area_initial = usv_gcs::planner::Extent::square(side);
         cfg.area_final = usv_gcs::planner::Extent::square(side);
@@ -136,26 +144,32 @@ fn simulate_cmd(a: SimulateArgs) -> Result<(), Failure> {
     if let Some(g) = a.growth {
         cfg.growth = g;
     }
-    cfg.validate().map_err(|e| usage(format!("scenario: {e}")))?;
+    cfg.validate()
+        .map_err(|e| usage(format!("scenario: {e}")))?;
     for kv in &a.set {
         let (k, v) = kv
             .split_once('=')
             .ok_or_else(|| usage(format!("--set {kv:?}: expected NAME=VALUE, e.g. k1=0.05")))?;
-        cfg.set(k.trim(), v.trim()).map_err(|e| usage(format!("--set {kv}: {e}")))?;
+        cfg.set(k.trim(), v.trim())
+            .map_err(|e| usage(format!("--set {kv}: {e}")))?;
     }
     if !(a.max_time.is_finite() && a.max_time > 0.0) {
         return Err(usage(format!("--max-time {}: must be > 0 s", a.max_time)));
     }
     let init = match &a.init {
         Some(path) => {
-            let text = std::fs::read_to_string(path).map_err(|e| usage(format!("--init {}: {e}", path.display())))?;
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| usage(format!("--init {}: {e}", path.display())))?;
             Some(simulate::parse_init(&text)?)
         }
         None => None,
     };
     let vessels = match (&init, a.vessels) {
         (Some(v), Some(n)) if v.len() != n as usize => {
-            return Err(usage(format!("--init lists {} vessels but --vessels is {n}", v.len())));
+            return Err(usage(format!(
+                "--init lists {} vessels but --vessels is {n}",
+                v.len()
+            )));
         }
         (Some(v), _) => v.len(),
         (None, n) => n.unwrap_or(5) as usize,
@@ -190,11 +204,16 @@ fn simulate_cmd(a: SimulateArgs) -> Result<(), Failure> {
     let runs = simulate::run_all(&specs, || bar.inc(1))?;
     bar.finish_and_clear();
     if let Some(path) = &a.trace {
-        let csv = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("csv"));
-        let f = std::fs::File::create(path).with_context(|| format!("--trace {}", path.display()))?;
+        let csv = path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("csv"));
+        let f =
+            std::fs::File::create(path).with_context(|| format!("--trace {}", path.display()))?;
         let mut w = std::io::BufWriter::new(f);
-        simulate::write_trace(&mut w, csv, &runs).with_context(|| format!("--trace {}", path.display()))?;
-        w.flush().with_context(|| format!("--trace {}", path.display()))?;
+        simulate::write_trace(&mut w, csv, &runs)
+            .with_context(|| format!("--trace {}", path.display()))?;
+        w.flush()
+            .with_context(|| format!("--trace {}", path.display()))?;
     }
     let results: Vec<_> = runs.into_iter().map(|(r, _)| r).collect();
     let summary = simulate::summarize(&results);
@@ -214,7 +233,11 @@ fn simulate_cmd(a: SimulateArgs) -> Result<(), Failure> {
         } else {
             format!(
                 "growing {}×{} → {}×{} m at {} m/s",
-                cfg.area_initial.w, cfg.area_initial.h, cfg.area_final.w, cfg.area_final.h, cfg.growth
+                cfg.area_initial.w,
+                cfg.area_initial.h,
+                cfg.area_final.w,
+                cfg.area_final.h,
+                cfg.growth
             )
         };
         writeln!(

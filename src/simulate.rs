@@ -58,7 +58,8 @@ pub struct RunSpec {
 /// velocities uniform in [−1, 1]² m/s (the paper's set-up), from the seed.
 pub fn initial_states(cfg: &PlannerConfig, vessels: usize, seed: u64) -> Vec<InitialState> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut uni = |a: f64, b: f64| a + (b - a) * ((rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64);
+    let mut uni =
+        |a: f64, b: f64| a + (b - a) * ((rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64);
     let (w, h) = (cfg.area_initial.w, cfg.area_initial.h);
     (0..vessels)
         .map(|_| InitialState {
@@ -159,11 +160,17 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
         None => initial_states(cfg, n, spec.seed),
     };
     if init.len() != n {
-        return Err(SimulateError::Init(format!("{} initial states for {n} vessels", init.len())));
+        return Err(SimulateError::Init(format!(
+            "{} initial states for {n} vessels",
+            init.len()
+        )));
     }
     let mut planner: Planner<FastMaps> = Planner::new(cfg.clone(), spec.method, n)?;
     let params = VesselParams::from_config(cfg);
-    let mut boats: Vec<Vessel> = init.iter().map(|s| Vessel::new(params, s.x, s.y, s.vx, s.vy)).collect();
+    let mut boats: Vec<Vessel> = init
+        .iter()
+        .map(|s| Vessel::new(params, s.x, s.y, s.vx, s.vy))
+        .collect();
     let mut obs = vec![None; n];
     let mut milestones = Milestones::default();
     let mut path = vec![0.0; n];
@@ -198,7 +205,8 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
         }
         for i in 0..n {
             for j in i + 1..n {
-                let d = (boats[i].state.x - boats[j].state.x).hypot(boats[i].state.y - boats[j].state.y);
+                let d = (boats[i].state.x - boats[j].state.x)
+                    .hypot(boats[i].state.y - boats[j].state.y);
                 min_sep = min_sep.min(d);
                 if t >= 5.0 {
                     min_sep_5 = min_sep_5.min(d);
@@ -418,16 +426,26 @@ pub fn table(summaries: &[MethodSummary]) -> String {
     let mut add = |label: &str, f: &dyn Fn(&MethodSummary) -> String| {
         rows.push((label.to_string(), summaries.iter().map(f).collect()));
     };
-    add("t99 / lower bound", &|s| fmt_stat(&s.t99_over_lower_bound, 1.0, 2));
+    add("t99 / lower bound", &|s| {
+        fmt_stat(&s.t99_over_lower_bound, 1.0, 2)
+    });
     add("lower bound [s]", &|s| fmt_stat(&s.lower_bound, 1.0, 1));
-    add("path length, total [m]", &|s| fmt_stat(&s.path_length_total, 1.0, 0));
+    add("path length, total [m]", &|s| {
+        fmt_stat(&s.path_length_total, 1.0, 0)
+    });
     add("overlap", &|s| fmt_stat(&s.overlap, 1.0, 2));
-    add("min separation [m]", &|s| fmt_stat(&s.min_separation, 1.0, 2));
+    add("min separation [m]", &|s| {
+        fmt_stat(&s.min_separation, 1.0, 2)
+    });
     add("min separation after 5 s [m]", &|s| {
         fmt_stat(&s.min_separation_after_5s, 1.0, 2)
     });
-    add("target re-selections", &|s| fmt_stat(&s.reselections, 1.0, 0));
-    add("rudder saturated [%]", &|s| fmt_stat(&s.rudder_saturation_share, 100.0, 1));
+    add("target re-selections", &|s| {
+        fmt_stat(&s.reselections, 1.0, 0)
+    });
+    add("rudder saturated [%]", &|s| {
+        fmt_stat(&s.rudder_saturation_share, 100.0, 1)
+    });
     let w0 = rows.iter().map(|r| r.0.chars().count()).max().unwrap_or(0);
     let mut widths: Vec<usize> = summaries.iter().map(|s| s.method.name().len()).collect();
     for (_, cells) in &rows {
@@ -462,7 +480,10 @@ pub fn write_trace(
     runs: &[(RunResult, Vec<TraceTick>)],
 ) -> std::io::Result<()> {
     if csv {
-        writeln!(w, "run,method,seed,t,coverage,vessel,x,y,heading,speed,target_x,target_y")?;
+        writeln!(
+            w,
+            "run,method,seed,t,coverage,vessel,x,y,heading,speed,target_x,target_y"
+        )?;
     }
     for (k, (r, ticks)) in runs.iter().enumerate() {
         for tick in ticks {
@@ -508,7 +529,10 @@ pub fn parse_seeds(s: &str) -> Result<Vec<u64>, String> {
         return Err(format!("{s:?} selects no seed"));
     }
     if seeds.len() > 100_000 {
-        return Err(format!("{s:?} selects {} seeds; at most 100000", seeds.len()));
+        return Err(format!(
+            "{s:?} selects {} seeds; at most 100000",
+            seeds.len()
+        ));
     }
     Ok(seeds)
 }
@@ -525,7 +549,10 @@ pub fn parse_area(s: &str) -> Result<(crate::planner::Extent, crate::planner::Ex
                 .ok_or_else(|| format!("{s:?}: {v:?} is not a positive length in metres"))
         };
         match x.split_once('x') {
-            Some((w, h)) => Ok(Extent { w: num(w)?, h: num(h)? }),
+            Some((w, h)) => Ok(Extent {
+                w: num(w)?,
+                h: num(h)?,
+            }),
             None => Ok(Extent::square(num(x)?)),
         }
     };
@@ -537,13 +564,16 @@ pub fn parse_area(s: &str) -> Result<(crate::planner::Extent, crate::planner::Ex
 
 /// Reads an `--init` file: a JSON list of `{x, y, vx, vy}`.
 pub fn parse_init(text: &str) -> Result<Vec<InitialState>, SimulateError> {
-    let v: Vec<InitialState> = serde_json::from_str(text).map_err(|e| SimulateError::Init(e.to_string()))?;
+    let v: Vec<InitialState> =
+        serde_json::from_str(text).map_err(|e| SimulateError::Init(e.to_string()))?;
     if v.is_empty() {
         return Err(SimulateError::Init("the list is empty".into()));
     }
     for (k, s) in v.iter().enumerate() {
         if ![s.x, s.y, s.vx, s.vy].iter().all(|f| f.is_finite()) {
-            return Err(SimulateError::Init(format!("entry {k} has a non-finite number")));
+            return Err(SimulateError::Init(format!(
+                "entry {k} has a non-finite number"
+            )));
         }
     }
     Ok(v)
@@ -578,7 +608,12 @@ mod tests {
 
     #[test]
     fn init_file_is_checked() {
-        assert_eq!(parse_init(r#"[{"x":1,"y":2,"vx":0,"vy":0.5}]"#).unwrap().len(), 1);
+        assert_eq!(
+            parse_init(r#"[{"x":1,"y":2,"vx":0,"vy":0.5}]"#)
+                .unwrap()
+                .len(),
+            1
+        );
         assert!(parse_init("[]").is_err());
         assert!(parse_init(r#"[{"x":1,"y":2}]"#).is_err());
         assert!(parse_init("{").is_err());

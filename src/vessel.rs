@@ -139,7 +139,8 @@ impl Vessel {
         let s = &mut self.state;
         // heading loop, eq 4
         let psi_e = wrap_angle(desired_heading - s.heading);
-        let d_cmd = (p.heading_kp * psi_e - p.heading_kd * s.yaw_rate).clamp(-p.rudder_max, p.rudder_max);
+        let d_cmd =
+            (p.heading_kp * psi_e - p.heading_kd * s.yaw_rate).clamp(-p.rudder_max, p.rudder_max);
         s.rudder = (s.rudder + (d_cmd - s.rudder).clamp(-p.rudder_rate, p.rudder_rate))
             .clamp(-p.rudder_max, p.rudder_max);
         // speed loop, eq 3
@@ -187,7 +188,11 @@ mod tests {
             let h = v.state.heading + 1.0;
             v.step(h, 2.0);
         }
-        assert!((v.state.yaw_rate - 0.801).abs() < 0.02, "{}", v.state.yaw_rate);
+        assert!(
+            (v.state.yaw_rate - 0.801).abs() < 0.02,
+            "{}",
+            v.state.yaw_rate
+        );
         let radius = v.state.speed / v.state.yaw_rate;
         assert!((radius - 2.5).abs() < 0.1, "{radius}");
     }

@@ -179,7 +179,10 @@ fn check(field: &str, value: f64, ok: bool, range: &str) -> Result<(), ConfigErr
     if value.is_finite() && ok {
         Ok(())
     } else {
-        Err(ConfigError::new(field, format!("{value} is out of range: must be {range}")))
+        Err(ConfigError::new(
+            field,
+            format!("{value} is out of range: must be {range}"),
+        ))
     }
 }
 
@@ -211,7 +214,12 @@ impl PlannerConfig {
         let nonneg = |f: &str, v: f64| check(f, v, v >= 0.0, ">= 0");
         let open01 = |f: &str, v: f64| check(f, v, v > 0.0 && v < 1.0, "in (0, 1)");
         pos("cell", self.cell)?;
-        check("dt", self.dt, self.dt > 0.0 && self.dt <= 1.0, "in (0, 1] s")?;
+        check(
+            "dt",
+            self.dt,
+            self.dt > 0.0 && self.dt <= 1.0,
+            "in (0, 1] s",
+        )?;
         pos("d_c", self.d_c)?;
         pos("d_s", self.d_s)?;
         pos("d_a", self.d_a)?;
@@ -227,7 +235,12 @@ impl PlannerConfig {
         nonneg("c2_gamma", self.c2_gamma)?;
         pos("k1", self.k1)?;
         nonneg("k2", self.k2)?;
-        check("rho_gamma", self.rho_gamma, (0.0..1.0).contains(&self.rho_gamma), "in [0, 1)")?;
+        check(
+            "rho_gamma",
+            self.rho_gamma,
+            (0.0..1.0).contains(&self.rho_gamma),
+            "in [0, 1)",
+        )?;
         pos("u_max", self.u_max)?;
         check(
             "throttle_max",
@@ -244,8 +257,16 @@ impl PlannerConfig {
         )?;
         pos("rudder_rate_deg", self.rudder_rate_deg)?;
         pos("target_timeout", self.target_timeout)?;
-        check("s_min", self.s_min, (0.0..=1.0).contains(&self.s_min), "in [0, 1]")?;
-        for (name, e) in [("area_initial", self.area_initial), ("area_final", self.area_final)] {
+        check(
+            "s_min",
+            self.s_min,
+            (0.0..=1.0).contains(&self.s_min),
+            "in [0, 1]",
+        )?;
+        for (name, e) in [
+            ("area_initial", self.area_initial),
+            ("area_final", self.area_final),
+        ] {
             check(name, e.w, e.w > 0.0, "> 0 m (width)")?;
             check(name, e.h, e.h > 0.0, "> 0 m (height)")?;
         }
@@ -295,7 +316,10 @@ impl PlannerConfig {
         if !obj.contains_key(name) {
             return Err(ConfigError::new(
                 name,
-                format!("unknown parameter; known: {}", PlannerConfig::field_names().join(", ")),
+                format!(
+                    "unknown parameter; known: {}",
+                    PlannerConfig::field_names().join(", ")
+                ),
             ));
         }
         let v = serde_json::from_str::<serde_json::Value>(value)
@@ -347,13 +371,20 @@ mod tests {
         let e = cfg.set("h_a", "1.5").unwrap_err();
         assert_eq!(e.field, "h_a");
         assert!(e.to_string().contains("(0, 1)"), "{e}");
-        assert_eq!(cfg, PlannerConfig::default(), "a rejected value changes nothing");
+        assert_eq!(
+            cfg,
+            PlannerConfig::default(),
+            "a rejected value changes nothing"
+        );
         assert_eq!(cfg.set("d_s", "0").unwrap_err().field, "d_s");
         assert_eq!(cfg.set("d_s", "-1").unwrap_err().field, "d_s");
         assert_eq!(cfg.set("cell", "0.0001").unwrap_err().field, "cell");
         assert_eq!(cfg.set("nope", "1").unwrap_err().field, "nope");
         assert_eq!(cfg.set("k1", "abc").unwrap_err().field, "k1");
-        assert_eq!(cfg.set("area_initial", "60").unwrap_err().field, "area_initial");
+        assert_eq!(
+            cfg.set("area_initial", "60").unwrap_err().field,
+            "area_initial"
+        );
         cfg.set("k1", "0.05").unwrap();
         assert_eq!(cfg.k1, 0.05);
         cfg.set("action", "ganganath").unwrap();
@@ -366,8 +397,12 @@ mod tests {
 
     #[test]
     fn toml_file() {
-        let cfg = PlannerConfig::from_toml("k1 = 0.05\nd_s = 4.0\naction = \"ganganath\"\n").unwrap();
-        assert_eq!((cfg.k1, cfg.d_s, cfg.action), (0.05, 4.0, Action::Ganganath));
+        let cfg =
+            PlannerConfig::from_toml("k1 = 0.05\nd_s = 4.0\naction = \"ganganath\"\n").unwrap();
+        assert_eq!(
+            (cfg.k1, cfg.d_s, cfg.action),
+            (0.05, 4.0, Action::Ganganath)
+        );
         let e = PlannerConfig::from_toml("bogus = 1\n").unwrap_err();
         assert!(e.to_string().contains("bogus"), "{e}");
         let e = PlannerConfig::from_toml("h_phi = 2.0\n").unwrap_err();

@@ -4,8 +4,8 @@
 //! All functions are pure and allocation-free; the control law in
 //! [`control`] combines them for one vessel.
 
-use super::config::{Action, PlannerConfig};
 use super::Vec2;
+use super::config::{Action, PlannerConfig};
 
 /// σ-norm (eq 11): `(sqrt(1 + ε‖z‖²) − 1) / ε`, written for the length ‖z‖.
 pub fn sigma_norm(len: f64, epsilon: f64) -> f64 {
@@ -247,7 +247,10 @@ mod tests {
             let a = k as f64 * 0.37;
             let w = wrap_angle(a);
             assert!(w > -PI - 1e-12 && w <= PI + 1e-12);
-            assert!(((a - w) / (2.0 * PI)).fract().abs() < 1e-9 || ((a - w) / (2.0 * PI)).fract().abs() > 1.0 - 1e-9);
+            assert!(
+                ((a - w) / (2.0 * PI)).fract().abs() < 1e-9
+                    || ((a - w) / (2.0 * PI)).fract().abs() > 1.0 - 1e-9
+            );
         }
         assert!((wrap_angle(3.0 * PI / 2.0) + PI / 2.0).abs() < 1e-12);
     }

@@ -25,7 +25,13 @@ impl GridGeom {
     pub fn covering(x0: f64, y0: f64, w: f64, h: f64, cell: f64) -> Self {
         let nx = ((w / cell) - 1e-9).ceil().max(1.0) as usize;
         let ny = ((h / cell) - 1e-9).ceil().max(1.0) as usize;
-        GridGeom { nx, ny, cell, x0, y0 }
+        GridGeom {
+            nx,
+            ny,
+            cell,
+            x0,
+            y0,
+        }
     }
 
     pub fn cells(&self) -> usize {

@@ -54,7 +54,10 @@ impl Sweep {
     /// The sweep of `lanes` between `y0` and `y1`, starting at the corner
     /// nearest to `start`.
     pub fn new(lanes: &[f64], y0: f64, y1: f64, start: Vec2) -> Self {
-        let (ya, yb) = (y0 + EDGE_INSET.min((y1 - y0) / 2.0), y1 - EDGE_INSET.min((y1 - y0) / 2.0));
+        let (ya, yb) = (
+            y0 + EDGE_INSET.min((y1 - y0) / 2.0),
+            y1 - EDGE_INSET.min((y1 - y0) / 2.0),
+        );
         let first = lanes[0];
         let last = lanes[lanes.len() - 1];
         let corners = [
@@ -101,11 +104,19 @@ impl Sweep {
     /// heading.
     pub fn heading(&mut self, p: Vec2) -> f64 {
         loop {
-            let a = if self.leg == 0 { self.from } else { self.legs[self.leg - 1] };
+            let a = if self.leg == 0 {
+                self.from
+            } else {
+                self.legs[self.leg - 1]
+            };
             let b = self.legs[self.leg];
             let d = b - a;
             let len = d.norm();
-            let along = if len > 1e-9 { (p - a).dot(&d) / len } else { len };
+            let along = if len > 1e-9 {
+                (p - a).dot(&d) / len
+            } else {
+                len
+            };
             if along >= len - LEG_DONE || len <= 1e-9 {
                 self.advance(p);
                 continue;

@@ -144,8 +144,10 @@ impl MapEngine for FastMaps {
                 let half = (ds2 - dx * dx).sqrt();
                 let cx = g.cx(ix);
                 let inside = |iy: usize| sensed(Vec2::new(cx, g.cy(iy)), p, ds2);
-                let mut lo = ((g.fy(p.y - half) - 0.5).ceil()).clamp(b.iy0 as f64, b.iy1 as f64) as usize;
-                let mut hi = ((g.fy(p.y + half) - 0.5).floor()).clamp(b.iy0 as f64, b.iy1 as f64) as usize;
+                let mut lo =
+                    ((g.fy(p.y - half) - 0.5).ceil()).clamp(b.iy0 as f64, b.iy1 as f64) as usize;
+                let mut hi =
+                    ((g.fy(p.y + half) - 0.5).floor()).clamp(b.iy0 as f64, b.iy1 as f64) as usize;
                 while lo > b.iy0 && inside(lo - 1) {
                     lo -= 1;
                 }
@@ -223,7 +225,7 @@ impl MapEngine for FastMaps {
                 }
             }
         }
-        for i in 0..self.maps.len() {
+        for (i, ch) in changed.iter_mut().enumerate().take(self.maps.len()) {
             self.dirty_merge[i].clear();
             let map = self.maps[i].words_mut();
             for &(w, v) in &self.pending[i] {
@@ -232,7 +234,7 @@ impl MapEngine for FastMaps {
                     map[w as usize] |= new;
                     self.own[i] += new.count_ones() as usize;
                     self.dirty_merge[i].push(w);
-                    changed[i] = true;
+                    *ch = true;
                 }
             }
         }
@@ -295,7 +297,9 @@ mod tests {
     }
 
     fn snapshot<E: MapEngine>(e: &E, n: usize, cells: usize) -> Vec<Vec<bool>> {
-        (0..n).map(|i| (0..cells).map(|c| e.covered(i, c)).collect()).collect()
+        (0..n)
+            .map(|i| (0..cells).map(|c| e.covered(i, c)).collect())
+            .collect()
     }
 
     fn pt() -> impl Strategy<Value = Option<Vec2>> {

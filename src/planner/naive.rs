@@ -59,9 +59,9 @@ impl MapEngine for NaiveMaps {
         let before = self.maps.clone();
         for (i, nbs) in neighbours.iter().enumerate() {
             for &j in nbs {
-                for c in 0..self.geom.cells() {
-                    if before[j][c] && !self.maps[i][c] {
-                        self.maps[i][c] = true;
+                for (mine, &theirs) in self.maps[i].iter_mut().zip(&before[j]) {
+                    if theirs && !*mine {
+                        *mine = true;
                         changed[i] = true;
                     }
                 }
@@ -78,7 +78,9 @@ impl MapEngine for NaiveMaps {
     }
 
     fn union_count(&self) -> usize {
-        (0..self.geom.cells()).filter(|&c| self.union_covered(c)).count()
+        (0..self.geom.cells())
+            .filter(|&c| self.union_covered(c))
+            .count()
     }
 
     fn swept_count(&self, i: usize) -> usize {

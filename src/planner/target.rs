@@ -54,12 +54,20 @@ impl SelectQuery<'_> {
         di2 > ds2
             && self.banned.binary_search(&(cell as u32)).is_err()
             && self.excluded.iter().all(|e| (x - e).norm_squared() > ds2)
-            && (!self.voronoi || self.neighbours.iter().all(|pj| (x - pj).norm_squared() >= di2))
+            && (!self.voronoi
+                || self
+                    .neighbours
+                    .iter()
+                    .all(|pj| (x - pj).norm_squared() >= di2))
     }
 }
 
 /// Exhaustive selection over every cell: O(cells). The oracle.
-pub fn select_naive(area: &Area, covered: impl Fn(usize) -> bool, q: &SelectQuery) -> Option<usize> {
+pub fn select_naive(
+    area: &Area,
+    covered: impl Fn(usize) -> bool,
+    q: &SelectQuery,
+) -> Option<usize> {
     let g = &area.geom;
     let mut best: Option<(f64, usize)> = None;
     for idx in 0..g.cells() {
@@ -135,7 +143,14 @@ pub fn select_fast(area: &Area, map: &[u64], q: &SelectQuery) -> Option<usize> {
     (best.1 != usize::MAX).then_some(best.1)
 }
 
-fn scan_column(area: &Area, active: &[u64], map: &[u64], q: &SelectQuery, ix: usize, best: &mut (f64, usize)) {
+fn scan_column(
+    area: &Area,
+    active: &[u64],
+    map: &[u64],
+    q: &SelectQuery,
+    ix: usize,
+    best: &mut (f64, usize),
+) {
     let g = &area.geom;
     let b = area.bounds();
     let x = g.cx(ix);
@@ -223,10 +238,7 @@ fn scan_column(area: &Area, active: &[u64], map: &[u64], q: &SelectQuery, ix: us
         return;
     }
     let mut pos = ystar - 1;
-    loop {
-        let Some(c) = prev_candidate(active, map, col + lo, col + pos) else {
-            break;
-        };
+    while let Some(c) = prev_candidate(active, map, col + lo, col + pos) {
         let iy = c - col;
         let xc = Vec2::new(x, g.cy(iy));
         let f = q.cost(xc);
@@ -322,6 +334,10 @@ mod tests {
         assert!(q.admissible(x, idx));
         let beyond = a.geom.cell_at(Vec2::new(0.75, 0.25)).unwrap();
         assert!(!q.admissible(a.geom.centre(beyond), beyond));
+        // the chosen cell lies in i's half
+        let got = select_fast(&a, map.words(), &q).unwrap();
+        assert!(a.geom.centre(got).x <= 0.25);
+        assert_eq!(Some(got), select_naive(&a, |i| map.get(i), &q));
     }
 
     #[test]

@@ -1,0 +1,169 @@
+//! `usv-gcs simulate` end to end, through the binary.
+
+use std::process::Command;
+
+use serde_json::Value;
+
+fn simulate(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_usv-gcs"))
+        .arg("simulate")
+        .args(args)
+        .output()
+        .expect("run usv-gcs")
+}
+
+fn json_lines(out: &std::process::Output) -> Vec<Value> {
+    assert!(
+        out.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("a JSON line"))
+        .collect()
+}
+
+fn runs(lines: &[Value]) -> Vec<&Value> {
+    lines.iter().filter(|v| v["kind"] == "run").collect()
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        (v[n / 2 - 1] + v[n / 2]) / 2.0
+    }
+}
+
+#[test]
+fn five_vessels_five_seeds_all_reach_99_percent() {
+    let lines = json_lines(&simulate(&["--vessels", "5", "--seeds", "5", "--json"]));
+    let rs = runs(&lines);
+    assert_eq!(rs.len(), 5);
+    for r in &rs {
+        assert_eq!(r["completed"], true, "{r}");
+        let t99 = r["t99"].as_f64().unwrap();
+        assert!(t99 >= 20.0, "completion before the area is full: {t99}");
+        assert!(r["final_coverage"].as_f64().unwrap() >= 0.99);
+        for key in ["t30", "t45", "t60", "t75", "t90", "t99"] {
+            assert!(r["milestones"][key].is_number(), "{key} missing in {r}");
+        }
+        for key in [
+            "path_length_total",
+            "overlap",
+            "min_separation",
+            "reselections",
+            "rudder_saturation_share",
+            "lower_bound",
+        ] {
+            assert!(r[key].is_number(), "{key} missing in {r}");
+        }
+    }
+    let summary = lines.last().unwrap();
+    assert_eq!(summary["kind"], "summary");
+    assert_eq!(summary["methods"][0]["completed"], 5);
+    assert!(summary["methods"][0]["milestones"]["t99"]["median"].is_number());
+}
+
+#[test]
+fn ten_vessels_finish_sooner_than_two() {
+    let t99 = |n: &str| {
+        let lines = json_lines(&simulate(&["--vessels", n, "--seeds", "5", "--json"]));
+        median(
+            runs(&lines)
+                .iter()
+                .map(|r| r["t99"].as_f64().unwrap_or(f64::INFINITY))
+                .collect(),
+        )
+    };
+    let (two, ten) = (t99("2"), t99("10"));
+    assert!(ten < two, "10 vessels {ten} s, 2 vessels {two} s");
+}
+
+#[test]
+fn methods_side_by_side_in_the_table() {
+    let out = simulate(&[
+        "--vessels",
+        "3",
+        "--seeds",
+        "2",
+        "--method",
+        "paper,shared,lawnmower",
+        "--static",
+        "30",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    let header = text
+        .lines()
+        .find(|l| l.starts_with("median"))
+        .expect("table header");
+    for m in ["paper", "shared", "lawnmower"] {
+        assert!(header.contains(m), "{header}");
+    }
+    assert!(text.contains("lower bound"), "{text}");
+    assert!(text.contains("time to 99 %"), "{text}");
+}
+
+#[test]
+fn init_file_repeats_a_run_exactly() {
+    let dir = std::env::temp_dir().join(format!("usv-gcs-init-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let first = json_lines(&simulate(&["--vessels", "3", "--seeds", "4..5", "--json"]));
+    let r = runs(&first)[0];
+    let init = dir.join("init.json");
+    std::fs::write(&init, r["init"].to_string()).unwrap();
+    let again = json_lines(&simulate(&["--init", init.to_str().unwrap(), "--json"]));
+    let r2 = runs(&again)[0];
+    assert_eq!(r["t99"], r2["t99"]);
+    assert_eq!(r["path_length_total"], r2["path_length_total"]);
+    // and a trace of it
+    let trace = dir.join("trace.csv");
+    let out = simulate(&[
+        "--init",
+        init.to_str().unwrap(),
+        "--trace",
+        trace.to_str().unwrap(),
+    ]);
+    assert!(out.status.success());
+    let text = std::fs::read_to_string(&trace).unwrap();
+    assert!(text.starts_with("run,method,seed,t,coverage,vessel,x,y"));
+    assert!(text.lines().count() > 100);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn bad_flags_exit_2_with_a_message() {
+    for (args, needle) in [
+        (vec!["--set", "h_a=1.5"], "h_a"),
+        (vec!["--set", "d_s=0"], "d_s"),
+        (vec!["--set", "nonsense=1"], "nonsense"),
+        (vec!["--set", "k1"], "NAME=VALUE"),
+        (vec!["--set", "cell=0.0001"], "cell"),
+        (vec!["--vessels", "0"], "vessels"),
+        (vec!["--method", "spiral"], "spiral"),
+        (vec!["--area", "60:50"], "area_initial"),
+        (vec!["--static", "-3"], "static"),
+        (vec!["--seeds", "abc"], "seed"),
+        (vec!["--init", "/nonexistent/init.json"], "--init"),
+        (vec!["--max-time", "0"], "max-time"),
+    ] {
+        let out = simulate(&args);
+        assert_eq!(
+            out.status.code(),
+            Some(2),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(needle), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+    }
+}
