@@ -10,6 +10,9 @@
 //! the simulated boats and the headless [`simulate`] runs share. The planner
 //! and the vessel model are pure: no I/O, no clock, no global state.
 
+pub mod geo;
+pub mod link;
 pub mod planner;
+pub mod sim;
 pub mod simulate;
 pub mod vessel;

@@ -26,6 +26,179 @@ enum Command {
     /// Run the coverage planner headless (no network), faster than real time,
     /// and report the paper's metrics.
     Simulate(SimulateArgs),
+    /// Run simulated boats (ArduPilot Rover, boat frame) that talk MAVLink to a ground station.
+    Sim(SimArgs),
+    /// Listen for vehicles and print the fleet and link events (a MAVLink link check).
+    Monitor(MonitorArgs),
+}
+
+#[derive(Args)]
+struct SimArgs {
+    /// Number of boats (system ids 1..=N).
+    #[arg(long, default_value_t = 5)]
+    boats: usize,
+    /// Ground station address the boats send to.
+    #[arg(long, default_value = "127.0.0.1:14550")]
+    gcs: std::net::SocketAddr,
+    /// Simulated seconds per wall-clock second.
+    #[arg(long, default_value_t = 1.0)]
+    speedup: f64,
+    /// Home / EKF origin of the boats, LAT,LON in degrees.
+    #[arg(long, default_value = "22.5,113.9", value_parser = parse_latlon, allow_negative_numbers = true)]
+    origin: usv_gcs::geo::LatLon,
+    /// Seed for start positions, loss and noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Packets lost in each direction, percent.
+    #[arg(long, default_value_t = 0.0)]
+    loss: f64,
+    /// Latency added in each direction, ms.
+    #[arg(long, default_value_t = 0)]
+    latency: u64,
+    /// Standard deviation of reported positions, m.
+    #[arg(long, default_value_t = 0.0)]
+    gps_noise: f64,
+    /// System id of the first boat.
+    #[arg(long, default_value_t = 1)]
+    first_sysid: u8,
+}
+
+#[derive(Args)]
+struct MonitorArgs {
+    /// Endpoints: udpin:HOST:PORT (default udpin:0.0.0.0:14550), udpout:HOST:PORT, tcp:HOST:PORT.
+    #[arg(long = "endpoint", default_value = "udpin:0.0.0.0:14550")]
+    endpoints: Vec<usv_gcs::link::EndpointConfig>,
+    /// Write every frame in and out to this .tlog file.
+    #[arg(long)]
+    tlog: Option<PathBuf>,
+    /// Stop after this many seconds (default: run until Ctrl-C).
+    #[arg(long)]
+    seconds: Option<f64>,
+}
+
+fn parse_latlon(s: &str) -> Result<usv_gcs::geo::LatLon, String> {
+    let (a, b) = s
+        .split_once(',')
+        .ok_or_else(|| format!("{s:?}: expected LAT,LON"))?;
+    let p = usv_gcs::geo::LatLon::new(
+        a.trim()
+            .parse()
+            .map_err(|_| format!("{a:?} is not a latitude"))?,
+        b.trim()
+            .parse()
+            .map_err(|_| format!("{b:?} is not a longitude"))?,
+    );
+    if !p.is_valid() {
+        return Err(format!("{s:?} is not a position"));
+    }
+    Ok(p)
+}
+
+fn runtime() -> Result<tokio::runtime::Runtime, Failure> {
+    tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| Failure::Other(anyhow::anyhow!("tokio runtime: {e}")))
+}
+
+fn init_logging() {
+    let filter = tracing_subscriber::EnvFilter::try_from_env("USV_GCS_LOG")
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .try_init();
+}
+
+fn sim_cmd(a: SimArgs) -> Result<(), Failure> {
+    let mut cfg = usv_gcs::sim::SimConfig::new(a.boats, a.gcs);
+    cfg.speedup = a.speedup;
+    cfg.origin = a.origin;
+    cfg.seed = a.seed;
+    cfg.loss_pct = a.loss;
+    cfg.latency_ms = a.latency;
+    cfg.gps_noise_m = a.gps_noise;
+    cfg.first_sysid = a.first_sysid;
+    cfg.validate().map_err(usage)?;
+    init_logging();
+    runtime()?.block_on(async move {
+        let fleet = usv_gcs::sim::SimFleet::spawn(cfg.clone())
+            .await
+            .map_err(|e| Failure::Other(anyhow::anyhow!("starting the boats: {e}")))?;
+        for b in &fleet.boats {
+            println!(
+                "boat sysid {} on {} -> gcs {}",
+                b.sysid, b.local_addr, cfg.gcs
+            );
+        }
+        println!(
+            "{} simulated boats running at {}x; Ctrl-C to stop",
+            fleet.boats.len(),
+            cfg.speedup
+        );
+        let _ = tokio::signal::ctrl_c().await;
+        drop(fleet);
+        Ok(())
+    })
+}
+
+fn monitor_cmd(a: MonitorArgs) -> Result<(), Failure> {
+    init_logging();
+    let cfg = usv_gcs::link::LinkConfig {
+        endpoints: a.endpoints.clone(),
+        tlog: a.tlog.clone(),
+        ..Default::default()
+    };
+    runtime()?.block_on(async move {
+        let link = usv_gcs::link::Link::start(cfg)
+            .await
+            .map_err(|e| Failure::Other(anyhow::anyhow!("{e}")))?;
+        for (ep, addr) in a.endpoints.iter().zip(link.local_addrs()) {
+            match addr {
+                Some(addr) => println!("listening: {ep} (bound {addr})"),
+                None => println!("connecting: {ep}"),
+            }
+        }
+        let mut events = link.subscribe();
+        let mut tick = tokio::time::interval(std::time::Duration::from_secs(2));
+        let deadline = a.seconds.map(|s| tokio::time::Instant::now() + std::time::Duration::from_secs_f64(s.max(0.0)));
+        loop {
+            let stop = async {
+                match deadline {
+                    Some(d) => tokio::time::sleep_until(d).await,
+                    None => std::future::pending().await,
+                }
+            };
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => break,
+                _ = stop => break,
+                e = events.recv() => {
+                    if let Ok(e) = e {
+                        println!("event: {}", serde_json::to_string(&e).unwrap_or_default());
+                    }
+                }
+                _ = tick.tick() => {
+                    for v in link.vehicles() {
+                        println!(
+                            "sysid {:>3} {:<13} {:<12} {:<8} {:<5} link {:<4} pos {} fix {:?} rx {} lost {}",
+                            v.system_id,
+                            v.vehicle_type_name,
+                            v.mode_name.clone().unwrap_or_else(|| v.mode.to_string()),
+                            if v.armed { "ARMED" } else { "disarmed" },
+                            v.autopilot_name,
+                            format!("{:?}", v.link).to_lowercase(),
+                            v.position.map_or("-".to_string(), |p| format!("{:.6},{:.6}", p.lat, p.lon)),
+                            v.gps_fix,
+                            v.packets_received,
+                            v.packets_lost,
+                        );
+                    }
+                }
+            }
+        }
+        link.shutdown();
+        Ok(())
+    })
 }
 
 #[derive(Args)]
@@ -82,6 +255,8 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Simulate(args) => simulate_cmd(args),
+        Command::Sim(args) => sim_cmd(args),
+        Command::Monitor(args) => monitor_cmd(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,403 @@
+//! Live state of every vehicle heard, keyed by MAVLink system id, built from
+//! the telemetry it sends; and the events the link publishes.
+
+use std::collections::BTreeMap;
+use std::time::{Duration, Instant};
+
+use mavlink::dialects::ardupilotmega::{MavAutopilot, MavMessage, MavModeFlag, MavType};
+use serde::Serialize;
+
+use crate::geo::LatLon;
+
+/// ArduPilot Rover's custom modes (HEARTBEAT.custom_mode).
+pub mod rover {
+    pub const MANUAL: u32 = 0;
+    pub const ACRO: u32 = 1;
+    pub const STEERING: u32 = 3;
+    pub const HOLD: u32 = 4;
+    pub const LOITER: u32 = 5;
+    pub const FOLLOW: u32 = 6;
+    pub const SIMPLE: u32 = 7;
+    pub const DOCK: u32 = 8;
+    pub const CIRCLE: u32 = 9;
+    pub const AUTO: u32 = 10;
+    pub const RTL: u32 = 11;
+    pub const SMART_RTL: u32 = 12;
+    pub const GUIDED: u32 = 15;
+    pub const INITIALISING: u32 = 16;
+
+    const NAMES: [(u32, &str); 14] = [
+        (MANUAL, "MANUAL"),
+        (ACRO, "ACRO"),
+        (STEERING, "STEERING"),
+        (HOLD, "HOLD"),
+        (LOITER, "LOITER"),
+        (FOLLOW, "FOLLOW"),
+        (SIMPLE, "SIMPLE"),
+        (DOCK, "DOCK"),
+        (CIRCLE, "CIRCLE"),
+        (AUTO, "AUTO"),
+        (RTL, "RTL"),
+        (SMART_RTL, "SMART_RTL"),
+        (GUIDED, "GUIDED"),
+        (INITIALISING, "INITIALISING"),
+    ];
+
+    /// The mode's name, or `None` for a number Rover does not define.
+    pub fn name(mode: u32) -> Option<&'static str> {
+        NAMES.iter().find(|(m, _)| *m == mode).map(|(_, n)| *n)
+    }
+
+    /// The mode number of a name (case-insensitive).
+    pub fn from_name(name: &str) -> Option<u32> {
+        NAMES
+            .iter()
+            .find(|(_, n)| n.eq_ignore_ascii_case(name))
+            .map(|(m, _)| *m)
+    }
+}
+
+/// Whether the vehicle is being heard.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LinkStatus {
+    Ok,
+    Lost,
+}
+
+/// Everything known about one vehicle.
+#[derive(Clone, Debug, Serialize)]
+pub struct VehicleState {
+    pub system_id: u8,
+    /// The component that sends the vehicle's HEARTBEAT (the autopilot).
+    pub component_id: u8,
+    /// MAV_TYPE number and name (11 SURFACE_BOAT, 10 GROUND_ROVER, …).
+    pub vehicle_type: u8,
+    pub vehicle_type_name: String,
+    pub autopilot: u8,
+    pub autopilot_name: String,
+    /// HEARTBEAT.custom_mode and, for ArduPilot Rover, its name.
+    pub mode: u32,
+    pub mode_name: Option<String>,
+    pub armed: bool,
+    /// MAV_STATE number.
+    pub system_status: u8,
+    /// None until the vehicle reports a real position (not 0, 0).
+    pub position: Option<LatLon>,
+    /// Altitude above home, m.
+    pub relative_alt_m: f64,
+    /// Velocity over ground, m/s, north and east.
+    pub velocity_north_mps: f64,
+    pub velocity_east_mps: f64,
+    /// Heading, degrees from north, clockwise.
+    pub heading_deg: Option<f64>,
+    pub groundspeed_mps: Option<f64>,
+    pub throttle_pct: Option<u16>,
+    pub battery_voltage_v: Option<f64>,
+    pub battery_remaining_pct: Option<i8>,
+    /// GPS_FIX_TYPE number (0 none … 3 3D, 4 DGPS, 5/6 RTK).
+    pub gps_fix: Option<u8>,
+    pub satellites: Option<u8>,
+    pub link: LinkStatus,
+    /// Seconds since the last HEARTBEAT, at the time of the snapshot.
+    pub heartbeat_age_s: f64,
+    /// Frames received from this system and frames missed (sequence gaps).
+    pub packets_received: u64,
+    pub packets_lost: u64,
+    pub last_statustext: Option<String>,
+    /// Where its frames come from (endpoint and address).
+    pub address: String,
+    #[serde(skip)]
+    pub(crate) last_heartbeat: Instant,
+}
+
+impl VehicleState {
+    /// Position as local metres is the caller's business; this is the raw
+    /// link quality: lost / (received + lost).
+    pub fn loss_ratio(&self) -> f64 {
+        let total = self.packets_received + self.packets_lost;
+        if total == 0 {
+            0.0
+        } else {
+            self.packets_lost as f64 / total as f64
+        }
+    }
+}
+
+/// What the link tells its subscribers.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(tag = "event", rename_all = "snake_case")]
+pub enum LinkEvent {
+    Appeared {
+        system_id: u8,
+        vehicle_type: u8,
+        autopilot: u8,
+        address: String,
+    },
+    Lost {
+        system_id: u8,
+    },
+    Regained {
+        system_id: u8,
+    },
+    ModeChanged {
+        system_id: u8,
+        from: u32,
+        to: u32,
+        name: Option<String>,
+    },
+    ArmedChanged {
+        system_id: u8,
+        armed: bool,
+    },
+    StatusText {
+        system_id: u8,
+        severity: u8,
+        text: String,
+    },
+    /// A second source claimed a known system id; its frames are ignored.
+    SysidConflict {
+        system_id: u8,
+        known: String,
+        claimed_by: String,
+    },
+}
+
+/// Frame-sequence bookkeeping per (system, component).
+#[derive(Clone, Copy, Debug, Default)]
+struct SeqTrack {
+    last: Option<u8>,
+}
+
+/// The table of vehicles.
+#[derive(Debug, Default)]
+pub struct Fleet {
+    vehicles: BTreeMap<u8, VehicleState>,
+    seq: BTreeMap<(u8, u8), SeqTrack>,
+}
+
+fn is_vehicle(t: MavType, a: MavAutopilot) -> bool {
+    !matches!(
+        t,
+        MavType::MAV_TYPE_GCS
+            | MavType::MAV_TYPE_ONBOARD_CONTROLLER
+            | MavType::MAV_TYPE_GIMBAL
+            | MavType::MAV_TYPE_ADSB
+            | MavType::MAV_TYPE_CAMERA
+            | MavType::MAV_TYPE_ANTENNA_TRACKER
+    ) && a != MavAutopilot::MAV_AUTOPILOT_INVALID
+}
+
+fn type_name(t: MavType) -> String {
+    let s = format!("{t:?}");
+    s.strip_prefix("MAV_TYPE_").unwrap_or(&s).to_string()
+}
+
+fn autopilot_name(a: MavAutopilot) -> String {
+    let s = format!("{a:?}");
+    s.strip_prefix("MAV_AUTOPILOT_").unwrap_or(&s).to_string()
+}
+
+impl Fleet {
+    pub fn get(&self, sysid: u8) -> Option<&VehicleState> {
+        self.vehicles.get(&sysid)
+    }
+
+    pub fn contains(&self, sysid: u8) -> bool {
+        self.vehicles.contains_key(&sysid)
+    }
+
+    /// Every vehicle, with `heartbeat_age_s` filled in for `now`.
+    pub fn snapshot(&self, now: Instant) -> Vec<VehicleState> {
+        self.vehicles
+            .values()
+            .map(|v| {
+                let mut v = v.clone();
+                v.heartbeat_age_s = now
+                    .saturating_duration_since(v.last_heartbeat)
+                    .as_secs_f64();
+                v
+            })
+            .collect()
+    }
+
+    /// Counts a frame's sequence number (any message of a known or unknown
+    /// system): gaps are lost frames.
+    pub fn count_sequence(&mut self, sysid: u8, compid: u8, seq: u8) {
+        let t = self.seq.entry((sysid, compid)).or_default();
+        let lost = match t.last {
+            Some(last) => seq.wrapping_sub(last).wrapping_sub(1) as u64,
+            None => 0,
+        };
+        t.last = Some(seq);
+        if let Some(v) = self.vehicles.get_mut(&sysid) {
+            v.packets_received += 1;
+            // a gap of more than half the sequence space is a reordering or
+            // a restart, not 200 lost frames
+            if lost < 128 {
+                v.packets_lost += lost;
+            }
+        }
+    }
+
+    /// Applies one message; returns the events it causes.
+    pub fn apply(
+        &mut self,
+        sysid: u8,
+        compid: u8,
+        msg: &MavMessage,
+        address: &str,
+        now: Instant,
+        events: &mut Vec<LinkEvent>,
+    ) {
+        if let MavMessage::HEARTBEAT(hb) = msg {
+            if !is_vehicle(hb.mavtype, hb.autopilot) {
+                return;
+            }
+            let armed = hb
+                .base_mode
+                .contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
+            match self.vehicles.get_mut(&sysid) {
+                None => {
+                    self.vehicles.insert(
+                        sysid,
+                        VehicleState {
+                            system_id: sysid,
+                            component_id: compid,
+                            vehicle_type: hb.mavtype as u8,
+                            vehicle_type_name: type_name(hb.mavtype),
+                            autopilot: hb.autopilot as u8,
+                            autopilot_name: autopilot_name(hb.autopilot),
+                            mode: hb.custom_mode,
+                            mode_name: rover::name(hb.custom_mode).map(str::to_string),
+                            armed,
+                            system_status: hb.system_status as u8,
+                            position: None,
+                            relative_alt_m: 0.0,
+                            velocity_north_mps: 0.0,
+                            velocity_east_mps: 0.0,
+                            heading_deg: None,
+                            groundspeed_mps: None,
+                            throttle_pct: None,
+                            battery_voltage_v: None,
+                            battery_remaining_pct: None,
+                            gps_fix: None,
+                            satellites: None,
+                            link: LinkStatus::Ok,
+                            heartbeat_age_s: 0.0,
+                            packets_received: 1,
+                            packets_lost: 0,
+                            last_statustext: None,
+                            address: address.to_string(),
+                            last_heartbeat: now,
+                        },
+                    );
+                    events.push(LinkEvent::Appeared {
+                        system_id: sysid,
+                        vehicle_type: hb.mavtype as u8,
+                        autopilot: hb.autopilot as u8,
+                        address: address.to_string(),
+                    });
+                }
+                Some(v) => {
+                    if compid != v.component_id {
+                        return;
+                    }
+                    v.last_heartbeat = now;
+                    v.address = address.to_string();
+                    if v.link == LinkStatus::Lost {
+                        v.link = LinkStatus::Ok;
+                        events.push(LinkEvent::Regained { system_id: sysid });
+                    }
+                    if v.mode != hb.custom_mode {
+                        events.push(LinkEvent::ModeChanged {
+                            system_id: sysid,
+                            from: v.mode,
+                            to: hb.custom_mode,
+                            name: rover::name(hb.custom_mode).map(str::to_string),
+                        });
+                        v.mode = hb.custom_mode;
+                        v.mode_name = rover::name(hb.custom_mode).map(str::to_string);
+                    }
+                    if v.armed != armed {
+                        v.armed = armed;
+                        events.push(LinkEvent::ArmedChanged {
+                            system_id: sysid,
+                            armed,
+                        });
+                    }
+                    v.system_status = hb.system_status as u8;
+                    v.vehicle_type = hb.mavtype as u8;
+                }
+            }
+            return;
+        }
+        let Some(v) = self.vehicles.get_mut(&sysid) else {
+            return;
+        };
+        if compid != v.component_id && !matches!(msg, MavMessage::STATUSTEXT(_)) {
+            return;
+        }
+        match msg {
+            MavMessage::GLOBAL_POSITION_INT(p) => {
+                let ll = LatLon::from_e7(p.lat, p.lon);
+                v.position = ll.is_valid().then_some(ll);
+                v.relative_alt_m = p.relative_alt as f64 / 1000.0;
+                v.velocity_north_mps = p.vx as f64 / 100.0;
+                v.velocity_east_mps = p.vy as f64 / 100.0;
+                if p.hdg != u16::MAX {
+                    v.heading_deg = Some(p.hdg as f64 / 100.0);
+                }
+            }
+            MavMessage::ATTITUDE(a) if v.heading_deg.is_none() => {
+                v.heading_deg = Some((a.yaw as f64).to_degrees().rem_euclid(360.0));
+            }
+            MavMessage::SYS_STATUS(s) => {
+                if s.voltage_battery != u16::MAX {
+                    v.battery_voltage_v = Some(s.voltage_battery as f64 / 1000.0);
+                }
+                if s.battery_remaining >= 0 {
+                    v.battery_remaining_pct = Some(s.battery_remaining);
+                }
+            }
+            MavMessage::GPS_RAW_INT(g) => {
+                v.gps_fix = Some(g.fix_type as u8);
+                if g.satellites_visible != u8::MAX {
+                    v.satellites = Some(g.satellites_visible);
+                }
+            }
+            MavMessage::VFR_HUD(h) => {
+                v.groundspeed_mps = Some(h.groundspeed as f64);
+                v.throttle_pct = Some(h.throttle);
+            }
+            MavMessage::STATUSTEXT(s) => {
+                let text = s
+                    .text
+                    .to_str()
+                    .unwrap_or("")
+                    .trim_end_matches('\0')
+                    .to_string();
+                v.last_statustext = Some(text.clone());
+                events.push(LinkEvent::StatusText {
+                    system_id: sysid,
+                    severity: s.severity as u8,
+                    text,
+                });
+            }
+            _ => {}
+        }
+    }
+
+    /// Marks vehicles not heard for `timeout` as lost.
+    pub fn check_timeouts(&mut self, now: Instant, timeout: Duration, events: &mut Vec<LinkEvent>) {
+        for v in self.vehicles.values_mut() {
+            if v.link == LinkStatus::Ok && now.saturating_duration_since(v.last_heartbeat) > timeout
+            {
+                v.link = LinkStatus::Lost;
+                events.push(LinkEvent::Lost {
+                    system_id: v.system_id,
+                });
+            }
+        }
+    }
+}

@@ -1,0 +1,585 @@
+//! MAVLink transport: knows bytes and vehicles, not missions.
+//!
+//! A [`Link`] owns one or more endpoints (a UDP socket that serves every
+//! boat, `udpout` to a fixed address, a TCP client to a SITL), parses every
+//! frame that arrives, keeps the table of vehicles ([`fleet`]), routes
+//! replies to the address each system id was heard from, sends our
+//! HEARTBEAT, detects link loss, and publishes [`LinkEvent`]s. Commands with
+//! acknowledgement are in [`command`]. The `mavlink` crate is the codec only.
+
+pub mod command;
+mod endpoint;
+pub mod fleet;
+pub mod frame;
+pub mod tlog;
+
+use std::collections::{HashMap, HashSet};
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::str::FromStr;
+use std::sync::{Arc, Mutex, MutexGuard, Weak};
+use std::time::{Duration, Instant};
+
+use mavlink::MavHeader;
+use mavlink::dialects::ardupilotmega::{
+    HEARTBEAT_DATA, MavAutopilot, MavMessage, MavModeFlag, MavResult, MavState, MavType,
+};
+use serde::Serialize;
+use thiserror::Error;
+use tokio::sync::{broadcast, mpsc};
+use tokio::task::JoinHandle;
+
+pub use command::{CommandError, CommandOutcome, Setpoint};
+pub use fleet::{LinkEvent, LinkStatus, VehicleState, rover};
+pub use frame::RxCounters;
+use frame::{decode, encode_v2};
+use tlog::TlogWriter;
+
+/// Where the link listens or connects.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum EndpointConfig {
+    /// A UDP socket bound here that serves every boat that sends to it.
+    UdpIn(SocketAddr),
+    /// A UDP socket that sends to a fixed address (and hears its replies).
+    UdpOut(SocketAddr),
+    /// A TCP connection to a SITL or router (reconnects when dropped).
+    TcpClient(SocketAddr),
+}
+
+impl FromStr for EndpointConfig {
+    type Err = String;
+    /// `udpin:HOST:PORT` (or plain `HOST:PORT`), `udpout:HOST:PORT`, `tcp:HOST:PORT`.
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (kind, addr) = match s.split_once(':') {
+            Some((k @ ("udpin" | "udpout" | "tcp"), rest)) => (k, rest),
+            _ => ("udpin", s),
+        };
+        let addr: SocketAddr = addr
+            .parse()
+            .map_err(|_| format!("{s:?}: expected udpin:HOST:PORT, udpout:HOST:PORT or tcp:HOST:PORT with a numeric IP"))?;
+        Ok(match kind {
+            "udpout" => EndpointConfig::UdpOut(addr),
+            "tcp" => EndpointConfig::TcpClient(addr),
+            _ => EndpointConfig::UdpIn(addr),
+        })
+    }
+}
+
+impl std::fmt::Display for EndpointConfig {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            EndpointConfig::UdpIn(a) => write!(f, "udpin:{a}"),
+            EndpointConfig::UdpOut(a) => write!(f, "udpout:{a}"),
+            EndpointConfig::TcpClient(a) => write!(f, "tcp:{a}"),
+        }
+    }
+}
+
+/// Settings of the link (MAVLINK.md's conventions as defaults).
+#[derive(Clone, Debug)]
+pub struct LinkConfig {
+    pub endpoints: Vec<EndpointConfig>,
+    /// Our system id (255: ArduPilot's default MAV_GCS_SYSID).
+    pub system_id: u8,
+    /// Our component id (190: MAV_COMP_ID_MISSIONPLANNER).
+    pub component_id: u8,
+    pub heartbeat_interval: Duration,
+    /// A vehicle without HEARTBEAT for this long is lost (QGC: 3.5 s).
+    pub link_timeout: Duration,
+    /// Wait this long for each COMMAND_ACK …
+    pub ack_timeout: Duration,
+    /// … and send a command at most this many times.
+    pub command_tries: u32,
+    /// How long a mode or arming change may take to show in the HEARTBEAT.
+    pub confirm_timeout: Duration,
+    /// Ask every new vehicle for its telemetry streams.
+    pub request_streams: bool,
+    /// Rate of GLOBAL_POSITION_INT and ATTITUDE asked for, Hz.
+    pub position_rate_hz: f64,
+    /// Record every frame in and out here.
+    pub tlog: Option<PathBuf>,
+}
+
+impl Default for LinkConfig {
+    fn default() -> Self {
+        LinkConfig {
+            endpoints: vec![EndpointConfig::UdpIn(
+                "0.0.0.0:14550".parse().expect("literal address"),
+            )],
+            system_id: 255,
+            component_id: 190,
+            heartbeat_interval: Duration::from_secs(1),
+            link_timeout: Duration::from_millis(3500),
+            ack_timeout: Duration::from_secs(1),
+            command_tries: 3,
+            confirm_timeout: Duration::from_secs(3),
+            request_streams: true,
+            position_rate_hz: 10.0,
+            tlog: None,
+        }
+    }
+}
+
+#[derive(Debug, Error)]
+pub enum LinkError {
+    #[error("endpoint {endpoint}: {source}")]
+    Bind {
+        endpoint: String,
+        source: std::io::Error,
+    },
+    #[error("telemetry log {path}: {source}")]
+    Tlog {
+        path: String,
+        source: std::io::Error,
+    },
+}
+
+/// Counters of the whole link.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct LinkStats {
+    pub rx: RxCounters,
+    /// Frames dropped because their system id was claimed from a second address.
+    pub sysid_conflicts: u64,
+    pub tx_frames: u64,
+    pub tx_errors: u64,
+    pub tlog_frames: u64,
+}
+
+/// How to send on one endpoint.
+pub(crate) enum Tx {
+    Udp(Arc<tokio::net::UdpSocket>),
+    Tcp(mpsc::UnboundedSender<Vec<u8>>),
+}
+
+pub(crate) struct EndpointHandle {
+    pub(crate) tx: Tx,
+    pub(crate) local: Option<SocketAddr>,
+    /// udpout's fixed peer
+    pub(crate) fixed_peer: Option<SocketAddr>,
+    pub(crate) name: String,
+}
+
+/// Where a system id is heard from.
+#[derive(Clone, Debug)]
+struct Route {
+    endpoint: usize,
+    addr: Option<SocketAddr>,
+    last_heard: Instant,
+}
+
+struct Pending {
+    sysid: u8,
+    command: u32,
+    tx: mpsc::UnboundedSender<MavResult>,
+}
+
+#[derive(Default)]
+struct State {
+    fleet: fleet::Fleet,
+    routes: HashMap<u8, Route>,
+    tx_seq: HashMap<u8, u8>,
+    pending: Vec<Pending>,
+    stats: LinkStats,
+    conflicts_reported: HashSet<(u8, String)>,
+}
+
+pub(crate) struct Inner {
+    cfg: LinkConfig,
+    state: Mutex<State>,
+    events: broadcast::Sender<LinkEvent>,
+    endpoints: Vec<EndpointHandle>,
+    tasks: Mutex<Vec<JoinHandle<()>>>,
+    tlog: Option<Mutex<TlogWriter>>,
+}
+
+impl Drop for Inner {
+    fn drop(&mut self) {
+        if let Ok(tasks) = self.tasks.get_mut() {
+            for t in tasks.drain(..) {
+                t.abort();
+            }
+        }
+    }
+}
+
+/// A handle to the running link; cheap to clone. The link's tasks stop when
+/// the last handle is dropped (or on [`Link::shutdown`]).
+#[derive(Clone)]
+pub struct Link {
+    inner: Arc<Inner>,
+}
+
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+impl Link {
+    /// Binds every endpoint and starts the link's tasks (needs a tokio runtime).
+    pub async fn start(cfg: LinkConfig) -> Result<Link, LinkError> {
+        let tlog = match &cfg.tlog {
+            Some(p) => Some(Mutex::new(TlogWriter::create(p).map_err(|e| {
+                LinkError::Tlog {
+                    path: p.display().to_string(),
+                    source: e,
+                }
+            })?)),
+            None => None,
+        };
+        let mut endpoints = Vec::new();
+        let mut receivers = Vec::new();
+        for ep in &cfg.endpoints {
+            let (h, rx) = endpoint::open(ep).await.map_err(|e| LinkError::Bind {
+                endpoint: ep.to_string(),
+                source: e,
+            })?;
+            endpoints.push(h);
+            receivers.push(rx);
+        }
+        let (events, _) = broadcast::channel(1024);
+        let inner = Arc::new(Inner {
+            cfg,
+            state: Mutex::new(State::default()),
+            events,
+            endpoints,
+            tasks: Mutex::new(Vec::new()),
+            tlog,
+        });
+        let mut tasks = Vec::new();
+        for (idx, rx) in receivers.into_iter().enumerate() {
+            tasks.push(tokio::spawn(endpoint::run(Arc::downgrade(&inner), idx, rx)));
+        }
+        tasks.push(tokio::spawn(heartbeat_task(Arc::downgrade(&inner))));
+        tasks.push(tokio::spawn(timeout_task(Arc::downgrade(&inner))));
+        *lock(&inner.tasks) = tasks;
+        Ok(Link { inner })
+    }
+
+    pub fn config(&self) -> &LinkConfig {
+        &self.inner.cfg
+    }
+
+    /// The bound local address of each endpoint (None for TCP).
+    pub fn local_addrs(&self) -> Vec<Option<SocketAddr>> {
+        self.inner.endpoints.iter().map(|e| e.local).collect()
+    }
+
+    pub fn subscribe(&self) -> broadcast::Receiver<LinkEvent> {
+        self.inner.events.subscribe()
+    }
+
+    pub fn vehicles(&self) -> Vec<VehicleState> {
+        lock(&self.inner.state).fleet.snapshot(Instant::now())
+    }
+
+    pub fn vehicle(&self, sysid: u8) -> Option<VehicleState> {
+        let st = lock(&self.inner.state);
+        st.fleet.get(sysid).map(|v| {
+            let mut v = v.clone();
+            v.heartbeat_age_s = v.last_heartbeat.elapsed().as_secs_f64();
+            v
+        })
+    }
+
+    pub fn stats(&self) -> LinkStats {
+        let mut s = lock(&self.inner.state).stats.clone();
+        if let Some(t) = &self.inner.tlog {
+            s.tlog_frames = lock(t).frames;
+        }
+        s
+    }
+
+    /// Flushes the telemetry log.
+    pub fn flush_tlog(&self) -> std::io::Result<()> {
+        match &self.inner.tlog {
+            Some(t) => lock(t).flush(),
+            None => Ok(()),
+        }
+    }
+
+    /// Stops the link's tasks now.
+    pub fn shutdown(&self) {
+        for t in lock(&self.inner.tasks).drain(..) {
+            t.abort();
+        }
+        let _ = self.flush_tlog();
+    }
+
+    /// Sends one message to a vehicle, to the address it was heard from.
+    pub fn send(&self, sysid: u8, msg: &MavMessage) -> Result<(), CommandError> {
+        self.inner.send_to_vehicle(sysid, msg)
+    }
+}
+
+impl Inner {
+    fn header_for(&self, st: &mut State, sysid: u8) -> MavHeader {
+        let seq = st.tx_seq.entry(sysid).or_insert(0);
+        let h = MavHeader {
+            system_id: self.cfg.system_id as u32,
+            component_id: self.cfg.component_id,
+            sequence: *seq,
+        };
+        *seq = seq.wrapping_add(1);
+        h
+    }
+
+    fn send_to_vehicle(&self, sysid: u8, msg: &MavMessage) -> Result<(), CommandError> {
+        let (bytes, route) = {
+            let mut st = lock(&self.state);
+            let Some(route) = st.routes.get(&sysid).cloned() else {
+                return Err(CommandError::UnknownVehicle(sysid));
+            };
+            if !st.fleet.contains(sysid) {
+                return Err(CommandError::UnknownVehicle(sysid));
+            }
+            let h = self.header_for(&mut st, sysid);
+            (encode_v2(h, msg), route)
+        };
+        self.transmit(route.endpoint, route.addr, &bytes)
+            .map_err(|e| CommandError::Send(e.to_string()))
+    }
+
+    fn transmit(
+        &self,
+        endpoint: usize,
+        addr: Option<SocketAddr>,
+        bytes: &[u8],
+    ) -> std::io::Result<()> {
+        let ep = &self.endpoints[endpoint];
+        let r = match (&ep.tx, addr.or(ep.fixed_peer)) {
+            (Tx::Udp(sock), Some(a)) => sock.try_send_to(bytes, a).map(|_| ()),
+            (Tx::Udp(_), None) => Err(std::io::Error::other("no peer address")),
+            (Tx::Tcp(tx), _) => tx
+                .send(bytes.to_vec())
+                .map_err(|_| std::io::Error::other("TCP endpoint closed")),
+        };
+        {
+            let mut st = lock(&self.state);
+            match &r {
+                Ok(()) => st.stats.tx_frames += 1,
+                Err(_) => st.stats.tx_errors += 1,
+            }
+        }
+        if r.is_ok()
+            && let Some(t) = &self.tlog
+        {
+            let _ = lock(t).write(TlogWriter::now_us(), bytes);
+        }
+        r
+    }
+
+    /// Everything that arrives on any endpoint comes through here.
+    pub(crate) fn handle_bytes(
+        self: &Arc<Self>,
+        endpoint: usize,
+        from: Option<SocketAddr>,
+        buf: &[u8],
+        stream: bool,
+    ) -> usize {
+        let now = Instant::now();
+        let address = match from {
+            Some(a) => a.to_string(),
+            None => self.endpoints[endpoint].name.clone(),
+        };
+        let mut events = Vec::new();
+        let mut appeared = Vec::new();
+        let used;
+        {
+            let mut guard = lock(&self.state);
+            let st = &mut *guard;
+            let mut rx = RxCounters::default();
+            let timeout = self.cfg.link_timeout;
+            let own = self.cfg.system_id;
+            let tlog = &self.tlog;
+            let on_frame = |raw: frame::RawFrame| {
+                if let Some(t) = tlog {
+                    let _ = lock(t).write(TlogWriter::now_us(), raw.bytes);
+                }
+                let sys = raw.header.system_id as u8;
+                if sys == own {
+                    return;
+                }
+                match st.routes.get_mut(&sys) {
+                    Some(r) if r.endpoint == endpoint && r.addr == from => r.last_heard = now,
+                    Some(r) if now.saturating_duration_since(r.last_heard) < timeout => {
+                        st.stats.sysid_conflicts += 1;
+                        let known = match r.addr {
+                            Some(a) => a.to_string(),
+                            None => self.endpoints[r.endpoint].name.clone(),
+                        };
+                        if st.conflicts_reported.insert((sys, address.clone())) {
+                            tracing::warn!(sysid = sys, %known, claimed_by = %address, "second source for a known system id: ignored");
+                            events.push(LinkEvent::SysidConflict {
+                                system_id: sys,
+                                known,
+                                claimed_by: address.clone(),
+                            });
+                        }
+                        return;
+                    }
+                    _ => {
+                        st.routes.insert(
+                            sys,
+                            Route {
+                                endpoint,
+                                addr: from,
+                                last_heard: now,
+                            },
+                        );
+                    }
+                }
+                let mut dec = RxCounters::default();
+                let Some(f) = decode(&raw, &mut dec) else {
+                    st.stats.rx.undecodable += dec.undecodable;
+                    return;
+                };
+                st.fleet
+                    .count_sequence(sys, raw.header.component_id, raw.header.sequence);
+                let before = events.len();
+                st.fleet.apply(
+                    sys,
+                    raw.header.component_id,
+                    &f.message,
+                    &address,
+                    now,
+                    &mut events,
+                );
+                for e in &events[before..] {
+                    if let LinkEvent::Appeared { system_id, .. } = e {
+                        appeared.push(*system_id);
+                    }
+                }
+                if let MavMessage::COMMAND_ACK(ack) = &f.message
+                    && (ack.target_system == 0 || ack.target_system == own)
+                {
+                    st.pending.retain(|p| !p.tx.is_closed());
+                    for p in &st.pending {
+                        if p.sysid == sys && p.command == ack.command as u32 {
+                            let _ = p.tx.send(ack.result);
+                        }
+                    }
+                }
+            };
+            used = if stream {
+                frame::for_each_raw_stream(buf, &mut rx, on_frame)
+            } else {
+                frame::for_each_raw(buf, &mut rx, on_frame);
+                buf.len()
+            };
+            st.stats.rx.add(&rx);
+        }
+        for e in events {
+            let _ = self.events.send(e);
+        }
+        if self.cfg.request_streams {
+            for sysid in appeared {
+                let link = Link {
+                    inner: self.clone(),
+                };
+                tokio::spawn(async move {
+                    let _ = link.request_streams(sysid).await;
+                });
+            }
+        }
+        used
+    }
+
+    fn our_heartbeat() -> MavMessage {
+        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: 0,
+            mavtype: MavType::MAV_TYPE_GCS,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+            base_mode: MavModeFlag::empty(),
+            system_status: MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        })
+    }
+
+    fn send_heartbeats(&self) {
+        let hb = Self::our_heartbeat();
+        let mut out: Vec<(usize, Option<SocketAddr>, Vec<u8>)> = Vec::new();
+        {
+            let mut st = lock(&self.state);
+            let mut dests: Vec<(u8, usize, Option<SocketAddr>)> = st
+                .routes
+                .iter()
+                .filter(|(s, _)| st.fleet.contains(**s))
+                .map(|(s, r)| (*s, r.endpoint, r.addr))
+                .collect();
+            dests.sort_by_key(|d| d.0);
+            let mut seen: HashSet<(usize, Option<SocketAddr>)> = HashSet::new();
+            for (sysid, ep, addr) in dests {
+                if seen.insert((ep, addr)) {
+                    let h = self.header_for(&mut st, sysid);
+                    out.push((ep, addr, encode_v2(h, &hb)));
+                }
+            }
+            // fixed peers (udpout, tcp) hear us even before they speak
+            for (idx, ep) in self.endpoints.iter().enumerate() {
+                let fixed = matches!(ep.tx, Tx::Tcp(_)) || ep.fixed_peer.is_some();
+                if fixed && seen.insert((idx, ep.fixed_peer)) {
+                    let h = self.header_for(&mut st, 0);
+                    out.push((idx, ep.fixed_peer, encode_v2(h, &hb)));
+                }
+            }
+        }
+        for (ep, addr, bytes) in out {
+            let _ = self.transmit(ep, addr, &bytes);
+        }
+    }
+}
+
+async fn heartbeat_task(inner: Weak<Inner>) {
+    let period = match inner.upgrade() {
+        Some(i) => i.cfg.heartbeat_interval,
+        None => return,
+    };
+    let mut tick = tokio::time::interval(period);
+    loop {
+        tick.tick().await;
+        let Some(i) = inner.upgrade() else { return };
+        i.send_heartbeats();
+    }
+}
+
+async fn timeout_task(inner: Weak<Inner>) {
+    let mut tick = tokio::time::interval(Duration::from_millis(100));
+    loop {
+        tick.tick().await;
+        let Some(i) = inner.upgrade() else { return };
+        let mut events = Vec::new();
+        lock(&i.state)
+            .fleet
+            .check_timeouts(Instant::now(), i.cfg.link_timeout, &mut events);
+        for e in events {
+            tracing::info!(?e, "link");
+            let _ = i.events.send(e);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn endpoint_strings() {
+        assert_eq!(
+            "udpin:0.0.0.0:14550".parse::<EndpointConfig>().unwrap(),
+            EndpointConfig::UdpIn("0.0.0.0:14550".parse().unwrap())
+        );
+        assert_eq!(
+            "127.0.0.1:14551".parse::<EndpointConfig>().unwrap(),
+            EndpointConfig::UdpIn("127.0.0.1:14551".parse().unwrap())
+        );
+        assert_eq!(
+            "udpout:10.0.0.2:14550".parse::<EndpointConfig>().unwrap(),
+            EndpointConfig::UdpOut("10.0.0.2:14550".parse().unwrap())
+        );
+        assert_eq!(
+            "tcp:127.0.0.1:5760".parse::<EndpointConfig>().unwrap(),
+            EndpointConfig::TcpClient("127.0.0.1:5760".parse().unwrap())
+        );
+        assert!("udpin:nowhere".parse::<EndpointConfig>().is_err());
+        assert!("bogus".parse::<EndpointConfig>().is_err());
+    }
+}

@@ -1,0 +1,288 @@
+//! SITL-style simulated boats: each its own UDP socket (like separate SITL
+//! instances) sending to a ground station, each behaving like ArduPilot Rover
+//! in boat frame ([`boat`]), moving by the [`crate::vessel`] model in
+//! simulated time scaled by a speed-up factor, with optional packet loss,
+//! latency and GPS noise. Startable in-process ([`SimFleet::spawn`]) or as
+//! `usv-gcs sim`.
+
+pub mod boat;
+
+use std::collections::VecDeque;
+use std::net::{IpAddr, SocketAddr};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use mavlink::MavHeader;
+use rand_chacha::ChaCha8Rng;
+use rand_chacha::rand_core::{RngCore, SeedableRng};
+use tokio::net::UdpSocket;
+use tokio::task::JoinHandle;
+
+pub use boat::{Boat, BoatConfig};
+
+use crate::geo::LatLon;
+use crate::link::frame::{RxCounters, decode, encode_v2, for_each_raw};
+
+/// A fleet of simulated boats.
+#[derive(Clone, Debug)]
+pub struct SimConfig {
+    pub boats: usize,
+    /// Where the boats send their telemetry (the ground station).
+    pub gcs: SocketAddr,
+    /// Simulated seconds per wall-clock second.
+    pub speedup: f64,
+    /// EKF origin / home of every boat.
+    pub origin: LatLon,
+    pub seed: u64,
+    /// Share of datagrams lost in each direction, percent.
+    pub loss_pct: f64,
+    /// Delay added in each direction, ms.
+    pub latency_ms: u64,
+    /// Standard deviation of reported positions, m.
+    pub gps_noise_m: f64,
+    /// System id of the first boat (the others follow).
+    pub first_sysid: u8,
+    /// Boats start spread over a square of this side around the origin, m.
+    pub spread_m: f64,
+    /// Simulated seconds in INITIALISING, and until GPS fix.
+    pub boot_s: f64,
+    pub gps_fix_s: f64,
+    /// Address the boats' sockets bind to.
+    pub bind: IpAddr,
+}
+
+impl SimConfig {
+    pub fn new(boats: usize, gcs: SocketAddr) -> Self {
+        SimConfig {
+            boats,
+            gcs,
+            speedup: 1.0,
+            origin: LatLon::new(22.5, 113.9),
+            seed: 1,
+            loss_pct: 0.0,
+            latency_ms: 0,
+            gps_noise_m: 0.0,
+            first_sysid: 1,
+            spread_m: 30.0,
+            boot_s: 1.0,
+            gps_fix_s: 2.0,
+            bind: if gcs.ip().is_loopback() {
+                IpAddr::from([127, 0, 0, 1])
+            } else {
+                IpAddr::from([0, 0, 0, 0])
+            },
+        }
+    }
+
+    /// Checks the numbers a user typed.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.boats == 0 || self.boats > 250 {
+            return Err(format!("--boats {}: must be 1..=250", self.boats));
+        }
+        if self.first_sysid as usize + self.boats - 1 > 254 {
+            return Err("system ids would pass 254".into());
+        }
+        if !(self.speedup.is_finite() && self.speedup > 0.0 && self.speedup <= 1000.0) {
+            return Err(format!("--speedup {}: must be in (0, 1000]", self.speedup));
+        }
+        if !(0.0..=100.0).contains(&self.loss_pct) {
+            return Err(format!(
+                "--loss {}: must be a percentage 0..=100",
+                self.loss_pct
+            ));
+        }
+        if !self.origin.is_valid() {
+            return Err(format!(
+                "--origin {},{}: not a position",
+                self.origin.lat, self.origin.lon
+            ));
+        }
+        if !(self.gps_noise_m.is_finite() && self.gps_noise_m >= 0.0) {
+            return Err(format!("--gps-noise {}: must be >= 0 m", self.gps_noise_m));
+        }
+        Ok(())
+    }
+}
+
+/// One running boat: its address and a view of its state.
+#[derive(Clone)]
+pub struct SimBoat {
+    pub sysid: u8,
+    pub local_addr: SocketAddr,
+    state: Arc<Mutex<Boat>>,
+}
+
+impl SimBoat {
+    /// Runs `f` on the boat's state.
+    pub fn with<T>(&self, f: impl FnOnce(&Boat) -> T) -> T {
+        f(&self.state.lock().unwrap_or_else(|p| p.into_inner()))
+    }
+
+    pub fn position(&self) -> LatLon {
+        self.with(|b| b.position())
+    }
+
+    pub fn local(&self) -> (f64, f64) {
+        self.with(|b| b.local())
+    }
+
+    pub fn mode(&self) -> u32 {
+        self.with(|b| b.mode)
+    }
+
+    pub fn armed(&self) -> bool {
+        self.with(|b| b.armed)
+    }
+}
+
+/// The running fleet; its tasks stop when it is dropped.
+pub struct SimFleet {
+    pub boats: Vec<SimBoat>,
+    tasks: Vec<JoinHandle<()>>,
+}
+
+impl Drop for SimFleet {
+    fn drop(&mut self) {
+        for t in &self.tasks {
+            t.abort();
+        }
+    }
+}
+
+impl SimFleet {
+    /// Starts the boats (needs a tokio runtime).
+    pub async fn spawn(cfg: SimConfig) -> std::io::Result<SimFleet> {
+        cfg.validate().map_err(std::io::Error::other)?;
+        let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+        let mut uni =
+            |a: f64, b: f64| a + (b - a) * ((rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64);
+        let mut boats = Vec::new();
+        let mut tasks = Vec::new();
+        for k in 0..cfg.boats {
+            let sysid = cfg.first_sysid + k as u8;
+            let mut bc = BoatConfig::new(sysid, cfg.origin);
+            bc.east = uni(-cfg.spread_m / 2.0, cfg.spread_m / 2.0);
+            bc.north = uni(-cfg.spread_m / 2.0, cfg.spread_m / 2.0);
+            bc.heading = uni(-std::f64::consts::PI, std::f64::consts::PI);
+            bc.gps_noise_m = cfg.gps_noise_m;
+            bc.boot_s = cfg.boot_s;
+            bc.gps_fix_s = cfg.gps_fix_s;
+            bc.seed = cfg.seed.wrapping_mul(1000).wrapping_add(sysid as u64);
+            let state = Arc::new(Mutex::new(Boat::new(bc)));
+            let sock = UdpSocket::bind(SocketAddr::new(cfg.bind, 0)).await?;
+            let local_addr = sock.local_addr()?;
+            tasks.push(tokio::spawn(run_boat(
+                sock,
+                state.clone(),
+                cfg.clone(),
+                sysid,
+            )));
+            boats.push(SimBoat {
+                sysid,
+                local_addr,
+                state,
+            });
+        }
+        Ok(SimFleet { boats, tasks })
+    }
+
+    pub fn boat(&self, sysid: u8) -> Option<&SimBoat> {
+        self.boats.iter().find(|b| b.sysid == sysid)
+    }
+}
+
+/// A boat's I/O loop: socket in, simulated time by the wall clock × speed-up,
+/// socket out, with the configured faults.
+async fn run_boat(sock: UdpSocket, state: Arc<Mutex<Boat>>, cfg: SimConfig, sysid: u8) {
+    let dt = state.lock().map(|b| b.cfg.vessel.control_dt).unwrap_or(0.1);
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ (0x5eed_0000 + sysid as u64));
+    let mut lose =
+        move || cfg.loss_pct > 0.0 && (rng.next_u64() % 1_000_000) as f64 / 10_000.0 < cfg.loss_pct;
+    let latency = Duration::from_millis(cfg.latency_ms);
+    let start = Instant::now();
+    let mut steps_done: u64 = 0;
+    let mut seq: u8 = 0;
+    let mut peers: Vec<(SocketAddr, Instant)> = Vec::new();
+    let mut inbox: VecDeque<(Instant, Vec<u8>, SocketAddr)> = VecDeque::new();
+    let mut outq: VecDeque<(Instant, Vec<u8>, SocketAddr)> = VecDeque::new();
+    let period = Duration::from_secs_f64((dt / cfg.speedup).max(0.001));
+    let mut tick = tokio::time::interval(period);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let mut buf = vec![0u8; 4096];
+    loop {
+        tokio::select! {
+            r = sock.recv_from(&mut buf) => {
+                let Ok((n, from)) = r else { continue };
+                if lose() {
+                    continue;
+                }
+                inbox.push_back((Instant::now() + latency, buf[..n].to_vec(), from));
+            }
+            _ = tick.tick() => {}
+        }
+        let now = Instant::now();
+        let mut b = state.lock().unwrap_or_else(|p| p.into_inner());
+        // inbound, after the latency
+        while inbox.front().is_some_and(|(due, _, _)| *due <= now) {
+            let Some((_, bytes, from)) = inbox.pop_front() else {
+                break;
+            };
+            let mut c = RxCounters::default();
+            let mut heard = false;
+            for_each_raw(&bytes, &mut c, |raw| {
+                if let Some(f) = decode(&raw, &mut RxCounters::default()) {
+                    heard = true;
+                    b.handle(
+                        (f.header.system_id as u8, f.header.component_id),
+                        &f.message,
+                    );
+                }
+            });
+            if heard && from != cfg.gcs {
+                if let Some(p) = peers.iter_mut().find(|(a, _)| *a == from) {
+                    p.1 = now;
+                } else if peers.len() < 8 {
+                    peers.push((from, now));
+                }
+            }
+        }
+        // simulated time catches up with the wall clock (bounded per wake-up)
+        let due_steps = (now.duration_since(start).as_secs_f64() * cfg.speedup / dt) as u64;
+        let mut n = 0;
+        while steps_done < due_steps && n < 2000 {
+            b.step();
+            steps_done += 1;
+            n += 1;
+        }
+        if steps_done < due_steps {
+            steps_done = due_steps; // too far behind: skip rather than spiral
+        }
+        let out = b.drain();
+        drop(b);
+        peers.retain(|(_, seen)| now.duration_since(*seen) < Duration::from_secs(30));
+        for msg in out {
+            let h = MavHeader {
+                system_id: sysid as u32,
+                component_id: 1,
+                sequence: seq,
+            };
+            seq = seq.wrapping_add(1);
+            let bytes = encode_v2(h, &msg);
+            for dest in std::iter::once(cfg.gcs).chain(peers.iter().map(|p| p.0)) {
+                if lose() {
+                    continue;
+                }
+                if latency.is_zero() {
+                    let _ = sock.try_send_to(&bytes, dest);
+                } else {
+                    outq.push_back((now + latency, bytes.clone(), dest));
+                }
+            }
+        }
+        while outq.front().is_some_and(|(due, _, _)| *due <= now) {
+            if let Some((_, bytes, dest)) = outq.pop_front() {
+                let _ = sock.try_send_to(&bytes, dest);
+            }
+        }
+    }
+}
