@@ -1,0 +1,372 @@
+//! The link layer against the built-in simulated boats, over real UDP
+//! sockets on 127.0.0.1 (every test on its own ports).
+
+use std::net::SocketAddr;
+use std::time::{Duration, Instant};
+
+use mavlink::MavHeader;
+use mavlink::dialects::ardupilotmega::*;
+use usv_gcs::geo::{LatLon, LocalFrame};
+use usv_gcs::link::frame::encode_v2;
+use usv_gcs::link::{
+    CommandError, EndpointConfig, Link, LinkConfig, LinkEvent, LinkStatus, Setpoint, rover,
+};
+use usv_gcs::sim::{SimConfig, SimFleet};
+
+async fn link() -> (Link, SocketAddr) {
+    let cfg = LinkConfig {
+        endpoints: vec![EndpointConfig::UdpIn("127.0.0.1:0".parse().unwrap())],
+        ..Default::default()
+    };
+    let link = Link::start(cfg).await.unwrap();
+    let addr = link.local_addrs()[0].unwrap();
+    (link, addr)
+}
+
+async fn wait_for(what: &str, secs: f64, mut ok: impl FnMut() -> bool) {
+    let deadline = Instant::now() + Duration::from_secs_f64(secs);
+    while !ok() {
+        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
+async fn fleet(n: usize, gcs: SocketAddr, speedup: f64) -> SimFleet {
+    let mut cfg = SimConfig::new(n, gcs);
+    cfg.speedup = speedup;
+    SimFleet::spawn(cfg).await.unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn five_boats_are_tracked_put_in_guided_armed_and_moved() {
+    let (link, addr) = link().await;
+    let sim = fleet(5, addr, 5.0).await;
+    wait_for("5 boats with a position", 10.0, || {
+        let v = link.vehicles();
+        v.len() == 5 && v.iter().all(|v| v.position.is_some())
+    })
+    .await;
+    for v in link.vehicles() {
+        assert_eq!(v.vehicle_type, 11, "SURFACE_BOAT");
+        assert_eq!(v.autopilot, 3, "ARDUPILOTMEGA");
+        assert_eq!(v.mode_name.as_deref(), Some("MANUAL"));
+        assert_eq!(v.link, LinkStatus::Ok);
+    }
+    let frame = LocalFrame::new(LatLon::new(22.5, 113.9));
+    let mut goals = Vec::new();
+    for b in &sim.boats {
+        link.set_mode(b.sysid, rover::GUIDED).await.unwrap();
+        link.arm(b.sysid, true).await.unwrap();
+        let (x, y) = b.local();
+        let goal = (x + 15.0, y + 10.0);
+        link.send_setpoint(b.sysid, Setpoint::Position(frame.to_global(goal.0, goal.1)))
+            .unwrap();
+        goals.push(goal);
+    }
+    for v in link.vehicles() {
+        assert_eq!(v.mode, rover::GUIDED);
+        assert!(v.armed);
+    }
+    wait_for("every boat at its position target", 20.0, || {
+        sim.boats.iter().zip(&goals).all(|(b, g)| {
+            let (x, y) = b.local();
+            (x - g.0).hypot(y - g.1) < 4.0
+        })
+    })
+    .await;
+    // velocity + yaw setpoints, kept up at 10 Hz
+    let b1 = &sim.boats[0];
+    let y0 = b1.local().1;
+    for _ in 0..15 {
+        link.send_setpoint(
+            1,
+            Setpoint::Velocity {
+                north: 1.5,
+                east: 0.0,
+                yaw_rad: 0.0,
+            },
+        )
+        .unwrap();
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    assert!(
+        b1.local().1 - y0 > 4.0,
+        "boat 1 moved north by {}",
+        b1.local().1 - y0
+    );
+    // go-to by DO_REPOSITION
+    let (x, y) = sim.boats[2].local();
+    link.reposition(3, frame.to_global(x - 12.0, y), 2.0)
+        .await
+        .unwrap();
+    wait_for("boat 3 at the reposition point", 15.0, || {
+        let (bx, by) = sim.boats[2].local();
+        (bx - (x - 12.0)).hypot(by - y) < 4.0
+    })
+    .await;
+    // telemetry reflects the motion
+    let v = link.vehicle(1).unwrap();
+    assert!(v.packets_received > 50);
+    assert!(v.battery_voltage_v.is_some() && v.gps_fix == Some(3));
+    link.arm(2, false).await.unwrap();
+    assert!(!link.vehicle(2).unwrap().armed);
+    assert_eq!(
+        link.set_mode(77, rover::GUIDED).await,
+        Err(CommandError::UnknownVehicle(77))
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn refusals_come_back_typed_with_the_reason() {
+    let (link, addr) = link().await;
+    let mut cfg = SimConfig::new(1, addr);
+    cfg.speedup = 5.0;
+    cfg.gps_fix_s = 10_000.0; // never gets a fix
+    let _sim = SimFleet::spawn(cfg).await.unwrap();
+    wait_for("the boat in MANUAL", 10.0, || {
+        link.vehicle(1).is_some_and(|v| v.mode == rover::MANUAL)
+    })
+    .await;
+    match link.arm(1, true).await {
+        Err(CommandError::Denied { result, reason, .. }) => {
+            assert_eq!(result, "FAILED");
+            assert!(reason.unwrap_or_default().contains("GPS"));
+        }
+        other => panic!("arming without GPS: {other:?}"),
+    }
+    // AUTO without a mission: ACK accepted, HEARTBEAT unchanged
+    match link.set_mode(1, rover::AUTO).await {
+        Err(CommandError::NotConfirmed { reason, .. }) => {
+            assert!(reason.unwrap_or_default().contains("mode change failed"));
+        }
+        other => panic!("AUTO: {other:?}"),
+    }
+    assert_eq!(link.vehicle(1).unwrap().mode, rover::MANUAL);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn link_loss_and_regain_are_events() {
+    let (link, addr) = link().await;
+    let mut events = link.subscribe();
+    let sim = fleet(2, addr, 2.0).await;
+    wait_for("2 boats", 10.0, || link.vehicles().len() == 2).await;
+    let heard = Instant::now();
+    drop(sim);
+    wait_for("both boats lost", 6.0, || {
+        link.vehicles().iter().all(|v| v.link == LinkStatus::Lost)
+    })
+    .await;
+    assert!(
+        heard.elapsed() >= Duration::from_secs(3),
+        "lost only after 3.5 s of silence"
+    );
+    // the same boats come back (new processes, new ports)
+    let _sim = fleet(2, addr, 2.0).await;
+    wait_for("both boats regained", 10.0, || {
+        link.vehicles().iter().all(|v| v.link == LinkStatus::Ok)
+    })
+    .await;
+    let mut seen = Vec::new();
+    while let Ok(e) = events.try_recv() {
+        seen.push(e);
+    }
+    for id in [1u8, 2] {
+        assert!(
+            seen.contains(&LinkEvent::Lost { system_id: id }),
+            "{seen:?}"
+        );
+        assert!(
+            seen.contains(&LinkEvent::Regained { system_id: id }),
+            "{seen:?}"
+        );
+    }
+}
+
+fn heartbeat(mode: u32) -> MavMessage {
+    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: mode,
+        mavtype: MavType::MAV_TYPE_SURFACE_BOAT,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+        base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+        system_status: MavState::MAV_STATE_STANDBY,
+        mavlink_version: 3,
+    })
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_second_source_for_a_known_sysid_is_flagged_not_obeyed() {
+    let (link, addr) = link().await;
+    let mut events = link.subscribe();
+    let _sim = fleet(1, addr, 2.0).await;
+    wait_for("boat 1", 10.0, || {
+        link.vehicle(1).is_some_and(|v| v.mode == rover::MANUAL)
+    })
+    .await;
+    let impostor = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    for seq in 0..20u8 {
+        let h = MavHeader {
+            system_id: 1,
+            component_id: 1,
+            sequence: seq,
+        };
+        impostor
+            .send_to(&encode_v2(h, &heartbeat(rover::GUIDED)), addr)
+            .await
+            .unwrap();
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    assert_eq!(
+        link.vehicle(1).unwrap().mode,
+        rover::MANUAL,
+        "the impostor's mode was not taken"
+    );
+    assert!(link.stats().sysid_conflicts >= 20);
+    let mut flagged = false;
+    while let Ok(e) = events.try_recv() {
+        flagged |= matches!(e, LinkEvent::SysidConflict { system_id: 1, .. });
+    }
+    assert!(flagged);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn garbage_datagrams_are_counted_and_never_crash_the_endpoint() {
+    let (link, addr) = link().await;
+    let sock = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let good = encode_v2(
+        MavHeader {
+            system_id: 9,
+            component_id: 1,
+            sequence: 0,
+        },
+        &heartbeat(0),
+    );
+    let mut state = 0x1234_5678_9abc_def0u64;
+    let mut rnd = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        state
+    };
+    let n = 4000;
+    for k in 0..n {
+        let mut d: Vec<u8> = match k % 4 {
+            // random bytes, sometimes starting like a frame
+            0 => (0..(rnd() % 300) as usize).map(|_| rnd() as u8).collect(),
+            // a valid frame cut short
+            1 => good[..(rnd() as usize % good.len())].to_vec(),
+            // a valid frame with one byte flipped (bad CRC or bad header)
+            2 => {
+                let mut g = good.clone();
+                let i = 1 + rnd() as usize % (g.len() - 1);
+                g[i] ^= 1 << (rnd() % 8);
+                g
+            }
+            // magic bytes and lengths that run past the end
+            _ => vec![0xFD, 0xFF, 0, 0, 1, 9, 1, 0, 0, 0, 1, 2],
+        };
+        if k % 4 == 0 && rnd() % 2 == 0 && !d.is_empty() {
+            d[0] = 0xFD;
+        }
+        sock.send_to(&d, addr).await.unwrap();
+        // pace the sender so the kernel's receive buffer never overflows
+        if k % 50 == 0 {
+            tokio::time::sleep(Duration::from_millis(2)).await;
+        }
+    }
+    wait_for("every datagram read", 10.0, || {
+        link.stats().rx.datagrams >= n as u64
+    })
+    .await;
+    let s = link.stats().rx;
+    assert!(
+        s.bad_crc > 0 && s.truncated > 0 && s.junk_bytes > 0,
+        "{s:?}"
+    );
+    // and the endpoint still works
+    let _sim = fleet(1, addr, 2.0).await;
+    wait_for("a real boat after the garbage", 10.0, || {
+        link.vehicle(1).is_some()
+    })
+    .await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn tlog_reads_back_frame_for_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.tlog");
+    let cfg = LinkConfig {
+        endpoints: vec![EndpointConfig::UdpIn("127.0.0.1:0".parse().unwrap())],
+        tlog: Some(path.clone()),
+        ..Default::default()
+    };
+    let link = Link::start(cfg).await.unwrap();
+    let addr = link.local_addrs()[0].unwrap();
+    let _sim = fleet(2, addr, 4.0).await;
+    wait_for("two boats and some traffic", 10.0, || {
+        link.stats().rx.frames > 100 && link.stats().tx_frames > 5
+    })
+    .await;
+    link.shutdown();
+    let stats = link.stats();
+    let frames = usv_gcs::link::tlog::read_tlog(&path).unwrap();
+    assert_eq!(frames.len() as u64, stats.tlog_frames);
+    assert!(frames.len() as u64 >= stats.rx.frames);
+    let mut last = 0;
+    let mut c = usv_gcs::link::RxCounters::default();
+    for (ts, bytes) in &frames {
+        assert!(*ts >= last);
+        last = *ts;
+        let mut out = Vec::new();
+        usv_gcs::link::frame::parse_datagram(bytes, &mut c, &mut out);
+        assert_eq!(out.len(), 1);
+    }
+    assert_eq!(c.dropped(), 0);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn tcp_client_endpoint_talks_to_a_sitl_style_server() {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let server = listener.local_addr().unwrap();
+    let cfg = LinkConfig {
+        endpoints: vec![EndpointConfig::TcpClient(server)],
+        request_streams: false,
+        heartbeat_interval: Duration::from_millis(200),
+        ..Default::default()
+    };
+    let link = Link::start(cfg).await.unwrap();
+    let (mut sock, _) = tokio::time::timeout(Duration::from_secs(5), listener.accept())
+        .await
+        .unwrap()
+        .unwrap();
+    // a heartbeat split across two writes, as a stream may deliver it
+    let hb = encode_v2(
+        MavHeader {
+            system_id: 4,
+            component_id: 1,
+            sequence: 0,
+        },
+        &heartbeat(rover::HOLD),
+    );
+    sock.write_all(&hb[..5]).await.unwrap();
+    tokio::time::sleep(Duration::from_millis(50)).await;
+    sock.write_all(&hb[5..]).await.unwrap();
+    wait_for("the TCP vehicle", 5.0, || {
+        link.vehicle(4).is_some_and(|v| v.mode == rover::HOLD)
+    })
+    .await;
+    // our heartbeat comes back on the stream
+    let mut buf = vec![0u8; 512];
+    let n = tokio::time::timeout(Duration::from_secs(3), sock.read(&mut buf))
+        .await
+        .unwrap()
+        .unwrap();
+    let mut c = usv_gcs::link::RxCounters::default();
+    let mut out = Vec::new();
+    usv_gcs::link::frame::parse_datagram(&buf[..n], &mut c, &mut out);
+    assert!(
+        out.iter()
+            .any(|f| f.header.system_id == 255 && matches!(f.message, MavMessage::HEARTBEAT(_)))
+    );
+}

@@ -1,0 +1,286 @@
+//! Tests against real, independently written MAVLink peers: pymavlink
+//! scripts (a boat and a ground station) and MAVProxy. They need the Python
+//! venv that `tests/run` creates under `target/pyenv`; under plain
+//! `cargo test` without it they are skipped with a message, and under
+//! `tests/run` (USV_GCS_REQUIRE_PEERS=1) a missing venv is a failure.
+
+use std::path::PathBuf;
+use std::process::Stdio;
+use std::time::{Duration, Instant};
+
+use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
+use tokio::process::{Child, Command};
+use usv_gcs::geo::{LatLon, LocalFrame};
+use usv_gcs::link::{EndpointConfig, Link, LinkConfig, LinkStatus, Setpoint, rover};
+use usv_gcs::sim::{SimConfig, SimFleet};
+
+fn python() -> Option<PathBuf> {
+    let p = std::env::var_os("USV_GCS_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| {
+            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target/pyenv/bin/python")
+        });
+    if p.exists() {
+        return Some(p);
+    }
+    if std::env::var_os("USV_GCS_REQUIRE_PEERS").is_some() {
+        panic!(
+            "the Python venv with pymavlink/MAVProxy is missing at {}",
+            p.display()
+        );
+    }
+    eprintln!("skipped: no Python venv at {} (run tests/run)", p.display());
+    None
+}
+
+fn script(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/peers")
+        .join(name)
+}
+
+fn spawn(py: &PathBuf, args: &[String]) -> Child {
+    Command::new(py)
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .kill_on_drop(true)
+        .spawn()
+        .expect("start python")
+}
+
+async fn wait_for(what: &str, secs: f64, mut ok: impl FnMut() -> bool) {
+    let deadline = Instant::now() + Duration::from_secs_f64(secs);
+    while !ok() {
+        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+}
+
+async fn output_of(child: Child, secs: u64) -> (bool, String, String) {
+    let out = tokio::time::timeout(Duration::from_secs(secs), child.wait_with_output())
+        .await
+        .expect("peer script did not finish in time")
+        .expect("peer script output");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stdout).to_string(),
+        String::from_utf8_lossy(&out.stderr).to_string(),
+    )
+}
+
+async fn link() -> Link {
+    Link::start(LinkConfig {
+        endpoints: vec![EndpointConfig::UdpIn("127.0.0.1:0".parse().unwrap())],
+        ..Default::default()
+    })
+    .await
+    .unwrap()
+}
+
+/// A pymavlink boat and five simulated boats on one port: all tracked; the
+/// pymavlink boat is put in GUIDED, armed, gets setpoints, and is lost when
+/// it goes silent while the others stay.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn pymavlink_vehicle_is_discovered_commanded_and_lost() {
+    let Some(py) = python() else { return };
+    let link = link().await;
+    let port = link.local_addrs()[0].unwrap().port();
+    let _sim = SimFleet::spawn({
+        let mut c = SimConfig::new(5, link.local_addrs()[0].unwrap());
+        c.speedup = 2.0;
+        c
+    })
+    .await
+    .unwrap();
+    let child = spawn(
+        &py,
+        &[
+            script("pymav_vehicle.py").display().to_string(),
+            port.to_string(),
+            "42".into(),
+            "10".into(),
+            "40".into(),
+        ],
+    );
+    wait_for("6 vehicles on one port", 20.0, || {
+        link.vehicles().len() == 6
+    })
+    .await;
+    let v = link.vehicle(42).unwrap();
+    assert_eq!((v.vehicle_type, v.autopilot), (11, 3));
+    link.set_mode(42, rover::GUIDED).await.unwrap();
+    link.arm(42, true).await.unwrap();
+    let frame = LocalFrame::new(LatLon::new(22.51, 113.91));
+    let deadline = Instant::now() + Duration::from_secs(15);
+    let mut child = child;
+    while child.try_wait().unwrap().is_none() && Instant::now() < deadline {
+        link.send_setpoint(42, Setpoint::Position(frame.to_global(10.0, 5.0)))
+            .unwrap();
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let (ok, stdout, stderr) = output_of(child, 10).await;
+    assert!(ok, "vehicle script failed: {stderr}");
+    let summary: serde_json::Value =
+        serde_json::from_str(stdout.lines().last().unwrap_or("{}")).unwrap();
+    assert!(summary["setpoints"].as_u64().unwrap() >= 10, "{summary}");
+    assert_eq!(summary["mode"], 15);
+    assert_eq!(summary["armed"], true);
+    wait_for("the pymavlink boat lost", 6.0, || {
+        link.vehicle(42).is_some_and(|v| v.link == LinkStatus::Lost)
+    })
+    .await;
+    for id in 1..=5 {
+        assert_eq!(
+            link.vehicle(id).unwrap().link,
+            LinkStatus::Ok,
+            "sim boat {id} still heard"
+        );
+    }
+}
+
+/// A pymavlink ground station drives five of our simulated boats.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn pymavlink_gcs_drives_the_simulated_boats() {
+    let Some(py) = python() else { return };
+    let mut child = spawn(
+        &py,
+        &[
+            script("pymav_gcs.py").display().to_string(),
+            "5".into(),
+            "90".into(),
+        ],
+    );
+    let mut stdout = BufReader::new(child.stdout.take().unwrap());
+    let mut first = String::new();
+    tokio::time::timeout(Duration::from_secs(20), stdout.read_line(&mut first))
+        .await
+        .unwrap()
+        .unwrap();
+    let port: u16 = first.trim().parse().expect("the script prints its port");
+    let mut cfg = SimConfig::new(5, format!("127.0.0.1:{port}").parse().unwrap());
+    cfg.speedup = 2.0;
+    let _sim = SimFleet::spawn(cfg).await.unwrap();
+    let mut rest = String::new();
+    let status = tokio::time::timeout(Duration::from_secs(100), async {
+        let mut line = String::new();
+        while stdout.read_line(&mut line).await.unwrap() > 0 {
+            rest.push_str(&line);
+            line.clear();
+        }
+        child.wait().await.unwrap()
+    })
+    .await
+    .expect("pymavlink GCS finished");
+    assert!(status.success(), "pymavlink GCS: {rest}");
+    let v: serde_json::Value = serde_json::from_str(rest.lines().last().unwrap()).unwrap();
+    assert_eq!(v["ok"], true, "{v}");
+    assert_eq!(v["boats"].as_object().unwrap().len(), 5);
+    assert_eq!(v["boats"]["1"]["mode_before"], "MANUAL");
+}
+
+/// MAVProxy, headless, with commands piped into its console, drives a boat.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn mavproxy_drives_a_simulated_boat() {
+    let Some(py) = python() else { return };
+    let mavproxy = py.parent().unwrap().join("mavproxy.py");
+    assert!(mavproxy.exists(), "MAVProxy missing in the venv");
+    let dir = tempfile::tempdir().unwrap();
+    // MAVProxy cannot report a port it chose: take a free one from the OS
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let mut child = Command::new(&py)
+        .arg(&mavproxy)
+        .arg(format!("--master=udpin:127.0.0.1:{port}"))
+        .arg(format!("--state-basedir={}", dir.path().display()))
+        .current_dir(dir.path())
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .kill_on_drop(true)
+        .spawn()
+        .unwrap();
+    let mut stdin = child.stdin.take().unwrap();
+    let out = child.stdout.take().unwrap();
+    let log = std::sync::Arc::new(std::sync::Mutex::new(String::new()));
+    let log2 = log.clone();
+    tokio::spawn(async move {
+        let mut r = BufReader::new(out);
+        let mut line = String::new();
+        while r.read_line(&mut line).await.unwrap_or(0) > 0 {
+            log2.lock().unwrap().push_str(&line);
+            line.clear();
+        }
+    });
+    let mut cfg = SimConfig::new(1, format!("127.0.0.1:{port}").parse().unwrap());
+    cfg.speedup = 2.0;
+    let sim = SimFleet::spawn(cfg).await.unwrap();
+    let boat = &sim.boats[0];
+    let seen = |s: &str| log.lock().unwrap().contains(s);
+    wait_for("MAVProxy to see the boat", 30.0, || {
+        seen("online system 1") && boat.with(|b| b.mode == rover::MANUAL && b.t > 2.5)
+    })
+    .await;
+    stdin.write_all(b"mode GUIDED\n").await.unwrap();
+    wait_for("GUIDED", 15.0, || boat.mode() == rover::GUIDED).await;
+    stdin.write_all(b"arm throttle\n").await.unwrap();
+    wait_for("armed", 15.0, || boat.armed()).await;
+    let (x, y) = boat.local();
+    let goal = (x + 20.0, y - 15.0);
+    let target = LocalFrame::new(LatLon::new(22.5, 113.9)).to_global(goal.0, goal.1);
+    stdin
+        .write_all(format!("guided {:.7} {:.7} 0\n", target.lat, target.lon).as_bytes())
+        .await
+        .unwrap();
+    let log_now = || log.lock().unwrap().clone();
+    wait_for("the boat at MAVProxy's guided point", 40.0, || {
+        let (bx, by) = boat.local();
+        (bx - goal.0).hypot(by - goal.1) < 4.0
+    })
+    .await;
+    assert!(log_now().contains("ACCEPTED"), "{}", log_now());
+    let _ = child.kill().await;
+}
+
+/// A .tlog written by the link is read by pymavlink, message for message.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn pymavlink_reads_our_tlog() {
+    let Some(py) = python() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("run.tlog");
+    let link = Link::start(LinkConfig {
+        endpoints: vec![EndpointConfig::UdpIn("127.0.0.1:0".parse().unwrap())],
+        tlog: Some(path.clone()),
+        ..Default::default()
+    })
+    .await
+    .unwrap();
+    let mut cfg = SimConfig::new(2, link.local_addrs()[0].unwrap());
+    cfg.speedup = 4.0;
+    let sim = SimFleet::spawn(cfg).await.unwrap();
+    wait_for("traffic both ways", 10.0, || {
+        link.stats().rx.frames > 80 && link.stats().tx_frames > 4
+    })
+    .await;
+    drop(sim);
+    link.shutdown();
+    let ours = usv_gcs::link::tlog::read_tlog(&path).unwrap().len();
+    let child = spawn(
+        &py,
+        &[
+            script("read_tlog.py").display().to_string(),
+            path.display().to_string(),
+        ],
+    );
+    let (ok, stdout, stderr) = output_of(child, 30).await;
+    assert!(ok, "{stderr}");
+    let v: serde_json::Value = serde_json::from_str(stdout.trim()).unwrap();
+    assert_eq!(v["messages"].as_u64().unwrap() as usize, ours, "{v}");
+    assert_eq!(v["bad"], 0);
+    assert_eq!(v["ordered"], true);
+    assert!(v["types"]["HEARTBEAT"].as_u64().unwrap() > 2);
+}
