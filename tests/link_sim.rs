@@ -1,6 +1,9 @@
 //! The link layer against the built-in simulated boats, over real UDP
 //! sockets on 127.0.0.1 (every test on its own ports).
 
+// REQUEST_DATA_STREAM is what the stream fallback must send.
+#![allow(deprecated)]
+
 use std::net::SocketAddr;
 use std::time::{Duration, Instant};
 
@@ -369,4 +372,96 @@ async fn tcp_client_endpoint_talks_to_a_sitl_style_server() {
         out.iter()
             .any(|f| f.header.system_id == 255 && matches!(f.message, MavMessage::HEARTBEAT(_)))
     );
+}
+
+/// A vehicle that refuses SET_MESSAGE_INTERVAL gets REQUEST_DATA_STREAM;
+/// one that never answers a command gets exactly `command_tries` copies
+/// (confirmation 0, 1, 2) and the caller a typed time-out.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn stream_fallback_and_command_timeouts() {
+    let cfg = LinkConfig {
+        endpoints: vec![EndpointConfig::UdpIn("127.0.0.1:0".parse().unwrap())],
+        ack_timeout: Duration::from_millis(200),
+        ..Default::default()
+    };
+    let link = Link::start(cfg).await.unwrap();
+    let addr = link.local_addrs()[0].unwrap();
+    let sock = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let hb = encode_v2(
+        MavHeader {
+            system_id: 7,
+            component_id: 1,
+            sequence: 0,
+        },
+        &heartbeat(rover::MANUAL),
+    );
+    sock.send_to(&hb, addr).await.unwrap();
+    let mut got = Vec::new();
+    let mut buf = vec![0u8; 2048];
+    let deadline = Instant::now() + Duration::from_secs(8);
+    let mut arm_tries = Vec::new();
+    let mut arm_call = None;
+    while Instant::now() < deadline {
+        let Ok(Ok((n, _))) =
+            tokio::time::timeout(Duration::from_millis(100), sock.recv_from(&mut buf)).await
+        else {
+            sock.send_to(&hb, addr).await.unwrap();
+            continue;
+        };
+        let mut c = usv_gcs::link::RxCounters::default();
+        let mut frames = Vec::new();
+        usv_gcs::link::frame::parse_datagram(&buf[..n], &mut c, &mut frames);
+        for f in frames {
+            match &f.message {
+                MavMessage::COMMAND_LONG(cl)
+                    if cl.command == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL =>
+                {
+                    let ack = MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+                        command: cl.command,
+                        result: MavResult::MAV_RESULT_UNSUPPORTED,
+                        target_system: 255,
+                        target_component: 190,
+                        ..Default::default()
+                    });
+                    sock.send_to(
+                        &encode_v2(
+                            MavHeader {
+                                system_id: 7,
+                                component_id: 1,
+                                sequence: 1,
+                            },
+                            &ack,
+                        ),
+                        addr,
+                    )
+                    .await
+                    .unwrap();
+                }
+                MavMessage::COMMAND_LONG(cl)
+                    if cl.command == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM =>
+                {
+                    arm_tries.push(cl.confirmation); // never acknowledged
+                }
+                MavMessage::REQUEST_DATA_STREAM(r) => got.push(r.req_stream_id),
+                _ => {}
+            }
+        }
+        if got.len() >= 4 && arm_call.is_none() {
+            let l = link.clone();
+            arm_call = Some(tokio::spawn(async move { l.arm(7, true).await }));
+        }
+        if arm_call.as_ref().is_some_and(|h| h.is_finished()) {
+            break;
+        }
+    }
+    assert!(
+        got.contains(&MavDataStream::MAV_DATA_STREAM_POSITION),
+        "{got:?}"
+    );
+    let r = arm_call.expect("arm was tried").await.unwrap();
+    assert!(
+        matches!(r, Err(CommandError::TimedOut { tries: 3, .. })),
+        "{r:?}"
+    );
+    assert_eq!(arm_tries, vec![0, 1, 2]);
 }
