@@ -10,9 +10,13 @@
 //! the simulated boats and the headless [`simulate`] runs share. The planner
 //! and the vessel model are pure: no I/O, no clock, no global state.
 
+pub mod api;
+pub mod app;
 pub mod geo;
 pub mod link;
+pub mod mission;
 pub mod planner;
 pub mod sim;
 pub mod simulate;
+pub mod store;
 pub mod vessel;

@@ -30,6 +30,51 @@ enum Command {
     Sim(SimArgs),
     /// Listen for vehicles and print the fleet and link events (a MAVLink link check).
     Monitor(MonitorArgs),
+    /// The mission service: MAVLink link, missions, REST API (and built-in boats with --sim).
+    Serve(ServeArgs),
+}
+
+#[derive(Args, Default)]
+struct ServeArgs {
+    /// Built-in simulated boats, talking to the server over UDP on loopback.
+    #[arg(long)]
+    sim: Option<usize>,
+    /// Simulated seconds per wall second (mission clock and built-in boats).
+    #[arg(long)]
+    speedup: Option<f64>,
+    /// SQLite database file (created if missing).
+    #[arg(long)]
+    db: Option<PathBuf>,
+    /// MAVLink endpoints (repeatable): udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT.
+    #[arg(long)]
+    mavlink: Vec<usv_gcs::link::EndpointConfig>,
+    /// HTTP address of the API and dashboard.
+    #[arg(long)]
+    http: Option<std::net::SocketAddr>,
+    /// A TOML file with any of: db, http, mavlink (list), sim, speedup, origin = [lat, lon], tlog_dir.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Where built-in boats start and the default mission is centred, LAT,LON.
+    #[arg(long, value_parser = parse_latlon, allow_negative_numbers = true)]
+    origin: Option<usv_gcs::geo::LatLon>,
+    /// Directory for the per-run .tlog of every MAVLink frame (default: beside the database).
+    #[arg(long)]
+    tlog_dir: Option<PathBuf>,
+    /// Do not create the default mission on an empty database.
+    #[arg(long)]
+    no_default_mission: bool,
+}
+
+#[derive(serde::Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct ServeFile {
+    db: Option<PathBuf>,
+    http: Option<std::net::SocketAddr>,
+    mavlink: Option<Vec<String>>,
+    sim: Option<usize>,
+    speedup: Option<f64>,
+    origin: Option<[f64; 2]>,
+    tlog_dir: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -138,6 +183,75 @@ fn sim_cmd(a: SimArgs) -> Result<(), Failure> {
         );
         let _ = tokio::signal::ctrl_c().await;
         drop(fleet);
+        Ok(())
+    })
+}
+
+fn serve_config(a: &ServeArgs) -> Result<usv_gcs::app::ServeConfig, Failure> {
+    let file: ServeFile = match &a.config {
+        Some(p) => {
+            let text = std::fs::read_to_string(p)
+                .map_err(|e| usage(format!("--config {}: {e}", p.display())))?;
+            toml::from_str(&text).map_err(|e| usage(format!("--config {}: {e}", p.display())))?
+        }
+        None => ServeFile::default(),
+    };
+    let db =
+        a.db.clone()
+            .or(file.db)
+            .unwrap_or_else(|| PathBuf::from("data/usv-gcs.db"));
+    let mut cfg = usv_gcs::app::ServeConfig::new(db.clone());
+    if let Some(h) = a.http.or(file.http) {
+        cfg.http = h;
+    }
+    if !a.mavlink.is_empty() {
+        cfg.mavlink = a.mavlink.clone();
+    } else if let Some(list) = file.mavlink {
+        cfg.mavlink = list
+            .iter()
+            .map(|s| {
+                s.parse()
+                    .map_err(|e: String| usage(format!("--config mavlink: {e}")))
+            })
+            .collect::<Result<_, _>>()?;
+    }
+    cfg.sim = a.sim.or(file.sim).unwrap_or(0);
+    cfg.speedup = a.speedup.or(file.speedup).unwrap_or(1.0);
+    if let Some(o) = a.origin {
+        cfg.origin = o;
+    } else if let Some([lat, lon]) = file.origin {
+        cfg.origin = usv_gcs::geo::LatLon::new(lat, lon);
+    }
+    cfg.tlog_dir = Some(a.tlog_dir.clone().or(file.tlog_dir).unwrap_or_else(|| {
+        db.parent()
+            .map(|p| p.join("tlogs"))
+            .unwrap_or_else(|| PathBuf::from("tlogs"))
+    }));
+    cfg.default_mission = !a.no_default_mission;
+    Ok(cfg)
+}
+
+fn serve_cmd(a: ServeArgs) -> Result<(), Failure> {
+    let cfg = serve_config(&a)?;
+    init_logging();
+    runtime()?.block_on(async move {
+        let app = usv_gcs::app::App::start(cfg.clone())
+            .await
+            .map_err(|e| Failure::Other(anyhow::anyhow!("{e}")))?;
+        println!(
+            "usv-gcs serving on http://{}  (API: http://{}/api/v1)",
+            app.http_addr, app.http_addr
+        );
+        if let Some(m) = app.mavlink_addr {
+            println!("MAVLink: {m}");
+        }
+        if cfg.sim > 0 {
+            println!("{} built-in simulated boats at {}x", cfg.sim, cfg.speedup);
+        }
+        println!("database: {}", cfg.db.display());
+        let _ = tokio::signal::ctrl_c().await;
+        println!("stopping: running missions are kept as interrupted, boats LOITER");
+        app.stop().await;
         Ok(())
     })
 }
@@ -257,6 +371,7 @@ fn main() -> ExitCode {
         Command::Simulate(args) => simulate_cmd(args),
         Command::Sim(args) => sim_cmd(args),
         Command::Monitor(args) => monitor_cmd(args),
+        Command::Serve(args) => serve_cmd(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -88,6 +88,19 @@ pub struct Bitset {
 }
 
 impl Bitset {
+    /// A bitset from its words (extra high bits are cleared).
+    pub fn from_words(mut words: Vec<u64>, len: usize) -> Option<Self> {
+        if words.len() != len.div_ceil(64) {
+            return None;
+        }
+        if len % 64 != 0
+            && let Some(last) = words.last_mut()
+        {
+            *last &= (1u64 << (len % 64)) - 1;
+        }
+        Some(Bitset { words, len })
+    }
+
     pub fn new(len: usize) -> Self {
         Bitset {
             words: vec![0; len.div_ceil(64)],
@@ -203,10 +216,21 @@ impl CellRect {
     }
 }
 
+/// Growth of a masked (polygon) area: each cell's activation time.
+#[derive(Clone, Debug)]
+struct MaskGrowth {
+    /// Cells inside the final area, by activation time (then index).
+    order: Vec<(f64, u32)>,
+    /// How many of `order` are active.
+    next: usize,
+}
+
 /// The monitored area on its grid: which cells are active now, and how the
-/// active set grows with time (a centred rectangle, eqs 9–10).
+/// active set grows with time — a centred rectangle (eqs 9–10), or a polygon
+/// scaled about its centroid.
 #[derive(Clone, Debug)]
 pub struct Area {
+    mask: Option<MaskGrowth>,
     pub geom: GridGeom,
     active: Bitset,
     active_count: usize,
@@ -245,6 +269,7 @@ impl Area {
         };
         let layer_rate = cfg.growth / (2.0 * cfg.cell);
         let mut area = Area {
+            mask: None,
             geom,
             active: Bitset::new(geom.cells()),
             active_count: 0,
@@ -281,9 +306,106 @@ impl Area {
         }
     }
 
+    /// A polygon area (local metres, a simple ring without the closing
+    /// vertex): the grid covers its bounding box and the active mask is the
+    /// polygon scaled about its centroid by `initial_scale + rate·t` (capped
+    /// at 1); `rate == 0` means static at full size.
+    pub fn polygon(cell: f64, ring: &[Vec2], initial_scale: f64, rate: f64) -> Area {
+        let (mut x0, mut y0, mut x1, mut y1) = (
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+        );
+        for p in ring {
+            x0 = x0.min(p.x);
+            y0 = y0.min(p.y);
+            x1 = x1.max(p.x);
+            y1 = y1.max(p.y);
+        }
+        let geom = GridGeom::covering(x0, y0, x1 - x0, y1 - y0, cell);
+        let c = polygon_centroid(ring);
+        let s0 = if rate > 0.0 {
+            initial_scale.clamp(0.0, 1.0)
+        } else {
+            1.0
+        };
+        let mut order = Vec::new();
+        for idx in 0..geom.cells() {
+            let x = geom.centre(idx);
+            if !point_in_polygon(x, ring) {
+                continue;
+            }
+            // the scale at which the scaled polygon first reaches x: along the
+            // ray from the centroid through x, x/u_exit of the way to the edge
+            let u_exit = ray_exit(c, x, ring).unwrap_or(1.0);
+            let s_cell = (1.0 / u_exit).min(1.0);
+            let t = if s_cell <= s0 {
+                0.0
+            } else {
+                (s_cell - s0) / rate
+            };
+            order.push((t, idx as u32));
+        }
+        order.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let final_count = order.len();
+        let empty = CellRect {
+            ix0: geom.nx - 1,
+            ix1: 0,
+            iy0: geom.ny - 1,
+            iy1: 0,
+        };
+        let mut area = Area {
+            mask: Some(MaskGrowth { order, next: 0 }),
+            geom,
+            active: Bitset::new(geom.cells()),
+            active_count: 0,
+            final_count,
+            initial: empty,
+            final_rect: empty,
+            layers: 0,
+            layer_rate: rate,
+            current: empty,
+        };
+        area.update(0.0);
+        area
+    }
+
+    fn update_mask(&mut self, t: f64) -> bool {
+        let Some(m) = self.mask.as_mut() else {
+            return false;
+        };
+        let before = m.next;
+        while m.next < m.order.len() && m.order[m.next].0 <= t + 1e-9 {
+            let idx = m.order[m.next].1 as usize;
+            self.active.set(idx);
+            let (ix, iy) = self.geom.split(idx);
+            let r = &mut self.current;
+            if self.active_count == 0 {
+                *r = CellRect {
+                    ix0: ix,
+                    ix1: ix,
+                    iy0: iy,
+                    iy1: iy,
+                };
+            } else {
+                r.ix0 = r.ix0.min(ix);
+                r.ix1 = r.ix1.max(ix);
+                r.iy0 = r.iy0.min(iy);
+                r.iy1 = r.iy1.max(iy);
+            }
+            self.active_count += 1;
+            m.next += 1;
+        }
+        m.next > before
+    }
+
     /// Grows the active area to its extent at time `t`; returns true if any
     /// cell became active. Growth never shrinks the area.
     pub fn update(&mut self, t: f64) -> bool {
+        if self.mask.is_some() {
+            return self.update_mask(t);
+        }
         if self.is_final() {
             return false;
         }
@@ -306,6 +428,9 @@ impl Area {
 
     /// The time at which the area reaches its final size.
     pub fn growth_end(&self) -> f64 {
+        if let Some(m) = &self.mask {
+            return m.order.last().map_or(0.0, |c| c.0);
+        }
         let need = [
             self.initial.ix0 - self.final_rect.ix0,
             self.final_rect.ix1 - self.initial.ix1,
@@ -355,7 +480,12 @@ impl Area {
         ]
     }
 
-    /// Outline of the final area in metres.
+    /// True for a polygon (masked) area.
+    pub fn is_polygon(&self) -> bool {
+        self.mask.is_some()
+    }
+
+    /// Outline of the final area's bounding box in metres.
     pub fn final_outline(&self) -> [f64; 4] {
         let g = &self.geom;
         [
@@ -365,6 +495,114 @@ impl Area {
             g.y0 + g.ny as f64 * g.cell,
         ]
     }
+}
+
+/// Even-odd rule; points on an edge may go either way.
+pub fn point_in_polygon(p: Vec2, ring: &[Vec2]) -> bool {
+    let mut inside = false;
+    let n = ring.len();
+    let mut j = n - 1;
+    for i in 0..n {
+        let (a, b) = (ring[i], ring[j]);
+        if (a.y > p.y) != (b.y > p.y) && p.x < (b.x - a.x) * (p.y - a.y) / (b.y - a.y) + a.x {
+            inside = !inside;
+        }
+        j = i;
+    }
+    inside
+}
+
+/// Signed area (positive counter-clockwise).
+pub fn polygon_area(ring: &[Vec2]) -> f64 {
+    let n = ring.len();
+    (0..n)
+        .map(|i| {
+            let (a, b) = (ring[i], ring[(i + 1) % n]);
+            a.x * b.y - b.x * a.y
+        })
+        .sum::<f64>()
+        / 2.0
+}
+
+/// Area centroid of a simple polygon (the vertex mean if degenerate).
+pub fn polygon_centroid(ring: &[Vec2]) -> Vec2 {
+    let a = polygon_area(ring);
+    let n = ring.len();
+    if a.abs() < 1e-12 {
+        return ring.iter().sum::<Vec2>() / n as f64;
+    }
+    let mut c = Vec2::zeros();
+    for i in 0..n {
+        let (p, q) = (ring[i], ring[(i + 1) % n]);
+        let k = p.x * q.y - q.x * p.y;
+        c += (p + q) * k;
+    }
+    c / (6.0 * a)
+}
+
+/// The smallest u > 1e-12 at which the ray c + u·(x − c) crosses an edge.
+fn ray_exit(c: Vec2, x: Vec2, ring: &[Vec2]) -> Option<f64> {
+    let d = x - c;
+    if d.norm_squared() < 1e-18 {
+        return None;
+    }
+    let n = ring.len();
+    let mut best: Option<f64> = None;
+    for i in 0..n {
+        let (a, b) = (ring[i], ring[(i + 1) % n]);
+        let e = b - a;
+        let den = d.x * e.y - d.y * e.x;
+        if den.abs() < 1e-15 {
+            continue;
+        }
+        let w = a - c;
+        let u = (w.x * e.y - w.y * e.x) / den;
+        let v = (w.x * d.y - w.y * d.x) / den;
+        if u > 1e-12 && (-1e-12..=1.0 + 1e-12).contains(&v) && best.is_none_or(|b| u < b) {
+            best = Some(u);
+        }
+    }
+    best
+}
+
+/// True if two segments properly intersect or touch.
+pub fn segments_intersect(p1: Vec2, p2: Vec2, q1: Vec2, q2: Vec2) -> bool {
+    let cross = |o: Vec2, a: Vec2, b: Vec2| (a.x - o.x) * (b.y - o.y) - (a.y - o.y) * (b.x - o.x);
+    let on = |a: Vec2, b: Vec2, p: Vec2| {
+        p.x >= a.x.min(b.x) - 1e-12
+            && p.x <= a.x.max(b.x) + 1e-12
+            && p.y >= a.y.min(b.y) - 1e-12
+            && p.y <= a.y.max(b.y) + 1e-12
+    };
+    let d1 = cross(q1, q2, p1);
+    let d2 = cross(q1, q2, p2);
+    let d3 = cross(p1, p2, q1);
+    let d4 = cross(p1, p2, q2);
+    if ((d1 > 0.0 && d2 < 0.0) || (d1 < 0.0 && d2 > 0.0))
+        && ((d3 > 0.0 && d4 < 0.0) || (d3 < 0.0 && d4 > 0.0))
+    {
+        return true;
+    }
+    (d1 == 0.0 && on(q1, q2, p1))
+        || (d2 == 0.0 && on(q1, q2, p2))
+        || (d3 == 0.0 && on(p1, p2, q1))
+        || (d4 == 0.0 && on(p1, p2, q2))
+}
+
+/// The first pair of non-adjacent edges that intersect, if any.
+pub fn self_intersection(ring: &[Vec2]) -> Option<(usize, usize)> {
+    let n = ring.len();
+    for i in 0..n {
+        for j in i + 1..n {
+            if j == i + 1 || (i == 0 && j == n - 1) {
+                continue;
+            }
+            if segments_intersect(ring[i], ring[(i + 1) % n], ring[j], ring[(j + 1) % n]) {
+                return Some((i, j));
+            }
+        }
+    }
+    None
 }
 
 #[cfg(test)]
@@ -427,6 +665,59 @@ mod tests {
         assert_eq!(b.set_range(10, 140), 131);
         assert_eq!(b.set_range(0, 20), 10);
         assert_eq!(b.count_ones(), 141);
+    }
+
+    #[test]
+    fn polygon_area_grows_about_its_centroid() {
+        // an L-shaped polygon, 40 m across
+        let ring: Vec<Vec2> = [
+            (0.0, 0.0),
+            (40.0, 0.0),
+            (40.0, 20.0),
+            (20.0, 20.0),
+            (20.0, 40.0),
+            (0.0, 40.0),
+        ]
+        .iter()
+        .map(|&(x, y)| Vec2::new(x, y))
+        .collect();
+        assert!((polygon_area(&ring) - 1200.0).abs() < 1e-9);
+        let mut a = Area::polygon(0.5, &ring, 0.5, 0.05);
+        let full = a.final_count();
+        assert!((full as f64 * 0.25 - 1200.0).abs() < 30.0, "{full}");
+        let start = a.active_count();
+        assert!(start > 0 && start < full / 2);
+        assert!((a.growth_end() - 10.0).abs() < 0.5, "{}", a.growth_end());
+        let mut prev = start;
+        for k in 1..=120 {
+            a.update(k as f64 * 0.1);
+            assert!(a.active_count() >= prev);
+            prev = a.active_count();
+        }
+        assert_eq!(a.active_count(), full);
+        assert!(a.is_final());
+        // nothing outside the polygon is ever active
+        for idx in 0..a.geom.cells() {
+            if a.is_active(idx) {
+                assert!(point_in_polygon(a.geom.centre(idx), &ring));
+            }
+        }
+        let stat = Area::polygon(0.5, &ring, 0.5, 0.0);
+        assert_eq!(stat.active_count(), stat.final_count());
+    }
+
+    #[test]
+    fn self_intersections_are_found() {
+        let bowtie: Vec<Vec2> = [(0.0, 0.0), (10.0, 10.0), (10.0, 0.0), (0.0, 10.0)]
+            .iter()
+            .map(|&(x, y)| Vec2::new(x, y))
+            .collect();
+        assert!(self_intersection(&bowtie).is_some());
+        let square: Vec<Vec2> = [(0.0, 0.0), (10.0, 0.0), (10.0, 10.0), (0.0, 10.0)]
+            .iter()
+            .map(|&(x, y)| Vec2::new(x, y))
+            .collect();
+        assert_eq!(self_intersection(&square), None);
     }
 
     #[test]

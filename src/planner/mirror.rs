@@ -78,6 +78,8 @@ pub struct FastMaps {
     /// Neighbour lists of the previous merge.
     prev_neighbours: Vec<Vec<usize>>,
     pending: Vec<Vec<(u32, u64)>>,
+    /// Bits newly set in the union by this tick's sensing (word, bits).
+    union_added: Vec<(u32, u64)>,
 }
 
 impl FastMaps {
@@ -93,6 +95,63 @@ impl FastMaps {
     /// The union of all maps.
     pub fn union(&self) -> &Bitset {
         &self.union
+    }
+
+    /// Cells vessel i has swept with its own sensor.
+    pub fn swept(&self, i: usize) -> &Bitset {
+        &self.swept[i]
+    }
+
+    /// Bits newly covered in the union by the last tick, as (word, bits).
+    pub fn union_added(&self) -> &[(u32, u64)] {
+        &self.union_added
+    }
+
+    /// Restores maps saved from [`FastMaps::map`] and [`FastMaps::swept`]
+    /// (one map per vessel, or one for a shared map). Every pair of vessels
+    /// is treated as new neighbours at the next merge.
+    pub fn load(&mut self, maps: Vec<Bitset>, swept: Vec<Bitset>) -> Result<(), String> {
+        let cells = self.geom.cells();
+        if maps.len() != self.maps.len() || swept.len() != self.swept.len() {
+            return Err(format!(
+                "snapshot has {} maps and {} swept maps; the planner has {} and {}",
+                maps.len(),
+                swept.len(),
+                self.maps.len(),
+                self.swept.len()
+            ));
+        }
+        if maps.iter().chain(&swept).any(|b| b.len() != cells) {
+            return Err(format!("snapshot maps are not of {cells} cells"));
+        }
+        self.union = Bitset::new(cells);
+        for m in &maps {
+            for (u, w) in self.union.words_mut().iter_mut().zip(m.words()) {
+                *u |= *w;
+            }
+        }
+        self.union_n = self.union.count_ones();
+        self.own = maps.iter().map(Bitset::count_ones).collect();
+        self.swept_n = swept.iter().map(Bitset::count_ones).collect();
+        self.maps = maps;
+        self.swept = swept;
+        for v in self
+            .dirty_sense
+            .iter_mut()
+            .chain(self.dirty_merge.iter_mut())
+        {
+            v.clear();
+        }
+        for v in &mut self.prev_neighbours {
+            v.clear();
+        }
+        self.union_added.clear();
+        Ok(())
+    }
+
+    /// How many maps there are (one per vessel, or one if shared).
+    pub fn map_count(&self) -> usize {
+        self.maps.len()
     }
 }
 
@@ -112,6 +171,7 @@ impl MapEngine for FastMaps {
             dirty_merge: vec![Vec::new(); nmaps],
             prev_neighbours: vec![Vec::new(); vessels],
             pending: vec![Vec::new(); nmaps],
+            union_added: Vec::new(),
         }
     }
 
@@ -124,6 +184,7 @@ impl MapEngine for FastMaps {
         for d in &mut self.dirty_sense {
             d.clear();
         }
+        self.union_added.clear();
         for (i, pos) in positions.iter().enumerate() {
             added[i] = 0;
             let Some(p) = *pos else { continue };
@@ -170,6 +231,7 @@ impl MapEngine for FastMaps {
                 let union = self.union.words_mut();
                 let swept = self.swept[i].words_mut();
                 let dirty = &mut self.dirty_sense[m];
+                let union_added = &mut self.union_added;
                 let (mut own_add, mut union_add, mut swept_add) = (0usize, 0usize, 0usize);
                 for_range_words(g.index(ix, lo), g.index(ix, hi), |w, mask| {
                     let act = active[w] & mask;
@@ -179,8 +241,11 @@ impl MapEngine for FastMaps {
                         dirty.push(w as u32);
                         own_add += new.count_ones() as usize;
                         let nu = new & !union[w];
-                        union[w] |= nu;
-                        union_add += nu.count_ones() as usize;
+                        if nu != 0 {
+                            union[w] |= nu;
+                            union_add += nu.count_ones() as usize;
+                            union_added.push((w as u32, nu));
+                        }
                     }
                     let sw = act & !swept[w];
                     swept[w] |= sw;

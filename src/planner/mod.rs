@@ -242,6 +242,17 @@ impl<E: MapEngine> Planner<E> {
         c.area_final && c.of_final >= self.cfg.completion
     }
 
+    /// Mutable access to the maps, for restoring a snapshot.
+    pub fn maps_mut(&mut self) -> &mut E {
+        &mut self.maps
+    }
+
+    /// Brings the area to its extent at time `t` (after restoring maps taken
+    /// at `t`, before the first `step` after a restart).
+    pub fn advance_area(&mut self, t: f64) {
+        self.area.update(t);
+    }
+
     pub fn vessel(&self, i: usize) -> VesselInfo {
         let s = &self.slots[i];
         let target = if self.method == Method::Lawnmower {

@@ -89,6 +89,9 @@ pub fn select_naive(
 /// Pruned selection over a bitset map; returns exactly what [`select_naive`]
 /// returns.
 pub fn select_fast(area: &Area, map: &[u64], q: &SelectQuery) -> Option<usize> {
+    if area.active_count() == 0 {
+        return None;
+    }
     let g = &area.geom;
     let b = area.bounds();
     let active = area.active().words();

@@ -1,0 +1,1225 @@
+//! The control loop of a running mission, and the manager that starts,
+//! pauses, resumes and aborts missions.
+//!
+//! Every dt (0.1 s of mission time; dt/speed-up of wall time) the loop takes
+//! a snapshot of the fleet from the link, converts it to the local frame,
+//! steps the planner and sends each boat its guidance in GUIDED. It records
+//! tracks (1 Hz), coverage snapshots (every few seconds and at the end) and
+//! events, and publishes its status.
+
+use std::collections::HashMap;
+use std::io::{Read, Write as _};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+use thiserror::Error;
+use tokio::sync::{mpsc, oneshot, watch};
+
+use super::spec::{FleetSpec, GuidanceStyle, MissionSpec, Resolved};
+use crate::geo::{LatLon, compass_to_enu, enu_to_compass};
+use crate::link::{Link, LinkEvent, LinkStatus, Setpoint, VehicleState, rover};
+use crate::planner::grid::{Area, Bitset, GridGeom};
+use crate::planner::{Coverage, FastMaps, Guidance, Observation, Planner, Vec2};
+use crate::store::{SnapshotRow, Store, StoreError, Write, now_ms};
+
+/// Mission time between coverage snapshots, s.
+pub const SNAPSHOT_INTERVAL_S: f64 = 5.0;
+/// Mission time between track points, s.
+pub const TRACK_INTERVAL_S: f64 = 1.0;
+/// A mission with no boat left for this long (mission time) fails, s.
+pub const NO_BOAT_GRACE_S: f64 = 30.0;
+/// Look-ahead of position setpoints along the desired velocity, s.
+pub const LOOKAHEAD_S: f64 = 3.0;
+
+/// Mission lifecycle states as stored.
+pub mod state {
+    pub const DRAFT: &str = "draft";
+    pub const RUNNING: &str = "running";
+    pub const PAUSED: &str = "paused";
+    /// Running or paused when the server stopped; waits for an operator's resume.
+    pub const INTERRUPTED: &str = "interrupted";
+    pub const COMPLETED: &str = "completed";
+    pub const ABORTED: &str = "aborted";
+    pub const FAILED: &str = "failed";
+}
+
+#[derive(Debug, Error)]
+pub enum MissionError {
+    #[error("mission {0} not found")]
+    NotFound(i64),
+    /// The request conflicts with the mission's state (HTTP 409).
+    #[error("{0}")]
+    Conflict(String),
+    /// A boat refused or did not answer (HTTP 409 with the reason).
+    #[error("{0}")]
+    Vessel(String),
+    #[error("{0}")]
+    Invalid(#[from] super::spec::SpecError),
+    #[error(transparent)]
+    Store(#[from] StoreError),
+    #[error("{0}")]
+    Internal(String),
+}
+
+/// Tick lateness of the control loop.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct TickStats {
+    pub ticks: u64,
+    pub late_p50_ms: f64,
+    pub late_p99_ms: f64,
+    pub late_max_ms: f64,
+}
+
+/// One boat as the mission sees it.
+#[derive(Clone, Debug, Serialize)]
+pub struct VesselStatus {
+    pub sysid: u8,
+    pub present: bool,
+    pub in_guided: bool,
+    pub position: Option<LatLon>,
+    pub target: Option<LatLon>,
+    pub holding: bool,
+}
+
+/// What a running mission publishes every tick.
+#[derive(Clone, Debug, Serialize)]
+pub struct MissionStatus {
+    pub id: i64,
+    pub run_id: i64,
+    pub state: String,
+    pub method: String,
+    pub mission_time: f64,
+    pub coverage: Coverage,
+    pub milestones: [Option<f64>; 6],
+    pub vessels: Vec<VesselStatus>,
+    pub tick: TickStats,
+    pub store_ok: bool,
+    pub error: Option<String>,
+}
+
+/// Metrics of a run so far (kept in snapshots so a restart continues them).
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct RunMetrics {
+    pub milestones: [Option<f64>; 6],
+    pub path_m: Vec<f64>,
+    pub min_separation: Option<f64>,
+    pub min_separation_after_5s: Option<f64>,
+    pub seen_at_start: Option<usize>,
+    pub tick: TickStats,
+}
+
+const PCTS: [f64; 6] = [0.30, 0.45, 0.60, 0.75, 0.90, 0.99];
+
+impl RunMetrics {
+    fn observe(
+        &mut self,
+        t: f64,
+        cov: &Coverage,
+        complete: bool,
+        positions: &[Option<(f64, f64)>],
+    ) {
+        if self.seen_at_start.is_none() {
+            self.seen_at_start = Some(cov.covered_cells);
+        }
+        for (k, p) in PCTS.iter().enumerate().take(5) {
+            if self.milestones[k].is_none() && cov.current >= *p {
+                self.milestones[k] = Some(t);
+            }
+        }
+        if complete && self.milestones[5].is_none() {
+            self.milestones[5] = Some(t);
+        }
+        for i in 0..positions.len() {
+            for j in i + 1..positions.len() {
+                if let (Some(a), Some(b)) = (positions[i], positions[j]) {
+                    let d = (a.0 - b.0).hypot(a.1 - b.1);
+                    self.min_separation = Some(self.min_separation.map_or(d, |m| m.min(d)));
+                    if t >= 5.0 {
+                        self.min_separation_after_5s =
+                            Some(self.min_separation_after_5s.map_or(d, |m| m.min(d)));
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Commands to a running mission's loop.
+enum Cmd {
+    Pause(oneshot::Sender<Result<(), MissionError>>),
+    Resume(oneshot::Sender<Result<(), MissionError>>),
+    Abort(oneshot::Sender<Result<(), MissionError>>),
+    Coverage(oneshot::Sender<CoverageView>),
+}
+
+/// The coverage of a mission for images and bitmaps.
+#[derive(Clone, Debug)]
+pub struct CoverageView {
+    pub geom: GridGeom,
+    pub active: Bitset,
+    /// Mission time each cell was first covered (NaN: not covered).
+    pub cover_time: Vec<f32>,
+    pub mission_time: f64,
+}
+
+struct Handle {
+    cmd: mpsc::Sender<Cmd>,
+    status: watch::Receiver<MissionStatus>,
+    sysids: Vec<u8>,
+    task: Option<tokio::task::JoinHandle<()>>,
+    run_id: i64,
+}
+
+/// Starts, steers and watches missions.
+#[derive(Clone)]
+pub struct Missions {
+    inner: Arc<Inner>,
+}
+
+struct Inner {
+    link: Link,
+    store: Store,
+    speedup: f64,
+    active: Mutex<HashMap<i64, Handle>>,
+}
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// Parses a stored spec.
+pub fn spec_of(row_spec: &str) -> Result<MissionSpec, MissionError> {
+    serde_json::from_str(row_spec).map_err(|e| MissionError::Internal(format!("stored spec: {e}")))
+}
+
+impl Missions {
+    pub fn new(link: Link, store: Store, speedup: f64) -> Self {
+        Missions {
+            inner: Arc::new(Inner {
+                link,
+                store,
+                speedup,
+                active: Mutex::new(HashMap::new()),
+            }),
+        }
+    }
+
+    /// After a restart: missions that were running or paused become
+    /// interrupted (an operator resumes them), and their boats are told to
+    /// LOITER as soon as they are heard, so none drives on a stale setpoint.
+    pub async fn recover(&self) -> Result<Vec<i64>, MissionError> {
+        let store = &self.inner.store;
+        let mut ids = Vec::new();
+        for st in [state::RUNNING, state::PAUSED] {
+            for m in store.missions_in(st).await? {
+                store
+                    .transition(
+                        m.id,
+                        &[st],
+                        state::INTERRUPTED,
+                        Some("the server stopped while the mission ran"),
+                    )
+                    .await?;
+                if let Some(run) = store.latest_run(m.id).await? {
+                    store.set_run_state(run.id, state::INTERRUPTED).await?;
+                    let sysids: Vec<u8> = serde_json::from_str(&run.vessels).unwrap_or_default();
+                    let link = self.inner.link.clone();
+                    tokio::spawn(async move {
+                        let deadline = Instant::now() + Duration::from_secs(120);
+                        let mut left = sysids;
+                        while !left.is_empty() && Instant::now() < deadline {
+                            let mut still = Vec::new();
+                            for s in left {
+                                if link.vehicle(s).is_some_and(|v| v.link == LinkStatus::Ok) {
+                                    if let Err(e) = link.set_mode(s, rover::LOITER).await {
+                                        tracing::warn!(sysid = s, error = %e, "could not LOITER a boat of an interrupted mission");
+                                    }
+                                } else {
+                                    still.push(s);
+                                }
+                            }
+                            left = still;
+                            tokio::time::sleep(Duration::from_millis(200)).await;
+                        }
+                    });
+                }
+                store.queue(Write::Event {
+                    mission_id: Some(m.id),
+                    run_id: None,
+                    mission_time: None,
+                    sysid: None,
+                    kind: "interrupted".into(),
+                    detail: json!({"reason": "server restarted; resume to continue"}),
+                });
+                ids.push(m.id);
+            }
+        }
+        Ok(ids)
+    }
+
+    /// Live status of a running or paused mission.
+    pub fn status(&self, id: i64) -> Option<MissionStatus> {
+        lock(&self.inner.active)
+            .get(&id)
+            .map(|h| h.status.borrow().clone())
+    }
+
+    /// Status receivers of every active mission (for live streams).
+    pub fn watch_all(&self) -> Vec<watch::Receiver<MissionStatus>> {
+        lock(&self.inner.active)
+            .values()
+            .map(|h| h.status.clone())
+            .collect()
+    }
+
+    pub fn is_active(&self, id: i64) -> bool {
+        lock(&self.inner.active).contains_key(&id)
+    }
+
+    /// Live coverage of an active mission.
+    pub async fn live_coverage(&self, id: i64) -> Option<CoverageView> {
+        let cmd = lock(&self.inner.active).get(&id).map(|h| h.cmd.clone())?;
+        let (tx, rx) = oneshot::channel();
+        cmd.send(Cmd::Coverage(tx)).await.ok()?;
+        rx.await.ok()
+    }
+
+    async fn event(
+        &self,
+        mission_id: i64,
+        run_id: Option<i64>,
+        kind: &str,
+        sysid: Option<u8>,
+        detail: serde_json::Value,
+    ) {
+        self.inner.store.queue(Write::Event {
+            mission_id: Some(mission_id),
+            run_id,
+            mission_time: None,
+            sysid: sysid.map(i64::from),
+            kind: kind.into(),
+            detail,
+        });
+    }
+
+    /// Puts boats in GUIDED and arms them, all at once; on the first failure
+    /// the boats already switched go to LOITER and the error names the boat.
+    async fn engage(&self, sysids: &[u8]) -> Result<(), MissionError> {
+        let link = &self.inner.link;
+        let tasks: Vec<_> = sysids
+            .iter()
+            .map(|&s| {
+                let link = link.clone();
+                tokio::spawn(async move {
+                    link.set_mode(s, rover::GUIDED).await?;
+                    link.arm(s, true).await
+                })
+            })
+            .collect();
+        let mut errors = Vec::new();
+        for (s, t) in sysids.iter().zip(tasks) {
+            match t.await {
+                Ok(Ok(())) => {}
+                Ok(Err(e)) => errors.push(format!("vessel {s}: {e}")),
+                Err(e) => errors.push(format!("vessel {s}: {e}")),
+            }
+        }
+        if errors.is_empty() {
+            return Ok(());
+        }
+        for &s in sysids {
+            let _ = link.set_mode(s, rover::LOITER).await;
+        }
+        Err(MissionError::Vessel(errors.join("; ")))
+    }
+
+    fn claimed(&self) -> Vec<u8> {
+        lock(&self.inner.active)
+            .values()
+            .flat_map(|h| h.sysids.clone())
+            .collect()
+    }
+
+    /// Starts a draft mission.
+    pub async fn start(&self, id: i64) -> Result<(), MissionError> {
+        let store = &self.inner.store;
+        let row = store.mission(id).await?.ok_or(MissionError::NotFound(id))?;
+        if row.state != state::DRAFT || self.is_active(id) {
+            return Err(MissionError::Conflict(format!(
+                "mission {id} is {}, only a draft can be started",
+                row.state
+            )));
+        }
+        let spec = spec_of(&row.spec)?;
+        let resolved = spec.resolve()?;
+        let vehicles = self.inner.link.vehicles();
+        let ready = |v: &VehicleState| v.link == LinkStatus::Ok && v.position.is_some();
+        let claimed = self.claimed();
+        let sysids: Vec<u8> = match &spec.fleet {
+            FleetSpec::All => vehicles
+                .iter()
+                .filter(|v| ready(v) && !claimed.contains(&v.system_id))
+                .map(|v| v.system_id)
+                .collect(),
+            FleetSpec::Ids(ids) => {
+                for s in ids {
+                    match vehicles.iter().find(|v| v.system_id == *s) {
+                        None => {
+                            return Err(MissionError::Conflict(format!(
+                                "vessel {s} is not connected"
+                            )));
+                        }
+                        Some(v) if !ready(v) => {
+                            return Err(MissionError::Conflict(format!(
+                                "vessel {s} is not ready (link lost or no position)"
+                            )));
+                        }
+                        _ => {}
+                    }
+                    if claimed.contains(s) {
+                        return Err(MissionError::Conflict(format!(
+                            "vessel {s} is in another running mission"
+                        )));
+                    }
+                }
+                ids.clone()
+            }
+        };
+        if sysids.is_empty() {
+            return Err(MissionError::Conflict(
+                "no boat is connected and ready".into(),
+            ));
+        }
+        self.engage(&sysids).await?;
+        let run_id = store
+            .insert_run(id, &serde_json::to_string(&sysids).unwrap_or_default())
+            .await?;
+        if !store
+            .transition(id, &[state::DRAFT], state::RUNNING, None)
+            .await?
+        {
+            return Err(MissionError::Conflict(format!(
+                "mission {id} changed state meanwhile"
+            )));
+        }
+        self.event(
+            id,
+            Some(run_id),
+            "started",
+            None,
+            json!({"vessels": sysids, "method": spec.method}),
+        )
+        .await;
+        let planner = Planner::with_area(
+            resolved.cfg.clone(),
+            spec.method,
+            resolved.area(),
+            sysids.len(),
+        );
+        self.spawn_loop(
+            id,
+            run_id,
+            resolved,
+            planner,
+            sysids,
+            0.0,
+            RunMetrics::default(),
+            None,
+        );
+        Ok(())
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn spawn_loop(
+        &self,
+        id: i64,
+        run_id: i64,
+        resolved: Resolved,
+        planner: Planner<FastMaps>,
+        sysids: Vec<u8>,
+        t: f64,
+        metrics: RunMetrics,
+        cover_time: Option<Vec<f32>>,
+    ) {
+        let n_cells = planner.area().geom.cells();
+        let (cmd_tx, cmd_rx) = mpsc::channel(16);
+        let status = MissionStatus {
+            id,
+            run_id,
+            state: state::RUNNING.into(),
+            method: resolved.spec.method.to_string(),
+            mission_time: t,
+            coverage: planner.coverage(),
+            milestones: metrics.milestones,
+            vessels: Vec::new(),
+            tick: metrics.tick.clone(),
+            store_ok: true,
+            error: None,
+        };
+        let (status_tx, status_rx) = watch::channel(status);
+        lock(&self.inner.active).insert(
+            id,
+            Handle {
+                cmd: cmd_tx,
+                status: status_rx,
+                sysids: sysids.clone(),
+                task: None,
+                run_id,
+            },
+        );
+        let rt = Runtime {
+            missions: self.clone(),
+            id,
+            run_id,
+            resolved,
+            positions: vec![None; sysids.len()],
+            last_pos: vec![None; sysids.len()],
+            planner,
+            sysids,
+            t,
+            metrics,
+            cover_time: cover_time.unwrap_or_else(|| vec![f32::NAN; n_cells]),
+            paused: false,
+            last_track: f64::NEG_INFINITY,
+            last_snapshot: t,
+            alone_since: None,
+            lateness: Vec::new(),
+        };
+        let task = tokio::spawn(rt.run(cmd_rx, status_tx));
+        if let Some(h) = lock(&self.inner.active).get_mut(&id) {
+            h.task = Some(task);
+        }
+    }
+
+    /// Server shutdown: every active mission's loop stops, its boats LOITER,
+    /// and it is kept as interrupted (resumable from its last snapshot).
+    pub async fn shutdown(&self) {
+        let handles: Vec<(i64, Handle)> = lock(&self.inner.active).drain().collect();
+        for (id, h) in handles {
+            if let Some(t) = h.task {
+                t.abort();
+            }
+            for s in &h.sysids {
+                let _ = self.inner.link.set_mode(*s, rover::LOITER).await;
+            }
+            let store = &self.inner.store;
+            let _ = store
+                .transition(
+                    id,
+                    &[state::RUNNING, state::PAUSED],
+                    state::INTERRUPTED,
+                    Some("the server was stopped"),
+                )
+                .await;
+            let _ = store.set_run_state(h.run_id, state::INTERRUPTED).await;
+            self.event(
+                id,
+                Some(h.run_id),
+                "interrupted",
+                None,
+                json!({"reason": "server stopped"}),
+            )
+            .await;
+        }
+        let _ = self.inner.store.flush().await;
+    }
+
+    /// Stops every loop at once without touching boats or states, as a
+    /// crash would (tests use it to rehearse a crash).
+    pub fn kill(&self) {
+        for (_, h) in lock(&self.inner.active).drain() {
+            if let Some(t) = h.task {
+                t.abort();
+            }
+        }
+    }
+
+    async fn command(
+        &self,
+        id: i64,
+        make: impl FnOnce(oneshot::Sender<Result<(), MissionError>>) -> Cmd,
+    ) -> Result<(), MissionError> {
+        let cmd = lock(&self.inner.active).get(&id).map(|h| h.cmd.clone());
+        let Some(cmd) = cmd else {
+            let row = self
+                .inner
+                .store
+                .mission(id)
+                .await?
+                .ok_or(MissionError::NotFound(id))?;
+            return Err(MissionError::Conflict(format!(
+                "mission {id} is {}, not running",
+                row.state
+            )));
+        };
+        let (tx, rx) = oneshot::channel();
+        cmd.send(make(tx))
+            .await
+            .map_err(|_| MissionError::Conflict(format!("mission {id} has ended")))?;
+        rx.await
+            .map_err(|_| MissionError::Conflict(format!("mission {id} has ended")))?
+    }
+
+    pub async fn pause(&self, id: i64) -> Result<(), MissionError> {
+        self.command(id, Cmd::Pause).await
+    }
+
+    pub async fn abort(&self, id: i64) -> Result<(), MissionError> {
+        if !self.is_active(id) {
+            // an interrupted mission can be aborted without its loop
+            let store = &self.inner.store;
+            let row = store.mission(id).await?.ok_or(MissionError::NotFound(id))?;
+            if row.state == state::INTERRUPTED {
+                store
+                    .transition(id, &[state::INTERRUPTED], state::ABORTED, None)
+                    .await?;
+                if let Some(run) = store.latest_run(id).await? {
+                    store.end_run(run.id, state::ABORTED, "{}").await?;
+                }
+                self.event(id, None, "aborted", None, json!({})).await;
+                return Ok(());
+            }
+        }
+        self.command(id, Cmd::Abort).await
+    }
+
+    /// Resumes a paused mission, or an interrupted one from its last snapshot.
+    pub async fn resume(&self, id: i64) -> Result<(), MissionError> {
+        if self.is_active(id) {
+            return self.command(id, Cmd::Resume).await;
+        }
+        let store = &self.inner.store;
+        let row = store.mission(id).await?.ok_or(MissionError::NotFound(id))?;
+        if row.state != state::INTERRUPTED {
+            return Err(MissionError::Conflict(format!(
+                "mission {id} is {}, not paused or interrupted",
+                row.state
+            )));
+        }
+        let run = store
+            .latest_run(id)
+            .await?
+            .ok_or_else(|| MissionError::Internal(format!("mission {id} has no run")))?;
+        let spec = spec_of(&row.spec)?;
+        let resolved = spec.resolve()?;
+        let sysids: Vec<u8> = serde_json::from_str(&run.vessels)
+            .map_err(|e| MissionError::Internal(e.to_string()))?;
+        let mut planner: Planner<FastMaps> = Planner::with_area(
+            resolved.cfg.clone(),
+            spec.method,
+            resolved.area(),
+            sysids.len(),
+        );
+        let (t, metrics, cover) = match store.latest_snapshot(run.id).await? {
+            Some(s) => {
+                let (maps, swept, cover) = decode_maps(&s.maps, planner.area().geom.cells())?;
+                planner
+                    .maps_mut()
+                    .load(maps, swept)
+                    .map_err(MissionError::Internal)?;
+                planner.advance_area(s.mission_time);
+                let metrics: RunMetrics = serde_json::from_str(&s.state).unwrap_or_default();
+                (s.mission_time, metrics, Some(cover))
+            }
+            None => (0.0, RunMetrics::default(), None),
+        };
+        let present: Vec<u8> = sysids
+            .iter()
+            .copied()
+            .filter(|s| {
+                self.inner
+                    .link
+                    .vehicle(*s)
+                    .is_some_and(|v| v.link == LinkStatus::Ok)
+            })
+            .collect();
+        if present.is_empty() {
+            return Err(MissionError::Conflict(
+                "none of the mission's boats is connected".into(),
+            ));
+        }
+        self.engage(&present).await?;
+        if !store
+            .transition(id, &[state::INTERRUPTED], state::RUNNING, None)
+            .await?
+        {
+            return Err(MissionError::Conflict(format!(
+                "mission {id} changed state meanwhile"
+            )));
+        }
+        store.set_run_state(run.id, state::RUNNING).await?;
+        self.event(
+            id,
+            Some(run.id),
+            "resumed",
+            None,
+            json!({"from_snapshot_at": t}),
+        )
+        .await;
+        self.spawn_loop(id, run.id, resolved, planner, sysids, t, metrics, cover);
+        Ok(())
+    }
+}
+
+/// Encodes maps for a snapshot: deflate of [n_maps u32, n_swept u32, cells
+/// u64, map words…, swept words…, cover times f32…], little-endian.
+pub fn encode_maps(maps: &[&Bitset], swept: &[&Bitset], cover_time: &[f32]) -> Vec<u8> {
+    let cells = cover_time.len() as u64;
+    let mut raw = Vec::new();
+    raw.extend((maps.len() as u32).to_le_bytes());
+    raw.extend((swept.len() as u32).to_le_bytes());
+    raw.extend(cells.to_le_bytes());
+    for b in maps.iter().chain(swept) {
+        for w in b.words() {
+            raw.extend(w.to_le_bytes());
+        }
+    }
+    for c in cover_time {
+        raw.extend(c.to_le_bytes());
+    }
+    let mut enc = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::fast());
+    let _ = enc.write_all(&raw);
+    enc.finish().unwrap_or_default()
+}
+
+/// Maps restored from a snapshot: per-vessel maps, swept maps, cover times.
+pub type SavedMaps = (Vec<Bitset>, Vec<Bitset>, Vec<f32>);
+
+/// The inverse of [`encode_maps`].
+pub fn decode_maps(
+    blob: &[u8],
+    cells: usize,
+) -> Result<SavedMaps, MissionError> {
+    let bad = |m: &str| MissionError::Internal(format!("snapshot: {m}"));
+    let mut raw = Vec::new();
+    flate2::read::ZlibDecoder::new(blob)
+        .read_to_end(&mut raw)
+        .map_err(|e| bad(&e.to_string()))?;
+    if raw.len() < 16 {
+        return Err(bad("too short"));
+    }
+    let nm = u32::from_le_bytes(raw[0..4].try_into().unwrap_or_default()) as usize;
+    let ns = u32::from_le_bytes(raw[4..8].try_into().unwrap_or_default()) as usize;
+    let c = u64::from_le_bytes(raw[8..16].try_into().unwrap_or_default()) as usize;
+    if c != cells {
+        return Err(bad(&format!("{c} cells, the mission has {cells}")));
+    }
+    let words = cells.div_ceil(64);
+    let need = 16 + (nm + ns) * words * 8 + cells * 4;
+    if raw.len() != need {
+        return Err(bad("wrong length"));
+    }
+    let mut off = 16;
+    let mut take = |k: usize| -> Vec<Bitset> {
+        (0..k)
+            .map(|_| {
+                let w: Vec<u64> = raw[off..off + words * 8]
+                    .chunks_exact(8)
+                    .map(|b| u64::from_le_bytes(b.try_into().unwrap_or_default()))
+                    .collect();
+                off += words * 8;
+                Bitset::from_words(w, cells).unwrap_or_else(|| Bitset::new(cells))
+            })
+            .collect()
+    };
+    let maps = take(nm);
+    let swept = take(ns);
+    let cover = raw[off..]
+        .chunks_exact(4)
+        .map(|b| f32::from_le_bytes(b.try_into().unwrap_or_default()))
+        .collect();
+    Ok((maps, swept, cover))
+}
+
+/// Builds the coverage view of a stored mission from its last snapshot.
+pub fn stored_coverage(
+    resolved: &Resolved,
+    snap: Option<&SnapshotRow>,
+) -> Result<CoverageView, MissionError> {
+    let mut area: Area = resolved.area();
+    let cells = area.geom.cells();
+    let (t, cover) = match snap {
+        Some(s) => {
+            let (_, _, cover) = decode_maps(&s.maps, cells)?;
+            (s.mission_time, cover)
+        }
+        None => (0.0, vec![f32::NAN; cells]),
+    };
+    area.update(t);
+    Ok(CoverageView {
+        geom: area.geom,
+        active: area.active().clone(),
+        cover_time: cover,
+        mission_time: t,
+    })
+}
+
+struct Runtime {
+    missions: Missions,
+    id: i64,
+    run_id: i64,
+    resolved: Resolved,
+    planner: Planner<FastMaps>,
+    sysids: Vec<u8>,
+    t: f64,
+    metrics: RunMetrics,
+    cover_time: Vec<f32>,
+    paused: bool,
+    positions: Vec<Option<(f64, f64)>>,
+    last_pos: Vec<Option<(f64, f64)>>,
+    last_track: f64,
+    last_snapshot: f64,
+    alone_since: Option<f64>,
+    lateness: Vec<f64>,
+}
+
+enum End {
+    Completed,
+    Aborted,
+    Failed(String),
+}
+
+impl Runtime {
+    fn link(&self) -> &Link {
+        &self.missions.inner.link
+    }
+
+    fn store(&self) -> &Store {
+        &self.missions.inner.store
+    }
+
+    fn event(&self, kind: &str, sysid: Option<u8>, detail: serde_json::Value) {
+        self.store().queue(Write::Event {
+            mission_id: Some(self.id),
+            run_id: Some(self.run_id),
+            mission_time: Some(self.t),
+            sysid: sysid.map(i64::from),
+            kind: kind.into(),
+            detail,
+        });
+    }
+
+    async fn run(mut self, mut cmds: mpsc::Receiver<Cmd>, status: watch::Sender<MissionStatus>) {
+        let dt = self.resolved.cfg.dt;
+        let speedup = self.missions.inner.speedup;
+        let period = Duration::from_secs_f64((dt / speedup).max(0.0005));
+        let mut tick = tokio::time::interval(period);
+        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Burst);
+        let mut link_events = self.link().subscribe();
+        self.metrics.path_m.resize(self.sysids.len(), 0.0);
+        let end = loop {
+            tokio::select! {
+                scheduled = tick.tick() => {
+                    let late = tokio::time::Instant::now().saturating_duration_since(scheduled).as_secs_f64() * 1000.0;
+                    self.lateness.push(late);
+                    if !self.paused {
+                        if let Some(end) = self.tick() {
+                            break end;
+                        }
+                    }
+                    let _ = status.send(self.status());
+                }
+                Some(cmd) = cmds.recv() => {
+                    match cmd {
+                        Cmd::Pause(reply) => { let _ = reply.send(self.pause().await); }
+                        Cmd::Resume(reply) => { let _ = reply.send(self.resume().await); }
+                        Cmd::Abort(reply) => { let _ = reply.send(Ok(())); break End::Aborted; }
+                        Cmd::Coverage(reply) => {
+                            let _ = reply.send(CoverageView {
+                                geom: self.planner.area().geom,
+                                active: self.planner.area().active().clone(),
+                                cover_time: self.cover_time.clone(),
+                                mission_time: self.t,
+                            });
+                        }
+                    }
+                }
+                ev = link_events.recv() => {
+                    if let Ok(e) = ev {
+                        self.on_link_event(e);
+                    }
+                }
+            }
+        };
+        self.finish(end, &status).await;
+    }
+
+    fn status(&mut self) -> MissionStatus {
+        let frame = self.resolved.frame;
+        let vehicles: Vec<VesselStatus> = self
+            .sysids
+            .iter()
+            .enumerate()
+            .map(|(i, &s)| {
+                let info = self.planner.vessel(i);
+                let v = self.link().vehicle(s);
+                VesselStatus {
+                    sysid: s,
+                    present: self.positions[i].is_some(),
+                    in_guided: v.as_ref().is_some_and(|v| v.mode == rover::GUIDED),
+                    position: v.and_then(|v| v.position),
+                    target: info.target.map(|t| frame.to_global(t[0], t[1])),
+                    holding: info.holding,
+                }
+            })
+            .collect();
+        self.metrics.tick = tick_stats(&self.lateness, self.metrics.tick.ticks);
+        MissionStatus {
+            id: self.id,
+            run_id: self.run_id,
+            state: if self.paused {
+                state::PAUSED
+            } else {
+                state::RUNNING
+            }
+            .into(),
+            method: self.resolved.spec.method.to_string(),
+            mission_time: self.t,
+            coverage: self.planner.coverage(),
+            milestones: self.metrics.milestones,
+            vessels: vehicles,
+            tick: self.metrics.tick.clone(),
+            store_ok: self.store().health().ok,
+            error: self.store().health().last_error,
+        }
+    }
+
+    /// One control tick; returns how the mission ended, if it did.
+    fn tick(&mut self) -> Option<End> {
+        let dt = self.resolved.cfg.dt;
+        let frame = self.resolved.frame;
+        let link = self.link().clone();
+        let mut obs: Vec<Option<Observation>> = Vec::with_capacity(self.sysids.len());
+        let mut modes = Vec::with_capacity(self.sysids.len());
+        for (i, &s) in self.sysids.iter().enumerate() {
+            let v = link.vehicle(s);
+            let o = v
+                .as_ref()
+                .filter(|v| v.link == LinkStatus::Ok)
+                .and_then(|v| {
+                    let p = v.position?;
+                    let (e, n) = frame.to_local(p);
+                    let vel = Vec2::new(v.velocity_east_mps, v.velocity_north_mps);
+                    let heading = match v.heading_deg {
+                        Some(h) => compass_to_enu(h.to_radians()),
+                        None => vel.y.atan2(vel.x),
+                    };
+                    Some(Observation {
+                        position: Vec2::new(e, n),
+                        velocity: vel,
+                        heading_rad: heading,
+                    })
+                });
+            self.positions[i] = o.map(|o| (o.position.x, o.position.y));
+            if let (Some(now), Some(prev)) = (self.positions[i], self.last_pos[i]) {
+                self.metrics.path_m[i] += (now.0 - prev.0).hypot(now.1 - prev.1);
+            }
+            if self.positions[i].is_some() {
+                self.last_pos[i] = self.positions[i];
+            }
+            modes.push(v.map(|v| v.mode));
+            obs.push(o);
+        }
+        let guidance: Vec<Option<Guidance>> = self.planner.step(self.t, &obs).to_vec();
+        let geom = self.planner.area().geom;
+        for &(w, bits) in self.planner.maps().union_added() {
+            let mut b = bits;
+            while b != 0 {
+                let k = b.trailing_zeros() as usize;
+                let idx = w as usize * 64 + k;
+                if idx < geom.cells() {
+                    self.cover_time[idx] = self.t as f32;
+                }
+                b &= b - 1;
+            }
+        }
+        for (i, g) in guidance.iter().enumerate() {
+            let (Some(g), Some(o)) = (g, obs[i]) else {
+                continue;
+            };
+            if modes[i] != Some(rover::GUIDED) {
+                continue;
+            }
+            let sp = setpoint(&self.resolved, g, o);
+            let _ = link.send_setpoint(self.sysids[i], sp);
+        }
+        let cov = self.planner.coverage();
+        let complete = self.planner.complete();
+        self.metrics
+            .observe(self.t, &cov, complete, &self.positions);
+        self.metrics.tick.ticks += 1;
+        if self.t - self.last_track >= TRACK_INTERVAL_S - 1e-9 {
+            self.last_track = self.t;
+            for (i, &s) in self.sysids.iter().enumerate() {
+                if let Some(o) = obs[i] {
+                    let p = frame.to_global(o.position.x, o.position.y);
+                    self.store().queue(Write::Track {
+                        run_id: self.run_id,
+                        sysid: s as i64,
+                        mission_time: self.t,
+                        lat: p.lat,
+                        lon: p.lon,
+                        heading_deg: Some(enu_to_compass(o.heading_rad).to_degrees()),
+                        speed_mps: Some(o.velocity.norm()),
+                    });
+                }
+            }
+        }
+        if self.t - self.last_snapshot >= SNAPSHOT_INTERVAL_S - 1e-9 {
+            self.snapshot();
+        }
+        if complete {
+            return Some(End::Completed);
+        }
+        if obs.iter().all(Option::is_none) {
+            let since = *self.alone_since.get_or_insert(self.t);
+            if self.t - since >= NO_BOAT_GRACE_S {
+                return Some(End::Failed(format!("no boat left for {NO_BOAT_GRACE_S} s")));
+            }
+        } else {
+            self.alone_since = None;
+        }
+        self.t += dt;
+        None
+    }
+
+    fn snapshot(&mut self) {
+        self.last_snapshot = self.t;
+        let n = self.planner.maps().map_count();
+        let maps: Vec<&Bitset> = (0..n).map(|i| self.planner.maps().map(i)).collect();
+        let swept: Vec<&Bitset> = (0..self.sysids.len())
+            .map(|i| self.planner.maps().swept(i))
+            .collect();
+        let cov = self.planner.coverage();
+        self.store().queue(Write::Snapshot(SnapshotRow {
+            run_id: self.run_id,
+            created_ms: now_ms(),
+            mission_time: self.t,
+            covered: cov.covered_cells as i64,
+            active: cov.active_cells as i64,
+            maps: encode_maps(&maps, &swept, &self.cover_time),
+            state: serde_json::to_string(&self.metrics).unwrap_or_default(),
+        }));
+    }
+
+    fn on_link_event(&mut self, e: LinkEvent) {
+        let (kind, sysid) = match &e {
+            LinkEvent::Lost { system_id } => ("vessel_lost", *system_id),
+            LinkEvent::Regained { system_id } => ("vessel_regained", *system_id),
+            LinkEvent::ModeChanged { system_id, .. } => ("mode_changed", *system_id),
+            LinkEvent::ArmedChanged { system_id, .. } => ("armed_changed", *system_id),
+            LinkEvent::StatusText { system_id, .. } => ("statustext", *system_id),
+            LinkEvent::SysidConflict { system_id, .. } => ("sysid_conflict", *system_id),
+            LinkEvent::Appeared { .. } => return,
+        };
+        if !self.sysids.contains(&sysid) {
+            return;
+        }
+        self.event(
+            kind,
+            Some(sysid),
+            serde_json::to_value(&e).unwrap_or_default(),
+        );
+        if let LinkEvent::Regained { system_id } = e
+            && !self.paused
+        {
+            // a boat back from a link loss rejoins: GUIDED and armed again
+            let link = self.link().clone();
+            tokio::spawn(async move {
+                let _ = link.set_mode(system_id, rover::GUIDED).await;
+                let _ = link.arm(system_id, true).await;
+            });
+        }
+    }
+
+    async fn loiter_all(&self) {
+        let link = self.link().clone();
+        let tasks: Vec<_> = self
+            .sysids
+            .iter()
+            .map(|&s| {
+                let link = link.clone();
+                tokio::spawn(async move { (s, link.set_mode(s, rover::LOITER).await) })
+            })
+            .collect();
+        for t in tasks {
+            if let Ok((s, Err(e))) = t.await {
+                self.event(
+                    "error",
+                    Some(s),
+                    json!({"action": "LOITER", "error": e.to_string()}),
+                );
+            }
+        }
+    }
+
+    async fn pause(&mut self) -> Result<(), MissionError> {
+        if self.paused {
+            return Err(MissionError::Conflict(format!(
+                "mission {} is already paused",
+                self.id
+            )));
+        }
+        self.paused = true;
+        self.loiter_all().await;
+        self.store()
+            .transition(self.id, &[state::RUNNING], state::PAUSED, None)
+            .await?;
+        self.store()
+            .set_run_state(self.run_id, state::PAUSED)
+            .await?;
+        self.event("paused", None, json!({}));
+        Ok(())
+    }
+
+    async fn resume(&mut self) -> Result<(), MissionError> {
+        if !self.paused {
+            return Err(MissionError::Conflict(format!(
+                "mission {} is running, not paused",
+                self.id
+            )));
+        }
+        let present: Vec<u8> = self
+            .sysids
+            .iter()
+            .copied()
+            .filter(|s| {
+                self.link()
+                    .vehicle(*s)
+                    .is_some_and(|v| v.link == LinkStatus::Ok)
+            })
+            .collect();
+        self.missions.engage(&present).await?;
+        self.paused = false;
+        self.store()
+            .transition(self.id, &[state::PAUSED], state::RUNNING, None)
+            .await?;
+        self.store()
+            .set_run_state(self.run_id, state::RUNNING)
+            .await?;
+        self.event("resumed", None, json!({}));
+        Ok(())
+    }
+
+    fn report(&self, end_state: &str) -> serde_json::Value {
+        let cov = self.planner.coverage();
+        let cfg = &self.resolved.cfg;
+        let cell_area = cfg.cell * cfg.cell;
+        let n = self.sysids.len().max(1) as f64;
+        let lower_bound = ((cfg.completion * cov.final_cells as f64
+            - self.metrics.seen_at_start.unwrap_or(0) as f64)
+            * cell_area
+            / (n * 2.0 * cfg.d_s * cfg.u_max))
+            .max(0.0);
+        let swept: usize = (0..self.sysids.len())
+            .map(|i| self.planner.vessel(i).swept_cells)
+            .sum();
+        let reselections: u64 = (0..self.sysids.len())
+            .map(|i| self.planner.vessel(i).reselections)
+            .sum();
+        let m = &self.metrics.milestones;
+        json!({
+            "mission_id": self.id,
+            "run_id": self.run_id,
+            "state": end_state,
+            "method": self.resolved.spec.method,
+            "vessels": self.sysids,
+            "mission_time_s": self.t,
+            "completed": end_state == state::COMPLETED,
+            "coverage_final": cov.of_final,
+            "coverage_current": cov.current,
+            "covered_cells": cov.covered_cells,
+            "final_cells": cov.final_cells,
+            "area_m2": cov.final_cells as f64 * cell_area,
+            "t99": m[5],
+            "milestones": {"t30": m[0], "t45": m[1], "t60": m[2], "t75": m[3], "t90": m[4], "t99": m[5]},
+            "path_length_m": self.sysids.iter().zip(&self.metrics.path_m).map(|(s, p)| (s.to_string(), json!(p))).collect::<serde_json::Map<_, _>>(),
+            "path_length_total_m": self.metrics.path_m.iter().sum::<f64>(),
+            "overlap": swept as f64 / cov.covered_cells.max(1) as f64,
+            "min_separation_m": self.metrics.min_separation,
+            "min_separation_after_5s_m": self.metrics.min_separation_after_5s,
+            "reselections": reselections,
+            "lower_bound_s": lower_bound,
+            "growth_end_s": self.planner.area().growth_end(),
+            "tick": self.metrics.tick,
+        })
+    }
+
+    async fn finish(mut self, end: End, status: &watch::Sender<MissionStatus>) {
+        self.loiter_all().await;
+        self.snapshot();
+        let (st, err) = match &end {
+            End::Completed => (state::COMPLETED, None),
+            End::Aborted => (state::ABORTED, None),
+            End::Failed(why) => (state::FAILED, Some(why.clone())),
+        };
+        self.metrics.tick = tick_stats(&self.lateness, self.metrics.tick.ticks);
+        let report = self.report(st);
+        self.event(
+            st,
+            None,
+            json!({"error": err, "coverage": self.planner.coverage().of_final}),
+        );
+        let _ = self.store().flush().await;
+        let store = self.store().clone();
+        let _ = store.end_run(self.run_id, st, &report.to_string()).await;
+        let _ = store
+            .transition(
+                self.id,
+                &[state::RUNNING, state::PAUSED],
+                st,
+                err.as_deref(),
+            )
+            .await;
+        let mut s = self.status();
+        s.state = st.into();
+        s.error = err;
+        let _ = status.send(s);
+        lock(&self.missions.inner.active).remove(&self.id);
+        tracing::info!(mission = self.id, state = st, t = self.t, "mission ended");
+    }
+}
+
+fn tick_stats(lateness: &[f64], ticks: u64) -> TickStats {
+    if lateness.is_empty() {
+        return TickStats {
+            ticks,
+            ..Default::default()
+        };
+    }
+    let tail = &lateness[lateness.len().saturating_sub(10_000)..];
+    let mut v = tail.to_vec();
+    v.sort_by(f64::total_cmp);
+    let q = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
+    TickStats {
+        ticks,
+        late_p50_ms: q(0.5),
+        late_p99_ms: q(0.99),
+        late_max_ms: v[v.len() - 1],
+    }
+}
+
+/// The setpoint for one boat from its guidance (MAVLINK.md): a look-ahead
+/// point along the desired velocity, or velocity + yaw.
+pub fn setpoint(resolved: &Resolved, g: &Guidance, o: Observation) -> Setpoint {
+    let frame = resolved.frame;
+    let (sin, cos) = g.heading_rad.sin_cos();
+    match resolved.spec.guidance {
+        GuidanceStyle::Position => {
+            let ahead = if g.holding {
+                0.0
+            } else {
+                (g.speed_mps * LOOKAHEAD_S).max(1.0)
+            };
+            let p = o.position + Vec2::new(cos, sin) * ahead;
+            Setpoint::Position(frame.to_global(p.x, p.y))
+        }
+        GuidanceStyle::Velocity => Setpoint::Velocity {
+            north: g.speed_mps * sin,
+            east: g.speed_mps * cos,
+            yaw_rad: enu_to_compass(g.heading_rad),
+        },
+    }
+}
