@@ -688,10 +688,7 @@ pub fn encode_maps(maps: &[&Bitset], swept: &[&Bitset], cover_time: &[f32]) -> V
 pub type SavedMaps = (Vec<Bitset>, Vec<Bitset>, Vec<f32>);
 
 /// The inverse of [`encode_maps`].
-pub fn decode_maps(
-    blob: &[u8],
-    cells: usize,
-) -> Result<SavedMaps, MissionError> {
+pub fn decode_maps(blob: &[u8], cells: usize) -> Result<SavedMaps, MissionError> {
     let bad = |m: &str| MissionError::Internal(format!("snapshot: {m}"));
     let mut raw = Vec::new();
     flate2::read::ZlibDecoder::new(blob)

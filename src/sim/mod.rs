@@ -189,6 +189,13 @@ impl SimFleet {
     pub fn boat(&self, sysid: u8) -> Option<&SimBoat> {
         self.boats.iter().find(|b| b.sysid == sysid)
     }
+
+    /// Stops one boat dead (its radio goes silent), as a failure would.
+    pub fn kill(&self, sysid: u8) {
+        if let Some(k) = self.boats.iter().position(|b| b.sysid == sysid) {
+            self.tasks[k].abort();
+        }
+    }
 }
 
 /// A boat's I/O loop: socket in, simulated time by the wall clock × speed-up,

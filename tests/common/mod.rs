@@ -1,0 +1,167 @@
+//! Shared by the server tests: a whole server on 127.0.0.1:0 ports with a
+//! temporary SQLite file, simulated boats talking to it over UDP, and a
+//! small HTTP client. Waits poll with a deadline.
+
+#![allow(dead_code)]
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use usv_gcs::app::{App, ServeConfig};
+use usv_gcs::link::EndpointConfig;
+use usv_gcs::sim::{SimConfig, SimFleet};
+
+pub struct Server {
+    pub app: App,
+    pub dir: tempfile::TempDir,
+}
+
+pub fn config(db: PathBuf, mavlink: SocketAddr, speedup: f64) -> ServeConfig {
+    let mut cfg = ServeConfig::new(db);
+    cfg.http = "127.0.0.1:0".parse().unwrap();
+    cfg.mavlink = vec![EndpointConfig::UdpIn(mavlink)];
+    cfg.speedup = speedup;
+    cfg
+}
+
+/// A server on free ports with a fresh database.
+pub async fn server(speedup: f64) -> Server {
+    let dir = tempfile::tempdir().unwrap();
+    let app = App::start(config(
+        dir.path().join("test.db"),
+        "127.0.0.1:0".parse().unwrap(),
+        speedup,
+    ))
+    .await
+    .unwrap();
+    Server { app, dir }
+}
+
+/// Simulated boats sending to the server.
+pub async fn boats(s: &App, n: usize, speedup: f64) -> SimFleet {
+    let mut cfg = SimConfig::new(n, s.mavlink_addr.unwrap());
+    cfg.speedup = speedup;
+    SimFleet::spawn(cfg).await.unwrap()
+}
+
+pub async fn wait_for<F: FnMut() -> bool>(what: &str, secs: f64, mut ok: F) {
+    let deadline = Instant::now() + Duration::from_secs_f64(secs);
+    while !ok() {
+        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        tokio::time::sleep(Duration::from_millis(25)).await;
+    }
+}
+
+/// One HTTP response.
+#[derive(Debug)]
+pub struct Resp {
+    pub status: u16,
+    pub headers: Vec<(String, String)>,
+    pub body: Vec<u8>,
+}
+
+impl Resp {
+    pub fn json(&self) -> Value {
+        serde_json::from_slice(&self.body)
+            .unwrap_or_else(|e| panic!("not JSON ({e}): {}", String::from_utf8_lossy(&self.body)))
+    }
+
+    pub fn header(&self, name: &str) -> Option<&str> {
+        self.headers
+            .iter()
+            .find(|(k, _)| k.eq_ignore_ascii_case(name))
+            .map(|(_, v)| v.as_str())
+    }
+
+    pub fn error_code(&self) -> String {
+        self.json()["error"]["code"]
+            .as_str()
+            .unwrap_or("")
+            .to_string()
+    }
+}
+
+/// A plain HTTP/1.1 request (Connection: close).
+pub async fn request(addr: SocketAddr, method: &str, path: &str, body: Option<&[u8]>) -> Resp {
+    let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
+    let body = body.unwrap_or(&[]);
+    let head = format!(
+        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n",
+        body.len()
+    );
+    s.write_all(head.as_bytes()).await.unwrap();
+    s.write_all(body).await.unwrap();
+    let mut raw = Vec::new();
+    tokio::time::timeout(Duration::from_secs(60), s.read_to_end(&mut raw))
+        .await
+        .expect("HTTP response in time")
+        .unwrap();
+    let split = raw
+        .windows(4)
+        .position(|w| w == b"\r\n\r\n")
+        .expect("HTTP head");
+    let head = String::from_utf8_lossy(&raw[..split]).to_string();
+    let mut lines = head.split("\r\n");
+    let status: u16 = lines
+        .next()
+        .unwrap()
+        .split(' ')
+        .nth(1)
+        .unwrap()
+        .parse()
+        .unwrap();
+    let headers: Vec<(String, String)> = lines
+        .filter_map(|l| {
+            l.split_once(':')
+                .map(|(k, v)| (k.trim().to_string(), v.trim().to_string()))
+        })
+        .collect();
+    let mut body = raw[split + 4..].to_vec();
+    if headers
+        .iter()
+        .any(|(k, v)| k.eq_ignore_ascii_case("transfer-encoding") && v.contains("chunked"))
+    {
+        let mut out = Vec::new();
+        let mut i = 0;
+        while let Some(e) = body[i..].windows(2).position(|w| w == b"\r\n") {
+            let n = usize::from_str_radix(String::from_utf8_lossy(&body[i..i + e]).trim(), 16)
+                .unwrap_or(0);
+            if n == 0 {
+                break;
+            }
+            out.extend_from_slice(&body[i + e + 2..i + e + 2 + n]);
+            i += e + 2 + n + 2;
+        }
+        body = out;
+    }
+    Resp {
+        status,
+        headers,
+        body,
+    }
+}
+
+pub async fn get(addr: SocketAddr, path: &str) -> Resp {
+    request(addr, "GET", path, None).await
+}
+
+pub async fn post(addr: SocketAddr, path: &str, body: &Value) -> Resp {
+    request(addr, "POST", path, Some(body.to_string().as_bytes())).await
+}
+
+/// A square polygon (GeoJSON Feature) of `side` m around (lat, lon).
+pub fn square_feature(lat: f64, lon: f64, side: f64, props: Value) -> Value {
+    let dlat = side / 2.0 / 111_320.0;
+    let dlon = side / 2.0 / (111_320.0 * lat.to_radians().cos());
+    let ring = vec![
+        [lon - dlon, lat - dlat],
+        [lon + dlon, lat - dlat],
+        [lon + dlon, lat + dlat],
+        [lon - dlon, lat + dlat],
+        [lon - dlon, lat - dlat],
+    ];
+    serde_json::json!({"type": "Feature", "properties": props, "geometry": {"type": "Polygon", "coordinates": [ring]}})
+}

@@ -1,0 +1,422 @@
+//! The mission service end to end: REST against in-process simulated boats
+//! over real UDP, real SQLite files.
+
+mod common;
+
+use std::time::Duration;
+
+use common::*;
+use serde_json::json;
+use usv_gcs::app::App;
+use usv_gcs::link::rover;
+
+const K: f64 = 10.0;
+
+async fn mission_state(addr: std::net::SocketAddr, id: i64) -> serde_json::Value {
+    get(addr, &format!("/api/v1/missions/{id}")).await.json()
+}
+
+async fn wait_state(
+    addr: std::net::SocketAddr,
+    id: i64,
+    want: &str,
+    secs: f64,
+) -> serde_json::Value {
+    let deadline = std::time::Instant::now() + Duration::from_secs_f64(secs);
+    loop {
+        let m = mission_state(addr, id).await;
+        if m["state"] == want {
+            return m;
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "mission {id} never {want}: {m}"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+async fn all_ready(s: &App, n: usize) {
+    let link = s.link.clone();
+    wait_for("boats with a position", 20.0, || {
+        let v = link.vehicles();
+        v.len() == n
+            && v.iter()
+                .all(|v| v.position.is_some() && v.mode == rover::MANUAL)
+    })
+    .await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_geojson_mission_runs_to_99_percent_and_serves_its_results() {
+    let srv = server(K).await;
+    let http = srv.app.http_addr;
+    let sim = boats(&srv.app, 5, K).await;
+    all_ready(&srv.app, 5).await;
+    let area = square_feature(
+        22.5,
+        113.9,
+        44.0,
+        json!({"name": "harbour spill", "growth_rate": 0.02, "initial_scale": 0.6}),
+    );
+    let r = post(http, "/api/v1/missions", &area).await;
+    assert_eq!(r.status, 201, "{}", String::from_utf8_lossy(&r.body));
+    let id = r.json()["id"].as_i64().unwrap();
+    assert_eq!(r.json()["state"], "draft");
+    let r = post(http, &format!("/api/v1/missions/{id}/start"), &json!({})).await;
+    assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
+    assert_eq!(r.json()["state"], "running");
+    for b in &sim.boats {
+        assert_eq!(b.mode(), rover::GUIDED);
+        assert!(b.armed());
+    }
+    let m = wait_state(http, id, "completed", 60.0).await;
+    assert_eq!(m["run"]["state"], "completed");
+    wait_for("boats in LOITER", 10.0, || {
+        sim.boats.iter().all(|b| b.mode() == rover::LOITER)
+    })
+    .await;
+    let report = get(http, &format!("/api/v1/missions/{id}/report"))
+        .await
+        .json();
+    assert_eq!(report["completed"], true, "{report}");
+    assert!(report["coverage_final"].as_f64().unwrap() >= 0.99);
+    assert!(report["t99"].as_f64().unwrap() >= report["growth_end_s"].as_f64().unwrap() - 0.2);
+    assert!(report["path_length_total_m"].as_f64().unwrap() > 50.0);
+    let tracks = get(http, &format!("/api/v1/missions/{id}/tracks"))
+        .await
+        .json();
+    assert_eq!(tracks["features"].as_array().unwrap().len(), 5);
+    assert!(
+        tracks["features"][0]["geometry"]["coordinates"]
+            .as_array()
+            .unwrap()
+            .len()
+            > 10
+    );
+    let gpx = get(http, &format!("/api/v1/missions/{id}/tracks.gpx")).await;
+    assert!(String::from_utf8_lossy(&gpx.body).contains("<trkpt lat="));
+    let png = get(http, &format!("/api/v1/missions/{id}/coverage.png")).await;
+    assert_eq!(png.header("content-type"), Some("image/png"));
+    assert_eq!(&png.body[..8], b"\x89PNG\r\n\x1a\n");
+    let rle = get(http, &format!("/api/v1/missions/{id}/coverage"))
+        .await
+        .json();
+    let runs: u64 = rle["covered_runs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_u64().unwrap())
+        .sum();
+    assert_eq!(
+        runs,
+        rle["nx"].as_u64().unwrap() * rle["ny"].as_u64().unwrap()
+    );
+    let events = get(http, &format!("/api/v1/missions/{id}/events"))
+        .await
+        .json();
+    let kinds: Vec<&str> = events
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["kind"].as_str().unwrap())
+        .collect();
+    assert!(
+        kinds.contains(&"started") && kinds.contains(&"completed"),
+        "{kinds:?}"
+    );
+    srv.app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_mission_survives_a_server_restart() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("restart.db");
+    let app = App::start(config(db.clone(), "127.0.0.1:0".parse().unwrap(), K))
+        .await
+        .unwrap();
+    let mav = app.mavlink_addr.unwrap();
+    let sim = boats(&app, 4, K).await;
+    all_ready(&app, 4).await;
+    let spec = json!({"name": "restart", "origin": {"lat": 22.5, "lon": 113.9},
+        "area": {"type": "rectangle", "initial": 30, "final": 50, "growth": 1.0}});
+    let id = post(app.http_addr, "/api/v1/missions", &spec).await.json()["id"]
+        .as_i64()
+        .unwrap();
+    assert_eq!(
+        post(
+            app.http_addr,
+            &format!("/api/v1/missions/{id}/start"),
+            &json!({})
+        )
+        .await
+        .status,
+        200
+    );
+    // run past a couple of snapshots, then stop hard (no clean shutdown)
+    let missions = app.missions.clone();
+    wait_for("mission time past 12 s", 30.0, || {
+        missions.status(id).is_some_and(|s| s.mission_time > 12.0)
+    })
+    .await;
+    let store = app.store.clone();
+    store.flush().await.unwrap();
+    let run = store.latest_run(id).await.unwrap().unwrap();
+    let snap = store
+        .latest_snapshot(run.id)
+        .await
+        .unwrap()
+        .expect("a snapshot");
+    drop((missions, store)); // the test's handles would keep the old link's socket open
+    app.crash().await;
+    // the same database and MAVLink port; the boats never stopped. The old
+    // socket closes once its last task has wound down: retry the bind.
+    let deadline = std::time::Instant::now() + Duration::from_secs(15);
+    let app = loop {
+        match App::start(config(db.clone(), mav, K)).await {
+            Ok(a) => break a,
+            Err(e) => {
+                assert!(std::time::Instant::now() < deadline, "restart: {e}");
+                tokio::time::sleep(Duration::from_millis(100)).await;
+            }
+        }
+    };
+    assert_eq!(
+        mission_state(app.http_addr, id).await["state"],
+        "interrupted"
+    );
+    // its boats are told to LOITER when heard
+    wait_for("boats LOITER after the restart", 20.0, || {
+        sim.boats.iter().all(|b| b.mode() == rover::LOITER)
+    })
+    .await;
+    let r = post(
+        app.http_addr,
+        &format!("/api/v1/missions/{id}/resume"),
+        &json!({}),
+    )
+    .await;
+    assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
+    let status = app.missions.status(id).expect("running again");
+    assert!(
+        status.coverage.covered_cells as i64 >= snap.covered,
+        "coverage after restart {} < snapshot {}",
+        status.coverage.covered_cells,
+        snap.covered
+    );
+    assert!(status.mission_time >= snap.mission_time - 1e-9);
+    let m = wait_state(app.http_addr, id, "completed", 60.0).await;
+    assert_eq!(
+        m["run"]["id"].as_i64(),
+        Some(run.id),
+        "the same run continued"
+    );
+    let report = get(app.http_addr, &format!("/api/v1/missions/{id}/report"))
+        .await
+        .json();
+    assert!(report["coverage_final"].as_f64().unwrap() >= 0.99);
+    app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_boat_lost_mid_mission_is_an_event_and_the_others_finish() {
+    let srv = server(K).await;
+    let http = srv.app.http_addr;
+    let sim = boats(&srv.app, 5, K).await;
+    all_ready(&srv.app, 5).await;
+    let spec = json!({"name": "loss", "origin": {"lat": 22.5, "lon": 113.9},
+        "area": {"type": "rectangle", "initial": 30, "final": 50, "growth": 1.0}, "fleet": [1, 2, 3, 4, 5]});
+    let id = post(http, "/api/v1/missions", &spec).await.json()["id"]
+        .as_i64()
+        .unwrap();
+    assert_eq!(
+        post(http, &format!("/api/v1/missions/{id}/start"), &json!({}))
+            .await
+            .status,
+        200
+    );
+    let missions = srv.app.missions.clone();
+    wait_for("mission time past 5 s", 30.0, || {
+        missions.status(id).is_some_and(|s| s.mission_time > 5.0)
+    })
+    .await;
+    sim.kill(3);
+    wait_state(http, id, "completed", 90.0).await;
+    let events = get(http, &format!("/api/v1/missions/{id}/events"))
+        .await
+        .json();
+    assert!(
+        events
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|e| e["kind"] == "vessel_lost" && e["sysid"] == 3),
+        "{events}"
+    );
+    srv.app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bad_input_gets_the_right_status_and_changes_nothing() {
+    let srv = server(K).await;
+    let http = srv.app.http_addr;
+    let _sim = boats(&srv.app, 2, K).await;
+    all_ready(&srv.app, 2).await;
+    let good =
+        json!({"name": "ok", "origin": {"lat": 22.5, "lon": 113.9}, "area": {"type": "rectangle"}});
+    let id = post(http, "/api/v1/missions", &good).await.json()["id"]
+        .as_i64()
+        .unwrap();
+    let before_counts = srv.app.store.counts().await.unwrap();
+    let before = mission_state(http, id).await;
+    let bow = json!({"type": "Polygon", "coordinates": [[[113.9, 22.5], [113.9004, 22.5004], [113.9004, 22.5], [113.9, 22.5004]]]});
+    let big = vec![b' '; 2 << 20];
+    type Case<'a> = (&'a str, String, Option<Vec<u8>>, u16, &'a str);
+    let cases: Vec<Case> = vec![
+        ("POST", "/api/v1/missions".into(), Some(b"{broken".to_vec()), 400, "malformed"),
+        ("POST", "/api/v1/missions".into(), Some(br#"{"name": 5, "area": {"type": "rectangle"}}"#.to_vec()), 422, "invalid"),
+        ("POST", "/api/v1/missions".into(), Some(bow.to_string().into_bytes()), 422, "invalid"),
+        ("POST", "/api/v1/missions".into(), Some(br#"{"name":"x","origin":{"lat":22.5,"lon":113.9},"area":{"type":"rectangle"},"fleet":[77]}"#.to_vec()), 422, "invalid"),
+        ("POST", "/api/v1/missions".into(), Some(br#"{"name":"x","origin":{"lat":22.5,"lon":113.9},"area":{"type":"rectangle"},"planner":{"h_a":3}}"#.to_vec()), 422, "invalid"),
+        ("POST", "/api/v1/missions".into(), Some(big.clone()), 413, "too_large"),
+        ("POST", "/api/v1/missions?bogus=1".into(), Some(good.to_string().into_bytes()), 422, "invalid"),
+        ("GET", "/api/v1/missions/999".into(), None, 404, "not_found"),
+        ("GET", "/api/v1/missions/abc".into(), None, 404, "not_found"),
+        ("PUT", "/api/v1/missions/999".into(), Some(good.to_string().into_bytes()), 404, "not_found"),
+        ("PUT", format!("/api/v1/missions/{id}"), Some(b"[1,2".to_vec()), 400, "malformed"),
+        ("DELETE", "/api/v1/missions/999".into(), None, 404, "not_found"),
+        ("POST", "/api/v1/missions/999/start".into(), None, 404, "not_found"),
+        ("POST", format!("/api/v1/missions/{id}/pause"), None, 409, "conflict"),
+        ("POST", format!("/api/v1/missions/{id}/resume"), None, 409, "conflict"),
+        ("GET", format!("/api/v1/missions/{id}/report"), None, 409, "conflict"),
+        ("GET", format!("/api/v1/missions/{id}/coverage.png?scale=99"), None, 422, "invalid"),
+        ("GET", "/api/v1/vessels/77".into(), None, 404, "not_found"),
+        ("POST", "/api/v1/vessels/77/arm".into(), None, 404, "not_found"),
+        ("POST", "/api/v1/vessels/1/mode".into(), Some(br#"{"mode": "WARP"}"#.to_vec()), 422, "invalid"),
+        ("POST", "/api/v1/vessels/1/mode".into(), Some(b"{".to_vec()), 400, "malformed"),
+        ("POST", "/api/v1/vessels/1/goto".into(), Some(br#"{"lat": 200, "lon": 0}"#.to_vec()), 422, "invalid"),
+        ("POST", "/api/v1/vessels/1/goto".into(), Some(br#"{"lat": "x"}"#.to_vec()), 422, "invalid"),
+        ("GET", "/api/v1/nowhere".into(), None, 404, "no_route"),
+    ];
+    for (method, path, body, status, code) in &cases {
+        let r = request(http, method, path, body.as_deref()).await;
+        assert_eq!(
+            r.status,
+            *status,
+            "{method} {path}: {}",
+            String::from_utf8_lossy(&r.body[..r.body.len().min(300)])
+        );
+        assert_eq!(r.error_code(), *code, "{method} {path}");
+    }
+    srv.app.store.flush().await.unwrap();
+    assert_eq!(
+        srv.app.store.counts().await.unwrap(),
+        before_counts,
+        "nothing stored changed"
+    );
+    assert_eq!(mission_state(http, id).await, before);
+    // start twice: the second is a conflict and changes nothing
+    assert_eq!(
+        post(http, &format!("/api/v1/missions/{id}/start"), &json!({}))
+            .await
+            .status,
+        200
+    );
+    let r = post(http, &format!("/api/v1/missions/{id}/start"), &json!({})).await;
+    assert_eq!((r.status, r.error_code().as_str()), (409, "conflict"));
+    let r = request(http, "DELETE", &format!("/api/v1/missions/{id}"), None).await;
+    assert_eq!(r.status, 409);
+    let r = request(
+        http,
+        "PUT",
+        &format!("/api/v1/missions/{id}"),
+        Some(good.to_string().as_bytes()),
+    )
+    .await;
+    assert_eq!(r.status, 409);
+    assert_eq!(
+        post(http, &format!("/api/v1/missions/{id}/abort"), &json!({}))
+            .await
+            .status,
+        200
+    );
+    assert_eq!(mission_state(http, id).await["state"], "aborted");
+    srv.app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn drafts_are_edited_and_deleted_and_plans_accepted() {
+    let srv = server(K).await;
+    let http = srv.app.http_addr;
+    let plan = json!({"fileType": "Plan", "version": 1, "groundStation": "QGroundControl",
+        "geoFence": {"polygons": [{"inclusion": true, "version": 1, "polygon": [[22.5, 113.9], [22.5, 113.9004], [22.5004, 113.9004], [22.5004, 113.9]]}]},
+        "mission": {"items": []}});
+    let r = post(
+        http,
+        "/api/v1/missions?name=from%20qgc&method=shared",
+        &plan,
+    )
+    .await;
+    assert_eq!(r.status, 201, "{}", String::from_utf8_lossy(&r.body));
+    let m = r.json();
+    assert_eq!(
+        (m["name"].as_str(), m["method"].as_str()),
+        (Some("from qgc"), Some("shared"))
+    );
+    let id = m["id"].as_i64().unwrap();
+    let edit = json!({"name": "renamed", "origin": {"lat": 22.5, "lon": 113.9}, "area": {"type": "rectangle", "final": 60}});
+    let r = request(
+        http,
+        "PUT",
+        &format!("/api/v1/missions/{id}"),
+        Some(edit.to_string().as_bytes()),
+    )
+    .await;
+    assert_eq!(r.status, 200);
+    assert_eq!(r.json()["name"], "renamed");
+    assert_eq!(
+        get(http, "/api/v1/missions")
+            .await
+            .json()
+            .as_array()
+            .unwrap()
+            .len(),
+        1
+    );
+    assert_eq!(
+        request(http, "DELETE", &format!("/api/v1/missions/{id}"), None)
+            .await
+            .status,
+        204
+    );
+    assert_eq!(
+        get(http, &format!("/api/v1/missions/{id}")).await.status,
+        404
+    );
+    srv.app.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn openapi_lists_every_route_and_each_answers() {
+    let srv = server(K).await;
+    let http = srv.app.http_addr;
+    let doc = get(http, "/api/v1/openapi.json").await.json();
+    assert_eq!(doc["openapi"], "3.1.0");
+    let paths = doc["paths"].as_object().unwrap();
+    for (method, path, _) in usv_gcs::api::ROUTES {
+        let rel = path.trim_start_matches("/api/v1");
+        assert!(
+            paths[rel][method.to_lowercase()].is_object(),
+            "{method} {rel} missing from the document"
+        );
+        let concrete = path.replace("{sysid}", "1").replace("{id}", "1");
+        let r = request(http, method, &concrete, Some(b"{}")).await;
+        let no_route = r.status == 404 && r.error_code() == "no_route";
+        assert!(
+            !no_route && r.status != 405,
+            "{method} {path} is documented but not routed ({})",
+            r.status
+        );
+    }
+    srv.app.stop().await;
+}
