@@ -17,8 +17,9 @@ use usv_gcs::simulate::{self, RunSpec, SimulateError};
     about = "MAVLink ground-control mission service for USV fleets"
 )]
 struct Cli {
+    /// With no command: `serve --sim 5` with the default mission (the main job).
     #[command(subcommand)]
-    command: Command,
+    command: Option<Command>,
 }
 
 #[derive(Subcommand)]
@@ -239,7 +240,7 @@ fn serve_cmd(a: ServeArgs) -> Result<(), Failure> {
             .await
             .map_err(|e| Failure::Other(anyhow::anyhow!("{e}")))?;
         println!(
-            "usv-gcs serving on http://{}  (API: http://{}/api/v1)",
+            "usv-gcs dashboard: http://{}/   (API: http://{}/api/v1)",
             app.http_addr, app.http_addr
         );
         if let Some(m) = app.mavlink_addr {
@@ -367,7 +368,10 @@ struct Usage(String);
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let result = match cli.command {
+    let result = match cli.command.unwrap_or(Command::Serve(ServeArgs {
+        sim: Some(5),
+        ..ServeArgs::default()
+    })) {
         Command::Simulate(args) => simulate_cmd(args),
         Command::Sim(args) => sim_cmd(args),
         Command::Monitor(args) => monitor_cmd(args),

@@ -8,6 +8,7 @@
 //! an error.
 
 mod render;
+mod ws;
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -313,8 +314,12 @@ pub fn router(state: AppState) -> Router {
         .route("/missions/{id}/tracks.gpx", get(tracks_gpx))
         .route("/missions/{id}/events", get(events))
         .route("/missions/{id}/report", get(report))
+        .route("/ws", get(ws::ws))
         .fallback(no_route);
     Router::new()
+        .route("/", get(|| async { static_file("text/html; charset=utf-8", include_str!("../../web-ui/index.html")) }))
+        .route("/app.js", get(|| async { static_file("text/javascript; charset=utf-8", include_str!("../../web-ui/app.js")) }))
+        .route("/style.css", get(|| async { static_file("text/css; charset=utf-8", include_str!("../../web-ui/style.css")) }))
         .nest("/api/v1", api)
         .layer(DefaultBodyLimit::max(MAX_BODY))
         .layer(RequestBodyLimitLayer::new(MAX_BODY * 4))
@@ -328,6 +333,15 @@ pub fn router(state: AppState) -> Router {
 }
 
 type S = State<Arc<AppState>>;
+
+/// The dashboard's files are compiled into the binary: nothing to find at run time.
+fn static_file(content_type: &'static str, body: &'static str) -> Response {
+    (
+        [(header::CONTENT_TYPE, HeaderValue::from_static(content_type)), (header::CACHE_CONTROL, HeaderValue::from_static("no-cache"))],
+        body,
+    )
+        .into_response()
+}
 
 async fn no_route(method: Method, uri: axum::http::Uri) -> ApiError {
     ApiError::new(
@@ -593,6 +607,7 @@ async fn create_mission(
         kind: "created".into(),
         detail: json!({"name": spec.name}),
     });
+    s.missions.notify(id, "created");
     let row = mission_row(&s, id).await?;
     Ok((
         StatusCode::CREATED,
@@ -631,6 +646,7 @@ async fn update_mission(
             format!("mission {id} is no longer a draft"),
         ));
     }
+    s.missions.notify(id, "edited");
     let row = mission_row(&s, id).await?;
     Ok(Json(mission_json(&s, &row, true).await?))
 }
@@ -645,6 +661,7 @@ async fn delete_mission(State(s): S, Path(raw): Path<String>) -> ApiResult<Statu
             format!("mission {id} is {}, only a draft can be deleted", row.state),
         ));
     }
+    s.missions.notify(id, "deleted");
     Ok(StatusCode::NO_CONTENT)
 }
 
@@ -665,6 +682,7 @@ async fn lifecycle(s: &AppState, raw: &str, action: &str) -> ApiResult<Json<Valu
         kind: "operator".into(),
         detail: json!({"action": action}),
     });
+    s.missions.notify(id, action);
     // an abort ends the loop asynchronously; give it a moment to settle
     if action == "abort" {
         let deadline = Instant::now() + Duration::from_secs(10);

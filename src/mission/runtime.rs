@@ -9,7 +9,7 @@
 
 use std::collections::HashMap;
 use std::io::{Read, Write as _};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, RwLock};
 use std::time::{Duration, Instant};
 
 use serde::{Deserialize, Serialize};
@@ -97,6 +97,8 @@ pub struct MissionStatus {
     pub tick: TickStats,
     pub store_ok: bool,
     pub error: Option<String>,
+    /// Bounding box of the current (active) area, local m: [x0, y0, x1, y1].
+    pub area_now_m: [f64; 4],
 }
 
 /// Metrics of a run so far (kept in snapshots so a restart continues them).
@@ -164,7 +166,39 @@ pub struct CoverageView {
     pub mission_time: f64,
 }
 
+/// What a running mission shares with live viewers: every covered cell in
+/// the order it was covered (viewers keep an offset and take what is new),
+/// and coverage against time at 1 Hz of mission time.
+#[derive(Debug, Default)]
+pub struct LiveLog {
+    pub cells: Vec<u32>,
+    pub times: Vec<f32>,
+    /// [mission time s, covered % of the final area, covered % of the current area]
+    pub history: Vec<[f64; 3]>,
+}
+
+/// The fixed facts of a running mission a viewer needs once.
+#[derive(Clone, Debug, Serialize)]
+pub struct LiveMeta {
+    pub id: i64,
+    pub name: String,
+    pub origin: LatLon,
+    pub nx: usize,
+    pub ny: usize,
+    pub cell_m: f64,
+    pub x0_m: f64,
+    pub y0_m: f64,
+    /// Final area outline, [lon, lat] ring.
+    pub outline: Vec<[f64; 2]>,
+    pub d_c_m: f64,
+    pub d_s_m: f64,
+    pub method: String,
+    pub completion: f64,
+}
+
 struct Handle {
+    log: Arc<RwLock<LiveLog>>,
+    meta: LiveMeta,
     cmd: mpsc::Sender<Cmd>,
     status: watch::Receiver<MissionStatus>,
     sysids: Vec<u8>,
@@ -183,6 +217,7 @@ struct Inner {
     store: Store,
     speedup: f64,
     active: Mutex<HashMap<i64, Handle>>,
+    events: tokio::sync::broadcast::Sender<serde_json::Value>,
 }
 
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
@@ -202,6 +237,7 @@ impl Missions {
                 store,
                 speedup,
                 active: Mutex::new(HashMap::new()),
+                events: tokio::sync::broadcast::channel(256).0,
             }),
         }
     }
@@ -257,6 +293,25 @@ impl Missions {
             }
         }
         Ok(ids)
+    }
+
+    /// Tells live viewers about a change made outside a loop (created,
+    /// edited, deleted drafts).
+    pub fn notify(&self, mission_id: i64, kind: &str) {
+        let _ = self.inner.events.send(json!({"mission_id": mission_id, "kind": kind}));
+    }
+
+    /// Mission events as they happen (JSON objects with mission_id, kind, …).
+    pub fn subscribe(&self) -> tokio::sync::broadcast::Receiver<serde_json::Value> {
+        self.inner.events.subscribe()
+    }
+
+    /// The shared log and the fixed facts of every active mission.
+    pub fn live(&self) -> Vec<(LiveMeta, watch::Receiver<MissionStatus>, Arc<RwLock<LiveLog>>)> {
+        lock(&self.inner.active)
+            .values()
+            .map(|h| (h.meta.clone(), h.status.clone(), h.log.clone()))
+            .collect()
     }
 
     /// Live status of a running or paused mission.
@@ -457,11 +512,43 @@ impl Missions {
             tick: metrics.tick.clone(),
             store_ok: true,
             error: None,
+            area_now_m: planner.area().current_outline(),
         };
         let (status_tx, status_rx) = watch::channel(status);
+        let geom = planner.area().geom;
+        let meta = LiveMeta {
+            id,
+            name: resolved.spec.name.clone(),
+            origin: resolved.frame.origin,
+            nx: geom.nx,
+            ny: geom.ny,
+            cell_m: geom.cell,
+            x0_m: geom.x0,
+            y0_m: geom.y0,
+            outline: resolved.outline(),
+            d_c_m: resolved.cfg.d_c,
+            d_s_m: resolved.cfg.d_s,
+            method: resolved.spec.method.to_string(),
+            completion: resolved.cfg.completion,
+        };
+        let mut log = LiveLog::default();
+        if let Some(ct) = &cover_time {
+            let mut cells: Vec<(f32, u32)> = ct
+                .iter()
+                .enumerate()
+                .filter(|(_, t)| t.is_finite())
+                .map(|(i, t)| (*t, i as u32))
+                .collect();
+            cells.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            log.times = cells.iter().map(|c| c.0).collect();
+            log.cells = cells.iter().map(|c| c.1).collect();
+        }
+        let log = Arc::new(RwLock::new(log));
         lock(&self.inner.active).insert(
             id,
             Handle {
+                log: log.clone(),
+                meta,
                 cmd: cmd_tx,
                 status: status_rx,
                 sysids: sysids.clone(),
@@ -470,6 +557,7 @@ impl Missions {
             },
         );
         let rt = Runtime {
+            log,
             missions: self.clone(),
             id,
             run_id,
@@ -754,6 +842,7 @@ pub fn stored_coverage(
 }
 
 struct Runtime {
+    log: Arc<RwLock<LiveLog>>,
     missions: Missions,
     id: i64,
     run_id: i64,
@@ -788,6 +877,9 @@ impl Runtime {
     }
 
     fn event(&self, kind: &str, sysid: Option<u8>, detail: serde_json::Value) {
+        let _ = self.missions.inner.events.send(
+            json!({"mission_id": self.id, "kind": kind, "sysid": sysid, "mission_time": self.t, "detail": detail.clone()}),
+        );
         self.store().queue(Write::Event {
             mission_id: Some(self.id),
             run_id: Some(self.run_id),
@@ -880,6 +972,7 @@ impl Runtime {
             tick: self.metrics.tick.clone(),
             store_ok: self.store().health().ok,
             error: self.store().health().last_error,
+            area_now_m: self.planner.area().current_outline(),
         }
     }
 
@@ -921,15 +1014,20 @@ impl Runtime {
         }
         let guidance: Vec<Option<Guidance>> = self.planner.step(self.t, &obs).to_vec();
         let geom = self.planner.area().geom;
-        for &(w, bits) in self.planner.maps().union_added() {
-            let mut b = bits;
-            while b != 0 {
-                let k = b.trailing_zeros() as usize;
-                let idx = w as usize * 64 + k;
-                if idx < geom.cells() {
-                    self.cover_time[idx] = self.t as f32;
+        {
+            let mut log = self.log.write().unwrap_or_else(|p| p.into_inner());
+            for &(w, bits) in self.planner.maps().union_added() {
+                let mut b = bits;
+                while b != 0 {
+                    let k = b.trailing_zeros() as usize;
+                    let idx = w as usize * 64 + k;
+                    if idx < geom.cells() {
+                        self.cover_time[idx] = self.t as f32;
+                        log.cells.push(idx as u32);
+                        log.times.push(self.t as f32);
+                    }
+                    b &= b - 1;
                 }
-                b &= b - 1;
             }
         }
         for (i, g) in guidance.iter().enumerate() {
@@ -949,6 +1047,11 @@ impl Runtime {
         self.metrics.tick.ticks += 1;
         if self.t - self.last_track >= TRACK_INTERVAL_S - 1e-9 {
             self.last_track = self.t;
+            self.log
+                .write()
+                .unwrap_or_else(|p| p.into_inner())
+                .history
+                .push([self.t, cov.of_final * 100.0, cov.current * 100.0]);
             for (i, &s) in self.sysids.iter().enumerate() {
                 if let Some(o) = obs[i] {
                     let p = frame.to_global(o.position.x, o.position.y);

@@ -1,0 +1,171 @@
+//! The live stream `/api/v1/ws`: on connect a full snapshot (fleet, missions,
+//! every active mission's grid, outline and coverage so far, recent events);
+//! then at 10 Hz the fleet, each active mission's status and the cells
+//! covered since the last frame (deltas), and events as they happen.
+//!
+//! Each client has its own task that reads shared state; nothing is queued
+//! per client. A client that cannot keep up skips frames (the next frame
+//! carries everything new since the last one it got), and the control loop
+//! never waits for a client.
+
+use std::collections::HashMap;
+use std::sync::Arc;
+use std::time::Duration;
+
+use axum::extract::State;
+use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
+use axum::response::Response;
+use serde_json::{Value, json};
+use tokio::sync::broadcast::error::RecvError;
+
+use super::AppState;
+use crate::link::VehicleState;
+use crate::mission::runtime::LiveLog;
+use crate::store::now_ms;
+
+pub async fn ws(ws: WebSocketUpgrade, State(s): State<Arc<AppState>>) -> Response {
+    ws.on_upgrade(move |sock| client(sock, s))
+}
+
+fn compact(v: &VehicleState) -> Value {
+    json!({
+        "id": v.system_id,
+        "type": v.vehicle_type_name,
+        "mode": v.mode_name.clone().unwrap_or_else(|| v.mode.to_string()),
+        "armed": v.armed,
+        "link": v.link,
+        "age": (v.heartbeat_age_s * 10.0).round() / 10.0,
+        "lat": v.position.map(|p| p.lat),
+        "lon": v.position.map(|p| p.lon),
+        "hdg": v.heading_deg.map(|h| h.round()),
+        "spd": v.groundspeed_mps.map(|s| (s * 100.0).round() / 100.0),
+        "bat": v.battery_remaining_pct,
+        "volt": v.battery_voltage_v.map(|x| (x * 100.0).round() / 100.0),
+        "fix": v.gps_fix,
+        "sats": v.satellites,
+        "rx": v.packets_received,
+        "lost": v.packets_lost,
+    })
+}
+
+fn log_since(log: &LiveLog, from: usize) -> (Vec<u32>, Vec<f32>) {
+    let from = from.min(log.cells.len());
+    (log.cells[from..].to_vec(), log.times[from..].to_vec())
+}
+
+async fn missions_list(s: &AppState) -> Value {
+    match s.store.missions().await {
+        Ok(rows) => json!(rows
+            .iter()
+            .map(|r| {
+                let live = s.missions.status(r.id);
+                json!({"id": r.id, "name": r.name, "state": live.map_or(r.state.clone(), |l| l.state),
+                       "error": r.error,
+                       "method": serde_json::from_str::<Value>(&r.spec).ok().and_then(|v| v.get("method").cloned())})
+            })
+            .collect::<Vec<_>>()),
+        Err(e) => json!({"error": e.to_string()}),
+    }
+}
+
+async fn send(sock: &mut WebSocket, v: &Value, bytes: &mut u64) -> bool {
+    let text = v.to_string();
+    *bytes += text.len() as u64;
+    sock.send(Message::Text(text.into())).await.is_ok()
+}
+
+async fn client(mut sock: WebSocket, s: Arc<AppState>) {
+    let mut bytes = 0u64;
+    let mut offsets: HashMap<i64, (usize, usize)> = HashMap::new();
+    let mut active = Vec::new();
+    for (meta, status, log) in s.missions.live() {
+        let log = log.read().unwrap_or_else(|p| p.into_inner());
+        offsets.insert(meta.id, (log.cells.len(), log.history.len()));
+        active.push(json!({"meta": meta, "status": *status.borrow(), "cells": log.cells, "times": log.times, "history": log.history}));
+    }
+    let events = s.store.events(None, 0, 50).await.map(|e| json!(e)).unwrap_or(json!([]));
+    let snapshot = json!({
+        "type": "snapshot",
+        "time_ms": now_ms(),
+        "fleet": s.link.vehicles().iter().map(compact).collect::<Vec<_>>(),
+        "missions": missions_list(&s).await,
+        "active": active,
+        "events": events,
+        "store": s.store.health(),
+    });
+    if !send(&mut sock, &snapshot, &mut bytes).await {
+        return;
+    }
+    let mut link_events = s.link.subscribe();
+    let mut mission_events = s.missions.subscribe();
+    let mut tick = tokio::time::interval(Duration::from_millis(100));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut list_due = true;
+    loop {
+        tokio::select! {
+            _ = tick.tick() => {
+                let mut ms = Vec::new();
+                let mut live_ids = Vec::new();
+                for (meta, status, log) in s.missions.live() {
+                    live_ids.push(meta.id);
+                    let log = log.read().unwrap_or_else(|p| p.into_inner());
+                    let entry = offsets.get(&meta.id).copied();
+                    let (c0, h0) = entry.unwrap_or((0, 0));
+                    let (cells, times) = log_since(&log, c0);
+                    let history = log.history[h0.min(log.history.len())..].to_vec();
+                    offsets.insert(meta.id, (log.cells.len(), log.history.len()));
+                    let mut m = json!({"id": meta.id, "status": *status.borrow(), "cells": cells, "times": times, "history": history});
+                    if entry.is_none() {
+                        // a mission that started since the snapshot: its facts once
+                        m["meta"] = json!(meta);
+                        list_due = true;
+                    }
+                    ms.push(m);
+                }
+                let before = offsets.len();
+                offsets.retain(|id, _| live_ids.contains(id));
+                if offsets.len() != before {
+                    list_due = true;
+                }
+                let mut frame = json!({
+                    "type": "tick",
+                    "time_ms": now_ms(),
+                    "fleet": s.link.vehicles().iter().map(compact).collect::<Vec<_>>(),
+                    "active": ms,
+                });
+                if list_due {
+                    frame["missions"] = missions_list(&s).await;
+                    frame["store"] = json!(s.store.health());
+                    list_due = false;
+                }
+                if !send(&mut sock, &frame, &mut bytes).await {
+                    break;
+                }
+            }
+            e = link_events.recv() => match e {
+                Ok(e) => {
+                    if !send(&mut sock, &json!({"type": "event", "source": "link", "event": e}), &mut bytes).await {
+                        break;
+                    }
+                }
+                Err(RecvError::Lagged(_)) => {}
+                Err(RecvError::Closed) => break,
+            },
+            e = mission_events.recv() => match e {
+                Ok(e) => {
+                    list_due = true;
+                    if !send(&mut sock, &json!({"type": "event", "source": "mission", "event": e}), &mut bytes).await {
+                        break;
+                    }
+                }
+                Err(RecvError::Lagged(_)) => {}
+                Err(RecvError::Closed) => break,
+            },
+            m = sock.recv() => match m {
+                None | Some(Err(_)) | Some(Ok(Message::Close(_))) => break,
+                Some(Ok(_)) => {}
+            },
+        }
+    }
+    tracing::debug!(bytes, "WebSocket client left");
+}
