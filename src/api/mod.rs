@@ -317,9 +317,33 @@ pub fn router(state: AppState) -> Router {
         .route("/ws", get(ws::ws))
         .fallback(no_route);
     Router::new()
-        .route("/", get(|| async { static_file("text/html; charset=utf-8", include_str!("../../web-ui/index.html")) }))
-        .route("/app.js", get(|| async { static_file("text/javascript; charset=utf-8", include_str!("../../web-ui/app.js")) }))
-        .route("/style.css", get(|| async { static_file("text/css; charset=utf-8", include_str!("../../web-ui/style.css")) }))
+        .route(
+            "/",
+            get(|| async {
+                static_file(
+                    "text/html; charset=utf-8",
+                    include_str!("../../web-ui/index.html"),
+                )
+            }),
+        )
+        .route(
+            "/app.js",
+            get(|| async {
+                static_file(
+                    "text/javascript; charset=utf-8",
+                    include_str!("../../web-ui/app.js"),
+                )
+            }),
+        )
+        .route(
+            "/style.css",
+            get(|| async {
+                static_file(
+                    "text/css; charset=utf-8",
+                    include_str!("../../web-ui/style.css"),
+                )
+            }),
+        )
         .nest("/api/v1", api)
         .layer(DefaultBodyLimit::max(MAX_BODY))
         .layer(RequestBodyLimitLayer::new(MAX_BODY * 4))
@@ -337,7 +361,10 @@ type S = State<Arc<AppState>>;
 /// The dashboard's files are compiled into the binary: nothing to find at run time.
 fn static_file(content_type: &'static str, body: &'static str) -> Response {
     (
-        [(header::CONTENT_TYPE, HeaderValue::from_static(content_type)), (header::CACHE_CONTROL, HeaderValue::from_static("no-cache"))],
+        [
+            (header::CONTENT_TYPE, HeaderValue::from_static(content_type)),
+            (header::CACHE_CONTROL, HeaderValue::from_static("no-cache")),
+        ],
         body,
     )
         .into_response()

@@ -20,37 +20,65 @@ use tokio::sync::broadcast::error::RecvError;
 
 use super::AppState;
 use crate::link::VehicleState;
-use crate::mission::runtime::LiveLog;
+use crate::mission::runtime::{LiveLog, MissionStatus};
 use crate::store::now_ms;
 
 pub async fn ws(ws: WebSocketUpgrade, State(s): State<Arc<AppState>>) -> Response {
     ws.on_upgrade(move |sock| client(sock, s))
 }
 
+fn round(x: f64, digits: i32) -> f64 {
+    let k = 10f64.powi(digits);
+    (x * k).round() / k
+}
+
+/// One vehicle, as small as a tick can carry it (7 decimals of a degree ≈ 1 cm).
 fn compact(v: &VehicleState) -> Value {
     json!({
         "id": v.system_id,
-        "type": v.vehicle_type_name,
         "mode": v.mode_name.clone().unwrap_or_else(|| v.mode.to_string()),
         "armed": v.armed,
         "link": v.link,
-        "age": (v.heartbeat_age_s * 10.0).round() / 10.0,
-        "lat": v.position.map(|p| p.lat),
-        "lon": v.position.map(|p| p.lon),
-        "hdg": v.heading_deg.map(|h| h.round()),
-        "spd": v.groundspeed_mps.map(|s| (s * 100.0).round() / 100.0),
+        "age": round(v.heartbeat_age_s, 1),
+        "lat": v.position.map(|p| round(p.lat, 7)),
+        "lon": v.position.map(|p| round(p.lon, 7)),
+        "hdg": v.heading_deg.map(f64::round),
+        "spd": v.groundspeed_mps.map(|s| round(s, 1)),
         "bat": v.battery_remaining_pct,
-        "volt": v.battery_voltage_v.map(|x| (x * 100.0).round() / 100.0),
+        "volt": v.battery_voltage_v.map(|x| round(x, 1)),
         "fix": v.gps_fix,
         "sats": v.satellites,
-        "rx": v.packets_received,
-        "lost": v.packets_lost,
     })
 }
 
-fn log_since(log: &LiveLog, from: usize) -> (Vec<u32>, Vec<f32>) {
+/// A mission's status for a tick: what the dashboard draws, rounded.
+fn compact_status(s: &MissionStatus) -> Value {
+    json!({
+        "state": s.state,
+        "mission_time": round(s.mission_time, 1),
+        "coverage": {"of_final": round(s.coverage.of_final, 4), "current": round(s.coverage.current, 4)},
+        "milestones": s.milestones.map(|m| m.map(|t| round(t, 1))),
+        "vessels": s.vessels.iter().map(|v| json!({
+            "sysid": v.sysid, "holding": v.holding,
+            "target": v.target.map(|t| json!({"lat": round(t.lat, 7), "lon": round(t.lon, 7)})),
+        })).collect::<Vec<_>>(),
+        "area_now_m": s.area_now_m,
+        "tick": {"late_p99_ms": round(s.tick.late_p99_ms, 1)},
+        "store_ok": s.store_ok,
+        "error": s.error,
+    })
+}
+
+/// Cells covered since `from`, with their cover times to 0.1 s.
+fn log_since(log: &LiveLog, from: usize) -> (Vec<u32>, Vec<f64>) {
     let from = from.min(log.cells.len());
-    (log.cells[from..].to_vec(), log.times[from..].to_vec())
+    (
+        log.cells[from..].to_vec(),
+        log.times[from..]
+            .iter()
+            .map(|t| round(*t as f64, 1))
+            .collect(),
+    )
 }
 
 async fn missions_list(s: &AppState) -> Value {
@@ -81,9 +109,15 @@ async fn client(mut sock: WebSocket, s: Arc<AppState>) {
     for (meta, status, log) in s.missions.live() {
         let log = log.read().unwrap_or_else(|p| p.into_inner());
         offsets.insert(meta.id, (log.cells.len(), log.history.len()));
-        active.push(json!({"meta": meta, "status": *status.borrow(), "cells": log.cells, "times": log.times, "history": log.history}));
+        let (cells, times) = log_since(&log, 0);
+        active.push(json!({"meta": meta, "status": *status.borrow(), "cells": cells, "times": times, "history": log.history}));
     }
-    let events = s.store.events(None, 0, 50).await.map(|e| json!(e)).unwrap_or(json!([]));
+    let events = s
+        .store
+        .events(None, 0, 50)
+        .await
+        .map(|e| json!(e))
+        .unwrap_or(json!([]));
     let snapshot = json!({
         "type": "snapshot",
         "time_ms": now_ms(),
@@ -114,7 +148,8 @@ async fn client(mut sock: WebSocket, s: Arc<AppState>) {
                     let (cells, times) = log_since(&log, c0);
                     let history = log.history[h0.min(log.history.len())..].to_vec();
                     offsets.insert(meta.id, (log.cells.len(), log.history.len()));
-                    let mut m = json!({"id": meta.id, "status": *status.borrow(), "cells": cells, "times": times, "history": history});
+                    let st = compact_status(&status.borrow());
+                    let mut m = json!({"id": meta.id, "status": st, "cells": cells, "times": times, "history": history});
                     if entry.is_none() {
                         // a mission that started since the snapshot: its facts once
                         m["meta"] = json!(meta);

@@ -298,7 +298,10 @@ impl Missions {
     /// Tells live viewers about a change made outside a loop (created,
     /// edited, deleted drafts).
     pub fn notify(&self, mission_id: i64, kind: &str) {
-        let _ = self.inner.events.send(json!({"mission_id": mission_id, "kind": kind}));
+        let _ = self
+            .inner
+            .events
+            .send(json!({"mission_id": mission_id, "kind": kind}));
     }
 
     /// Mission events as they happen (JSON objects with mission_id, kind, …).
@@ -307,7 +310,13 @@ impl Missions {
     }
 
     /// The shared log and the fixed facts of every active mission.
-    pub fn live(&self) -> Vec<(LiveMeta, watch::Receiver<MissionStatus>, Arc<RwLock<LiveLog>>)> {
+    pub fn live(
+        &self,
+    ) -> Vec<(
+        LiveMeta,
+        watch::Receiver<MissionStatus>,
+        Arc<RwLock<LiveLog>>,
+    )> {
         lock(&self.inner.active)
             .values()
             .map(|h| (h.meta.clone(), h.status.clone(), h.log.clone()))
