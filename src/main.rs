@@ -64,6 +64,12 @@ struct ServeArgs {
     /// Do not create the default mission on an empty database.
     #[arg(long)]
     no_default_mission: bool,
+    /// The API bearer token (default: the api-token file beside the database, made on first start).
+    #[arg(long, env = "USV_GCS_TOKEN", hide_env_values = true)]
+    token: Option<String>,
+    /// Allow read-only API requests without the token.
+    #[arg(long)]
+    public_reads: bool,
 }
 
 #[derive(serde::Deserialize, Default)]
@@ -229,6 +235,8 @@ fn serve_config(a: &ServeArgs) -> Result<usv_gcs::app::ServeConfig, Failure> {
             .unwrap_or_else(|| PathBuf::from("tlogs"))
     }));
     cfg.default_mission = !a.no_default_mission;
+    cfg.token = a.token.clone();
+    cfg.public_reads = a.public_reads;
     Ok(cfg)
 }
 
@@ -250,6 +258,10 @@ fn serve_cmd(a: ServeArgs) -> Result<(), Failure> {
             println!("{} built-in simulated boats at {}x", cfg.sim, cfg.speedup);
         }
         println!("database: {}", cfg.db.display());
+        match &app.new_token {
+            Some(t) => println!("API token (new; kept in the api-token file beside the database, shown only now): {t}"),
+            None => println!("API token: in the api-token file beside the database (or --token / USV_GCS_TOKEN)"),
+        }
         let _ = tokio::signal::ctrl_c().await;
         println!("stopping: running missions are kept as interrupted, boats LOITER");
         app.stop().await;

@@ -420,3 +420,49 @@ async fn openapi_lists_every_route_and_each_answers() {
     }
     srv.app.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn without_the_token_nothing_changes() {
+    let srv = server(K).await;
+    let http = srv.app.http_addr;
+    let _sim = boats(&srv.app, 1, K).await;
+    all_ready(&srv.app, 1).await;
+    let good =
+        json!({"name": "ok", "origin": {"lat": 22.5, "lon": 113.9}, "area": {"type": "rectangle"}});
+    let id = post(http, "/api/v1/missions", &good).await.json()["id"]
+        .as_i64()
+        .unwrap();
+    srv.app.store.flush().await.unwrap();
+    let before = srv.app.store.counts().await.unwrap();
+    let body = good.to_string();
+    for (method, path, _) in usv_gcs::api::ROUTES {
+        let concrete = path
+            .replace("{sysid}", "1")
+            .replace("{id}", &id.to_string());
+        for token in [None, Some("wrong-token-0123456789abcdef")] {
+            let r = request_as(http, method, &concrete, Some(body.as_bytes()), token).await;
+            if *path == "/api/v1/health" {
+                assert_eq!(r.status, 200);
+                assert!(!String::from_utf8_lossy(&r.body).contains(TOKEN));
+                continue;
+            }
+            assert_eq!(r.status, 401, "{method} {concrete} with {token:?}");
+            assert_eq!(r.error_code(), "unauthorized");
+            assert_eq!(r.header("www-authenticate"), Some("Bearer"));
+        }
+    }
+    srv.app.store.flush().await.unwrap();
+    assert_eq!(
+        srv.app.store.counts().await.unwrap(),
+        before,
+        "nothing stored changed"
+    );
+    assert_eq!(
+        srv.app.link.vehicle(1).unwrap().mode,
+        rover::MANUAL,
+        "no command reached the boat"
+    );
+    // the dashboard's files are public: it asks for the token itself
+    assert_eq!(request_as(http, "GET", "/", None, None).await.status, 200);
+    srv.app.stop().await;
+}

@@ -25,9 +25,25 @@ async fn snapshot_then_ticks_with_coverage_deltas() {
     let id = post(http, "/api/v1/missions", &spec).await.json()["id"]
         .as_i64()
         .unwrap();
-    let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{http}/api/v1/ws"))
-        .await
+    use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+    // without the token: refused
+    assert!(
+        tokio_tungstenite::connect_async(format!("ws://{http}/api/v1/ws"))
+            .await
+            .is_err()
+    );
+    let mut req = format!("ws://{http}/api/v1/ws")
+        .into_client_request()
         .unwrap();
+    req.headers_mut().insert(
+        "Sec-WebSocket-Protocol",
+        format!("usv-gcs, bearer.{TOKEN}").parse().unwrap(),
+    );
+    let (mut ws, resp) = tokio_tungstenite::connect_async(req).await.unwrap();
+    assert_eq!(
+        resp.headers().get("sec-websocket-protocol").unwrap(),
+        "usv-gcs"
+    );
     let mut next = async || -> (Value, usize) {
         loop {
             match tokio::time::timeout(Duration::from_secs(5), ws.next())

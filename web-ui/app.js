@@ -37,13 +37,34 @@ function toast(msg, info = false) {
   toast.timer = setTimeout(() => t.classList.add('hidden'), 6000);
 }
 
-async function call(method, path, body, raw = false) {
-  const opts = { method, headers: {} };
+// ---------------------------------------------------------------- token
+// The API token is asked for once and kept in this tab only.
+let TOKEN = sessionStorage.getItem('usv-gcs-token') || '';
+const authHeaders = () => (TOKEN ? { Authorization: `Bearer ${TOKEN}` } : {});
+async function ensureToken() {
+  for (;;) {
+    const r = await fetch(api('/vessels'), { headers: authHeaders() }).catch(() => null);
+    if (r && r.status !== 401) return;
+    if (!r) { await new Promise((res) => setTimeout(res, 2000)); continue; }
+    const t = prompt('usv-gcs API token (printed by the server at its first start; kept in the api-token file beside its database):');
+    if (t === null) { await new Promise((res) => setTimeout(res, 3000)); continue; }
+    TOKEN = t.trim();
+    sessionStorage.setItem('usv-gcs-token', TOKEN);
+  }
+}
+
+async function call(method, path, body, raw = false, retried = false) {
+  const opts = { method, headers: authHeaders() };
   if (body !== undefined) {
     opts.body = raw ? body : JSON.stringify(body);
     opts.headers['Content-Type'] = 'application/json';
   }
   const r = await fetch(api(path), opts);
+  if (r.status === 401 && !retried) {
+    TOKEN = ''; sessionStorage.removeItem('usv-gcs-token');
+    await ensureToken();
+    return call(method, path, body, raw, true);
+  }
   const text = await r.text();
   let data = null;
   try { data = text ? JSON.parse(text) : null; } catch { data = text; }
@@ -61,9 +82,11 @@ function activeMission() {
 }
 
 // ---------------------------------------------------------------- stream
-function connect() {
+async function connect() {
+  await ensureToken();
   const proto = location.protocol === 'https:' ? 'wss' : 'ws';
-  const ws = new WebSocket(`${proto}://${location.host}/api/v1/ws`);
+  // a browser cannot send headers with a WebSocket: the token rides as a subprotocol
+  const ws = new WebSocket(`${proto}://${location.host}/api/v1/ws`, ['usv-gcs', `bearer.${TOKEN}`]);
   ws.onopen = () => { $('#conn').textContent = 'live'; $('#conn').className = 'pill ok'; connect.backoff = 500; };
   ws.onclose = () => {
     $('#conn').textContent = 'reconnecting…'; $('#conn').className = 'pill bad';

@@ -7,6 +7,7 @@
 //! (invalid values), 504 (a boat did not answer). Nothing stored changes on
 //! an error.
 
+pub mod auth;
 mod render;
 mod ws;
 
@@ -43,6 +44,7 @@ pub struct AppState {
     pub store: Store,
     pub missions: Missions,
     pub started: Instant,
+    pub access: auth::Access,
 }
 
 /// An API error: status, a stable code and a message for people.
@@ -316,6 +318,11 @@ pub fn router(state: AppState) -> Router {
         .route("/missions/{id}/report", get(report))
         .route("/ws", get(ws::ws))
         .fallback(no_route);
+    let state = Arc::new(state);
+    let api = api.layer(axum::middleware::from_fn_with_state(
+        state.clone(),
+        auth::require,
+    ));
     Router::new()
         .route(
             "/",
@@ -353,7 +360,7 @@ pub fn router(state: AppState) -> Router {
         ))
         .layer(CompressionLayer::new())
         .layer(TraceLayer::new_for_http())
-        .with_state(Arc::new(state))
+        .with_state(state)
 }
 
 type S = State<Arc<AppState>>;

@@ -24,7 +24,8 @@ use crate::mission::runtime::{LiveLog, MissionStatus};
 use crate::store::now_ms;
 
 pub async fn ws(ws: WebSocketUpgrade, State(s): State<Arc<AppState>>) -> Response {
-    ws.on_upgrade(move |sock| client(sock, s))
+    ws.protocols([super::auth::WS_PROTOCOL])
+        .on_upgrade(move |sock| client(sock, s))
 }
 
 fn round(x: f64, digits: i32) -> f64 {

@@ -43,10 +43,12 @@ try {
       '--disable-component-update', '--disable-sync'],
   });
   const page = await browser.newPage({ viewport: { width: 1400, height: 850 } });
-  page.on('dialog', (d) => d.accept());
+  const token = await until('the server to print its new API token', () => (out.match(/API token \(new[^:]*: ([0-9a-f]{64})/) || [])[1], 10000);
+  page.on('dialog', (d) => (d.type() === 'prompt' ? d.accept(token) : d.accept()));
   const errors = [];
   page.on('pageerror', (e) => errors.push(String(e)));
   await page.goto(url + '/');
+  check('the dashboard asks for the token and then connects', await until('live', async () => (await page.locator('#conn').innerText()) === 'live', 20000).catch(() => false));
   await until('5 boats in the table', async () => (await page.locator('#fleet tbody tr').count()) === 5, 30000);
   check('boats appear in the fleet table', true);
   const onMap = await until('boats on the map', () => page.evaluate(() => {

@@ -19,8 +19,12 @@ pub struct Server {
     pub dir: tempfile::TempDir,
 }
 
+/// The API token every test server uses.
+pub const TOKEN: &str = "test-token-0123456789abcdef";
+
 pub fn config(db: PathBuf, mavlink: SocketAddr, speedup: f64) -> ServeConfig {
     let mut cfg = ServeConfig::new(db);
+    cfg.token = Some(TOKEN.to_string());
     cfg.http = "127.0.0.1:0".parse().unwrap();
     cfg.mavlink = vec![EndpointConfig::UdpIn(mavlink)];
     cfg.speedup = speedup;
@@ -84,12 +88,26 @@ impl Resp {
     }
 }
 
-/// A plain HTTP/1.1 request (Connection: close).
+/// A plain HTTP/1.1 request (Connection: close) with the test token.
 pub async fn request(addr: SocketAddr, method: &str, path: &str, body: Option<&[u8]>) -> Resp {
+    request_as(addr, method, path, body, Some(TOKEN)).await
+}
+
+/// The same with a given token, or none.
+pub async fn request_as(
+    addr: SocketAddr,
+    method: &str,
+    path: &str,
+    body: Option<&[u8]>,
+    token: Option<&str>,
+) -> Resp {
     let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
     let body = body.unwrap_or(&[]);
+    let auth = token
+        .map(|t| format!("Authorization: Bearer {t}\r\n"))
+        .unwrap_or_default();
     let head = format!(
-        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n",
+        "{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n{auth}Content-Type: application/json\r\nContent-Length: {}\r\n\r\n",
         body.len()
     );
     s.write_all(head.as_bytes()).await.unwrap();
