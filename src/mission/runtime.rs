@@ -368,8 +368,10 @@ impl Missions {
         });
     }
 
-    /// Puts boats in GUIDED and arms them, all at once; on the first failure
-    /// the boats already switched go to LOITER and the error names the boat.
+    /// Puts boats in GUIDED and arms them, all at once. Each boat gets up to
+    /// three rounds (each round is the link's own bounded retries), so a
+    /// lossy link does not fail a start; on a refusal that stands, the boats
+    /// go to LOITER and the error names the boat and its reason.
     async fn engage(&self, sysids: &[u8]) -> Result<(), MissionError> {
         let link = &self.inner.link;
         let tasks: Vec<_> = sysids
@@ -377,8 +379,22 @@ impl Missions {
             .map(|&s| {
                 let link = link.clone();
                 tokio::spawn(async move {
-                    link.set_mode(s, rover::GUIDED).await?;
-                    link.arm(s, true).await
+                    let mut last = Ok(());
+                    for _ in 0..3 {
+                        last = async {
+                            link.set_mode(s, rover::GUIDED).await?;
+                            link.arm(s, true).await
+                        }
+                        .await;
+                        match &last {
+                            Ok(()) => break,
+                            // a clear refusal is final; silence may be loss
+                            Err(crate::link::CommandError::Denied { .. })
+                            | Err(crate::link::CommandError::UnknownVehicle(_)) => break,
+                            Err(_) => tokio::time::sleep(Duration::from_millis(200)).await,
+                        }
+                    }
+                    last
                 })
             })
             .collect();
