@@ -25,7 +25,7 @@ use crate::planner::{Coverage, FastMaps, Guidance, Observation, Planner, Vec2};
 use crate::store::{SnapshotRow, Store, StoreError, Write, now_ms};
 
 /// Mission time between coverage snapshots, s.
-pub const SNAPSHOT_INTERVAL_S: f64 = 5.0;
+pub const SNAPSHOT_INTERVAL_S: f64 = 2.0;
 /// Mission time between track points, s.
 pub const TRACK_INTERVAL_S: f64 = 1.0;
 /// A mission with no boat left for this long (mission time) fails, s.
