@@ -41,9 +41,7 @@ async fn start_server(db: &std::path::Path, mav: u16) -> (Child, std::net::Socke
     let addr = tokio::time::timeout(Duration::from_secs(30), async {
         loop {
             // the UDP port of the killed process may take a moment to free
-            let Some(l) = lines.next_line().await.unwrap() else {
-                return None;
-            };
+            let l = lines.next_line().await.unwrap()?;
             if let Some(rest) = l.strip_prefix("usv-gcs dashboard: http://") {
                 return rest.split('/').next().and_then(|a| a.parse().ok());
             }
