@@ -278,6 +278,40 @@ mod tests {
         assert_eq!(c.junk_bytes, 3);
     }
 
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(2000))]
+        /// Fuzz: any bytes, and valid frames with bytes flipped, cut or
+        /// glued together, never panic the parser or the fleet table, and
+        /// every byte is accounted for.
+        #[test]
+        fn ingress_never_panics(
+            junk in proptest::collection::vec(proptest::prelude::any::<u8>(), 0..600),
+            flips in proptest::collection::vec((0usize..64, proptest::prelude::any::<u8>()), 0..4),
+            cut in 0usize..80,
+        ) {
+            let mut buf = junk.clone();
+            let mut good = encode_v2(header(3), &hb());
+            for (i, x) in &flips {
+                let n = good.len();
+                good[i % n] ^= x;
+            }
+            buf.extend(&good[..cut.min(good.len())]);
+            buf.extend(&junk);
+            let mut c = RxCounters::default();
+            let mut out = Vec::new();
+            parse_datagram(&buf, &mut c, &mut out);
+            let mut fleet = crate::link::fleet::Fleet::default();
+            let mut ev = Vec::new();
+            for f in &out {
+                let s = f.header.system_id as u8;
+                fleet.count_sequence(s, f.header.component_id, f.header.sequence);
+                fleet.apply(s, f.header.component_id, &f.message, "fuzz", std::time::Instant::now(), &mut ev);
+            }
+            proptest::prop_assert_eq!(c.bytes, buf.len() as u64);
+            proptest::prop_assert!(c.frames as usize >= out.len());
+        }
+    }
+
     #[test]
     fn unknown_message_id_is_counted() {
         let mut f = encode_v2(header(1), &hb());

@@ -704,6 +704,27 @@ mod tests {
         );
     }
 
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(1000))]
+        /// Fuzz: arbitrary bytes and arbitrary JSON values in every format
+        /// the upload accepts never panic; they parse or give an error.
+        #[test]
+        fn uploads_never_panic(bytes in proptest::collection::vec(proptest::prelude::any::<u8>(), 0..400),
+                               x in -1e3f64..1e3, y in -1e3f64..1e3, n in 0usize..8, k in 0u8..6) {
+            let _ = parse_upload(&bytes, &UploadOptions::default()).map(|s| s.resolve().map(|_| ()));
+            let ring: Vec<[f64; 2]> = (0..n).map(|i| [x + i as f64 * 1e-4, y - (i * i) as f64 * 1e-4]).collect();
+            let doc = match k {
+                0 => serde_json::json!({"type": "Polygon", "coordinates": [ring]}),
+                1 => serde_json::json!({"type": "Feature", "properties": {"name": x, "fleet": y}, "geometry": {"type": "Polygon", "coordinates": [ring]}}),
+                2 => serde_json::json!({"fileType": "Plan", "geoFence": {"polygons": [{"polygon": ring}]}}),
+                3 => serde_json::json!({"name": "f", "origin": {"lat": x, "lon": y}, "area": {"type": "rectangle", "initial": x, "final": y, "growth": x}}),
+                4 => serde_json::json!({"name": "f", "area": {"type": "polygon", "coordinates": ring, "initial_scale": x, "growth_rate": y}, "planner": {"cell": x / 1e3}}),
+                _ => serde_json::json!({"type": "FeatureCollection", "features": [{"geometry": {"type": "Polygon", "coordinates": [ring, ring]}}]}),
+            };
+            let _ = parse_upload(doc.to_string().as_bytes(), &UploadOptions::default()).map(|s| s.resolve().map(|r| r.area().final_count()));
+        }
+    }
+
     #[test]
     fn errors_name_the_field() {
         let bad = |body: Value| {
