@@ -466,3 +466,89 @@ async fn without_the_token_nothing_changes() {
     assert_eq!(request_as(http, "GET", "/", None, None).await.status, 200);
     srv.app.stop().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_unwritable_database_is_reported_and_the_boats_stay_controlled() {
+    let srv = server(K).await;
+    let http = srv.app.http_addr;
+    let sim = boats(&srv.app, 3, K).await;
+    all_ready(&srv.app, 3).await;
+    let spec = json!({"name": "disk", "origin": {"lat": 22.5, "lon": 113.9},
+        "area": {"type": "rectangle", "initial": 30, "final": 50, "growth": 1.0}});
+    let id = post(http, "/api/v1/missions", &spec).await.json()["id"]
+        .as_i64()
+        .unwrap();
+    assert_eq!(
+        post(http, &format!("/api/v1/missions/{id}/start"), &json!({}))
+            .await
+            .status,
+        200
+    );
+    let missions = srv.app.missions.clone();
+    wait_for("mission time past 3 s", 20.0, || {
+        missions.status(id).is_some_and(|s| s.mission_time > 3.0)
+    })
+    .await;
+    srv.app.store.inject_write_failure(true);
+    let store = srv.app.store.clone();
+    wait_for("the store reported unhealthy", 10.0, || !store.health().ok).await;
+    let h = get(http, "/api/v1/health").await.json();
+    assert_eq!(h["status"], "degraded");
+    assert!(
+        h["store"]["last_error"].as_str().unwrap().contains("full"),
+        "{h}"
+    );
+    let t0 = missions.status(id).unwrap().mission_time;
+    let before: Vec<(f64, f64)> = sim.boats.iter().map(|b| b.local()).collect();
+    wait_for("the loop going on", 10.0, || {
+        missions
+            .status(id)
+            .is_some_and(|s| s.mission_time > t0 + 3.0)
+    })
+    .await;
+    let s = missions.status(id).unwrap();
+    assert!(
+        !s.store_ok && s.error.is_some(),
+        "the mission status carries the store error"
+    );
+    assert!(
+        sim.boats
+            .iter()
+            .zip(&before)
+            .all(|(b, p)| b.mode() == rover::GUIDED
+                && (b.local().0 - p.0).hypot(b.local().1 - p.1) > 1.0),
+        "the boats are still driven by the planner"
+    );
+    // the disk comes back: what was queued is written, nothing lost
+    store.inject_write_failure(false);
+    wait_for("the store healthy again", 10.0, || store.health().ok).await;
+    let m = {
+        let deadline = std::time::Instant::now() + Duration::from_secs(60);
+        loop {
+            let m = mission_state(http, id).await;
+            if m["state"] == "completed" {
+                break m;
+            }
+            assert!(std::time::Instant::now() < deadline, "{m}");
+            tokio::time::sleep(Duration::from_millis(200)).await;
+        }
+    };
+    assert_eq!(m["run"]["state"], "completed");
+    let tracks = get(http, &format!("/api/v1/missions/{id}/tracks"))
+        .await
+        .json();
+    let pts = tracks["features"][0]["geometry"]["coordinates"]
+        .as_array()
+        .unwrap()
+        .len() as f64;
+    let t99 = get(http, &format!("/api/v1/missions/{id}/report"))
+        .await
+        .json()["t99"]
+        .as_f64()
+        .unwrap();
+    assert!(
+        pts >= t99 - 2.0,
+        "1 Hz track points kept through the outage: {pts} for {t99} s"
+    );
+    srv.app.stop().await;
+}

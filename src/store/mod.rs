@@ -146,6 +146,7 @@ pub struct Store {
     pool: SqlitePool,
     tx: mpsc::UnboundedSender<Write>,
     health: watch::Receiver<StoreHealth>,
+    fail: std::sync::Arc<std::sync::atomic::AtomicBool>,
 }
 
 /// How many snapshots to keep per run (older ones are pruned).
@@ -176,16 +177,24 @@ impl Store {
             ok: true,
             last_error: None,
         });
-        tokio::spawn(writer(pool.clone(), rx, htx));
+        let fail = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        tokio::spawn(writer(pool.clone(), rx, htx, fail.clone()));
         Ok(Store {
             pool,
             tx,
             health: hrx,
+            fail,
         })
     }
 
     pub fn health(&self) -> StoreHealth {
         self.health.borrow().clone()
+    }
+
+    /// Fault rehearsal: while set, every batch the writer commits fails as
+    /// on a full or read-only disk (queued rows are kept and retried).
+    pub fn inject_write_failure(&self, on: bool) {
+        self.fail.store(on, std::sync::atomic::Ordering::SeqCst);
     }
 
     /// Queues a write for the batching writer.
@@ -559,6 +568,7 @@ async fn writer(
     pool: SqlitePool,
     mut rx: mpsc::UnboundedReceiver<Write>,
     health: watch::Sender<StoreHealth>,
+    fail: std::sync::Arc<std::sync::atomic::AtomicBool>,
 ) {
     const BATCH: usize = 2000;
     const MAX_BACKLOG: usize = 200_000;
@@ -578,6 +588,11 @@ async fn writer(
         }
         let n = backlog.len().min(BATCH);
         let result: Result<(), sqlx::Error> = async {
+            if fail.load(std::sync::atomic::Ordering::SeqCst) {
+                return Err(sqlx::Error::Io(std::io::Error::other(
+                    "database or disk is full (injected fault)",
+                )));
+            }
             let mut tx = pool.begin().await?;
             for w in backlog.iter().take(n) {
                 apply(&mut tx, w).await?;
