@@ -14,6 +14,7 @@ pub mod api;
 pub mod app;
 pub mod geo;
 pub mod link;
+pub mod load;
 pub mod mission;
 pub mod planner;
 pub mod sim;

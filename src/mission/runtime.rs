@@ -30,6 +30,8 @@ pub const SNAPSHOT_INTERVAL_S: f64 = 2.0;
 pub const TRACK_INTERVAL_S: f64 = 1.0;
 /// A mission with no boat left for this long (mission time) fails, s.
 pub const NO_BOAT_GRACE_S: f64 = 30.0;
+/// Ticks over which lateness is summarised (30 s at 10 Hz).
+pub const TICK_WINDOW: usize = 300;
 /// Look-ahead of position setpoints along the desired velocity, s.
 pub const LOOKAHEAD_S: f64 = 3.0;
 
@@ -64,6 +66,7 @@ pub enum MissionError {
 }
 
 /// Tick lateness of the control loop.
+/// Tick lateness over the last [`TICK_WINDOW`] ticks.
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
 pub struct TickStats {
     pub ticks: u64,
@@ -614,8 +617,17 @@ impl Missions {
             if let Some(t) = h.task {
                 t.abort();
             }
-            for s in &h.sysids {
-                let _ = self.inner.link.set_mode(*s, rover::LOITER).await;
+            // all boats at once: a fleet of 100 must not take 100 confirmations in a row
+            let tasks: Vec<_> = h
+                .sysids
+                .iter()
+                .map(|&s| {
+                    let link = self.inner.link.clone();
+                    tokio::spawn(async move { link.set_mode(s, rover::LOITER).await })
+                })
+                .collect();
+            for t in tasks {
+                let _ = t.await;
             }
             let store = &self.inner.store;
             let _ = store
@@ -1314,7 +1326,8 @@ fn tick_stats(lateness: &[f64], ticks: u64) -> TickStats {
             ..Default::default()
         };
     }
-    let tail = &lateness[lateness.len().saturating_sub(10_000)..];
+    // the recent 30 s at 10 Hz: what the loop is doing now, not at start-up
+    let tail = &lateness[lateness.len().saturating_sub(TICK_WINDOW)..];
     let mut v = tail.to_vec();
     v.sort_by(f64::total_cmp);
     let q = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
