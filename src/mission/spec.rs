@@ -207,6 +207,25 @@ impl Resolved {
 }
 
 impl MissionSpec {
+    /// A static polygon mission with every other field at its default
+    /// (what a foreign file gives before its properties or query options).
+    pub fn static_polygon(name: &str, coordinates: Vec<[f64; 2]>) -> Self {
+        MissionSpec {
+            name: name.into(),
+            origin: None,
+            area: AreaSpec::Polygon {
+                coordinates,
+                initial_scale: 1.0,
+                growth_rate: 0.0,
+            },
+            fleet: FleetSpec::All,
+            planner: Default::default(),
+            method: Method::Paper,
+            completion: None,
+            guidance: GuidanceStyle::Position,
+        }
+    }
+
     /// Validates everything and resolves the planner configuration.
     pub fn resolve(&self) -> Result<Resolved, SpecError> {
         if self.name.trim().is_empty() || self.name.len() > 200 {
@@ -557,20 +576,7 @@ fn from_geojson(v: &Value) -> Result<MissionSpec, SpecError> {
         ));
     }
     let coordinates = ring_of(&rings[0], "geometry.coordinates", false)?;
-    let mut spec = MissionSpec {
-        name: "Uploaded area".into(),
-        origin: None,
-        area: AreaSpec::Polygon {
-            coordinates,
-            initial_scale: 1.0,
-            growth_rate: 0.0,
-        },
-        fleet: FleetSpec::All,
-        planner: Default::default(),
-        method: Method::Paper,
-        completion: None,
-        guidance: GuidanceStyle::Position,
-    };
+    let mut spec = MissionSpec::static_polygon("Uploaded area", coordinates);
     if let Some(Value::Object(p)) = props {
         // properties may carry the mission's other fields
         let mut m =
@@ -625,20 +631,10 @@ fn from_plan(v: &Value) -> Result<MissionSpec, SpecError> {
     };
     // QGC writes [lat, lon] and leaves rings open
     let coordinates = ring_of(poly, field, true)?;
-    Ok(MissionSpec {
-        name: "QGroundControl plan".into(),
-        origin: None,
-        area: AreaSpec::Polygon {
-            coordinates,
-            initial_scale: 1.0,
-            growth_rate: 0.0,
-        },
-        fleet: FleetSpec::All,
-        planner: Default::default(),
-        method: Method::Paper,
-        completion: None,
-        guidance: GuidanceStyle::Position,
-    })
+    Ok(MissionSpec::static_polygon(
+        "QGroundControl plan",
+        coordinates,
+    ))
 }
 
 #[cfg(test)]
