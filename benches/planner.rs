@@ -11,7 +11,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 use usv_gcs::planner::{
-    Extent, FastMaps, MapEngine, Method, NaiveMaps, Observation, Planner, PlannerConfig, Vec2,
+    Extent, FastMaps, MapEngine, Method, NaiveMaps, Observation, Planner, PlannerConfig,
 };
 use usv_gcs::simulate::{self, RunSpec};
 use usv_gcs::vessel::{Vessel, VesselParams};
@@ -83,17 +83,7 @@ impl Scene {
     }
 
     fn observe(&self) -> Vec<Option<Observation>> {
-        self.boats
-            .iter()
-            .map(|b| {
-                let (vx, vy) = b.velocity();
-                Some(Observation {
-                    position: Vec2::new(b.state.x, b.state.y),
-                    velocity: Vec2::new(vx, vy),
-                    heading_rad: b.state.heading,
-                })
-            })
-            .collect()
+        self.boats.iter().map(|b| Some(b.observation())).collect()
     }
 }
 

@@ -11,7 +11,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
-use crate::planner::{ConfigError, FastMaps, Method, Observation, Planner, PlannerConfig, Vec2};
+use crate::planner::{ConfigError, FastMaps, Method, Planner, PlannerConfig};
 use crate::vessel::{Vessel, VesselParams};
 
 /// Coverage milestones reported by every run, in percent. 30–90 are over the
@@ -185,12 +185,7 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
     for k in 0..=max_ticks {
         t = k as f64 * cfg.dt;
         for (o, b) in obs.iter_mut().zip(&boats) {
-            let (vx, vy) = b.velocity();
-            *o = Some(Observation {
-                position: Vec2::new(b.state.x, b.state.y),
-                velocity: Vec2::new(vx, vy),
-                heading_rad: b.state.heading,
-            });
+            *o = Some(b.observation());
         }
         let guidance = planner.step(t, &obs).to_vec();
         let cov = planner.coverage();

@@ -124,6 +124,17 @@ impl Vessel {
         }
     }
 
+    /// What the planner is told about this boat: position, velocity over
+    /// ground and heading, from its true state.
+    pub fn observation(&self) -> crate::planner::Observation {
+        let (vx, vy) = self.velocity();
+        crate::planner::Observation {
+            position: crate::planner::Vec2::new(self.state.x, self.state.y),
+            velocity: crate::planner::Vec2::new(vx, vy),
+            heading_rad: self.state.heading,
+        }
+    }
+
     /// Velocity over ground, m/s.
     pub fn velocity(&self) -> (f64, f64) {
         let s = &self.state;

@@ -503,17 +503,7 @@ mod tests {
     use crate::vessel::{Vessel, VesselParams};
 
     fn observe(boats: &[Vessel]) -> Vec<Option<Observation>> {
-        boats
-            .iter()
-            .map(|b| {
-                let (vx, vy) = b.velocity();
-                Some(Observation {
-                    position: Vec2::new(b.state.x, b.state.y),
-                    velocity: Vec2::new(vx, vy),
-                    heading_rad: b.state.heading,
-                })
-            })
-            .collect()
+        boats.iter().map(|b| Some(b.observation())).collect()
     }
 
     /// Runs both engines side by side on the same boats and demands the same
