@@ -585,6 +585,7 @@ impl Missions {
             },
         );
         let rt = Runtime {
+            fleet: vec![None; sysids.len()],
             log,
             missions: self.clone(),
             id,
@@ -879,6 +880,8 @@ pub fn stored_coverage(
 }
 
 struct Runtime {
+    /// The mission's boats as the link saw them this tick (one look per tick).
+    fleet: Vec<Option<VehicleState>>,
     log: Arc<RwLock<LiveLog>>,
     missions: Missions,
     id: i64,
@@ -940,6 +943,7 @@ impl Runtime {
                 scheduled = tick.tick() => {
                     let late = tokio::time::Instant::now().saturating_duration_since(scheduled).as_secs_f64() * 1000.0;
                     self.lateness.push(late);
+                    self.look();
                     if !self.paused {
                         if let Some(end) = self.tick() {
                             break end;
@@ -972,6 +976,14 @@ impl Runtime {
         self.finish(end, &status).await;
     }
 
+    /// Takes this tick's view of the mission's boats from the link.
+    fn look(&mut self) {
+        let all = self.link().vehicles();
+        for (slot, s) in self.fleet.iter_mut().zip(&self.sysids) {
+            *slot = all.iter().find(|v| v.system_id == *s).cloned();
+        }
+    }
+
     fn status(&mut self) -> MissionStatus {
         let frame = self.resolved.frame;
         let vehicles: Vec<VesselStatus> = self
@@ -980,11 +992,11 @@ impl Runtime {
             .enumerate()
             .map(|(i, &s)| {
                 let info = self.planner.vessel(i);
-                let v = self.link().vehicle(s);
+                let v = self.fleet[i].as_ref();
                 VesselStatus {
                     sysid: s,
                     present: self.positions[i].is_some(),
-                    in_guided: v.as_ref().is_some_and(|v| v.mode == rover::GUIDED),
+                    in_guided: v.is_some_and(|v| v.mode == rover::GUIDED),
                     position: v.and_then(|v| v.position),
                     target: info.target.map(|t| frame.to_global(t[0], t[1])),
                     holding: info.holding,
@@ -1020,25 +1032,22 @@ impl Runtime {
         let link = self.link().clone();
         let mut obs: Vec<Option<Observation>> = Vec::with_capacity(self.sysids.len());
         let mut modes = Vec::with_capacity(self.sysids.len());
-        for (i, &s) in self.sysids.iter().enumerate() {
-            let v = link.vehicle(s);
-            let o = v
-                .as_ref()
-                .filter(|v| v.link == LinkStatus::Ok)
-                .and_then(|v| {
-                    let p = v.position?;
-                    let (e, n) = frame.to_local(p);
-                    let vel = Vec2::new(v.velocity_east_mps, v.velocity_north_mps);
-                    let heading = match v.heading_deg {
-                        Some(h) => compass_to_enu(h.to_radians()),
-                        None => vel.y.atan2(vel.x),
-                    };
-                    Some(Observation {
-                        position: Vec2::new(e, n),
-                        velocity: vel,
-                        heading_rad: heading,
-                    })
-                });
+        for i in 0..self.sysids.len() {
+            let v = self.fleet[i].as_ref();
+            let o = v.filter(|v| v.link == LinkStatus::Ok).and_then(|v| {
+                let p = v.position?;
+                let (e, n) = frame.to_local(p);
+                let vel = Vec2::new(v.velocity_east_mps, v.velocity_north_mps);
+                let heading = match v.heading_deg {
+                    Some(h) => compass_to_enu(h.to_radians()),
+                    None => vel.y.atan2(vel.x),
+                };
+                Some(Observation {
+                    position: Vec2::new(e, n),
+                    velocity: vel,
+                    heading_rad: heading,
+                })
+            });
             self.positions[i] = o.map(|o| (o.position.x, o.position.y));
             if let (Some(now), Some(prev)) = (self.positions[i], self.last_pos[i]) {
                 self.metrics.path_m[i] += (now.0 - prev.0).hypot(now.1 - prev.1);
