@@ -279,62 +279,57 @@ impl Link {
 
     /// Sets a custom mode (Rover mode number) and waits for the HEARTBEAT to show it.
     pub async fn set_mode(&self, sysid: u8, mode: u32) -> Result<(), CommandError> {
-        if self
-            .vehicle(sysid)
-            .is_some_and(|v| v.mode == mode && v.link == LinkStatus::Ok)
-        {
-            return Ok(());
-        }
-        let cmd = MavCmd::MAV_CMD_DO_SET_MODE;
-        let (outcome, reason) = self
-            .with_reason(
-                sysid,
-                self.command_long(sysid, cmd, [1.0, mode as f32, 0.0, 0.0, 0.0, 0.0, 0.0]),
-            )
-            .await;
-        self.accepted(sysid, cmd, outcome?, reason.clone())?;
-        let name = super::rover::name(mode)
+        let what = super::rover::name(mode)
             .map_or_else(|| format!("mode {mode}"), |n| format!("mode {n}"));
-        let (ok, later) = self
-            .with_reason(sysid, self.confirm(sysid, |v| v.mode == mode))
-            .await;
-        if ok {
-            Ok(())
-        } else {
-            Err(CommandError::NotConfirmed {
-                sysid,
-                what: name,
-                reason: later.or(reason),
-            })
-        }
+        let params = [1.0, mode as f32, 0.0, 0.0, 0.0, 0.0, 0.0];
+        self.confirmed_command(sysid, MavCmd::MAV_CMD_DO_SET_MODE, params, what, |v| {
+            v.mode == mode
+        })
+        .await
     }
 
     /// Arms (true) or disarms (false), confirmed from the HEARTBEAT's armed bit.
     pub async fn arm(&self, sysid: u8, arm: bool) -> Result<(), CommandError> {
+        let what = if arm { "arming" } else { "disarming" }.to_string();
+        let params = [if arm { 1.0 } else { 0.0 }, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+        self.confirmed_command(
+            sysid,
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            params,
+            what,
+            |v| v.armed == arm,
+        )
+        .await
+    }
+
+    /// A COMMAND_LONG whose effect shows in the HEARTBEAT: skipped if
+    /// `done` already holds, acknowledged, then confirmed; a failure carries
+    /// the vehicle's STATUSTEXT.
+    async fn confirmed_command(
+        &self,
+        sysid: u8,
+        cmd: MavCmd,
+        params: [f32; 7],
+        what: String,
+        done: impl Fn(&super::VehicleState) -> bool,
+    ) -> Result<(), CommandError> {
         if self
             .vehicle(sysid)
-            .is_some_and(|v| v.armed == arm && v.link == LinkStatus::Ok)
+            .is_some_and(|v| done(&v) && v.link == LinkStatus::Ok)
         {
             return Ok(());
         }
-        let cmd = MavCmd::MAV_CMD_COMPONENT_ARM_DISARM;
-        let p1 = if arm { 1.0 } else { 0.0 };
         let (outcome, reason) = self
-            .with_reason(
-                sysid,
-                self.command_long(sysid, cmd, [p1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
-            )
+            .with_reason(sysid, self.command_long(sysid, cmd, params))
             .await;
         self.accepted(sysid, cmd, outcome?, reason.clone())?;
-        let (ok, later) = self
-            .with_reason(sysid, self.confirm(sysid, |v| v.armed == arm))
-            .await;
+        let (ok, later) = self.with_reason(sysid, self.confirm(sysid, &done)).await;
         if ok {
             Ok(())
         } else {
             Err(CommandError::NotConfirmed {
                 sysid,
-                what: if arm { "arming" } else { "disarming" }.to_string(),
+                what,
                 reason: later.or(reason),
             })
         }
