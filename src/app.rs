@@ -12,7 +12,7 @@ use tokio::task::JoinHandle;
 
 use crate::api::{AppState, router};
 use crate::geo::LatLon;
-use crate::link::{EndpointConfig, Link, LinkConfig, LinkError, LinkEvent};
+use crate::link::{EndpointConfig, EndpointSpec, Link, LinkConfig, LinkError, LinkEvent};
 use crate::mission::runtime::Missions;
 use crate::mission::spec::{AreaSpec, FleetSpec, GuidanceStyle, MissionSpec};
 use crate::planner::Method;
@@ -24,7 +24,7 @@ use crate::store::{Store, StoreError, Write};
 pub struct ServeConfig {
     pub db: PathBuf,
     pub http: SocketAddr,
-    pub mavlink: Vec<EndpointConfig>,
+    pub mavlink: Vec<EndpointSpec>,
     /// Built-in simulated boats (0 = none).
     pub sim: usize,
     /// Simulated seconds per wall second, for the mission clock and the built-in boats.
@@ -48,9 +48,9 @@ impl ServeConfig {
         ServeConfig {
             db,
             http: "127.0.0.1:8080".parse().expect("literal"),
-            mavlink: vec![EndpointConfig::UdpIn(
+            mavlink: vec![EndpointSpec::unsigned(EndpointConfig::UdpIn(
                 "0.0.0.0:14550".parse().expect("literal"),
-            )],
+            ))],
             sim: 0,
             speedup: 1.0,
             origin: LatLon::new(22.5, 113.9),
@@ -144,13 +144,17 @@ impl App {
             .tlog_dir
             .as_ref()
             .map(|d| d.join(format!("usv-gcs-{}.tlog", crate::store::now_ms())));
+        let (endpoints, signing) = EndpointSpec::split(&cfg.mavlink);
         let link = Link::start(LinkConfig {
-            endpoints: cfg.mavlink.clone(),
+            endpoints,
+            signing,
             tlog,
             ..Default::default()
         })
         .await?;
-        let mavlink_addr = link.local_addrs().into_iter().flatten().next();
+        // the first UDP endpoint: where built-in boats talk (with its key)
+        let sim_endpoint = link.local_addrs().iter().position(|a| a.is_some());
+        let mavlink_addr = sim_endpoint.and_then(|i| link.local_addrs()[i]);
         let missions = Missions::new(link.clone(), store.clone(), cfg.speedup);
         let interrupted = missions
             .recover()
@@ -188,7 +192,7 @@ impl App {
                             address: v.address.clone(),
                         });
                     }
-                    if matches!(e, LinkEvent::Lost { .. } | LinkEvent::Regained { .. } | LinkEvent::SysidConflict { .. }) {
+                    if matches!(e, LinkEvent::Lost { .. } | LinkEvent::Regained { .. } | LinkEvent::SysidConflict { .. } | LinkEvent::Rejected { .. }) {
                         store.queue(Write::Event {
                             mission_id: None,
                             run_id: None,
@@ -239,6 +243,9 @@ impl App {
             sc.speedup = cfg.speedup;
             sc.origin = cfg.origin;
             sc.seed = cfg.sim_seed;
+            sc.signing = sim_endpoint
+                .and_then(|i| cfg.mavlink[i].signing.as_ref())
+                .map(|s| s.key.clone());
             Some(SimFleet::spawn(sc).await.map_err(AppError::Sim)?)
         } else {
             None

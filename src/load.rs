@@ -15,7 +15,7 @@ use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 
 use crate::app::{App, ServeConfig};
 use crate::geo::LatLon;
-use crate::link::{EndpointConfig, LinkStatus};
+use crate::link::{EndpointConfig, EndpointSpec, LinkStatus};
 use crate::mission::spec::{AreaSpec, FleetSpec, GuidanceStyle, MissionSpec};
 use crate::planner::{Extent, Method};
 
@@ -55,9 +55,9 @@ pub async fn run(cfg: LoadConfig) -> Result<serde_json::Value, String> {
     std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
     let mut sc = ServeConfig::new(dir.join("load.db"));
     sc.http = "127.0.0.1:0".parse().expect("literal");
-    sc.mavlink = vec![EndpointConfig::UdpIn(
+    sc.mavlink = vec![EndpointSpec::unsigned(EndpointConfig::UdpIn(
         "127.0.0.1:0".parse().expect("literal"),
-    )];
+    ))];
     sc.sim = cfg.boats;
     sc.token = Some("load-test-token-0123456789".into());
     let app = App::start(sc).await.map_err(|e| e.to_string())?;

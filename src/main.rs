@@ -62,9 +62,11 @@ struct ServeArgs {
     /// SQLite database file (created if missing).
     #[arg(long)]
     db: Option<PathBuf>,
-    /// MAVLink endpoints (repeatable): udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT.
+    /// MAVLink endpoints (repeatable): udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT,
+    /// each optionally signed: ADDR,key=FILE[,link-id=N][,allow-unsigned][,state=FILE]
+    /// (FILE: 64 hex digits or a passphrase, as MAVProxy's `signing key`).
     #[arg(long)]
-    mavlink: Vec<usv_gcs::link::EndpointConfig>,
+    mavlink: Vec<usv_gcs::link::EndpointSpec>,
     /// HTTP address of the API and dashboard.
     #[arg(long)]
     http: Option<std::net::SocketAddr>,
@@ -129,13 +131,18 @@ struct SimArgs {
     /// System id of the first boat.
     #[arg(long, default_value_t = 1)]
     first_sysid: u8,
+    /// Sign MAVLink 2 with the key in this file (64 hex digits or a
+    /// passphrase) and drop unsigned or badly signed frames.
+    #[arg(long)]
+    signing_key: Option<PathBuf>,
 }
 
 #[derive(Args)]
 struct MonitorArgs {
-    /// Endpoints: udpin:HOST:PORT (default udpin:0.0.0.0:14550), udpout:HOST:PORT, tcp:HOST:PORT.
+    /// Endpoints: udpin:HOST:PORT (default udpin:0.0.0.0:14550), udpout:HOST:PORT, tcp:HOST:PORT,
+    /// each optionally signed: ADDR,key=FILE[,link-id=N][,allow-unsigned][,state=FILE].
     #[arg(long = "endpoint", default_value = "udpin:0.0.0.0:14550")]
-    endpoints: Vec<usv_gcs::link::EndpointConfig>,
+    endpoints: Vec<usv_gcs::link::EndpointSpec>,
     /// Write every frame in and out to this .tlog file.
     #[arg(long)]
     tlog: Option<PathBuf>,
@@ -187,6 +194,9 @@ fn sim_cmd(a: SimArgs) -> Result<(), Failure> {
     cfg.latency_ms = a.latency;
     cfg.gps_noise_m = a.gps_noise;
     cfg.first_sysid = a.first_sysid;
+    if let Some(path) = &a.signing_key {
+        cfg.signing = Some(usv_gcs::link::SigningKey::from_file(path).map_err(usage)?);
+    }
     cfg.validate().map_err(usage)?;
     init_logging();
     runtime()?.block_on(async move {
@@ -310,8 +320,10 @@ fn load_cmd(a: LoadArgs) -> Result<(), Failure> {
 
 fn monitor_cmd(a: MonitorArgs) -> Result<(), Failure> {
     init_logging();
+    let (endpoints, signing) = usv_gcs::link::EndpointSpec::split(&a.endpoints);
     let cfg = usv_gcs::link::LinkConfig {
-        endpoints: a.endpoints.clone(),
+        endpoints,
+        signing,
         tlog: a.tlog.clone(),
         ..Default::default()
     };
@@ -319,10 +331,12 @@ fn monitor_cmd(a: MonitorArgs) -> Result<(), Failure> {
         let link = usv_gcs::link::Link::start(cfg)
             .await
             .map_err(|e| Failure::Other(anyhow::anyhow!("{e}")))?;
-        for (ep, addr) in a.endpoints.iter().zip(link.local_addrs()) {
+        for (spec, addr) in a.endpoints.iter().zip(link.local_addrs()) {
+            let ep = &spec.endpoint;
+            let signed = if spec.signing.is_some() { " (signed)" } else { "" };
             match addr {
-                Some(addr) => println!("listening: {ep} (bound {addr})"),
-                None => println!("connecting: {ep}"),
+                Some(addr) => println!("listening: {ep} (bound {addr}){signed}"),
+                None => println!("connecting: {ep}{signed}"),
             }
         }
         let mut events = link.subscribe();

@@ -11,8 +11,10 @@ use mavlink::MavHeader;
 use mavlink::dialects::ardupilotmega::*;
 use usv_gcs::geo::{LatLon, LocalFrame};
 use usv_gcs::link::frame::encode_v2;
+use usv_gcs::link::signing::Signer;
 use usv_gcs::link::{
-    CommandError, EndpointConfig, Link, LinkConfig, LinkEvent, LinkStatus, Setpoint, rover,
+    CommandError, EndpointConfig, Link, LinkConfig, LinkEvent, LinkStatus, Rejection, Setpoint,
+    SigningConfig, SigningKey, rover,
 };
 use usv_gcs::sim::{SimConfig, SimFleet};
 
@@ -464,4 +466,112 @@ async fn stream_fallback_and_command_timeouts() {
         "{r:?}"
     );
     assert_eq!(arm_tries, vec![0, 1, 2]);
+}
+
+fn signed_link_config(key: &SigningKey, state: &std::path::Path) -> LinkConfig {
+    let mut sc = SigningConfig::new(key.clone());
+    sc.link_id = 3;
+    sc.state_file = Some(state.to_path_buf());
+    LinkConfig {
+        endpoints: vec![EndpointConfig::UdpIn("127.0.0.1:0".parse().unwrap())],
+        signing: vec![Some(sc)],
+        ..Default::default()
+    }
+}
+
+/// A signed link with signed boats works end to end; a boat without the
+/// key and one with another key are refused (counted, one event each) and
+/// never become vehicles; a recorded signed datagram played again is a
+/// replay, also after the link restarts from its persisted state.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn signed_link_obeys_its_key_and_refuses_strangers_and_replays() {
+    let dir = tempfile::tempdir().unwrap();
+    let state = dir.path().join("link.state");
+    let key = SigningKey::from_passphrase("fleet passphrase");
+    let link = Link::start(signed_link_config(&key, &state)).await.unwrap();
+    let addr = link.local_addrs()[0].unwrap();
+    let mut events = link.subscribe();
+    let mut cfg = SimConfig::new(2, addr);
+    cfg.speedup = 5.0;
+    cfg.signing = Some(key.clone());
+    let good = SimFleet::spawn(cfg).await.unwrap();
+    let mut cfg = SimConfig::new(1, addr);
+    cfg.first_sysid = 3;
+    let unsigned = SimFleet::spawn(cfg).await.unwrap();
+    let mut cfg = SimConfig::new(1, addr);
+    cfg.first_sysid = 4;
+    cfg.signing = Some(SigningKey::from_passphrase("another fleet"));
+    let other = SimFleet::spawn(cfg).await.unwrap();
+    wait_for("the two signed boats with a position", 10.0, || {
+        let v = link.vehicles();
+        v.len() == 2 && v.iter().all(|v| v.position.is_some())
+    })
+    .await;
+    for b in &good.boats {
+        link.set_mode(b.sysid, rover::GUIDED).await.unwrap();
+        link.arm(b.sysid, true).await.unwrap();
+        assert!(b.armed());
+        let s = b.signing().unwrap();
+        assert!(s.accepted > 0 && s.dropped() == 0, "{s:?}");
+    }
+    wait_for("both strangers refused", 10.0, || {
+        let s = link.stats().signing;
+        s.unsigned_dropped > 3 && s.bad_signature > 3
+    })
+    .await;
+    assert!(link.vehicle(3).is_none() && link.vehicle(4).is_none());
+    // nothing is sent to a refused source
+    assert_eq!(other.boats[0].signing().unwrap().accepted, 0);
+    assert!(unsigned.boats[0].signing().is_none());
+    let mut reasons = Vec::new();
+    while let Ok(e) = events.try_recv() {
+        if let LinkEvent::Rejected {
+            system_id, reason, ..
+        } = e
+        {
+            reasons.push((system_id, reason));
+        }
+    }
+    reasons.sort_by_key(|r| r.0);
+    assert_eq!(
+        reasons,
+        vec![(3, Rejection::Unsigned), (4, Rejection::BadSignature)],
+        "one event per address and reason"
+    );
+
+    // a replay: one signed HEARTBEAT sent twice from a new source
+    let mut signer = Signer::new(SigningConfig::new(key.clone())).unwrap();
+    let mut dgram = encode_v2(
+        MavHeader {
+            system_id: 9,
+            component_id: 1,
+            sequence: 0,
+        },
+        &heartbeat(rover::MANUAL),
+    );
+    signer.sign(&mut dgram);
+    let sock = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    sock.send_to(&dgram, addr).await.unwrap();
+    wait_for("sysid 9 from its signed frame", 5.0, || {
+        link.vehicle(9).is_some()
+    })
+    .await;
+    let before = link.stats().signing.replayed;
+    sock.send_to(&dgram, addr).await.unwrap();
+    wait_for("the replay counted", 5.0, || {
+        link.stats().signing.replayed == before + 1
+    })
+    .await;
+    link.shutdown();
+    drop(link);
+    drop((good, unsigned, other));
+    // after a restart from the persisted state the same frame is still a replay
+    let link = Link::start(signed_link_config(&key, &state)).await.unwrap();
+    let addr = link.local_addrs()[0].unwrap();
+    sock.send_to(&dgram, addr).await.unwrap();
+    wait_for("the replay refused after the restart", 5.0, || {
+        link.stats().signing.replayed == 1
+    })
+    .await;
+    assert!(link.vehicle(9).is_none());
 }

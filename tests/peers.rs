@@ -11,7 +11,9 @@ use std::time::{Duration, Instant};
 use tokio::io::{AsyncBufReadExt, AsyncWriteExt, BufReader};
 use tokio::process::{Child, Command};
 use usv_gcs::geo::{LatLon, LocalFrame};
-use usv_gcs::link::{EndpointConfig, Link, LinkConfig, LinkStatus, Setpoint, rover};
+use usv_gcs::link::{
+    EndpointConfig, Link, LinkConfig, LinkStatus, Setpoint, SigningConfig, SigningKey, rover,
+};
 use usv_gcs::sim::{SimConfig, SimFleet};
 
 fn python() -> Option<PathBuf> {
@@ -140,6 +142,78 @@ async fn pymavlink_vehicle_is_discovered_commanded_and_lost() {
     }
 }
 
+const KEY_HEX: &str = "0f1e2d3c4b5a69788796a5b4c3d2e1f000112233445566778899aabbccddeeff";
+
+/// MAVLink 2 signing against pymavlink's: on a signed link a pymavlink boat
+/// with the same key is discovered and obeys our (signed) commands, which
+/// pymavlink checks and would refuse if they were wrong; the same boat
+/// without the key is dropped and counted, never discovered.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn signing_interoperates_with_pymavlink() {
+    let Some(py) = python() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let mut sc = SigningConfig::new(SigningKey::from_hex(KEY_HEX).unwrap());
+    sc.state_file = Some(dir.path().join("signing.state"));
+    let link = Link::start(LinkConfig {
+        endpoints: vec![EndpointConfig::UdpIn("127.0.0.1:0".parse().unwrap())],
+        signing: vec![Some(sc)],
+        ..Default::default()
+    })
+    .await
+    .unwrap();
+    let port = link.local_addrs()[0].unwrap().port();
+    let vehicle = |sysid: &str, key: Option<&str>| {
+        let mut args = vec![
+            script("pymav_vehicle.py").display().to_string(),
+            port.to_string(),
+            sysid.into(),
+            "10".into(),
+            "30".into(),
+        ];
+        args.extend(key.map(String::from));
+        spawn(&py, &args)
+    };
+    let signed = vehicle("42", Some(KEY_HEX));
+    let stranger = vehicle("43", None);
+    wait_for("the signed pymavlink boat", 20.0, || {
+        link.vehicle(42).is_some()
+    })
+    .await;
+    link.set_mode(42, rover::GUIDED).await.unwrap();
+    link.arm(42, true).await.unwrap();
+    let frame = LocalFrame::new(LatLon::new(22.51, 113.91));
+    let deadline = Instant::now() + Duration::from_secs(15);
+    let mut signed = signed;
+    while signed.try_wait().unwrap().is_none() && Instant::now() < deadline {
+        link.send_setpoint(42, Setpoint::Position(frame.to_global(10.0, 5.0)))
+            .unwrap();
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let (ok, stdout, stderr) = output_of(signed, 10).await;
+    assert!(ok, "vehicle script failed: {stderr}");
+    let summary: serde_json::Value =
+        serde_json::from_str(stdout.lines().last().unwrap_or("{}")).unwrap();
+    assert!(summary["setpoints"].as_u64().unwrap() >= 10, "{summary}");
+    assert_eq!(
+        (summary["mode"].as_u64(), summary["armed"].as_bool()),
+        (Some(15), Some(true))
+    );
+    assert!(summary["goodsig"].as_u64().unwrap() >= 10, "{summary}");
+    assert_eq!(summary["badsig"], 0, "{summary}");
+    // the unsigned boat talked all along and was never let in
+    assert!(link.vehicle(43).is_none());
+    let st = link.stats();
+    assert!(st.signing.unsigned_dropped >= 5, "{:?}", st.signing);
+    assert!(st.signing.accepted >= 10, "{:?}", st.signing);
+    assert_eq!(st.signing.bad_signature, 0);
+    drop(stranger);
+    link.shutdown();
+    assert!(
+        dir.path().join("signing.state").exists(),
+        "timestamps persisted"
+    );
+}
+
 /// A pymavlink ground station drives five of our simulated boats.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn pymavlink_gcs_drives_the_simulated_boats() {
@@ -180,7 +254,10 @@ async fn pymavlink_gcs_drives_the_simulated_boats() {
     assert_eq!(v["boats"]["1"]["mode_before"], "MANUAL");
 }
 
-/// MAVProxy, headless, with commands piped into its console, drives a boat.
+/// MAVProxy, headless, with commands piped into its console, drives a boat
+/// that signs: `signing key PASSPHRASE` first (MAVProxy derives the key as
+/// SHA-256 of the passphrase, as we do); the boat drops MAVProxy's unsigned
+/// frames from before that, then obeys its signed commands.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn mavproxy_drives_a_simulated_boat() {
     let Some(py) = python() else { return };
@@ -218,11 +295,20 @@ async fn mavproxy_drives_a_simulated_boat() {
     });
     let mut cfg = SimConfig::new(1, format!("127.0.0.1:{port}").parse().unwrap());
     cfg.speedup = 2.0;
+    cfg.signing = Some(SigningKey::from_passphrase("harbour-master"));
     let sim = SimFleet::spawn(cfg).await.unwrap();
     let boat = &sim.boats[0];
     let seen = |s: &str| log.lock().unwrap().contains(s);
     wait_for("MAVProxy to see the boat", 30.0, || {
         seen("online system 1") && boat.with(|b| b.mode == rover::MANUAL && b.t > 2.5)
+    })
+    .await;
+    stdin
+        .write_all(b"signing key harbour-master\n")
+        .await
+        .unwrap();
+    wait_for("MAVProxy's signing set up", 15.0, || {
+        seen("Setup signing key")
     })
     .await;
     stdin.write_all(b"mode GUIDED\n").await.unwrap();
@@ -243,6 +329,13 @@ async fn mavproxy_drives_a_simulated_boat() {
     })
     .await;
     assert!(log_now().contains("ACCEPTED"), "{}", log_now());
+    let sig = boat.signing().unwrap();
+    assert!(sig.accepted > 0, "{sig:?}");
+    assert_eq!(sig.bad_signature, 0, "{sig:?}");
+    assert!(
+        sig.unsigned_dropped > 0,
+        "MAVProxy's frames before the key: {sig:?}"
+    );
     let _ = child.kill().await;
 }
 

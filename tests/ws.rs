@@ -110,3 +110,135 @@ async fn snapshot_then_ticks_with_coverage_deltas() {
     assert!(bytes / frames < 4000, "{} bytes a frame", bytes / frames);
     srv.app.stop().await;
 }
+
+/// Commands over the WebSocket need the token: with `--public-reads` a
+/// client may watch without it, but its commands are refused and change
+/// nothing until it sends the token; bad frames get an error reply.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn websocket_commands_need_the_token() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = config(dir.path().join("t.db"), "127.0.0.1:0".parse().unwrap(), 5.0);
+    cfg.public_reads = true;
+    let app = usv_gcs::app::App::start(cfg).await.unwrap();
+    let http = app.http_addr;
+    let _sim = boats(&app, 2, 5.0).await;
+    let link = app.link.clone();
+    wait_for("2 boats with a position", 20.0, || {
+        let v = link.vehicles();
+        v.len() == 2 && v.iter().all(|v| v.position.is_some())
+    })
+    .await;
+    let spec = json!({"name": "ws-commands", "origin": {"lat": 22.5, "lon": 113.9}, "area": {"type": "rectangle", "initial": 30, "final": 50, "growth": 1.0}});
+    let id = post(http, "/api/v1/missions", &spec).await.json()["id"]
+        .as_i64()
+        .unwrap();
+    // no token: reading is allowed here
+    let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{http}/api/v1/ws"))
+        .await
+        .unwrap();
+    use futures_util::SinkExt;
+    let next_reply = async |ws: &mut tokio_tungstenite::WebSocketStream<_>| -> Value {
+        let deadline = Instant::now() + Duration::from_secs(20);
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            let m = tokio::time::timeout(left, ws.next())
+                .await
+                .expect("a reply in time")
+                .expect("open")
+                .unwrap();
+            if let Message::Text(t) = m {
+                let v: Value = serde_json::from_str(&t).unwrap();
+                if v["type"] == "snapshot" {
+                    assert_eq!(v["may_command"], false);
+                }
+                if v["type"] == "reply" {
+                    return v;
+                }
+            }
+        }
+    };
+    let say = async |ws: &mut tokio_tungstenite::WebSocketStream<_>, v: Value| {
+        ws.send(Message::Text(v.to_string().into())).await.unwrap();
+    };
+    say(
+        &mut ws,
+        json!({"type": "command", "id": 1, "action": "start", "mission": id}),
+    )
+    .await;
+    let r = next_reply(&mut ws).await;
+    assert_eq!(
+        (r["id"].as_i64(), r["ok"].as_bool()),
+        (Some(1), Some(false))
+    );
+    assert_eq!(r["error"]["code"], "unauthorized");
+    say(
+        &mut ws,
+        json!({"type": "command", "id": 2, "action": "arm", "vessel": 1}),
+    )
+    .await;
+    assert_eq!(next_reply(&mut ws).await["error"]["code"], "unauthorized");
+    ws.send(Message::Text("{not json".into())).await.unwrap();
+    assert_eq!(next_reply(&mut ws).await["error"]["code"], "bad_request");
+    say(&mut ws, json!({"type": "auth", "id": 3, "token": "wrong"})).await;
+    assert_eq!(next_reply(&mut ws).await["error"]["code"], "unauthorized");
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    assert_eq!(
+        get(http, &format!("/api/v1/missions/{id}")).await.json()["state"],
+        "draft"
+    );
+    assert!(
+        link.vehicles().iter().all(|v| !v.armed),
+        "nothing reached the boats"
+    );
+
+    say(&mut ws, json!({"type": "auth", "id": 4, "token": TOKEN})).await;
+    let r = next_reply(&mut ws).await;
+    assert_eq!(
+        (r["id"].as_i64(), r["ok"].as_bool()),
+        (Some(4), Some(true)),
+        "{r}"
+    );
+    say(
+        &mut ws,
+        json!({"type": "command", "id": 5, "action": "launch", "mission": id}),
+    )
+    .await;
+    assert_eq!(next_reply(&mut ws).await["error"]["code"], "bad_request");
+    say(
+        &mut ws,
+        json!({"type": "command", "id": 6, "action": "start", "mission": 9999}),
+    )
+    .await;
+    assert_eq!(next_reply(&mut ws).await["error"]["code"], "not_found");
+    say(
+        &mut ws,
+        json!({"type": "command", "id": 7, "action": "start", "mission": id}),
+    )
+    .await;
+    let r = next_reply(&mut ws).await;
+    assert_eq!(r["ok"], true, "{r}");
+    assert_eq!(r["result"]["state"], "running");
+    say(
+        &mut ws,
+        json!({"type": "command", "id": 8, "action": "pause", "mission": id}),
+    )
+    .await;
+    let r = next_reply(&mut ws).await;
+    assert_eq!(
+        (r["id"].as_i64(), r["result"]["state"].as_str()),
+        (Some(8), Some("paused")),
+        "{r}"
+    );
+    say(
+        &mut ws,
+        json!({"type": "command", "id": 9, "action": "abort", "mission": id}),
+    )
+    .await;
+    let r = next_reply(&mut ws).await;
+    assert_eq!(r["ok"], true, "{r}");
+    assert_eq!(
+        get(http, &format!("/api/v1/missions/{id}")).await.json()["state"],
+        "aborted"
+    );
+    app.stop().await;
+}

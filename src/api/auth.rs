@@ -91,8 +91,12 @@ fn bearer(req: &Request) -> Option<&str> {
     {
         return Some(t.trim());
     }
-    // WebSocket: Sec-WebSocket-Protocol: usv-gcs, bearer.<token>
-    req.headers()
+    ws_token(req.headers())
+}
+
+/// The token a WebSocket client offers: `Sec-WebSocket-Protocol: usv-gcs, bearer.<token>`.
+pub fn ws_token(headers: &axum::http::HeaderMap) -> Option<&str> {
+    headers
         .get(header::SEC_WEBSOCKET_PROTOCOL)
         .and_then(|v| v.to_str().ok())
         .and_then(|v| {

@@ -728,6 +728,36 @@ async fn lifecycle(s: &AppState, raw: &str, action: &str) -> ApiResult<Json<Valu
     Ok(Json(mission_json(s, &row, true).await?))
 }
 
+/// A command sent over the WebSocket: the same actions, checks and events
+/// as the REST calls of the same name.
+#[derive(Debug, Deserialize)]
+#[serde(tag = "action", rename_all = "snake_case", deny_unknown_fields)]
+pub(crate) enum WsAction {
+    Start { mission: i64 },
+    Pause { mission: i64 },
+    Resume { mission: i64 },
+    Abort { mission: i64 },
+    Arm { vessel: i64 },
+    Disarm { vessel: i64 },
+    Mode { vessel: i64, mode: Value },
+}
+
+pub(crate) async fn ws_command(s: Arc<AppState>, a: WsAction) -> ApiResult<Value> {
+    let r = match a {
+        WsAction::Start { mission } => lifecycle(&s, &mission.to_string(), "start").await,
+        WsAction::Pause { mission } => lifecycle(&s, &mission.to_string(), "pause").await,
+        WsAction::Resume { mission } => lifecycle(&s, &mission.to_string(), "resume").await,
+        WsAction::Abort { mission } => lifecycle(&s, &mission.to_string(), "abort").await,
+        WsAction::Arm { vessel } => vessel_arm(State(s), Path(vessel.to_string())).await,
+        WsAction::Disarm { vessel } => vessel_disarm(State(s), Path(vessel.to_string())).await,
+        WsAction::Mode { vessel, mode } => {
+            let body = Bytes::from(json!({ "mode": mode }).to_string());
+            vessel_mode(State(s), Path(vessel.to_string()), Ok(body)).await
+        }
+    };
+    r.map(|Json(v)| v)
+}
+
 async fn start_mission(State(s): S, Path(raw): Path<String>) -> ApiResult<Json<Value>> {
     lifecycle(&s, &raw, "start").await
 }

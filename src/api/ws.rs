@@ -3,6 +3,16 @@
 //! then at 10 Hz the fleet, each active mission's status and the cells
 //! covered since the last frame (deltas), and events as they happen.
 //!
+//! Commands go the other way, as text frames
+//! `{"type":"command","id":ID,"action":"start|pause|resume|abort","mission":N}`,
+//! `{…"action":"arm|disarm","vessel":N}` or `{…"action":"mode","vessel":N,"mode":"HOLD"}`;
+//! each gets `{"type":"reply","id":ID,"ok":true,"result":…}` or
+//! `{"type":"reply","id":ID,"ok":false,"error":{"code","message"}}`. They
+//! need the token: a connection opened with it (subprotocol `bearer.<token>`)
+//! may command; one opened without it (possible only with `--public-reads`)
+//! may send `{"type":"auth","token":"…"}` first. A bad frame gets an error
+//! reply and changes nothing.
+//!
 //! Each client has its own task that reads shared state; nothing is queued
 //! per client. A client that cannot keep up skips frames (the next frame
 //! carries everything new since the last one it got), and the control loop
@@ -14,18 +24,99 @@ use std::time::Duration;
 
 use axum::extract::State;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
+use axum::http::HeaderMap;
 use axum::response::Response;
+use serde::Deserialize;
 use serde_json::{Value, json};
 use tokio::sync::broadcast::error::RecvError;
+use tokio::sync::mpsc;
 
-use super::AppState;
+use super::{AppState, WsAction, ws_command};
 use crate::link::VehicleState;
 use crate::mission::runtime::{LiveLog, MissionStatus};
 use crate::store::now_ms;
 
-pub async fn ws(ws: WebSocketUpgrade, State(s): State<Arc<AppState>>) -> Response {
+pub async fn ws(
+    ws: WebSocketUpgrade,
+    headers: HeaderMap,
+    State(s): State<Arc<AppState>>,
+) -> Response {
+    let authorized = super::auth::ws_token(&headers).is_some_and(|t| s.access.accepts(t));
     ws.protocols([super::auth::WS_PROTOCOL])
-        .on_upgrade(move |sock| client(sock, s))
+        .on_upgrade(move |sock| client(sock, s, authorized))
+}
+
+/// A client's command frame: what to do, or the token.
+#[derive(Deserialize)]
+#[serde(tag = "type", rename_all = "snake_case")]
+enum Incoming {
+    Command {
+        #[serde(default)]
+        id: Value,
+        #[serde(flatten)]
+        action: Value,
+    },
+    Auth {
+        #[serde(default)]
+        id: Value,
+        token: String,
+    },
+}
+
+fn reply_error(id: &Value, code: &str, message: impl Into<String>) -> Value {
+    json!({"type": "reply", "id": id, "ok": false, "error": {"code": code, "message": message.into()}})
+}
+
+/// Handles one text frame from a client. Commands run in their own task
+/// (starting a mission waits for the boats) and reply through `replies`.
+fn on_text(
+    text: &str,
+    s: &Arc<AppState>,
+    authorized: &mut bool,
+    replies: &mpsc::UnboundedSender<Value>,
+) -> Option<Value> {
+    let msg: Incoming = match serde_json::from_str(text) {
+        Ok(m) => m,
+        Err(e) => {
+            return Some(reply_error(
+                &Value::Null,
+                "bad_request",
+                format!("not a command frame: {e}"),
+            ));
+        }
+    };
+    match msg {
+        Incoming::Auth { id, token } => {
+            if s.access.accepts(&token) {
+                *authorized = true;
+                Some(json!({"type": "reply", "id": id, "ok": true, "result": {"authorized": true}}))
+            } else {
+                Some(reply_error(&id, "unauthorized", "wrong token"))
+            }
+        }
+        Incoming::Command { id, action } => {
+            if !*authorized {
+                return Some(reply_error(
+                    &id,
+                    "unauthorized",
+                    "commands need the bearer token: open the WebSocket with subprotocol bearer.<token> or send {\"type\":\"auth\",\"token\":…}",
+                ));
+            }
+            let action: WsAction = match serde_json::from_value(action) {
+                Ok(a) => a,
+                Err(e) => return Some(reply_error(&id, "bad_request", e.to_string())),
+            };
+            let (s, replies) = (s.clone(), replies.clone());
+            tokio::spawn(async move {
+                let v = match ws_command(s, action).await {
+                    Ok(result) => json!({"type": "reply", "id": id, "ok": true, "result": result}),
+                    Err(e) => reply_error(&id, e.code, e.message),
+                };
+                let _ = replies.send(v);
+            });
+            None
+        }
+    }
 }
 
 fn round(x: f64, digits: i32) -> f64 {
@@ -103,8 +194,9 @@ async fn send(sock: &mut WebSocket, v: &Value, bytes: &mut u64) -> bool {
     sock.send(Message::Text(text.into())).await.is_ok()
 }
 
-async fn client(mut sock: WebSocket, s: Arc<AppState>) {
+async fn client(mut sock: WebSocket, s: Arc<AppState>, mut authorized: bool) {
     let mut bytes = 0u64;
+    let (replies, mut reply_rx) = mpsc::unbounded_channel::<Value>();
     let mut offsets: HashMap<i64, (usize, usize)> = HashMap::new();
     let mut active = Vec::new();
     for (meta, status, log) in s.missions.live() {
@@ -127,6 +219,7 @@ async fn client(mut sock: WebSocket, s: Arc<AppState>) {
         "active": active,
         "events": events,
         "store": s.store.health(),
+        "may_command": authorized,
     });
     if !send(&mut sock, &snapshot, &mut bytes).await {
         return;
@@ -199,8 +292,26 @@ async fn client(mut sock: WebSocket, s: Arc<AppState>) {
             },
             m = sock.recv() => match m {
                 None | Some(Err(_)) | Some(Ok(Message::Close(_))) => break,
+                Some(Ok(Message::Text(t))) => {
+                    if let Some(v) = on_text(t.as_str(), &s, &mut authorized, &replies)
+                        && !send(&mut sock, &v, &mut bytes).await
+                    {
+                        break;
+                    }
+                }
+                Some(Ok(Message::Binary(_))) => {
+                    let v = reply_error(&Value::Null, "bad_request", "binary frames are not commands; send JSON text");
+                    if !send(&mut sock, &v, &mut bytes).await {
+                        break;
+                    }
+                }
                 Some(Ok(_)) => {}
             },
+            Some(v) = reply_rx.recv() => {
+                if !send(&mut sock, &v, &mut bytes).await {
+                    break;
+                }
+            }
         }
     }
     tracing::debug!(bytes, "WebSocket client left");

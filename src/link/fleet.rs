@@ -161,6 +161,13 @@ pub enum LinkEvent {
         known: String,
         claimed_by: String,
     },
+    /// Frames from this address were refused by the endpoint's signing
+    /// (reported once per address and reason; every one is counted).
+    Rejected {
+        system_id: u8,
+        address: String,
+        reason: super::signing::Rejection,
+    },
 }
 
 /// Frame-sequence bookkeeping per (system, component).

@@ -11,6 +11,7 @@ pub mod command;
 mod endpoint;
 pub mod fleet;
 pub mod frame;
+pub mod signing;
 pub mod tlog;
 
 use std::collections::{HashMap, HashSet};
@@ -33,6 +34,8 @@ pub use command::{CommandError, CommandOutcome, Setpoint};
 pub use fleet::{LinkEvent, LinkStatus, VehicleState, rover};
 pub use frame::RxCounters;
 use frame::{decode, encode_v2};
+use signing::Signer;
+pub use signing::{Rejection, SigningConfig, SigningCounters, SigningKey};
 use tlog::TlogWriter;
 
 /// Where the link listens or connects.
@@ -75,6 +78,77 @@ impl std::fmt::Display for EndpointConfig {
     }
 }
 
+/// An endpoint as an operator writes it:
+/// `ADDR[,key=FILE][,link-id=N][,allow-unsigned][,state=FILE]`, e.g.
+/// `udpin:0.0.0.0:14550,key=/etc/usv-gcs/fleet.key`. The key file's first
+/// line is 64 hex digits (the key) or a passphrase (SHA-256 of it is the
+/// key, as MAVProxy's `signing key`). The timestamps are kept in
+/// `state=FILE`, by default beside the key file as `FILE.state`.
+#[derive(Clone, Debug)]
+pub struct EndpointSpec {
+    pub endpoint: EndpointConfig,
+    pub signing: Option<SigningConfig>,
+}
+
+impl EndpointSpec {
+    pub fn unsigned(endpoint: EndpointConfig) -> Self {
+        EndpointSpec {
+            endpoint,
+            signing: None,
+        }
+    }
+
+    /// Splits a list into the link's endpoints and their signing.
+    pub fn split(list: &[EndpointSpec]) -> (Vec<EndpointConfig>, Vec<Option<SigningConfig>>) {
+        list.iter()
+            .map(|e| (e.endpoint.clone(), e.signing.clone()))
+            .unzip()
+    }
+}
+
+impl FromStr for EndpointSpec {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let mut parts = s.split(',');
+        let endpoint: EndpointConfig = parts.next().unwrap_or("").parse()?;
+        let (mut key, mut link_id, mut allow, mut state) = (None, None, false, None);
+        for opt in parts {
+            match opt.split_once('=') {
+                Some(("key", f)) if !f.is_empty() => key = Some(PathBuf::from(f)),
+                Some(("state", f)) if !f.is_empty() => state = Some(PathBuf::from(f)),
+                Some(("link-id", n)) => {
+                    link_id = Some(
+                        n.parse::<u8>()
+                            .map_err(|_| format!("{s:?}: link-id={n}: must be a number 0..=255"))?,
+                    )
+                }
+                None if opt == "allow-unsigned" => allow = true,
+                _ => {
+                    return Err(format!(
+                        "{s:?}: unknown option {opt:?} (expected key=FILE, link-id=N, allow-unsigned, state=FILE)"
+                    ));
+                }
+            }
+        }
+        let signing = match key {
+            Some(path) => {
+                let mut sc = SigningConfig::new(SigningKey::from_file(&path)?);
+                sc.link_id = link_id.unwrap_or(0);
+                sc.allow_unsigned = allow;
+                let mut default_state = path.into_os_string();
+                default_state.push(".state");
+                sc.state_file = Some(state.unwrap_or_else(|| PathBuf::from(default_state)));
+                Some(sc)
+            }
+            None if link_id.is_some() || allow || state.is_some() => {
+                return Err(format!("{s:?}: signing options need key=FILE"));
+            }
+            None => None,
+        };
+        Ok(EndpointSpec { endpoint, signing })
+    }
+}
+
 /// Settings of the link (MAVLINK.md's conventions as defaults).
 #[derive(Clone, Debug)]
 pub struct LinkConfig {
@@ -98,6 +172,9 @@ pub struct LinkConfig {
     pub position_rate_hz: f64,
     /// Record every frame in and out here.
     pub tlog: Option<PathBuf>,
+    /// MAVLink 2 signing per endpoint (by index into `endpoints`; missing
+    /// or `None`: unsigned).
+    pub signing: Vec<Option<SigningConfig>>,
 }
 
 impl Default for LinkConfig {
@@ -116,6 +193,7 @@ impl Default for LinkConfig {
             request_streams: true,
             position_rate_hz: 10.0,
             tlog: None,
+            signing: Vec::new(),
         }
     }
 }
@@ -132,6 +210,8 @@ pub enum LinkError {
         path: String,
         source: std::io::Error,
     },
+    #[error("endpoint {endpoint}: {message}")]
+    Signing { endpoint: String, message: String },
 }
 
 /// Counters of the whole link.
@@ -143,6 +223,10 @@ pub struct LinkStats {
     pub tx_frames: u64,
     pub tx_errors: u64,
     pub tlog_frames: u64,
+    /// Endpoints that sign and check signatures.
+    pub signed_endpoints: usize,
+    /// Signing counters summed over the signed endpoints.
+    pub signing: SigningCounters,
 }
 
 /// How to send on one endpoint.
@@ -181,6 +265,7 @@ struct State {
     pending: Vec<Pending>,
     stats: LinkStats,
     conflicts_reported: HashSet<(u8, String)>,
+    rejections_reported: HashSet<(String, Rejection)>,
 }
 
 pub(crate) struct Inner {
@@ -190,6 +275,8 @@ pub(crate) struct Inner {
     endpoints: Vec<EndpointHandle>,
     tasks: Mutex<Vec<JoinHandle<()>>>,
     tlog: Option<Mutex<TlogWriter>>,
+    /// One per endpoint; `None`: that endpoint does not sign.
+    signers: Vec<Option<Mutex<Signer>>>,
 }
 
 impl Drop for Inner {
@@ -199,6 +286,7 @@ impl Drop for Inner {
                 t.abort();
             }
         }
+        self.save_signing(true);
     }
 }
 
@@ -225,6 +313,18 @@ impl Link {
             })?)),
             None => None,
         };
+        let mut signers = Vec::new();
+        for (i, ep) in cfg.endpoints.iter().enumerate() {
+            signers.push(match cfg.signing.get(i).cloned().flatten() {
+                Some(sc) => Some(Mutex::new(Signer::new(sc).map_err(|message| {
+                    LinkError::Signing {
+                        endpoint: ep.to_string(),
+                        message,
+                    }
+                })?)),
+                None => None,
+            });
+        }
         let mut endpoints = Vec::new();
         let mut receivers = Vec::new();
         for ep in &cfg.endpoints {
@@ -243,6 +343,7 @@ impl Link {
             endpoints,
             tasks: Mutex::new(Vec::new()),
             tlog,
+            signers,
         });
         let mut tasks = Vec::new();
         for (idx, rx) in receivers.into_iter().enumerate() {
@@ -285,6 +386,10 @@ impl Link {
         if let Some(t) = &self.inner.tlog {
             s.tlog_frames = lock(t).frames;
         }
+        for signer in self.inner.signers.iter().flatten() {
+            s.signed_endpoints += 1;
+            s.signing.add(&lock(signer).counters());
+        }
         s
     }
 
@@ -302,6 +407,7 @@ impl Link {
             t.abort();
         }
         let _ = self.flush_tlog();
+        self.inner.save_signing(true);
     }
 
     /// Sends one message to a vehicle, to the address it was heard from.
@@ -322,6 +428,29 @@ impl Inner {
         h
     }
 
+    /// One frame for an endpoint: signed if the endpoint signs.
+    fn encode(&self, endpoint: usize, h: MavHeader, msg: &MavMessage) -> Vec<u8> {
+        let mut bytes = encode_v2(h, msg);
+        if let Some(Some(s)) = self.signers.get(endpoint) {
+            lock(s).sign(&mut bytes);
+        }
+        bytes
+    }
+
+    /// Writes the signing timestamps of every signed endpoint (all of them
+    /// with `force`, else those that moved on since their last save).
+    fn save_signing(&self, force: bool) {
+        for (i, s) in self.signers.iter().enumerate() {
+            let Some(s) = s else { continue };
+            let mut s = lock(s);
+            if (force || s.save_due())
+                && let Err(e) = s.save()
+            {
+                tracing::warn!(endpoint = %self.endpoints.get(i).map(|e| e.name.as_str()).unwrap_or("?"), error = %e, "could not save the MAVLink signing state");
+            }
+        }
+    }
+
     fn send_to_vehicle(&self, sysid: u8, msg: &MavMessage) -> Result<(), CommandError> {
         let (bytes, route) = {
             let mut st = lock(&self.state);
@@ -332,7 +461,7 @@ impl Inner {
                 return Err(CommandError::UnknownVehicle(sysid));
             }
             let h = self.header_for(&mut st, sysid);
-            (encode_v2(h, msg), route)
+            (self.encode(route.endpoint, h, msg), route)
         };
         self.transmit(route.endpoint, route.addr, &bytes)
             .map_err(|e| CommandError::Send(e.to_string()))
@@ -390,7 +519,25 @@ impl Inner {
             let timeout = self.cfg.link_timeout;
             let own = self.cfg.system_id;
             let tlog = &self.tlog;
+            let mut signer = self
+                .signers
+                .get(endpoint)
+                .and_then(|s| s.as_ref())
+                .map(lock);
             let on_frame = |raw: frame::RawFrame| {
+                if let Some(s) = signer.as_mut()
+                    && let Err(why) = s.check(&raw)
+                {
+                    if st.rejections_reported.insert((address.clone(), why)) {
+                        tracing::warn!(sysid = raw.header.system_id, from = %address, reason = why.as_str(), "MAVLink frame refused on a signed link");
+                        events.push(LinkEvent::Rejected {
+                            system_id: raw.header.system_id as u8,
+                            address: address.clone(),
+                            reason: why,
+                        });
+                    }
+                    return;
+                }
                 if let Some(t) = tlog {
                     let _ = lock(t).write(TlogWriter::now_us(), raw.bytes);
                 }
@@ -510,7 +657,7 @@ impl Inner {
             for (sysid, ep, addr) in dests {
                 if seen.insert((ep, addr)) {
                     let h = self.header_for(&mut st, sysid);
-                    out.push((ep, addr, encode_v2(h, &hb)));
+                    out.push((ep, addr, self.encode(ep, h, &hb)));
                 }
             }
             // fixed peers (udpout, tcp) hear us even before they speak
@@ -518,7 +665,7 @@ impl Inner {
                 let fixed = matches!(ep.tx, Tx::Tcp(_)) || ep.fixed_peer.is_some();
                 if fixed && seen.insert((idx, ep.fixed_peer)) {
                     let h = self.header_for(&mut st, 0);
-                    out.push((idx, ep.fixed_peer, encode_v2(h, &hb)));
+                    out.push((idx, ep.fixed_peer, self.encode(idx, h, &hb)));
                 }
             }
         }
@@ -546,6 +693,10 @@ async fn timeout_task(inner: Weak<Inner>) {
     loop {
         tick.tick().await;
         let Some(i) = inner.upgrade() else { return };
+        if i.signers.iter().flatten().any(|s| lock(s).save_due()) {
+            let i = i.clone();
+            let _ = tokio::task::spawn_blocking(move || i.save_signing(false)).await;
+        }
         let mut events = Vec::new();
         lock(&i.state)
             .fleet
@@ -581,5 +732,40 @@ mod tests {
         );
         assert!("udpin:nowhere".parse::<EndpointConfig>().is_err());
         assert!("bogus".parse::<EndpointConfig>().is_err());
+    }
+
+    #[test]
+    fn endpoint_specs_with_signing() {
+        let dir = tempfile::tempdir().unwrap();
+        let key = dir.path().join("fleet.key");
+        std::fs::write(&key, "correct horse battery staple\n").unwrap();
+        let e: EndpointSpec = format!("udpin:127.0.0.1:0,key={},link-id=7", key.display())
+            .parse()
+            .unwrap();
+        let sc = e.signing.unwrap();
+        assert_eq!(
+            sc.key,
+            SigningKey::from_passphrase("correct horse battery staple")
+        );
+        assert_eq!(sc.link_id, 7);
+        assert!(!sc.allow_unsigned);
+        assert_eq!(sc.state_file.unwrap(), dir.path().join("fleet.key.state"));
+        let plain: EndpointSpec = "udpout:10.0.0.2:14550".parse().unwrap();
+        assert!(plain.signing.is_none());
+        for bad in [
+            "udpin:127.0.0.1:0,allow-unsigned".to_string(),
+            "udpin:127.0.0.1:0,colour=blue".to_string(),
+            format!(
+                "udpin:127.0.0.1:0,key={}",
+                dir.path().join("missing").display()
+            ),
+            format!("udpin:127.0.0.1:0,key={},link-id=300", key.display()),
+        ] {
+            let err = bad.parse::<EndpointSpec>().unwrap_err();
+            assert!(
+                !err.contains("horse"),
+                "the key must not appear in errors: {err}"
+            );
+        }
     }
 }

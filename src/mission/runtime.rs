@@ -1158,6 +1158,7 @@ impl Runtime {
             LinkEvent::ArmedChanged { system_id, .. } => ("armed_changed", *system_id),
             LinkEvent::StatusText { system_id, .. } => ("statustext", *system_id),
             LinkEvent::SysidConflict { system_id, .. } => ("sysid_conflict", *system_id),
+            LinkEvent::Rejected { system_id, .. } => ("signing_rejected", *system_id),
             LinkEvent::Appeared { .. } => return,
         };
         if !self.sysids.contains(&sysid) {

@@ -22,6 +22,7 @@ pub use boat::{Boat, BoatConfig};
 
 use crate::geo::LatLon;
 use crate::link::frame::{RxCounters, decode, encode_v2, for_each_raw};
+use crate::link::signing::{Signer, SigningConfig, SigningCounters, SigningKey};
 
 /// A fleet of simulated boats.
 #[derive(Clone, Debug)]
@@ -49,6 +50,9 @@ pub struct SimConfig {
     pub gps_fix_s: f64,
     /// Address the boats' sockets bind to.
     pub bind: IpAddr,
+    /// MAVLink 2 signing key: the boats sign everything they send and drop
+    /// unsigned or badly signed frames, like ArduPilot with a key installed.
+    pub signing: Option<SigningKey>,
 }
 
 impl SimConfig {
@@ -71,6 +75,7 @@ impl SimConfig {
             } else {
                 IpAddr::from([0, 0, 0, 0])
             },
+            signing: None,
         }
     }
 
@@ -110,6 +115,7 @@ pub struct SimBoat {
     pub sysid: u8,
     pub local_addr: SocketAddr,
     state: Arc<Mutex<Boat>>,
+    signer: Option<Arc<Mutex<Signer>>>,
 }
 
 impl SimBoat {
@@ -132,6 +138,13 @@ impl SimBoat {
 
     pub fn armed(&self) -> bool {
         self.with(|b| b.armed)
+    }
+
+    /// The boat's signing counters (None: it does not sign).
+    pub fn signing(&self) -> Option<SigningCounters> {
+        self.signer
+            .as_ref()
+            .map(|s| s.lock().unwrap_or_else(|p| p.into_inner()).counters())
     }
 }
 
@@ -171,9 +184,16 @@ impl SimFleet {
             let state = Arc::new(Mutex::new(Boat::new(bc)));
             let sock = UdpSocket::bind(SocketAddr::new(cfg.bind, 0)).await?;
             let local_addr = sock.local_addr()?;
+            let signer = match &cfg.signing {
+                Some(k) => Some(Arc::new(Mutex::new(
+                    Signer::new(SigningConfig::new(k.clone())).map_err(std::io::Error::other)?,
+                ))),
+                None => None,
+            };
             tasks.push(tokio::spawn(run_boat(
                 sock,
                 state.clone(),
+                signer.clone(),
                 cfg.clone(),
                 sysid,
             )));
@@ -181,6 +201,7 @@ impl SimFleet {
                 sysid,
                 local_addr,
                 state,
+                signer,
             });
         }
         Ok(SimFleet { boats, tasks })
@@ -198,9 +219,19 @@ impl SimFleet {
     }
 }
 
+fn sign_lock(s: &Mutex<Signer>) -> std::sync::MutexGuard<'_, Signer> {
+    s.lock().unwrap_or_else(|p| p.into_inner())
+}
+
 /// A boat's I/O loop: socket in, simulated time by the wall clock × speed-up,
 /// socket out, with the configured faults.
-async fn run_boat(sock: UdpSocket, state: Arc<Mutex<Boat>>, cfg: SimConfig, sysid: u8) {
+async fn run_boat(
+    sock: UdpSocket,
+    state: Arc<Mutex<Boat>>,
+    signer: Option<Arc<Mutex<Signer>>>,
+    cfg: SimConfig,
+    sysid: u8,
+) {
     let dt = state.lock().map(|b| b.cfg.vessel.control_dt).unwrap_or(0.1);
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ (0x5eed_0000 + sysid as u64));
     let mut lose =
@@ -236,7 +267,13 @@ async fn run_boat(sock: UdpSocket, state: Arc<Mutex<Boat>>, cfg: SimConfig, sysi
             };
             let mut c = RxCounters::default();
             let mut heard = false;
+            let mut signer = signer.as_ref().map(|s| sign_lock(s));
             for_each_raw(&bytes, &mut c, |raw| {
+                if let Some(s) = signer.as_mut()
+                    && s.check(&raw).is_err()
+                {
+                    return;
+                }
                 if let Some(f) = decode(&raw, &mut RxCounters::default()) {
                     heard = true;
                     b.handle(
@@ -274,7 +311,10 @@ async fn run_boat(sock: UdpSocket, state: Arc<Mutex<Boat>>, cfg: SimConfig, sysi
                 sequence: seq,
             };
             seq = seq.wrapping_add(1);
-            let bytes = encode_v2(h, &msg);
+            let mut bytes = encode_v2(h, &msg);
+            if let Some(s) = &signer {
+                sign_lock(s).sign(&mut bytes);
+            }
             for dest in std::iter::once(cfg.gcs).chain(peers.iter().map(|p| p.0)) {
                 if lose() {
                     continue;

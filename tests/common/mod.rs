@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 use serde_json::Value;
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use usv_gcs::app::{App, ServeConfig};
-use usv_gcs::link::EndpointConfig;
+use usv_gcs::link::{EndpointConfig, EndpointSpec};
 use usv_gcs::sim::{SimConfig, SimFleet};
 
 pub struct Server {
@@ -26,7 +26,7 @@ pub fn config(db: PathBuf, mavlink: SocketAddr, speedup: f64) -> ServeConfig {
     let mut cfg = ServeConfig::new(db);
     cfg.token = Some(TOKEN.to_string());
     cfg.http = "127.0.0.1:0".parse().unwrap();
-    cfg.mavlink = vec![EndpointConfig::UdpIn(mavlink)];
+    cfg.mavlink = vec![EndpointSpec::unsigned(EndpointConfig::UdpIn(mavlink))];
     cfg.speedup = speedup;
     cfg
 }

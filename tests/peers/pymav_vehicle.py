@@ -4,17 +4,26 @@ obeys DO_SET_MODE and ARM_DISARM with COMMAND_ACKs, counts the
 SET_POSITION_TARGET_GLOBAL_INT it gets in GUIDED, and stops (goes silent)
 after `want` setpoints or `limit` seconds. Prints a JSON summary.
 
-usage: pymav_vehicle.py GCS_PORT SYSID WANT LIMIT_S
+With KEY_HEX it signs everything it sends with that 32-byte key and
+refuses (pymavlink's own check) any frame from the ground station that is
+unsigned or badly signed; the summary then has pymavlink's signing counts.
+
+usage: pymav_vehicle.py GCS_PORT SYSID WANT LIMIT_S [KEY_HEX]
 """
 import json
+import os
 import sys
 import time
 
+if len(sys.argv) > 5:
+    os.environ["MAVLINK20"] = "1"  # signing needs MAVLink 2; mavutil defaults to 1
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 port, sysid, want, limit = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4])
 m = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=sysid, source_component=1, dialect="ardupilotmega")
+if len(sys.argv) > 5:
+    m.setup_signing(bytes.fromhex(sys.argv[5]), sign_outgoing=True)
 mode, armed, setpoints, commands = 0, False, 0, []
 lat0, lon0 = 22.51, 113.91
 start = time.time()
@@ -45,4 +54,6 @@ while time.time() - start < limit and setpoints < want:
         m.mav.command_ack_send(msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
     elif t == "SET_POSITION_TARGET_GLOBAL_INT" and msg.target_system == sysid and mode == 15:
         setpoints += 1
-print(json.dumps({"setpoints": setpoints, "mode": mode, "armed": armed, "commands": commands}), flush=True)
+sig = m.mav.signing
+print(json.dumps({"setpoints": setpoints, "mode": mode, "armed": armed, "commands": commands,
+                  "goodsig": sig.goodsig_count, "badsig": sig.badsig_count, "unsigned": sig.unsigned_count}), flush=True)

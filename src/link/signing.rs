@@ -1,0 +1,605 @@
+//! MAVLink 2 message signing (<https://mavlink.io/en/guide/message_signing.html>).
+//!
+//! A signed frame carries 13 more bytes: link id, a 48-bit timestamp in
+//! 10 µs units since 2015-01-01 UTC, and the first 6 bytes of
+//! SHA-256(key ‖ frame from magic to CRC ‖ link id ‖ timestamp). The
+//! incompatibility flag 0x01 marks it, and it is part of the CRC.
+//!
+//! One [`Signer`] per signed endpoint: it signs what we send and checks what
+//! arrives. On a signed link an unsigned frame (MAVLink 1 included) is
+//! dropped unless `allow_unsigned` (RADIO_STATUS excepted, as ArduPilot and
+//! MAVProxy do: a telemetry radio cannot sign). A correctly signed frame is
+//! still dropped when its timestamp is not newer than the last one from the
+//! same (link id, system, component) stream, or when it opens a new stream
+//! more than a minute behind our timestamp. Our timestamp never goes
+//! backwards: it is max(clock, last sent + 1, newest accepted), and it is
+//! persisted, with the per-stream timestamps, to a state file so a restart
+//! (or a clock set back) cannot reuse timestamps or accept a replay.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::time::SystemTime;
+
+use mavlink::Message;
+use mavlink::dialects::ardupilotmega::MavMessage;
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+
+use super::frame::{MAGIC_V2, RawFrame};
+
+const V2_HEADER: usize = 10;
+const INCOMPAT_SIGNED: u8 = 0x01;
+/// Seconds from the Unix epoch to 2015-01-01 00:00:00 UTC.
+const EPOCH_2015: u64 = 1_420_070_400;
+/// One minute in signing-timestamp units (10 µs).
+const ONE_MINUTE: u64 = 6_000_000;
+/// How often the state is written while the link runs, in timestamp units.
+pub const SAVE_EVERY: u64 = 10 * 100_000;
+const RADIO_STATUS_ID: u32 = 109;
+
+/// A 32-byte secret. Never printed.
+#[derive(Clone, PartialEq, Eq)]
+pub struct SigningKey(pub [u8; 32]);
+
+impl std::fmt::Debug for SigningKey {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("SigningKey(<redacted>)")
+    }
+}
+
+impl SigningKey {
+    /// The key MAVProxy's `signing setup|key PASSPHRASE` uses: SHA-256 of it.
+    pub fn from_passphrase(passphrase: &str) -> SigningKey {
+        SigningKey(Sha256::digest(passphrase.as_bytes()).into())
+    }
+
+    /// 64 hex digits.
+    pub fn from_hex(s: &str) -> Result<SigningKey, String> {
+        let s = s.trim();
+        if s.len() != 64 || !s.bytes().all(|b| b.is_ascii_hexdigit()) {
+            return Err("a hex signing key must be exactly 64 hex digits (32 bytes)".into());
+        }
+        let mut k = [0u8; 32];
+        for (i, b) in k.iter_mut().enumerate() {
+            *b = u8::from_str_radix(&s[2 * i..2 * i + 2], 16).map_err(|e| e.to_string())?;
+        }
+        Ok(SigningKey(k))
+    }
+
+    /// 64 hex digits are the key itself; anything else is a passphrase.
+    pub fn parse(s: &str) -> Result<SigningKey, String> {
+        let s = s.trim_end_matches(['\r', '\n']);
+        if s.trim().is_empty() {
+            return Err("the signing key is empty".into());
+        }
+        if s.len() == 64 && s.bytes().all(|b| b.is_ascii_hexdigit()) {
+            SigningKey::from_hex(s)
+        } else {
+            Ok(SigningKey::from_passphrase(s))
+        }
+    }
+
+    /// The first line of a file: 64 hex digits or a passphrase.
+    pub fn from_file(path: &Path) -> Result<SigningKey, String> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| format!("signing key file {}: {e}", path.display()))?;
+        #[cfg(unix)]
+        if let Ok(m) = std::fs::metadata(path) {
+            use std::os::unix::fs::PermissionsExt;
+            if m.permissions().mode() & 0o077 != 0 {
+                tracing::warn!(file = %path.display(), "the signing key file is readable by others: chmod 600 it");
+            }
+        }
+        let line = text.lines().next().unwrap_or("");
+        SigningKey::parse(line).map_err(|e| format!("signing key file {}: {e}", path.display()))
+    }
+}
+
+/// Signing on one endpoint.
+#[derive(Clone, Debug)]
+pub struct SigningConfig {
+    pub key: SigningKey,
+    /// Our link id in the signatures we send.
+    pub link_id: u8,
+    /// Accept unsigned frames too (they are still counted).
+    pub allow_unsigned: bool,
+    /// Where the timestamps are kept across restarts (None: memory only).
+    pub state_file: Option<PathBuf>,
+}
+
+impl SigningConfig {
+    pub fn new(key: SigningKey) -> Self {
+        SigningConfig {
+            key,
+            link_id: 0,
+            allow_unsigned: false,
+            state_file: None,
+        }
+    }
+}
+
+/// What the signer did with incoming frames.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct SigningCounters {
+    /// Signed frames that passed.
+    pub accepted: u64,
+    /// Frames we signed.
+    pub signed_out: u64,
+    /// Unsigned frames dropped on a signed link.
+    pub unsigned_dropped: u64,
+    /// Unsigned frames let through (RADIO_STATUS, or `allow_unsigned`).
+    pub unsigned_accepted: u64,
+    /// Signature did not match the key.
+    pub bad_signature: u64,
+    /// Timestamp not newer than its stream's last one.
+    pub replayed: u64,
+    /// A new stream more than a minute behind our clock.
+    pub stale: u64,
+}
+
+impl SigningCounters {
+    pub fn add(&mut self, o: &SigningCounters) {
+        self.accepted += o.accepted;
+        self.signed_out += o.signed_out;
+        self.unsigned_dropped += o.unsigned_dropped;
+        self.unsigned_accepted += o.unsigned_accepted;
+        self.bad_signature += o.bad_signature;
+        self.replayed += o.replayed;
+        self.stale += o.stale;
+    }
+
+    pub fn dropped(&self) -> u64 {
+        self.unsigned_dropped + self.bad_signature + self.replayed + self.stale
+    }
+}
+
+/// Why an incoming frame was refused.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Rejection {
+    Unsigned,
+    BadSignature,
+    Replayed,
+    Stale,
+}
+
+impl Rejection {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Rejection::Unsigned => "unsigned frame on a signed link",
+            Rejection::BadSignature => "signature does not match the key",
+            Rejection::Replayed => "timestamp not newer than the stream's last (replay)",
+            Rejection::Stale => "new stream more than a minute old",
+        }
+    }
+}
+
+#[derive(Default, Serialize, Deserialize)]
+struct Persisted {
+    timestamp: u64,
+    /// "link:sys:comp" → last timestamp
+    streams: HashMap<String, u64>,
+}
+
+/// The signing state of one endpoint.
+pub struct Signer {
+    cfg: SigningConfig,
+    timestamp: u64,
+    streams: HashMap<(u8, u8, u8), u64>,
+    counters: SigningCounters,
+    saved_at: u64,
+}
+
+/// Now in signing units: 10 µs since 2015-01-01 UTC.
+pub fn clock_timestamp() -> u64 {
+    let us = SystemTime::now()
+        .duration_since(SystemTime::UNIX_EPOCH)
+        .map(|d| d.as_micros() as u64)
+        .unwrap_or(0);
+    us.saturating_sub(EPOCH_2015 * 1_000_000) / 10
+}
+
+impl Signer {
+    /// A signer; with a state file, the timestamps saved there are restored
+    /// (a missing file is a first start; an unreadable one is an error, so a
+    /// replay window is never opened silently).
+    pub fn new(cfg: SigningConfig) -> Result<Signer, String> {
+        let mut s = Signer {
+            cfg,
+            timestamp: 0,
+            streams: HashMap::new(),
+            counters: SigningCounters::default(),
+            saved_at: 0,
+        };
+        if let Some(path) = s.cfg.state_file.clone() {
+            match std::fs::read_to_string(&path) {
+                Ok(text) => {
+                    let p: Persisted = serde_json::from_str(&text).map_err(|e| {
+                        format!(
+                            "signing state {}: {e} (remove it to start afresh)",
+                            path.display()
+                        )
+                    })?;
+                    // up to SAVE_EVERY may have been sent after the last save
+                    s.timestamp = p.timestamp.saturating_add(SAVE_EVERY);
+                    for (k, v) in p.streams {
+                        let parts: Vec<u8> = k.split(':').filter_map(|x| x.parse().ok()).collect();
+                        if let [l, sy, c] = parts[..] {
+                            s.streams.insert((l, sy, c), v);
+                        }
+                    }
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                Err(e) => return Err(format!("signing state {}: {e}", path.display())),
+            }
+        }
+        s.timestamp = s.timestamp.max(clock_timestamp());
+        s.saved_at = 0;
+        Ok(s)
+    }
+
+    pub fn counters(&self) -> SigningCounters {
+        self.counters
+    }
+
+    /// Our current timestamp (the next one we send is at least this).
+    pub fn timestamp(&self) -> u64 {
+        self.timestamp
+    }
+
+    /// Signs an unsigned MAVLink 2 frame in place: sets the flag, redoes the
+    /// CRC and appends link id, timestamp and signature. Other frames are
+    /// left as they are.
+    pub fn sign(&mut self, frame: &mut Vec<u8>) {
+        if frame.len() < V2_HEADER + 2 || frame[0] != MAGIC_V2 || frame[2] & INCOMPAT_SIGNED != 0 {
+            return;
+        }
+        let plen = frame[1] as usize;
+        let end = V2_HEADER + plen;
+        if frame.len() != end + 2 {
+            return;
+        }
+        let msgid = u32::from_le_bytes([frame[7], frame[8], frame[9], 0]);
+        frame[2] |= INCOMPAT_SIGNED;
+        let crc = mavlink::calculate_crc(&frame[1..end], MavMessage::extra_crc(msgid));
+        frame[end..end + 2].copy_from_slice(&crc.to_le_bytes());
+        self.timestamp = self.timestamp.max(clock_timestamp());
+        let ts = self.timestamp;
+        self.timestamp += 1;
+        frame.push(self.cfg.link_id);
+        frame.extend_from_slice(&ts.to_le_bytes()[..6]);
+        let sig = signature(&self.cfg.key, &frame[..end + 2 + 7]);
+        frame.extend_from_slice(&sig);
+        self.counters.signed_out += 1;
+    }
+
+    /// Checks one incoming frame.
+    pub fn check(&mut self, raw: &RawFrame) -> Result<(), Rejection> {
+        if !raw.signed {
+            if self.cfg.allow_unsigned || raw.msgid == RADIO_STATUS_ID {
+                self.counters.unsigned_accepted += 1;
+                return Ok(());
+            }
+            self.counters.unsigned_dropped += 1;
+            return Err(Rejection::Unsigned);
+        }
+        let b = raw.bytes;
+        let n = b.len();
+        // the parser guarantees 13 signature bytes after the CRC
+        let (signed_part, sig) = b.split_at(n - 6);
+        if signature(&self.cfg.key, signed_part) != sig {
+            self.counters.bad_signature += 1;
+            return Err(Rejection::BadSignature);
+        }
+        let link_id = b[n - 13];
+        let mut tsb = [0u8; 8];
+        tsb[..6].copy_from_slice(&b[n - 12..n - 6]);
+        let ts = u64::from_le_bytes(tsb);
+        let key = (link_id, raw.header.system_id as u8, raw.header.component_id);
+        self.timestamp = self.timestamp.max(clock_timestamp());
+        match self.streams.get(&key) {
+            Some(&last) if ts <= last => {
+                self.counters.replayed += 1;
+                return Err(Rejection::Replayed);
+            }
+            None if ts + ONE_MINUTE < self.timestamp => {
+                self.counters.stale += 1;
+                return Err(Rejection::Stale);
+            }
+            _ => {}
+        }
+        self.streams.insert(key, ts);
+        self.timestamp = self.timestamp.max(ts);
+        self.counters.accepted += 1;
+        Ok(())
+    }
+
+    /// Whether the state has moved on enough since the last save to write it.
+    pub fn save_due(&self) -> bool {
+        self.cfg.state_file.is_some() && self.timestamp >= self.saved_at + SAVE_EVERY
+    }
+
+    /// Writes the timestamps to the state file (atomically: a temporary
+    /// file, fsynced, renamed over the old one).
+    pub fn save(&mut self) -> std::io::Result<()> {
+        let Some(path) = self.cfg.state_file.clone() else {
+            return Ok(());
+        };
+        let p = Persisted {
+            timestamp: self.timestamp,
+            streams: self
+                .streams
+                .iter()
+                .map(|((l, s, c), v)| (format!("{l}:{s}:{c}"), *v))
+                .collect(),
+        };
+        let tmp = path.with_extension("tmp");
+        {
+            use std::io::Write;
+            let mut f = std::fs::File::create(&tmp)?;
+            f.write_all(serde_json::to_string(&p).unwrap_or_default().as_bytes())?;
+            f.sync_all()?;
+        }
+        std::fs::rename(&tmp, &path)?;
+        self.saved_at = self.timestamp;
+        Ok(())
+    }
+}
+
+fn signature(key: &SigningKey, signed_part: &[u8]) -> [u8; 6] {
+    let mut h = Sha256::new();
+    h.update(key.0);
+    h.update(signed_part);
+    let d = h.finalize();
+    let mut s = [0u8; 6];
+    s.copy_from_slice(&d[..6]);
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::link::frame::{RxCounters, encode_v2, for_each_raw};
+    use mavlink::MavHeader;
+    use mavlink::dialects::ardupilotmega::*;
+
+    fn hb_frame(sys: u8, seq: u8) -> Vec<u8> {
+        encode_v2(
+            MavHeader {
+                system_id: sys as u32,
+                component_id: 1,
+                sequence: seq,
+            },
+            &MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()),
+        )
+    }
+
+    fn key() -> SigningKey {
+        SigningKey::from_passphrase("harbour")
+    }
+
+    fn check(s: &mut Signer, bytes: &[u8]) -> Vec<Result<(), Rejection>> {
+        let mut out = Vec::new();
+        let mut c = RxCounters::default();
+        for_each_raw(bytes, &mut c, |raw| out.push(s.check(&raw)));
+        assert_eq!(
+            c.dropped(),
+            0,
+            "the signed frame must parse with a good CRC"
+        );
+        out
+    }
+
+    #[test]
+    fn passphrase_is_sha256_like_mavproxy() {
+        // SHA-256("abc"), FIPS 180-2 test vector
+        let k = SigningKey::from_passphrase("abc");
+        assert_eq!(
+            k,
+            SigningKey::from_hex(
+                "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
+            )
+            .unwrap()
+        );
+        assert_eq!(SigningKey::parse("abc").unwrap(), k);
+        assert_eq!(
+            SigningKey::parse("BA7816BF8F01CFEA414140DE5DAE2223B00361A396177A9CB410FF61F20015AD\n")
+                .unwrap(),
+            k
+        );
+        assert!(SigningKey::parse("  ").is_err());
+        assert!(SigningKey::from_hex("abcd").is_err());
+        assert_eq!(format!("{k:?}"), "SigningKey(<redacted>)");
+    }
+
+    #[test]
+    fn signed_frames_pass_and_everything_else_is_refused() {
+        let mut tx = Signer::new(SigningConfig::new(key())).unwrap();
+        let mut rx = Signer::new(SigningConfig::new(key())).unwrap();
+        let mut f = hb_frame(3, 0);
+        tx.sign(&mut f);
+        assert_eq!(f.len(), hb_frame(3, 0).len() + 13);
+        assert_eq!(check(&mut rx, &f), vec![Ok(())]);
+        // the same frame again: replay
+        assert_eq!(check(&mut rx, &f), vec![Err(Rejection::Replayed)]);
+        // a newer one passes
+        let mut g = hb_frame(3, 1);
+        tx.sign(&mut g);
+        assert_eq!(check(&mut rx, &g), vec![Ok(())]);
+        // unsigned: dropped
+        assert_eq!(
+            check(&mut rx, &hb_frame(3, 2)),
+            vec![Err(Rejection::Unsigned)]
+        );
+        // another key
+        let mut other = Signer::new(SigningConfig::new(SigningKey::from_passphrase("x"))).unwrap();
+        let mut h = hb_frame(4, 0);
+        other.sign(&mut h);
+        assert_eq!(check(&mut rx, &h), vec![Err(Rejection::BadSignature)]);
+        // a forged timestamp (signature no longer matches)
+        let mut t = hb_frame(3, 3);
+        tx.sign(&mut t);
+        let n = t.len();
+        t[n - 7] ^= 0x10;
+        assert_eq!(check(&mut rx, &t), vec![Err(Rejection::BadSignature)]);
+        let c = rx.counters();
+        assert_eq!(
+            (c.accepted, c.replayed, c.unsigned_dropped, c.bad_signature),
+            (2, 1, 1, 2)
+        );
+    }
+
+    #[test]
+    fn a_new_stream_more_than_a_minute_old_is_stale_and_radio_status_may_be_unsigned() {
+        let mut tx = Signer::new(SigningConfig::new(key())).unwrap();
+        let mut rx = Signer::new(SigningConfig::new(key())).unwrap();
+        let mut f = hb_frame(5, 0);
+        tx.sign(&mut f);
+        // sign() never goes below the clock: build an old frame by hand
+        let mut old = Signer::new(SigningConfig::new(key())).unwrap();
+        old.timestamp = clock_timestamp() - 2 * ONE_MINUTE;
+        let mut g = hb_frame(6, 0);
+        // emulate a recorded frame from two minutes ago
+        let plen = g[1] as usize;
+        let end = V2_HEADER + plen;
+        g[2] |= INCOMPAT_SIGNED;
+        let crc = mavlink::calculate_crc(&g[1..end], MavMessage::extra_crc(0));
+        g[end..end + 2].copy_from_slice(&crc.to_le_bytes());
+        g.push(0);
+        g.extend_from_slice(&old.timestamp.to_le_bytes()[..6]);
+        let sig = signature(&key(), &g[..end + 9]);
+        g.extend_from_slice(&sig);
+        assert_eq!(check(&mut rx, &g), vec![Err(Rejection::Stale)]);
+        assert_eq!(check(&mut rx, &f), vec![Ok(())]);
+        let radio = encode_v2(
+            MavHeader {
+                system_id: 51,
+                component_id: 68,
+                sequence: 0,
+            },
+            &MavMessage::RADIO_STATUS(RADIO_STATUS_DATA::default()),
+        );
+        assert_eq!(check(&mut rx, &radio), vec![Ok(())]);
+        let mut lax = SigningConfig::new(key());
+        lax.allow_unsigned = true;
+        let mut lax = Signer::new(lax).unwrap();
+        assert_eq!(check(&mut lax, &hb_frame(1, 0)), vec![Ok(())]);
+        assert_eq!(lax.counters().unsigned_accepted, 1);
+    }
+
+    #[test]
+    fn timestamps_survive_a_restart_and_never_go_back() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut cfg = SigningConfig::new(key());
+        cfg.state_file = Some(dir.path().join("signing.state"));
+        let mut tx = Signer::new(SigningConfig::new(key())).unwrap();
+        // a peer far in the future (clock ahead) pushes our timestamp up
+        tx.timestamp = clock_timestamp() + 50 * ONE_MINUTE;
+        let mut f = hb_frame(9, 0);
+        tx.sign(&mut f);
+        let mut a = Signer::new(cfg.clone()).unwrap();
+        assert_eq!(check(&mut a, &f), vec![Ok(())]);
+        let seen = a.timestamp();
+        assert!(seen >= clock_timestamp() + 49 * ONE_MINUTE);
+        assert!(a.save_due());
+        a.save().unwrap();
+        assert!(!a.save_due());
+        drop(a);
+        // after the restart: our timestamps continue above the saved one,
+        // and the recorded frame is a replay
+        let mut b = Signer::new(cfg.clone()).unwrap();
+        assert!(b.timestamp() > seen);
+        assert_eq!(check(&mut b, &f), vec![Err(Rejection::Replayed)]);
+        let mut out = hb_frame(1, 0);
+        b.sign(&mut out);
+        let n = out.len();
+        let mut tsb = [0u8; 8];
+        tsb[..6].copy_from_slice(&out[n - 12..n - 6]);
+        assert!(u64::from_le_bytes(tsb) > seen);
+        // a corrupt state file is an error, not a silent reset
+        std::fs::write(cfg.state_file.as_ref().unwrap(), "{not json").unwrap();
+        assert!(Signer::new(cfg).is_err());
+    }
+
+    /// A HEARTBEAT signed by pymavlink 2.4.50 (sysid 42, link id 0,
+    /// timestamp 12345678), and the same frame signed by us.
+    #[test]
+    fn pymavlink_signature_vector() {
+        let hex = "fd090100002a01000000000000000b03010303b55e004e61bc000000a052867449c5";
+        let bytes: Vec<u8> = (0..hex.len() / 2)
+            .map(|i| u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).unwrap())
+            .collect();
+        let key = SigningKey::from_hex(
+            "0f1e2d3c4b5a69788796a5b4c3d2e1f000112233445566778899aabbccddeeff",
+        )
+        .unwrap();
+        let n = bytes.len();
+        assert_eq!(signature(&key, &bytes[..n - 6])[..], bytes[n - 6..]);
+        let mut rx = Signer::new(SigningConfig::new(key.clone())).unwrap();
+        // more than a minute old as a new stream
+        assert_eq!(check(&mut rx, &bytes), vec![Err(Rejection::Stale)]);
+        let mut ours = bytes[..n - 15].to_vec();
+        ours[2] = 0;
+        let crc = mavlink::calculate_crc(&ours[1..ours.len()], MavMessage::extra_crc(0));
+        ours.extend_from_slice(&crc.to_le_bytes());
+        let mut tx = Signer::new(SigningConfig::new(key)).unwrap();
+        tx.sign(&mut ours);
+        assert_eq!(
+            ours[..n - 12],
+            bytes[..n - 12],
+            "header, payload, CRC, link id"
+        );
+    }
+
+    #[test]
+    fn mavlink1_and_signed_frames_are_left_alone_by_sign() {
+        let mut s = Signer::new(SigningConfig::new(key())).unwrap();
+        let mut v1 = Vec::new();
+        mavlink::write_v1_msg(
+            &mut v1,
+            MavHeader::default(),
+            &MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()),
+        )
+        .unwrap();
+        let before = v1.clone();
+        s.sign(&mut v1);
+        assert_eq!(v1, before);
+        let mut f = hb_frame(1, 0);
+        s.sign(&mut f);
+        let once = f.clone();
+        s.sign(&mut f);
+        assert_eq!(f, once);
+        let mut rx = Signer::new(SigningConfig::new(key())).unwrap();
+        assert_eq!(check(&mut rx, &before), vec![Err(Rejection::Unsigned)]);
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(1000))]
+        /// Signed frames cut, bit-flipped or glued to junk never panic the
+        /// signer and never pass with a changed byte.
+        #[test]
+        fn damaged_signed_frames_never_pass(
+            junk in proptest::collection::vec(proptest::prelude::any::<u8>(), 0..64),
+            flip in 0usize..64,
+            bit in 0u8..8,
+        ) {
+            let mut tx = Signer::new(SigningConfig::new(key())).unwrap();
+            let mut rx = Signer::new(SigningConfig::new(key())).unwrap();
+            let mut f = hb_frame(2, 0);
+            tx.sign(&mut f);
+            let i = flip % f.len();
+            f[i] ^= 1 << bit;
+            let mut buf = junk.clone();
+            buf.extend_from_slice(&f);
+            buf.extend_from_slice(&junk);
+            let mut c = RxCounters::default();
+            let mut passed = 0;
+            for_each_raw(&buf, &mut c, |raw| {
+                if rx.check(&raw).is_ok() && raw.signed && raw.header.system_id == 2 && raw.msgid == 0 {
+                    passed += 1;
+                }
+            });
+            proptest::prop_assert_eq!(passed, 0);
+        }
+    }
+}
