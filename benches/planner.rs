@@ -162,6 +162,40 @@ fn case(label: &str, n: usize, side: f64, lockstep: usize, steady: usize) {
     );
 }
 
+/// The same scene with the paper's method, the safety filter off and on, in
+/// lockstep (the filter changes the guidance, so each planner steers its own
+/// boats); and the methods beyond the paper on the same scene.
+fn with_filter(label: &str, n: usize, side: f64, ticks: usize, others: bool) {
+    let mut off = Scene::new(n, side);
+    let mut on = Scene::new(n, side);
+    on.cfg.safety = Some(true);
+    let mut p_off: Planner<FastMaps> = Planner::new(off.cfg.clone(), Method::Paper, n).unwrap();
+    let mut p_on: Planner<FastMaps> = Planner::new(on.cfg.clone(), Method::Paper, n).unwrap();
+    let (mut t_off, mut t_on) = (Vec::new(), Vec::new());
+    for k in 0..ticks {
+        t_off.extend(run_ticks(&mut off, &mut p_off, k, 1));
+        t_on.extend(run_ticks(&mut on, &mut p_on, k, 1));
+    }
+    let (a, b) = (median(t_off[1..].to_vec()), median(t_on[1..].to_vec()));
+    let interventions: u64 = (0..n).map(|i| p_on.vessel(i).safety_interventions).sum();
+    println!(
+        "{label} paper + safety filter, {ticks} ticks: off {a:>10.1?}   on {b:>10.1?}   on/off = {:.2}×   ({interventions} interventions)",
+        b.as_secs_f64() / a.as_secs_f64()
+    );
+    if !others {
+        return;
+    }
+    for m in [Method::Cells, Method::Central] {
+        let mut sc = Scene::new(n, side);
+        let mut p: Planner<FastMaps> = Planner::new(sc.cfg.clone(), m, n).unwrap();
+        let t = run_ticks(&mut sc, &mut p, 0, ticks);
+        println!(
+            "{label} {m} (filter on), {ticks} ticks: median {:>10.1?}",
+            median(t[1..].to_vec())
+        );
+    }
+}
+
 fn whole_run(reps: usize) {
     let spec = RunSpec {
         method: Method::Paper,
@@ -194,5 +228,9 @@ fn main() {
     case("(a)", 5, 50.0, s(301, 31), s(600, 100));
     case("(b)", 20, 200.0, s(61, 11), s(600, 100));
     case("(c)", 100, 1000.0, s(6, 3), s(300, 50));
+    println!();
+    with_filter("(a)", 5, 50.0, s(600, 100), true);
+    with_filter("(b)", 20, 200.0, s(600, 100), true);
+    with_filter("(c)", 100, 1000.0, s(300, 50), false);
     whole_run(s(20, 3));
 }

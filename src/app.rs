@@ -97,7 +97,7 @@ pub struct App {
 /// The paper's scenario: 30×30 → 50×50 m at 1 m/s, centred on `origin`.
 pub fn default_mission(origin: LatLon) -> MissionSpec {
     MissionSpec {
-        name: "Growing spill 30→50 m (paper)".into(),
+        name: "Growing spill 30→50 m".into(),
         origin: Some(origin),
         area: AreaSpec::Rectangle {
             initial: crate::planner::Extent::square(30.0),
@@ -106,7 +106,7 @@ pub fn default_mission(origin: LatLon) -> MissionSpec {
         },
         fleet: FleetSpec::All,
         planner: Default::default(),
-        method: Method::Paper,
+        method: Method::BEST,
         completion: None,
         guidance: GuidanceStyle::Position,
     }

@@ -20,4 +20,5 @@ pub mod planner;
 pub mod sim;
 pub mod simulate;
 pub mod store;
+pub mod suite;
 pub mod vessel;

@@ -387,8 +387,9 @@ struct SimulateArgs {
     #[arg(long, short = 'n', value_parser = clap::value_parser!(u32).range(1..=1000))]
     vessels: Option<u32>,
     /// Seeds: a count K (seeds 1..=K), a list (3,7,9) or a range (10..20).
-    #[arg(long, default_value = "1", value_parser = parse_seeds)]
-    seeds: Seeds,
+    /// (default 1; for --suite, a count K runs seeds 1..=K, default 20)
+    #[arg(long, value_parser = parse_seeds)]
+    seeds: Option<Seeds>,
     /// Growing area INITIAL:FINAL in metres, each a side or WxH (default 30:50).
     #[arg(long, value_parser = simulate::parse_area, conflicts_with = "static_side")]
     area: Option<(usv_gcs::planner::Extent, usv_gcs::planner::Extent)>,
@@ -398,9 +399,16 @@ struct SimulateArgs {
     /// A static square area of this side, m.
     #[arg(long = "static", value_name = "SIDE", allow_negative_numbers = true)]
     static_side: Option<f64>,
-    /// Method(s), comma-separated: paper, shared, lawnmower.
+    /// Method(s), comma-separated: paper, shared, lawnmower, cells, central.
     #[arg(long, default_value = "paper", value_delimiter = ',')]
     method: Vec<Method>,
+    /// Run a whole suite instead: `standard` (every method, n ∈ {1,2,3,5,8,10},
+    /// static 50 m and growing 30→50 m at 0.5 and 1.0 m/s, 20 seeds).
+    #[arg(long, value_parser = ["standard"])]
+    suite: Option<String>,
+    /// Where the suite writes suite.md, suite.json, t99.svg and coverage.svg.
+    #[arg(long, value_name = "DIR", requires = "suite")]
+    out: Option<PathBuf>,
     /// Set a planner parameter, e.g. --set k1=0.05 (repeatable).
     #[arg(long = "set", value_name = "NAME=VALUE")]
     set: Vec<String>,
@@ -477,6 +485,65 @@ fn usage(msg: impl Into<String>) -> Failure {
     Failure::Usage(Usage(msg.into()))
 }
 
+fn suite_cmd(a: &SimulateArgs, base: &PlannerConfig) -> Result<(), Failure> {
+    let out_dir = a.out.clone().unwrap_or_else(|| PathBuf::from("suite"));
+    std::fs::create_dir_all(&out_dir).with_context(|| format!("--out {}", out_dir.display()))?;
+    let seeds = a.seeds.as_ref().map_or(20, |s| s.0.len() as u64);
+    let bar = ProgressBar::new(0);
+    if !std::io::stderr().is_terminal() {
+        bar.set_draw_target(ProgressDrawTarget::hidden());
+    }
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} runs, {elapsed} (eta {eta})")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let r = usv_gcs::suite::run(
+        base,
+        &Method::ALL,
+        seeds,
+        || bar.inc(1),
+        |n| bar.set_length(n as u64),
+    )?;
+    bar.finish_and_clear();
+    let md = r.markdown();
+    let targets = r.targets();
+    let write = |name: &str, text: &str| -> Result<(), Failure> {
+        let p = out_dir.join(name);
+        std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))?;
+        Ok(())
+    };
+    let mut doc = md.clone();
+    doc.push('\n');
+    for l in &targets {
+        doc.push_str(&format!("- {l}\n"));
+    }
+    doc.push_str(
+        "\n![t99 against fleet size](t99.svg)\n\n![coverage against time](coverage.svg)\n",
+    );
+    write("suite.md", &doc)?;
+    write(
+        "suite.json",
+        &serde_json::to_string_pretty(&r).context("serialising the suite")?,
+    )?;
+    write("t99.svg", &r.svg_t99())?;
+    write("coverage.svg", &r.svg_coverage())?;
+    let out = std::io::stdout();
+    let mut out = out.lock();
+    writeln!(out, "{md}").context("stdout")?;
+    for l in &targets {
+        writeln!(out, "{l}").context("stdout")?;
+    }
+    writeln!(
+        out,
+        "\n{} runs in {:.0} s; wrote suite.md, suite.json, t99.svg, coverage.svg to {}",
+        r.cells.iter().map(|c| c.runs).sum::<usize>(),
+        r.wall_s,
+        out_dir.display()
+    )
+    .context("stdout")?;
+    Ok(())
+}
+
 fn simulate_cmd(a: SimulateArgs) -> Result<(), Failure> {
     let mut cfg = match &a.config {
         Some(path) => {
@@ -534,15 +601,20 @@ fn simulate_cmd(a: SimulateArgs) -> Result<(), Failure> {
         (Some(v), _) => v.len(),
         (None, n) => n.unwrap_or(5) as usize,
     };
+    if a.suite.is_some() {
+        return suite_cmd(&a, &cfg);
+    }
     let mut methods = a.method.clone();
     methods.dedup();
+    let seeds: Vec<u64> = a.seeds.as_ref().map_or(vec![1], |s| s.0.clone());
+    let seeds = &seeds;
     let (max_time, trace) = (a.max_time, a.trace.is_some());
     let specs: Vec<RunSpec> = methods
         .iter()
         .flat_map(|&m| {
             let cfg = &cfg;
             let init = &init;
-            a.seeds.0.iter().map(move |&seed| RunSpec {
+            seeds.iter().map(move |&seed| RunSpec {
                 method: m,
                 seed,
                 vessels,
@@ -603,7 +675,7 @@ fn simulate_cmd(a: SimulateArgs) -> Result<(), Failure> {
         writeln!(
             out,
             "usv-gcs simulate: {vessels} vessels, {} seed(s), {scenario}; cell {} m, d_s {} m, d_c {} m",
-            a.seeds.0.len(),
+            seeds.len(),
             cfg.cell,
             cfg.d_s,
             cfg.d_c

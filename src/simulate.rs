@@ -131,6 +131,13 @@ pub struct RunResult {
     pub growth_end: f64,
     /// The initial states used (for repeating the run with `--init`).
     pub init: Vec<InitialState>,
+    /// Coverage of the current area, percent, at every whole second.
+    #[serde(skip)]
+    pub coverage_curve: Vec<f32>,
+    /// Cells of the final area's outermost ring (those that arrive last),
+    /// and when they arrive, s: for the last-ring bound of BEYOND.md.
+    #[serde(skip)]
+    pub last_ring: (usize, f64),
 }
 
 /// One tick of a trace.
@@ -180,7 +187,9 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
     let mut control_steps = 0u64;
     let mut seen_at_start = 0usize;
     let mut trace = Vec::new();
+    let mut curve = Vec::new();
     let mut t = 0.0;
+    let per_second = (1.0 / cfg.dt).round().max(1.0) as u64;
     let max_ticks = (spec.max_time / cfg.dt).ceil() as u64;
     for k in 0..=max_ticks {
         t = k as f64 * cfg.dt;
@@ -191,6 +200,9 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
         let cov = planner.coverage();
         if k == 0 {
             seen_at_start = cov.covered_cells;
+        }
+        if k % per_second == 0 {
+            curve.push((cov.current * 100.0) as f32);
         }
         for (m, pct) in MILESTONES.iter().enumerate().take(5) {
             let slot = milestones.slot(m);
@@ -267,8 +279,24 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
         lower_bound,
         growth_end: planner.area().growth_end(),
         init,
+        coverage_curve: curve,
+        last_ring: last_ring(planner.area()),
     };
     Ok((result, trace))
+}
+
+/// The cells that arrive last in a growing area and when (0 cells when static).
+fn last_ring(area: &crate::planner::grid::Area) -> (usize, f64) {
+    let times = area.activation_times();
+    let last = times
+        .iter()
+        .filter(|t| t.is_finite())
+        .fold(0.0f32, |a, &b| a.max(b));
+    if last <= 0.0 {
+        return (0, 0.0);
+    }
+    let ring = times.iter().filter(|&&t| t == last).count();
+    (ring, last as f64)
 }
 
 /// Runs many specs in parallel on all cores, calling `progress` after each.

@@ -66,6 +66,9 @@ async fn a_geojson_mission_runs_to_99_percent_and_serves_its_results() {
     let r = post(http, &format!("/api/v1/missions/{id}/start"), &json!({})).await;
     assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
     assert_eq!(r.json()["state"], "running");
+    // the default method, with the safety filter on for real boats
+    assert_eq!(r.json()["method"], "central");
+    assert_eq!(r.json()["status"]["safety"], true);
     for b in &sim.boats {
         assert_eq!(b.mode(), rover::GUIDED);
         assert!(b.armed());

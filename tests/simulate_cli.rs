@@ -167,3 +167,55 @@ fn bad_flags_exit_2_with_a_message() {
         assert!(!err.contains("panicked"), "{args:?}: {err}");
     }
 }
+
+/// The standard suite (one seed, to stay quick): every method at every
+/// point, the table, the checks and both plots written.
+#[test]
+fn the_standard_suite_writes_its_table_and_plots() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = simulate(&[
+        "--suite",
+        "standard",
+        "--seeds",
+        "1",
+        "--out",
+        dir.path().to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "stderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let md = std::fs::read_to_string(dir.path().join("suite.md")).unwrap();
+    // 3 scenarios × 6 fleet sizes × 5 methods
+    let rows = md
+        .lines()
+        .filter(|l| {
+            ["| static50 |", "| dyn0.5 |", "| dyn1.0 |"]
+                .iter()
+                .any(|p| l.starts_with(p))
+        })
+        .count();
+    assert_eq!(rows, 90, "{md}");
+    for m in ["paper", "shared", "lawnmower", "cells", "central"] {
+        assert!(md.contains(&format!("| {m} |")), "{m} missing");
+    }
+    assert!(stdout.contains("on average"), "{stdout}");
+    assert!(stdout.contains("multi-boat runs ≥ 3 m apart"), "{stdout}");
+    let json: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("suite.json")).unwrap())
+            .unwrap();
+    assert_eq!(json["cells"].as_array().unwrap().len(), 90);
+    for f in ["t99.svg", "coverage.svg"] {
+        let svg = std::fs::read_to_string(dir.path().join(f)).unwrap();
+        assert!(svg.starts_with("<svg") && svg.contains("<polyline"), "{f}");
+        assert!(
+            svg.contains("central") && svg.contains("paper"),
+            "{f} legend"
+        );
+    }
+    // --out without --suite is refused
+    let bad = simulate(&["--out", dir.path().to_str().unwrap()]);
+    assert_eq!(bad.status.code(), Some(2));
+}

@@ -291,7 +291,7 @@ function renderProgress() {
   g.clearRect(0, 0, W, H);
   if (!m) { $('#ptext').textContent = 'no mission running'; $('#mtitle').textContent = ''; return; }
   const st = m.status;
-  $('#mtitle').textContent = `#${m.meta.id} ${m.meta.name} (${m.meta.method}, ${st.state})`;
+  $('#mtitle').textContent = `#${m.meta.id} ${m.meta.name} (${m.meta.method}${m.meta.safety ? ', safety filter on' : ''}, ${st.state})`;
   const hist = m.history;
   const tNow = st.mission_time;
   const tMax = Math.max(60, tNow * 1.1);

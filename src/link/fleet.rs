@@ -107,8 +107,13 @@ pub struct VehicleState {
     pub last_statustext: Option<String>,
     /// Where its frames come from (endpoint and address).
     pub address: String,
+    /// Seconds since the last position report (GLOBAL_POSITION_INT), at the
+    /// time of the snapshot; infinite before the first.
+    pub position_age_s: f64,
     #[serde(skip)]
     pub(crate) last_heartbeat: Instant,
+    #[serde(skip)]
+    pub(crate) last_position: Option<Instant>,
 }
 
 impl VehicleState {
@@ -223,6 +228,9 @@ impl Fleet {
                 v.heartbeat_age_s = now
                     .saturating_duration_since(v.last_heartbeat)
                     .as_secs_f64();
+                v.position_age_s = v.last_position.map_or(f64::INFINITY, |t| {
+                    now.saturating_duration_since(t).as_secs_f64()
+                });
                 v
             })
             .collect()
@@ -296,7 +304,9 @@ impl Fleet {
                             packets_lost: 0,
                             last_statustext: None,
                             address: address.to_string(),
+                            position_age_s: f64::INFINITY,
                             last_heartbeat: now,
+                            last_position: None,
                         },
                     );
                     events.push(LinkEvent::Appeared {
@@ -349,6 +359,7 @@ impl Fleet {
             MavMessage::GLOBAL_POSITION_INT(p) => {
                 let ll = LatLon::from_e7(p.lat, p.lon);
                 v.position = ll.is_valid().then_some(ll);
+                v.last_position = Some(now);
                 v.relative_alt_m = p.relative_alt as f64 / 1000.0;
                 v.velocity_north_mps = p.vx as f64 / 100.0;
                 v.velocity_east_mps = p.vy as f64 / 100.0;

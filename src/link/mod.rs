@@ -377,6 +377,9 @@ impl Link {
         st.fleet.get(sysid).map(|v| {
             let mut v = v.clone();
             v.heartbeat_age_s = v.last_heartbeat.elapsed().as_secs_f64();
+            v.position_age_s = v
+                .last_position
+                .map_or(f64::INFINITY, |t| t.elapsed().as_secs_f64());
             v
         })
     }

@@ -84,6 +84,8 @@ pub struct VesselStatus {
     pub position: Option<LatLon>,
     pub target: Option<LatLon>,
     pub holding: bool,
+    /// Ticks on which the safety filter changed this boat's command.
+    pub safety_interventions: u64,
 }
 
 /// What a running mission publishes every tick.
@@ -93,6 +95,8 @@ pub struct MissionStatus {
     pub run_id: i64,
     pub state: String,
     pub method: String,
+    /// Whether the safety filter runs on the guidance.
+    pub safety: bool,
     pub mission_time: f64,
     pub coverage: Coverage,
     pub milestones: [Option<f64>; 6],
@@ -196,6 +200,8 @@ pub struct LiveMeta {
     pub d_c_m: f64,
     pub d_s_m: f64,
     pub method: String,
+    /// The safety filter runs on this mission's guidance.
+    pub safety: bool,
     pub completion: f64,
 }
 
@@ -533,6 +539,7 @@ impl Missions {
             run_id,
             state: state::RUNNING.into(),
             method: resolved.spec.method.to_string(),
+            safety: planner.safety(),
             mission_time: t,
             coverage: planner.coverage(),
             milestones: metrics.milestones,
@@ -557,6 +564,7 @@ impl Missions {
             d_c_m: resolved.cfg.d_c,
             d_s_m: resolved.cfg.d_s,
             method: resolved.spec.method.to_string(),
+            safety: planner.safety(),
             completion: resolved.cfg.completion,
         };
         let mut log = LiveLog::default();
@@ -593,6 +601,7 @@ impl Missions {
             resolved,
             positions: vec![None; sysids.len()],
             last_pos: vec![None; sysids.len()],
+            last_obs: vec![None; sysids.len()],
             planner,
             sysids,
             t,
@@ -895,6 +904,8 @@ struct Runtime {
     paused: bool,
     positions: Vec<Option<(f64, f64)>>,
     last_pos: Vec<Option<(f64, f64)>>,
+    /// Each boat's last fresh observation (for the stale-boat obstacle).
+    last_obs: Vec<Option<Observation>>,
     last_track: f64,
     last_snapshot: f64,
     alone_since: Option<f64>,
@@ -1000,6 +1011,7 @@ impl Runtime {
                     position: v.and_then(|v| v.position),
                     target: info.target.map(|t| frame.to_global(t[0], t[1])),
                     holding: info.holding,
+                    safety_interventions: info.safety_interventions,
                 }
             })
             .collect();
@@ -1014,6 +1026,7 @@ impl Runtime {
             }
             .into(),
             method: self.resolved.spec.method.to_string(),
+            safety: self.planner.safety(),
             mission_time: self.t,
             coverage: self.planner.coverage(),
             milestones: self.metrics.milestones,
@@ -1032,23 +1045,49 @@ impl Runtime {
         let link = self.link().clone();
         let mut obs: Vec<Option<Observation>> = Vec::with_capacity(self.sysids.len());
         let mut modes = Vec::with_capacity(self.sysids.len());
+        let mut obstacles = Vec::new();
         for i in 0..self.sysids.len() {
             let v = self.fleet[i].as_ref();
-            let o = v.filter(|v| v.link == LinkStatus::Ok).and_then(|v| {
-                let p = v.position?;
-                let (e, n) = frame.to_local(p);
-                let vel = Vec2::new(v.velocity_east_mps, v.velocity_north_mps);
-                let heading = match v.heading_deg {
-                    Some(h) => compass_to_enu(h.to_radians()),
-                    None => vel.y.atan2(vel.x),
-                };
-                Some(Observation {
-                    position: Vec2::new(e, n),
-                    velocity: vel,
-                    heading_rad: heading,
-                })
+            // a boat lost, or whose position is stale, does not sense; the
+            // safety filter keeps clear of where it may be by now
+            let age = v.map_or(f64::INFINITY, |v| {
+                if v.link == LinkStatus::Ok {
+                    v.position_age_s
+                } else {
+                    v.position_age_s.max(v.heartbeat_age_s)
+                }
             });
+            if age > STALE_POSITION_S
+                && let Some(last) = self.last_obs[i]
+            {
+                // it drives on to its last position target (ArduPilot keeps
+                // it), at most the look-ahead ahead, then stops; the disk
+                // grows with the uncertainty
+                let age_m = age * self.missions.inner.speedup;
+                let p = last.position + last.velocity * age_m.min(LOOKAHEAD_S);
+                let radius = (1.0 + 0.25 * self.resolved.cfg.u_max * age_m).min(STALE_RADIUS_M);
+                obstacles.push((p, radius));
+            }
+            let o = v
+                .filter(|v| v.link == LinkStatus::Ok && v.position_age_s <= STALE_POSITION_S)
+                .and_then(|v| {
+                    let p = v.position?;
+                    let (e, n) = frame.to_local(p);
+                    let vel = Vec2::new(v.velocity_east_mps, v.velocity_north_mps);
+                    let heading = match v.heading_deg {
+                        Some(h) => compass_to_enu(h.to_radians()),
+                        None => vel.y.atan2(vel.x),
+                    };
+                    Some(Observation {
+                        position: Vec2::new(e, n),
+                        velocity: vel,
+                        heading_rad: heading,
+                    })
+                });
             self.positions[i] = o.map(|o| (o.position.x, o.position.y));
+            if o.is_some() {
+                self.last_obs[i] = o;
+            }
             if let (Some(now), Some(prev)) = (self.positions[i], self.last_pos[i]) {
                 self.metrics.path_m[i] += (now.0 - prev.0).hypot(now.1 - prev.1);
             }
@@ -1058,6 +1097,7 @@ impl Runtime {
             modes.push(v.map(|v| v.mode));
             obs.push(o);
         }
+        self.planner.set_obstacles(&obstacles);
         let guidance: Vec<Option<Guidance>> = self.planner.step(self.t, &obs).to_vec();
         let geom = self.planner.area().geom;
         {
@@ -1349,14 +1389,21 @@ fn tick_stats(lateness: &[f64], ticks: u64) -> TickStats {
     }
 }
 
+/// A position older than this (wall clock) is stale: the boat is not
+/// planned with it and the safety filter treats it as an obstacle, s.
+const STALE_POSITION_S: f64 = 1.5;
+/// How large a stale boat's obstacle may grow, m.
+const STALE_RADIUS_M: f64 = 3.0;
+
 /// The setpoint for one boat from its guidance (MAVLINK.md): a look-ahead
-/// point along the desired velocity, or velocity + yaw.
+/// point along the desired velocity (the boat's own position to stop), or
+/// velocity + yaw.
 pub fn setpoint(resolved: &Resolved, g: &Guidance, o: Observation) -> Setpoint {
     let frame = resolved.frame;
     let (sin, cos) = g.heading_rad.sin_cos();
     match resolved.spec.guidance {
         GuidanceStyle::Position => {
-            let ahead = if g.holding {
+            let ahead = if g.holding || g.speed_mps < 0.05 {
                 0.0
             } else {
                 (g.speed_mps * LOOKAHEAD_S).max(1.0)

@@ -154,7 +154,7 @@ pub struct MissionSpec {
 }
 
 fn default_method() -> Method {
-    Method::Paper
+    Method::BEST
 }
 
 /// A validated mission, ready to build a planner.
@@ -220,7 +220,7 @@ impl MissionSpec {
             },
             fleet: FleetSpec::All,
             planner: Default::default(),
-            method: Method::Paper,
+            method: Method::BEST,
             completion: None,
             guidance: GuidanceStyle::Position,
         }
@@ -249,6 +249,10 @@ impl MissionSpec {
         }
         let mut cfg: PlannerConfig = serde_json::from_value(Value::Object(obj))
             .map_err(|e| SpecError::new("planner", e.to_string()))?;
+        // real boats: the safety filter is on unless the mission says otherwise
+        if cfg.safety.is_none() {
+            cfg.safety = Some(true);
+        }
         if let Some(c) = self.completion {
             cfg.completion = c;
         }

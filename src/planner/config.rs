@@ -121,6 +121,16 @@ pub struct PlannerConfig {
     pub growth: f64,
     /// Coverage threshold for completion, fraction.
     pub completion: f64,
+    /// The safety filter (BEYOND.md §S): `null` = the method's default (on
+    /// for `cells` and `central`, off for `paper`, `shared` and `lawnmower`
+    /// so the paper's figures reproduce; live missions turn it on).
+    pub safety: Option<bool>,
+    /// Separation the safety filter keeps, m.
+    pub safe_distance: f64,
+    /// Extra distance the filter aims for beyond `safe_distance`, m.
+    pub safety_margin: f64,
+    /// How far ahead the filter predicts, s.
+    pub safety_horizon: f64,
 }
 
 impl Default for PlannerConfig {
@@ -154,6 +164,10 @@ impl Default for PlannerConfig {
             area_final: Extent::square(50.0),
             growth: 1.0,
             completion: 0.99,
+            safety: None,
+            safe_distance: 3.0,
+            safety_margin: 1.5,
+            safety_horizon: 6.0,
         }
     }
 }
@@ -285,6 +299,14 @@ impl PlannerConfig {
             self.completion,
             self.completion > 0.0 && self.completion <= 1.0,
             "in (0, 1]",
+        )?;
+        nonneg("safe_distance", self.safe_distance)?;
+        nonneg("safety_margin", self.safety_margin)?;
+        check(
+            "safety_horizon",
+            self.safety_horizon,
+            self.safety_horizon >= self.dt && self.safety_horizon <= 30.0,
+            "in [dt, 30] s",
         )?;
         self.check_cells(self.area_final.w, self.area_final.h)
     }

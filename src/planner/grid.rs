@@ -451,6 +451,37 @@ impl Area {
         &self.active
     }
 
+    /// Every cell's activation time, s (infinite for cells outside the
+    /// final area).
+    pub fn activation_times(&self) -> Vec<f32> {
+        let mut out = vec![f32::INFINITY; self.geom.cells()];
+        if let Some(m) = &self.mask {
+            for &(t, idx) in &m.order {
+                out[idx as usize] = t as f32;
+            }
+            return out;
+        }
+        let i = self.initial;
+        for (idx, o) in out.iter_mut().enumerate() {
+            let (ix, iy) = self.geom.split(idx);
+            let layers = [
+                i.ix0.saturating_sub(ix),
+                ix.saturating_sub(i.ix1),
+                i.iy0.saturating_sub(iy),
+                iy.saturating_sub(i.iy1),
+            ]
+            .into_iter()
+            .max()
+            .unwrap_or(0);
+            *o = if layers == 0 {
+                0.0
+            } else {
+                (layers as f64 / self.layer_rate) as f32
+            };
+        }
+        out
+    }
+
     pub fn is_active(&self, idx: usize) -> bool {
         self.active.get(idx)
     }

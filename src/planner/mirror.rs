@@ -52,6 +52,12 @@ pub trait MapEngine: Send + Sync {
 
     /// The admissible cell of least cost for vessel i, if any.
     fn select(&self, area: &Area, i: usize, q: &SelectQuery) -> Option<usize>;
+
+    /// Vessel i's map as a bitset (for the methods beyond the paper).
+    fn map_bits(&self, i: usize) -> std::borrow::Cow<'_, Bitset>;
+
+    /// The union of all maps as a bitset.
+    fn union_bits(&self) -> std::borrow::Cow<'_, Bitset>;
 }
 
 /// Bitset maps. Each tick's work is proportional to the cells sensed and the
@@ -324,6 +330,14 @@ impl MapEngine for FastMaps {
 
     fn union_covered(&self, cell: usize) -> bool {
         self.union.get(cell)
+    }
+
+    fn map_bits(&self, i: usize) -> std::borrow::Cow<'_, Bitset> {
+        std::borrow::Cow::Borrowed(self.map(i))
+    }
+
+    fn union_bits(&self) -> std::borrow::Cow<'_, Bitset> {
+        std::borrow::Cow::Borrowed(self.union())
     }
 
     fn select(&self, area: &Area, i: usize, q: &SelectQuery) -> Option<usize> {

@@ -7,12 +7,15 @@
 //! sense → merge → (coverage, read by the caller) → target selection →
 //! control. The vessel model ([`crate::vessel`]) is not part of the planner.
 
+pub mod cells;
+pub mod central;
 pub mod config;
 pub mod field;
 pub mod grid;
 pub mod lawnmower;
 pub mod mirror;
 pub mod naive;
+pub mod safety;
 pub mod target;
 
 use serde::{Deserialize, Serialize};
@@ -39,17 +42,41 @@ pub enum Method {
     Shared,
     /// Boustrophedon strips, planned centrally (baseline).
     Lawnmower,
+    /// Distributed like the paper (own maps merged within d_c, local
+    /// Voronoi) with a sweeping cell cost re-selected every tick
+    /// (BEYOND.md §C); safety filter on.
+    Cells,
+    /// Centralised: the union map cut into north–south lanes, a balanced
+    /// partition of the remaining work, runs allocated to boats and
+    /// re-planned as the area grows and boats come and go; safety filter on.
+    Central,
 }
 
 impl Method {
-    pub const ALL: [Method; 3] = [Method::Paper, Method::Shared, Method::Lawnmower];
+    pub const ALL: [Method; 5] = [
+        Method::Paper,
+        Method::Shared,
+        Method::Lawnmower,
+        Method::Cells,
+        Method::Central,
+    ];
+
+    /// The method new missions get.
+    pub const BEST: Method = Method::Central;
 
     pub fn name(self) -> &'static str {
         match self {
             Method::Paper => "paper",
             Method::Shared => "shared",
             Method::Lawnmower => "lawnmower",
+            Method::Cells => "cells",
+            Method::Central => "central",
         }
+    }
+
+    /// Whether the safety filter is on when the configuration does not say.
+    pub fn safety_by_default(self) -> bool {
+        matches!(self, Method::Cells | Method::Central)
     }
 }
 
@@ -59,7 +86,11 @@ impl std::str::FromStr for Method {
         Method::ALL
             .into_iter()
             .find(|m| m.name() == s)
-            .ok_or_else(|| format!("unknown method {s:?}; choose from paper, shared, lawnmower"))
+            .ok_or_else(|| {
+                format!(
+                    "unknown method {s:?}; choose from paper, shared, lawnmower, cells, central"
+                )
+            })
     }
 }
 
@@ -118,6 +149,11 @@ struct Slot {
     reselections: u64,
     triggers: TriggerCounts,
     sweep: Option<Sweep>,
+    /// Heading at the previous tick (yaw-rate estimate for the filter).
+    prev_heading: Option<f64>,
+    yaw_rate: f64,
+    /// Ticks on which the safety filter changed this vessel's command.
+    interventions: u64,
 }
 
 /// Read-only view of one vessel's planner state.
@@ -133,6 +169,8 @@ pub struct VesselInfo {
     pub known_cells: usize,
     /// Cells this vessel's own sensor has swept.
     pub swept_cells: usize,
+    /// Ticks on which the safety filter changed its command.
+    pub safety_interventions: u64,
 }
 
 /// Coverage of the union of all maps.
@@ -158,7 +196,14 @@ pub struct Planner<E: MapEngine = FastMaps> {
     maps: E,
     slots: Vec<Slot>,
     lanes: Vec<f64>,
+    central: Option<central::Central>,
+    safety: bool,
+    /// Boats not in the observations that the filter must keep clear of
+    /// (stale telemetry): last position and how far they may have gone.
+    obstacles: Vec<safety::Track>,
     // per-tick scratch, kept to avoid allocating every tick
+    sat: Vec<u32>,
+    tasks: Vec<central::Task>,
     positions: Vec<Option<Vec2>>,
     neighbours: Vec<Vec<usize>>,
     added: Vec<usize>,
@@ -177,17 +222,30 @@ impl<E: MapEngine> Planner<E> {
 
     /// A planner over a prepared area (the configuration must be valid).
     pub fn with_area(cfg: PlannerConfig, method: Method, area: Area, vessels: usize) -> Self {
-        let maps = E::new(area.geom, vessels, method == Method::Shared);
+        // `central` sweeps lanes while the fleet is small against the lanes
+        // (n ≤ m/2, BEYOND.md §M) and otherwise runs the cell cost on the
+        // union map with every boat as a neighbour
+        let central = (method == Method::Central)
+            .then(|| central::Central::new(&area, cfg.d_s, vessels))
+            .filter(|c| 2 * vessels <= c.xs.len());
+        let shared = method == Method::Shared || (method == Method::Central && central.is_none());
+
+        let maps = E::new(area.geom, vessels, shared);
         let [x0, _, x1, _] = area.final_outline();
         let lanes = lawnmower::lane_positions(x0, x1, 2.0 * cfg.d_s, vessels);
         Planner {
             field: FieldConsts::new(&cfg),
+            safety: cfg.safety.unwrap_or(method.safety_by_default()),
             cfg,
             method,
             area,
             maps,
             slots: vec![Slot::default(); vessels],
             lanes,
+            central,
+            obstacles: Vec::new(),
+            sat: Vec::new(),
+            tasks: Vec::new(),
             positions: vec![None; vessels],
             neighbours: vec![Vec::new(); vessels],
             added: vec![0; vessels],
@@ -253,10 +311,37 @@ impl<E: MapEngine> Planner<E> {
         self.area.update(t);
     }
 
+    /// Whether the safety filter runs.
+    pub fn safety(&self) -> bool {
+        self.safety
+    }
+
+    /// Boats the observations do not carry (stale telemetry) that the
+    /// safety filter must keep clear of this tick: `(position, radius)`.
+    pub fn set_obstacles(&mut self, obstacles: &[(Vec2, f64)]) {
+        self.obstacles.clear();
+        self.obstacles
+            .extend(obstacles.iter().map(|&(p, radius)| safety::Track {
+                p,
+                heading: 0.0,
+                speed: 0.0,
+                yaw_rate: 0.0,
+                radius,
+                stale: true,
+            }));
+    }
+
     pub fn vessel(&self, i: usize) -> VesselInfo {
         let s = &self.slots[i];
         let target = if self.method == Method::Lawnmower {
             s.sweep.as_ref().map(|w| [w.waypoint().x, w.waypoint().y])
+        } else if self.method == Method::Central {
+            self.out
+                .get(i)
+                .copied()
+                .flatten()
+                .filter(|g| !g.holding)
+                .map(|g| g.target)
         } else {
             (s.seen && !s.holding).then_some([s.target.x, s.target.y])
         };
@@ -268,6 +353,7 @@ impl<E: MapEngine> Planner<E> {
             banned_cells: s.banned.len(),
             known_cells: self.maps.own_count(i),
             swept_cells: self.maps.swept_count(i),
+            safety_interventions: s.interventions,
         }
     }
 
@@ -330,12 +416,165 @@ impl<E: MapEngine> Planner<E> {
                 self.changed[i] = self.positions[i].is_some() && total > self.added[i];
             }
         }
+        for (i, o) in obs.iter().enumerate() {
+            let s = &mut self.slots[i];
+            match o {
+                Some(o) => {
+                    s.yaw_rate = s
+                        .prev_heading
+                        .map_or(0.0, |h| field::wrap_angle(o.heading_rad - h) / self.cfg.dt);
+                    s.prev_heading = Some(o.heading_rad);
+                }
+                None => s.prev_heading = None,
+            }
+        }
         match self.method {
             Method::Paper | Method::Shared => self.select_targets(t),
             Method::Lawnmower => self.start_sweeps(),
+            Method::Cells => self.select_cells(t, false),
+            Method::Central => match self.central.as_mut() {
+                Some(c) => {
+                    let o2: Vec<Option<(Vec2, f64)>> = obs
+                        .iter()
+                        .map(|o| o.map(|o| (o.position, o.heading_rad)))
+                        .collect();
+                    c.plan(t, &self.area, &self.maps.union_bits(), &o2, &mut self.tasks);
+                }
+                None => self.select_cells(t, true),
+            },
         }
         self.control(obs);
+        if self.safety {
+            self.filter(obs);
+        }
         &self.out
+    }
+
+    /// The `cells` method's selection: every tick, every present vessel;
+    /// with `everyone`, all present vessels count as neighbours.
+    fn select_cells(&mut self, t: f64, everyone: bool) {
+        let n = self.slots.len();
+        let prev: Vec<Option<Vec2>> = self
+            .slots
+            .iter()
+            .map(|s| (s.present && !s.holding).then_some(s.target))
+            .collect();
+        let geom = self.area.geom;
+        let mut sat_done = false;
+        for i in 0..n {
+            let Some(p) = self.positions[i] else { continue };
+            let map = self.maps.map_bits(i);
+            // one map for all: one table a tick
+            if !(everyone && sat_done) {
+                cells::summed_area(&geom, self.area.active(), &map, &mut self.sat);
+                sat_done = true;
+            }
+            let nbs: Vec<usize> = if everyone {
+                (0..n)
+                    .filter(|&j| j != i && self.positions[j].is_some())
+                    .collect()
+            } else {
+                self.neighbours[i].clone()
+            };
+            let nb: Vec<Vec2> = nbs.iter().filter_map(|&j| self.positions[j]).collect();
+            // neighbours closer to their targets keep them
+            let s = &self.slots[i];
+            let excluded: Vec<Vec2> = nbs
+                .iter()
+                .filter_map(|&j| {
+                    let (tj, pj) = (prev[j]?, self.positions[j]?);
+                    ((pj - tj).norm() <= (p - tj).norm()).then_some(tj)
+                })
+                .collect();
+            let q = cells::CellQuery {
+                p,
+                heading: s.prev_heading.unwrap_or(0.0),
+                prev_target: s.target_cell.map(|_| s.target),
+                current: s.target_cell,
+                neighbours: &nb,
+                excluded: &excluded,
+                d_s: self.cfg.d_s,
+            };
+            let chosen = cells::select(&geom, self.area.active(), &map, &self.sat, &q);
+            drop(map);
+            let s = &mut self.slots[i];
+            match chosen {
+                Some(c) => {
+                    if s.target_cell != Some(c) {
+                        if s.target_cell.is_some() {
+                            s.reselections += 1;
+                        }
+                        s.target_cell = Some(c);
+                        s.target = geom.centre(c);
+                        s.target_since = t;
+                    }
+                    s.holding = false;
+                }
+                None => {
+                    s.holding = true;
+                    s.target_cell = None;
+                }
+            }
+        }
+    }
+
+    /// The safety filter over every present vessel's guidance, against the
+    /// others' observed motion (all from this tick: synchronous).
+    fn filter(&mut self, obs: &[Option<Observation>]) {
+        let params = crate::vessel::VesselParams::from_config(&self.cfg);
+        let sp = safety::SafetyParams {
+            safe_distance: self.cfg.safe_distance,
+            margin: self.cfg.safety_margin,
+            horizon: self.cfg.safety_horizon,
+        };
+        let reach = 2.0 * self.cfg.u_max * self.cfg.safety_horizon
+            + self.cfg.safe_distance
+            + self.cfg.safety_margin;
+        let mut others = Vec::new();
+        for i in 0..self.slots.len() {
+            let (Some(o), Some(g)) = (obs[i], self.out[i]) else {
+                continue;
+            };
+            others.clear();
+            for (j, oj) in obs.iter().enumerate() {
+                if let Some(oj) = oj
+                    && j != i
+                    && (oj.position - o.position).norm() < reach
+                {
+                    others.push(safety::Track {
+                        p: oj.position,
+                        heading: oj.heading_rad,
+                        speed: oj.velocity.norm(),
+                        yaw_rate: self.slots[j].yaw_rate,
+                        radius: 0.0,
+                        stale: false,
+                    });
+                }
+            }
+            others.extend(
+                self.obstacles
+                    .iter()
+                    .filter(|t| (t.p - o.position).norm() < reach + t.radius),
+            );
+            let me = safety::own_state(
+                &params,
+                o.position,
+                o.heading_rad,
+                o.velocity.norm(),
+                self.slots[i].yaw_rate,
+            );
+            let f = safety::filter(&params, &sp, &me, (g.heading_rad, g.speed_mps), &others);
+            if f.changed {
+                self.slots[i].interventions += 1;
+                let (sin, cos) = f.heading.sin_cos();
+                self.out[i] = Some(Guidance {
+                    velocity: [f.speed * cos, f.speed * sin],
+                    heading_rad: f.heading,
+                    speed_mps: f.speed,
+                    ..g
+                });
+            }
+        }
     }
 
     fn start_sweeps(&mut self) {
@@ -456,7 +695,31 @@ impl<E: MapEngine> Planner<E> {
                 v: o.velocity,
             };
             let s = &mut self.slots[i];
-            let g = if let Some(sweep) = s.sweep.as_mut() {
+            let g = if let Some(task) = self.tasks.get(i).filter(|_| self.method == Method::Central)
+            {
+                let u = self.cfg.u_max;
+                let (h, aim, speed) = match task {
+                    central::Task::Sweep(r) => {
+                        let c = self.central.as_ref().expect("central state");
+                        let (h, aim) = c.sweep_heading(r, o.position);
+                        (h, aim, u)
+                    }
+                    central::Task::Wait(w) => {
+                        let d = *w - o.position;
+                        let speed = if d.norm() > 2.0 { u } else { 0.0 };
+                        (d.y.atan2(d.x), *w, speed)
+                    }
+                    central::Task::Hold => (o.heading_rad, o.position, 0.0),
+                };
+                s.holding = matches!(task, central::Task::Hold);
+                Guidance {
+                    velocity: [speed * h.cos(), speed * h.sin()],
+                    heading_rad: h,
+                    speed_mps: speed,
+                    target: [aim.x, aim.y],
+                    holding: s.holding,
+                }
+            } else if let Some(sweep) = s.sweep.as_mut() {
                 let h = sweep.heading(o.position);
                 let wp = sweep.waypoint();
                 Guidance {

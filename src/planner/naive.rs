@@ -4,7 +4,7 @@
 //! baseline; never used by the product.
 
 use super::Vec2;
-use super::grid::{Area, GridGeom};
+use super::grid::{Area, Bitset, GridGeom};
 use super::mirror::{MapEngine, sensed};
 use super::target::{SelectQuery, select_naive};
 
@@ -89,6 +89,26 @@ impl MapEngine for NaiveMaps {
 
     fn union_covered(&self, cell: usize) -> bool {
         self.maps.iter().any(|m| m[cell])
+    }
+
+    fn map_bits(&self, i: usize) -> std::borrow::Cow<'_, Bitset> {
+        let mut b = Bitset::new(self.geom.cells());
+        for (c, &v) in self.maps[self.map_of(i)].iter().enumerate() {
+            if v {
+                b.set(c);
+            }
+        }
+        std::borrow::Cow::Owned(b)
+    }
+
+    fn union_bits(&self) -> std::borrow::Cow<'_, Bitset> {
+        let mut b = Bitset::new(self.geom.cells());
+        for c in 0..self.geom.cells() {
+            if self.union_covered(c) {
+                b.set(c);
+            }
+        }
+        std::borrow::Cow::Owned(b)
     }
 
     fn select(&self, area: &Area, i: usize, q: &SelectQuery) -> Option<usize> {

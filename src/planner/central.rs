@@ -1,0 +1,499 @@
+//! The `central` method: what a ground station can do because it knows
+//! every boat's position and the union of all maps.
+//!
+//! The final area's bounding box is cut into north–south lanes of width
+//! `w = W / ceil(W / (2·d_s·LANE_FACTOR))`; every grid cell belongs to one
+//! lane point (its lane, its row). A lane point is *todo* while any active
+//! cell of it is uncovered in the union map, so the plan follows the area as
+//! it grows and whatever any boat has already seen. A *run* is a stretch of
+//! consecutive todo points of one lane (gaps up to `GAP` bridged).
+//!
+//! The lanes are split into contiguous strips of about equal remaining work,
+//! one a boat in east–west order (a balanced partition), and re-split when a
+//! boat is lost or regained and every `REPLAN_S` while work remains. A boat
+//! without a run picks the run end that costs least:
+//! distance + `K_TURN`·(turn to it + turn onto the lane) + `STRIP_PEN` if
+//! the lane is outside its strip, never an end another boat has claimed
+//! (the rest of its run) except the far end of a long one, which it sweeps
+//! towards the other boat (work splitting). It sweeps the run with
+//! line-of-sight guidance `LOOK_AHEAD` ahead on the lane, until no todo
+//! point is left ahead. With nothing todo in a growing area a boat waits at
+//! the nearest cell of its strip still to come; with nothing at all it
+//! holds.
+
+use super::Vec2;
+use super::field::wrap_angle;
+use super::grid::{Area, Bitset};
+
+/// Lane spacing factor: lanes at most 2·d_s·LANE_FACTOR apart.
+pub const LANE_FACTOR: f64 = 0.95;
+/// Todo gaps up to this long do not end a run, m.
+pub const GAP: f64 = 4.0;
+/// Turn penalty, m/rad.
+pub const K_TURN: f64 = 3.0;
+/// Cost of a lane outside the boat's strip, m.
+pub const STRIP_PEN: f64 = 30.0;
+/// Take the far end of another boat's run if it has this much more left
+/// than the way there, m.
+pub const SPLIT: f64 = 10.0;
+/// Look-ahead of the line-of-sight guidance along the lane, m.
+pub const LOOK_AHEAD: f64 = 3.0;
+/// A run is over once the boat is this far past its end, m.
+pub const PASSED: f64 = 2.0;
+/// Re-partition this often while the area grows, s.
+pub const REPLAN_S: f64 = 5.0;
+/// While the area grows, runs shorter than this are left to grow (the
+/// rows trickle in at the lane ends), m.
+pub const MIN_RUN: f64 = 10.0;
+
+/// A boat's current run: lane, direction (+1 north, −1 south), the row it
+/// enters at, and the row its run ends at (when chosen).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Run {
+    pub lane: usize,
+    pub dir: i32,
+    pub entry: usize,
+    pub end: usize,
+}
+
+/// What a boat should do this tick.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Task {
+    Sweep(Run),
+    /// Go to this point and wait there (the area has not reached it yet).
+    Wait(Vec2),
+    Hold,
+}
+
+/// The lanes and the allocation state.
+#[derive(Clone, Debug)]
+pub struct Central {
+    /// x of each lane's centre line.
+    pub xs: Vec<f64>,
+    lane_of_ix: Vec<usize>,
+    ny: usize,
+    y0: f64,
+    cell: f64,
+    activation: Vec<f32>,
+    /// Uncovered active cells per lane point (lane·ny + row), this tick.
+    todo: Vec<u32>,
+    /// Uncovered final-area cells per lane (remaining work, for strips).
+    work: Vec<u64>,
+    runs: Vec<Option<Run>>,
+    /// Each boat's strip of lanes [a, b).
+    strips: Vec<(usize, usize)>,
+    present: Vec<bool>,
+    last_plan: f64,
+}
+
+impl Central {
+    pub fn new(area: &Area, d_s: f64, vessels: usize) -> Self {
+        let g = area.geom;
+        let [x0, y0, x1, _] = area.final_outline();
+        let width = x1 - x0;
+        let m = ((width / (2.0 * d_s * LANE_FACTOR)).ceil() as usize).max(1);
+        let w = width / m as f64;
+        let xs = (0..m).map(|k| x0 + (k as f64 + 0.5) * w).collect();
+        let lane_of_ix = (0..g.nx)
+            .map(|ix| (((g.cx(ix) - x0) / w).floor() as usize).min(m - 1))
+            .collect();
+        Central {
+            xs,
+            lane_of_ix,
+            ny: g.ny,
+            y0,
+            cell: g.cell,
+            activation: area.activation_times(),
+            todo: vec![0; m * g.ny],
+            work: vec![0; m],
+            runs: vec![None; vessels],
+            strips: vec![(0, m); vessels],
+            present: vec![false; vessels],
+            last_plan: f64::NEG_INFINITY,
+        }
+    }
+
+    fn row_of(&self, y: f64) -> usize {
+        (((y - self.y0) / self.cell).floor().max(0.0) as usize).min(self.ny - 1)
+    }
+
+    fn row_y(&self, iy: usize) -> f64 {
+        self.y0 + (iy as f64 + 0.5) * self.cell
+    }
+
+    fn is_todo(&self, lane: usize, iy: usize) -> bool {
+        self.todo[lane * self.ny + iy] > 0
+    }
+
+    pub fn strip(&self, i: usize) -> (usize, usize) {
+        self.strips[i]
+    }
+
+    pub fn run(&self, i: usize) -> Option<Run> {
+        self.runs[i]
+    }
+
+    /// Recounts the todo points from the union map.
+    fn recount(&mut self, area: &Area, union: &Bitset) {
+        let g = area.geom;
+        self.todo.iter_mut().for_each(|c| *c = 0);
+        self.work.iter_mut().for_each(|c| *c = 0);
+        let act = area.active().words();
+        let cov = union.words();
+        for (wi, (&a, &c)) in act.iter().zip(cov).enumerate() {
+            let mut bits = a & !c;
+            while bits != 0 {
+                let idx = wi * 64 + bits.trailing_zeros() as usize;
+                bits &= bits - 1;
+                if idx >= g.cells() {
+                    break;
+                }
+                let (ix, iy) = g.split(idx);
+                self.todo[self.lane_of_ix[ix] * self.ny + iy] += 1;
+            }
+        }
+        for (idx, t) in self.activation.iter().enumerate() {
+            if t.is_finite() && !union.get(idx) {
+                self.work[self.lane_of_ix[idx / self.ny]] += 1;
+            }
+        }
+    }
+
+    /// Contiguous strips of about equal remaining work, one per present
+    /// boat in east–west order.
+    fn partition(&mut self, positions: &[Option<Vec2>]) {
+        let mut order: Vec<(f64, usize)> = positions
+            .iter()
+            .enumerate()
+            .filter_map(|(i, p)| p.map(|p| (p.x, i)))
+            .collect();
+        order.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let k = order.len();
+        if k == 0 {
+            return;
+        }
+        let m = self.xs.len();
+        let total: u64 = self.work.iter().sum::<u64>().max(1);
+        let mut cum = vec![0u64; m + 1];
+        for l in 0..m {
+            cum[l + 1] = cum[l] + self.work[l].max(1);
+        }
+        let total = total.max(cum[m]);
+        for (r, &(_, i)) in order.iter().enumerate() {
+            // lanes whose midpoint of work falls in this boat's share
+            let lo = total * r as u64 / k as u64;
+            let hi = total * (r as u64 + 1) / k as u64;
+            let mut a = (0..m)
+                .find(|&l| cum[l] + cum[l + 1] > 2 * lo)
+                .unwrap_or(m - 1);
+            let mut b = (0..m)
+                .rfind(|&l| cum[l] + cum[l + 1] <= 2 * hi)
+                .map_or(a + 1, |l| l + 1);
+            if b <= a {
+                // more boats than lanes: share the lane under the middle of the share
+                let mid = (lo + hi) / 2;
+                a = (0..m).find(|&l| cum[l + 1] > mid).unwrap_or(m - 1);
+                b = a + 1;
+            }
+            self.strips[i] = (a, b);
+        }
+    }
+
+    /// The todo rows of a lane as runs [a, b] (inclusive), gaps bridged.
+    fn lane_runs(&self, lane: usize, out: &mut Vec<(usize, usize)>) {
+        out.clear();
+        let gap = (GAP / self.cell).round() as usize;
+        let mut cur: Option<(usize, usize)> = None;
+        for iy in 0..self.ny {
+            if !self.is_todo(lane, iy) {
+                continue;
+            }
+            cur = match cur {
+                Some((a, b)) if iy <= b + gap + 1 => Some((a, iy)),
+                Some(r) => {
+                    out.push(r);
+                    Some((iy, iy))
+                }
+                None => Some((iy, iy)),
+            };
+        }
+        out.extend(cur);
+    }
+
+    /// The last todo row ahead of `from` on `lane` in `dir`, gaps bridged.
+    fn run_end(&self, lane: usize, from: usize, dir: i32) -> Option<usize> {
+        let gap = (GAP / self.cell).round() as i64;
+        let mut iy = from as i64;
+        let mut last = None;
+        let mut since = 0;
+        while iy >= 0 && (iy as usize) < self.ny {
+            if self.is_todo(lane, iy as usize) {
+                last = Some(iy as usize);
+                since = 0;
+            } else {
+                since += 1;
+                if since > gap && last.is_some() {
+                    break;
+                }
+                if since > gap * 4 && last.is_none() {
+                    break;
+                }
+            }
+            iy += dir as i64;
+        }
+        last
+    }
+
+    /// One tick of allocation; returns each present boat's task.
+    pub fn plan(
+        &mut self,
+        t: f64,
+        area: &Area,
+        union: &Bitset,
+        obs: &[Option<(Vec2, f64)>],
+        out: &mut Vec<Task>,
+    ) {
+        self.recount(area, union);
+        let positions: Vec<Option<Vec2>> = obs.iter().map(|o| o.map(|o| o.0)).collect();
+        let present: Vec<bool> = obs.iter().map(|o| o.is_some()).collect();
+        let growing = !area.is_final();
+        if present != self.present || (growing && t - self.last_plan >= REPLAN_S) {
+            self.partition(&positions);
+            self.present = present;
+            self.last_plan = t;
+        }
+        // continue the runs that still have work ahead
+        for (i, o) in obs.iter().enumerate() {
+            let Some((p, _)) = *o else {
+                self.runs[i] = None;
+                continue;
+            };
+            if let Some(r) = self.runs[i] {
+                let row = self.row_of(p.y);
+                // progress: the boat's row, but never before the entry
+                let from = if (row as i64 - r.entry as i64) * r.dir as i64 >= 0 {
+                    row
+                } else {
+                    r.entry
+                };
+                let back = (from as i64 - r.dir as i64).clamp(0, self.ny as i64 - 1) as usize;
+                // past the run's end (or out of the area): the run is over,
+                // whatever arrived behind the boat is a new run
+                let rp = (p.y - self.y0) / self.cell;
+                let past = (rp - r.end as f64) * r.dir as f64 > PASSED / self.cell;
+                match self.run_end(r.lane, back, r.dir) {
+                    Some(end) if !past && (end as i64 - back as i64) * r.dir as i64 >= 0 => {
+                        self.runs[i] = Some(Run { end, ..r });
+                    }
+                    _ => self.runs[i] = None,
+                }
+            }
+        }
+        // free boats choose, in index order, seeing the claims made so far
+        let mut runs = Vec::new();
+        for (i, o) in obs.iter().enumerate() {
+            let Some((p, psi)) = *o else { continue };
+            if self.runs[i].is_some() {
+                continue;
+            }
+            let (sa, sb) = self.strips[i];
+            let mut best: Option<(f64, Run)> = None;
+            let min_rows = if growing {
+                (MIN_RUN / self.cell) as usize
+            } else {
+                0
+            };
+            for lane in 0..self.xs.len() {
+                self.lane_runs(lane, &mut runs);
+                for &(a, b) in &runs {
+                    if b - a < min_rows {
+                        continue;
+                    }
+                    for (entry, dir, end) in [(a, 1, b), (b, -1, a)] {
+                        if !self.entry_free(i, p, lane, entry, dir) {
+                            continue;
+                        }
+                        let e = Vec2::new(self.xs[lane], self.row_y(entry));
+                        let lead = e - Vec2::new(0.0, dir as f64 * 2.0);
+                        let d = lead - p;
+                        let beta = d.y.atan2(d.x);
+                        let lane_psi = if dir > 0 {
+                            std::f64::consts::FRAC_PI_2
+                        } else {
+                            -std::f64::consts::FRAC_PI_2
+                        };
+                        let mut j = d.norm()
+                            + K_TURN
+                                * (wrap_angle(beta - psi).abs()
+                                    + wrap_angle(lane_psi - beta).abs());
+                        if lane < sa || lane >= sb {
+                            j += STRIP_PEN;
+                        }
+                        if best.is_none_or(|bst| j < bst.0) {
+                            best = Some((
+                                j,
+                                Run {
+                                    lane,
+                                    dir,
+                                    entry,
+                                    end,
+                                },
+                            ));
+                        }
+                    }
+                }
+            }
+            self.runs[i] = best.map(|b| b.1);
+        }
+        out.clear();
+        for (i, o) in obs.iter().enumerate() {
+            let task = match (*o, self.runs[i]) {
+                (None, _) => Task::Hold,
+                (Some(_), Some(r)) => Task::Sweep(r),
+                (Some((p, _)), None) => match self.waiting_point(i, p, t) {
+                    Some(w) => Task::Wait(w),
+                    None => Task::Hold,
+                },
+            };
+            out.push(task);
+        }
+    }
+
+    /// Whether boat `i` may enter `lane` at `entry` going `dir`: not inside
+    /// the rest of another boat's run on that lane, unless it is that run's
+    /// far end, approached head-on, with enough work left to split.
+    fn entry_free(&self, i: usize, p: Vec2, lane: usize, entry: usize, dir: i32) -> bool {
+        for (j, r) in self.runs.iter().enumerate() {
+            let Some(r) = r else { continue };
+            if j == i || r.lane != lane {
+                continue;
+            }
+            let (lo, hi) = if r.dir > 0 {
+                (r.entry.min(r.end), r.end)
+            } else {
+                (r.end, r.entry.max(r.end))
+            };
+            if entry < lo || entry > hi {
+                continue;
+            }
+            let far_end = entry == r.end && dir == -r.dir;
+            let left = (r.end as f64 - r.entry as f64).abs() * self.cell;
+            let e = Vec2::new(self.xs[lane], self.row_y(entry));
+            if !(far_end && (e - p).norm() + SPLIT < left) {
+                return false;
+            }
+        }
+        true
+    }
+
+    /// Where a boat with nothing todo waits: the nearest final-area cell
+    /// of its strip (else anywhere) that is not active yet.
+    fn waiting_point(&self, i: usize, p: Vec2, t: f64) -> Option<Vec2> {
+        let (sa, sb) = self.strips[i];
+        let mut best: Option<(f64, Vec2)> = None;
+        let mut any: Option<(f64, Vec2)> = None;
+        for (idx, &ta) in self.activation.iter().enumerate() {
+            if !(ta.is_finite() && (ta as f64) > t) {
+                continue;
+            }
+            let (ix, iy) = (idx / self.ny, idx % self.ny);
+            let lane = self.lane_of_ix[ix];
+            let x = Vec2::new(self.xs[lane], self.row_y(iy));
+            let d = (x - p).norm() + (ta as f64 - t).max(0.0);
+            if any.is_none_or(|b| d < b.0) {
+                any = Some((d, x));
+            }
+            if lane >= sa && lane < sb && best.is_none_or(|b| d < b.0) {
+                best = Some((d, x));
+            }
+        }
+        best.or(any).map(|b| b.1)
+    }
+
+    /// The line-of-sight heading of a sweep from position `p`.
+    pub fn sweep_heading(&self, r: &Run, p: Vec2) -> (f64, Vec2) {
+        let x = self.xs[r.lane];
+        let ye = self.row_y(r.entry);
+        let yend = self.row_y(r.end) + r.dir as f64 * LOOK_AHEAD;
+        let y = if r.dir > 0 {
+            (p.y.max(ye - 2.0) + LOOK_AHEAD).min(yend)
+        } else {
+            (p.y.min(ye + 2.0) - LOOK_AHEAD).max(yend)
+        };
+        let aim = Vec2::new(x, y);
+        let d = aim - p;
+        (d.y.atan2(d.x), aim)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::planner::PlannerConfig;
+
+    fn static_area() -> Area {
+        let mut cfg = PlannerConfig::default();
+        cfg.growth = 0.0;
+        cfg.area_initial = cfg.area_final;
+        Area::from_config(&cfg)
+    }
+
+    #[test]
+    fn lanes_cover_the_area_and_strips_partition_them() {
+        let area = static_area();
+        let mut c = Central::new(&area, 5.0, 3);
+        assert_eq!(c.xs.len(), 6, "50 m / (2·5·0.95) → 6 lanes");
+        // every cell is within d_s (across) of its lane
+        let g = area.geom;
+        for ix in 0..g.nx {
+            assert!((g.cx(ix) - c.xs[c.lane_of_ix[ix]]).abs() <= 5.0);
+        }
+        let union = Bitset::new(g.cells());
+        let obs = [
+            Some((Vec2::new(-20.0, 0.0), 0.0)),
+            Some((Vec2::new(20.0, 0.0), 0.0)),
+            Some((Vec2::new(0.0, 0.0), 0.0)),
+        ];
+        let mut out = Vec::new();
+        c.plan(0.0, &area, &union, &obs, &mut out);
+        assert_eq!(c.strip(0), (0, 2));
+        assert_eq!(c.strip(2), (2, 4));
+        assert_eq!(c.strip(1), (4, 6));
+        // each boat starts in its own strip, at a lane end
+        for (i, t) in out.iter().enumerate() {
+            let Task::Sweep(r) = t else {
+                panic!("boat {i}: {t:?}")
+            };
+            let (a, b) = c.strip(i);
+            assert!(r.lane >= a && r.lane < b, "boat {i} lane {}", r.lane);
+            assert!(r.entry == 0 || r.entry == g.ny - 1);
+        }
+    }
+
+    #[test]
+    fn a_long_run_is_split_from_its_far_end() {
+        let area = static_area();
+        let mut c = Central::new(&area, 5.0, 2);
+        let union = Bitset::new(area.geom.cells());
+        // one boat starts up lane 0 from the south; the other is at the north end
+        let mut out = Vec::new();
+        c.strips = vec![(0, 1), (0, 1)];
+        c.present = vec![true, true];
+        c.last_plan = 0.0;
+        c.runs[0] = Some(Run {
+            lane: 0,
+            dir: 1,
+            entry: 0,
+            end: area.geom.ny - 1,
+        });
+        let obs = [
+            Some((Vec2::new(c.xs[0], -24.0), std::f64::consts::FRAC_PI_2)),
+            Some((Vec2::new(c.xs[0], 26.0), -std::f64::consts::FRAC_PI_2)),
+        ];
+        c.plan(0.1, &area, &union, &obs, &mut out);
+        let Task::Sweep(r) = out[1] else {
+            panic!("{:?}", out[1])
+        };
+        assert_eq!((r.lane, r.dir), (0, -1), "meets the other half way");
+    }
+}
