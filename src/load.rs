@@ -89,7 +89,12 @@ pub async fn run(cfg: LoadConfig) -> Result<serde_json::Value, String> {
             growth: 0.0,
         },
         fleet: FleetSpec::All,
-        planner: Default::default(),
+        // the link, store and WebSocket load, not the safety filter's: a
+        // hundred boats bunched in 30 m make every boat's filter roll out all
+        // its candidates every tick (see the README)
+        planner: [("safety".to_string(), serde_json::Value::Bool(false))]
+            .into_iter()
+            .collect(),
         method: Method::Paper,
         completion: None,
         guidance: GuidanceStyle::Position,

@@ -377,10 +377,12 @@ impl Missions {
         });
     }
 
-    /// Puts boats in GUIDED and arms them, all at once. Each boat gets up to
-    /// three rounds (each round is the link's own bounded retries), so a
-    /// lossy link does not fail a start; on a refusal that stands, the boats
-    /// go to LOITER and the error names the boat and its reason.
+    /// Puts boats in GUIDED and arms them, all at once. Each step gets up
+    /// to [`ENGAGE_ROUNDS`] rounds (each round is the link's own bounded
+    /// retries), so a lossy link does not fail a start (40 % loss each way:
+    /// a round succeeds about one time in three); a clear refusal is final,
+    /// and then the boats go to LOITER and the error names the boat and its
+    /// reason.
     async fn engage(&self, sysids: &[u8]) -> Result<(), MissionError> {
         let link = &self.inner.link;
         let tasks: Vec<_> = sysids
@@ -388,22 +390,25 @@ impl Missions {
             .map(|&s| {
                 let link = link.clone();
                 tokio::spawn(async move {
-                    let mut last = Ok(());
-                    for _ in 0..3 {
-                        last = async {
-                            link.set_mode(s, rover::GUIDED).await?;
-                            link.arm(s, true).await
+                    for arm in [false, true] {
+                        let mut last = Ok(());
+                        for _ in 0..ENGAGE_ROUNDS {
+                            last = if arm {
+                                link.arm(s, true).await
+                            } else {
+                                link.set_mode(s, rover::GUIDED).await
+                            };
+                            match &last {
+                                Ok(()) => break,
+                                // a clear refusal is final; silence may be loss
+                                Err(crate::link::CommandError::Denied { .. })
+                                | Err(crate::link::CommandError::UnknownVehicle(_)) => break,
+                                Err(_) => tokio::time::sleep(Duration::from_millis(200)).await,
+                            }
                         }
-                        .await;
-                        match &last {
-                            Ok(()) => break,
-                            // a clear refusal is final; silence may be loss
-                            Err(crate::link::CommandError::Denied { .. })
-                            | Err(crate::link::CommandError::UnknownVehicle(_)) => break,
-                            Err(_) => tokio::time::sleep(Duration::from_millis(200)).await,
-                        }
+                        last?;
                     }
-                    last
+                    Ok::<(), crate::link::CommandError>(())
                 })
             })
             .collect();
@@ -1388,6 +1393,9 @@ fn tick_stats(lateness: &[f64], ticks: u64) -> TickStats {
         late_max_ms: v[v.len() - 1],
     }
 }
+
+/// Rounds of retries for each of GUIDED and arming at a mission start.
+const ENGAGE_ROUNDS: usize = 6;
 
 /// A position older than this (wall clock) is stale: the boat is not
 /// planned with it and the safety filter treats it as an obstacle, s.

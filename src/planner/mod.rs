@@ -28,6 +28,10 @@ pub use mirror::{FastMaps, MapEngine};
 pub use naive::NaiveMaps;
 use target::SelectQuery;
 
+/// The safety filter checks each vessel against at most this many of the
+/// nearest others (and every stale obstacle).
+pub const FILTER_NEAREST: usize = 9;
+
 /// A point or vector in the local frame, metres (x east, y north).
 pub type Vec2 = nalgebra::Vector2<f64>;
 
@@ -550,6 +554,16 @@ impl<E: MapEngine> Planner<E> {
                         stale: false,
                     });
                 }
+            }
+            // the nearest few decide; a crowd of a hundred would cost a
+            // hundred rollouts' checks per candidate for nothing
+            if others.len() > FILTER_NEAREST {
+                others.sort_by(|a, b| {
+                    (a.p - o.position)
+                        .norm_squared()
+                        .total_cmp(&(b.p - o.position).norm_squared())
+                });
+                others.truncate(FILTER_NEAREST);
             }
             others.extend(
                 self.obstacles
