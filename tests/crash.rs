@@ -79,17 +79,8 @@ async fn ten_sigkills_lose_no_mission_and_no_snapshot() {
         assert!(Instant::now() < deadline, "boats not seen");
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
-    let spec = json!({"name": "crash", "origin": {"lat": 22.5, "lon": 113.9},
-        "area": {"type": "rectangle", "initial": 30, "final": 50, "growth": 1.0}});
-    let id = post(http, "/api/v1/missions", &spec).await.json()["id"]
-        .as_i64()
-        .unwrap();
-    assert_eq!(
-        post(http, &format!("/api/v1/missions/{id}/start"), &json!({}))
-            .await
-            .status,
-        200
-    );
+    let id = create_mission(http, &growing_spec("crash")).await;
+    start_mission(http, id).await;
     let mut rng = 0x9e37_79b9_7f4a_7c15u64;
     for round in 0..10 {
         rng ^= rng << 13;

@@ -29,11 +29,7 @@ async fn run_with(loss_pct: f64, latency_sim_ms: u64) -> f64 {
         v.len() == 5 && v.iter().all(|v| v.position.is_some())
     })
     .await;
-    let spec = json!({"name": "faults", "origin": {"lat": 22.5, "lon": 113.9},
-        "area": {"type": "rectangle", "initial": 30, "final": 50, "growth": 1.0}});
-    let id = post(http, "/api/v1/missions", &spec).await.json()["id"]
-        .as_i64()
-        .unwrap();
+    let id = create_mission(http, &growing_spec("faults")).await;
     let r = post(http, &format!("/api/v1/missions/{id}/start"), &json!({})).await;
     assert_eq!(
         r.status,

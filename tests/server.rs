@@ -141,21 +141,8 @@ async fn a_mission_survives_a_server_restart() {
     let mav = app.mavlink_addr.unwrap();
     let sim = boats(&app, 4, K).await;
     all_ready(&app, 4).await;
-    let spec = json!({"name": "restart", "origin": {"lat": 22.5, "lon": 113.9},
-        "area": {"type": "rectangle", "initial": 30, "final": 50, "growth": 1.0}});
-    let id = post(app.http_addr, "/api/v1/missions", &spec).await.json()["id"]
-        .as_i64()
-        .unwrap();
-    assert_eq!(
-        post(
-            app.http_addr,
-            &format!("/api/v1/missions/{id}/start"),
-            &json!({})
-        )
-        .await
-        .status,
-        200
-    );
+    let id = create_mission(app.http_addr, &growing_spec("restart")).await;
+    start_mission(app.http_addr, id).await;
     // run past a couple of snapshots, then stop hard (no clean shutdown)
     let missions = app.missions.clone();
     wait_for("mission time past 12 s", 30.0, || {
@@ -227,17 +214,10 @@ async fn a_boat_lost_mid_mission_is_an_event_and_the_others_finish() {
     let http = srv.app.http_addr;
     let sim = boats(&srv.app, 5, K).await;
     all_ready(&srv.app, 5).await;
-    let spec = json!({"name": "loss", "origin": {"lat": 22.5, "lon": 113.9},
-        "area": {"type": "rectangle", "initial": 30, "final": 50, "growth": 1.0}, "fleet": [1, 2, 3, 4, 5]});
-    let id = post(http, "/api/v1/missions", &spec).await.json()["id"]
-        .as_i64()
-        .unwrap();
-    assert_eq!(
-        post(http, &format!("/api/v1/missions/{id}/start"), &json!({}))
-            .await
-            .status,
-        200
-    );
+    let mut spec = growing_spec("loss");
+    spec["fleet"] = json!([1, 2, 3, 4, 5]);
+    let id = create_mission(http, &spec).await;
+    start_mission(http, id).await;
     let missions = srv.app.missions.clone();
     wait_for("mission time past 5 s", 30.0, || {
         missions.status(id).is_some_and(|s| s.mission_time > 5.0)
@@ -476,17 +456,8 @@ async fn an_unwritable_database_is_reported_and_the_boats_stay_controlled() {
     let http = srv.app.http_addr;
     let sim = boats(&srv.app, 3, K).await;
     all_ready(&srv.app, 3).await;
-    let spec = json!({"name": "disk", "origin": {"lat": 22.5, "lon": 113.9},
-        "area": {"type": "rectangle", "initial": 30, "final": 50, "growth": 1.0}});
-    let id = post(http, "/api/v1/missions", &spec).await.json()["id"]
-        .as_i64()
-        .unwrap();
-    assert_eq!(
-        post(http, &format!("/api/v1/missions/{id}/start"), &json!({}))
-            .await
-            .status,
-        200
-    );
+    let id = create_mission(http, &growing_spec("disk")).await;
+    start_mission(http, id).await;
     let missions = srv.app.missions.clone();
     wait_for("mission time past 3 s", 20.0, || {
         missions.status(id).is_some_and(|s| s.mission_time > 3.0)

@@ -21,10 +21,7 @@ async fn snapshot_then_ticks_with_coverage_deltas() {
         v.len() == 5 && v.iter().all(|v| v.position.is_some())
     })
     .await;
-    let spec = json!({"name": "ws", "origin": {"lat": 22.5, "lon": 113.9}, "area": {"type": "rectangle", "initial": 30, "final": 50, "growth": 1.0}});
-    let id = post(http, "/api/v1/missions", &spec).await.json()["id"]
-        .as_i64()
-        .unwrap();
+    let id = create_mission(http, &growing_spec("ws")).await;
     use tokio_tungstenite::tungstenite::client::IntoClientRequest;
     // without the token: refused
     assert!(
@@ -128,10 +125,7 @@ async fn websocket_commands_need_the_token() {
         v.len() == 2 && v.iter().all(|v| v.position.is_some())
     })
     .await;
-    let spec = json!({"name": "ws-commands", "origin": {"lat": 22.5, "lon": 113.9}, "area": {"type": "rectangle", "initial": 30, "final": 50, "growth": 1.0}});
-    let id = post(http, "/api/v1/missions", &spec).await.json()["id"]
-        .as_i64()
-        .unwrap();
+    let id = create_mission(http, &growing_spec("ws-commands")).await;
     // no token: reading is allowed here
     let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{http}/api/v1/ws"))
         .await

@@ -456,10 +456,15 @@ async fn vessel_mode(
     Path(raw): Path<String>,
     b: Result<Bytes, BytesRejection>,
 ) -> ApiResult<Json<Value>> {
-    let id = sysid_of(&raw)?;
-    known(&s, id)?;
     let m: ModeBody = json_body(b)?;
-    let mode = match &m.mode {
+    set_mode(&s, &raw, &m.mode).await
+}
+
+/// Sets a vessel's mode from a Rover mode name or number (REST and WebSocket).
+async fn set_mode(s: &AppState, raw: &str, mode: &Value) -> ApiResult<Json<Value>> {
+    let id = sysid_of(raw)?;
+    known(s, id)?;
+    let number = match mode {
         Value::String(name) => rover::from_name(name),
         Value::Number(n) => n
             .as_u64()
@@ -471,27 +476,28 @@ async fn vessel_mode(
         ApiError::new(
             StatusCode::UNPROCESSABLE_ENTITY,
             "invalid",
-            format!("mode {}: not a Rover mode name or number", m.mode),
+            format!("mode {mode}: not a Rover mode name or number"),
         )
     })?;
-    s.link.set_mode(id, mode).await?;
-    operator_event(&s, id, "mode", json!(rover::name(mode))).await;
+    s.link.set_mode(id, number).await?;
+    operator_event(s, id, "mode", json!(rover::name(number))).await;
     Ok(Json(json!(s.link.vehicle(id))))
 }
 
 async fn vessel_arm(State(s): S, Path(raw): Path<String>) -> ApiResult<Json<Value>> {
-    let id = sysid_of(&raw)?;
-    known(&s, id)?;
-    s.link.arm(id, true).await?;
-    operator_event(&s, id, "arm", Value::Null).await;
-    Ok(Json(json!(s.link.vehicle(id))))
+    set_armed(&s, &raw, true).await
 }
 
 async fn vessel_disarm(State(s): S, Path(raw): Path<String>) -> ApiResult<Json<Value>> {
-    let id = sysid_of(&raw)?;
-    known(&s, id)?;
-    s.link.arm(id, false).await?;
-    operator_event(&s, id, "disarm", Value::Null).await;
+    set_armed(&s, &raw, false).await
+}
+
+/// Arms or disarms a vessel (REST and WebSocket).
+async fn set_armed(s: &AppState, raw: &str, arm: bool) -> ApiResult<Json<Value>> {
+    let id = sysid_of(raw)?;
+    known(s, id)?;
+    s.link.arm(id, arm).await?;
+    operator_event(s, id, if arm { "arm" } else { "disarm" }, Value::Null).await;
     Ok(Json(json!(s.link.vehicle(id))))
 }
 
@@ -748,12 +754,9 @@ pub(crate) async fn ws_command(s: Arc<AppState>, a: WsAction) -> ApiResult<Value
         WsAction::Pause { mission } => lifecycle(&s, &mission.to_string(), "pause").await,
         WsAction::Resume { mission } => lifecycle(&s, &mission.to_string(), "resume").await,
         WsAction::Abort { mission } => lifecycle(&s, &mission.to_string(), "abort").await,
-        WsAction::Arm { vessel } => vessel_arm(State(s), Path(vessel.to_string())).await,
-        WsAction::Disarm { vessel } => vessel_disarm(State(s), Path(vessel.to_string())).await,
-        WsAction::Mode { vessel, mode } => {
-            let body = Bytes::from(json!({ "mode": mode }).to_string());
-            vessel_mode(State(s), Path(vessel.to_string()), Ok(body)).await
-        }
+        WsAction::Arm { vessel } => set_armed(&s, &vessel.to_string(), true).await,
+        WsAction::Disarm { vessel } => set_armed(&s, &vessel.to_string(), false).await,
+        WsAction::Mode { vessel, mode } => set_mode(&s, &vessel.to_string(), &mode).await,
     };
     r.map(|Json(v)| v)
 }

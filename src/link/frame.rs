@@ -13,9 +13,9 @@ use serde::Serialize;
 pub const MAGIC_V1: u8 = 0xFE;
 pub const MAGIC_V2: u8 = 0xFD;
 const V1_HEADER: usize = 6;
-const V2_HEADER: usize = 10;
-const SIGNATURE_LEN: usize = 13;
-const INCOMPAT_SIGNED: u8 = 0x01;
+pub(crate) const V2_HEADER: usize = 10;
+pub(crate) const SIGNATURE_LEN: usize = 13;
+pub(crate) const INCOMPAT_SIGNED: u8 = 0x01;
 
 /// Counters of everything the parser saw.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]

@@ -25,10 +25,11 @@ use mavlink::dialects::ardupilotmega::MavMessage;
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
-use super::frame::{MAGIC_V2, RawFrame};
+use super::frame::{INCOMPAT_SIGNED, MAGIC_V2, RawFrame, SIGNATURE_LEN, V2_HEADER};
 
-const V2_HEADER: usize = 10;
-const INCOMPAT_SIGNED: u8 = 0x01;
+/// Bytes of the signature value at the end of a signed frame (after link id
+/// and timestamp).
+const SIGNATURE_VALUE: usize = 6;
 /// Seconds from the Unix epoch to 2015-01-01 00:00:00 UTC.
 const EPOCH_2015: u64 = 1_420_070_400;
 /// One minute in signing-timestamp units (10 µs).
@@ -268,7 +269,10 @@ impl Signer {
         self.timestamp += 1;
         frame.push(self.cfg.link_id);
         frame.extend_from_slice(&ts.to_le_bytes()[..6]);
-        let sig = signature(&self.cfg.key, &frame[..end + 2 + 7]);
+        let sig = signature(
+            &self.cfg.key,
+            &frame[..end + 2 + SIGNATURE_LEN - SIGNATURE_VALUE],
+        );
         frame.extend_from_slice(&sig);
         self.counters.signed_out += 1;
     }
@@ -286,14 +290,14 @@ impl Signer {
         let b = raw.bytes;
         let n = b.len();
         // the parser guarantees 13 signature bytes after the CRC
-        let (signed_part, sig) = b.split_at(n - 6);
+        let (signed_part, sig) = b.split_at(n - SIGNATURE_VALUE);
         if signature(&self.cfg.key, signed_part) != sig {
             self.counters.bad_signature += 1;
             return Err(Rejection::BadSignature);
         }
-        let link_id = b[n - 13];
+        let link_id = b[n - SIGNATURE_LEN];
         let mut tsb = [0u8; 8];
-        tsb[..6].copy_from_slice(&b[n - 12..n - 6]);
+        tsb[..6].copy_from_slice(&b[n - SIGNATURE_LEN + 1..n - SIGNATURE_VALUE]);
         let ts = u64::from_le_bytes(tsb);
         let key = (link_id, raw.header.system_id as u8, raw.header.component_id);
         self.timestamp = self.timestamp.max(clock_timestamp());
@@ -346,13 +350,13 @@ impl Signer {
     }
 }
 
-fn signature(key: &SigningKey, signed_part: &[u8]) -> [u8; 6] {
+fn signature(key: &SigningKey, signed_part: &[u8]) -> [u8; SIGNATURE_VALUE] {
     let mut h = Sha256::new();
     h.update(key.0);
     h.update(signed_part);
     let d = h.finalize();
-    let mut s = [0u8; 6];
-    s.copy_from_slice(&d[..6]);
+    let mut s = [0u8; SIGNATURE_VALUE];
+    s.copy_from_slice(&d[..SIGNATURE_VALUE]);
     s
 }
 

@@ -605,7 +605,6 @@ impl Missions {
             run_id,
             resolved,
             positions: vec![None; sysids.len()],
-            last_pos: vec![None; sysids.len()],
             last_obs: vec![None; sysids.len()],
             planner,
             sysids,
@@ -908,8 +907,8 @@ struct Runtime {
     cover_time: Vec<f32>,
     paused: bool,
     positions: Vec<Option<(f64, f64)>>,
-    last_pos: Vec<Option<(f64, f64)>>,
-    /// Each boat's last fresh observation (for the stale-boat obstacle).
+    /// Each boat's last fresh observation (path length, the stale-boat
+    /// obstacle).
     last_obs: Vec<Option<Observation>>,
     last_track: f64,
     last_snapshot: f64,
@@ -1090,14 +1089,11 @@ impl Runtime {
                     })
                 });
             self.positions[i] = o.map(|o| (o.position.x, o.position.y));
-            if o.is_some() {
+            if let Some(now) = o {
+                if let Some(prev) = self.last_obs[i] {
+                    self.metrics.path_m[i] += (now.position - prev.position).norm();
+                }
                 self.last_obs[i] = o;
-            }
-            if let (Some(now), Some(prev)) = (self.positions[i], self.last_pos[i]) {
-                self.metrics.path_m[i] += (now.0 - prev.0).hypot(now.1 - prev.1);
-            }
-            if self.positions[i].is_some() {
-                self.last_pos[i] = self.positions[i];
             }
             modes.push(v.map(|v| v.mode));
             obs.push(o);
@@ -1256,13 +1252,14 @@ impl Runtime {
         }
         self.paused = true;
         self.loiter_all().await;
-        self.store()
-            .transition(self.id, &[state::RUNNING], state::PAUSED, None)
-            .await?;
-        self.store()
-            .set_run_state(self.run_id, state::PAUSED)
-            .await?;
-        self.event("paused", None, json!({}));
+        self.record(state::RUNNING, state::PAUSED, "paused").await
+    }
+
+    /// Stores a state change of the mission and its run, and its event.
+    async fn record(&self, from: &str, to: &str, event: &str) -> Result<(), MissionError> {
+        self.store().transition(self.id, &[from], to, None).await?;
+        self.store().set_run_state(self.run_id, to).await?;
+        self.event(event, None, json!({}));
         Ok(())
     }
 
@@ -1285,14 +1282,7 @@ impl Runtime {
             .collect();
         self.missions.engage(&present).await?;
         self.paused = false;
-        self.store()
-            .transition(self.id, &[state::PAUSED], state::RUNNING, None)
-            .await?;
-        self.store()
-            .set_run_state(self.run_id, state::RUNNING)
-            .await?;
-        self.event("resumed", None, json!({}));
-        Ok(())
+        self.record(state::PAUSED, state::RUNNING, "resumed").await
     }
 
     fn report(&self, end_state: &str) -> serde_json::Value {

@@ -77,8 +77,6 @@ pub struct Central {
     activation: Vec<f32>,
     /// Uncovered active cells per lane point (lane·ny + row), this tick.
     todo: Vec<u32>,
-    /// Uncovered final-area cells per lane (remaining work, for strips).
-    work: Vec<u64>,
     runs: Vec<Option<Run>>,
     /// Each boat's strip of lanes [a, b).
     strips: Vec<(usize, usize)>,
@@ -105,7 +103,6 @@ impl Central {
             cell: g.cell,
             activation: area.activation_times(),
             todo: vec![0; m * g.ny],
-            work: vec![0; m],
             runs: vec![None; vessels],
             strips: vec![(0, m); vessels],
             present: vec![false; vessels],
@@ -137,7 +134,6 @@ impl Central {
     fn recount(&mut self, area: &Area, union: &Bitset) {
         let g = area.geom;
         self.todo.iter_mut().for_each(|c| *c = 0);
-        self.work.iter_mut().for_each(|c| *c = 0);
         let act = area.active().words();
         let cov = union.words();
         for (wi, (&a, &c)) in act.iter().zip(cov).enumerate() {
@@ -152,16 +148,11 @@ impl Central {
                 self.todo[self.lane_of_ix[ix] * self.ny + iy] += 1;
             }
         }
-        for (idx, t) in self.activation.iter().enumerate() {
-            if t.is_finite() && !union.get(idx) {
-                self.work[self.lane_of_ix[idx / self.ny]] += 1;
-            }
-        }
     }
 
-    /// Contiguous strips of about equal remaining work, one per present
-    /// boat in east–west order.
-    fn partition(&mut self, positions: &[Option<Vec2>]) {
+    /// Contiguous strips of about equal remaining work (unseen cells of the
+    /// final area per lane), one per present boat in east–west order.
+    fn partition(&mut self, positions: &[Option<Vec2>], union: &Bitset) {
         let mut order: Vec<(f64, usize)> = positions
             .iter()
             .enumerate()
@@ -173,12 +164,18 @@ impl Central {
             return;
         }
         let m = self.xs.len();
-        let total: u64 = self.work.iter().sum::<u64>().max(1);
+        let mut work = vec![0u64; m];
+        for (idx, t) in self.activation.iter().enumerate() {
+            if t.is_finite() && !union.get(idx) {
+                work[self.lane_of_ix[idx / self.ny]] += 1;
+            }
+        }
+        // every lane weighs at least one cell, so strips stay defined
         let mut cum = vec![0u64; m + 1];
         for l in 0..m {
-            cum[l + 1] = cum[l] + self.work[l].max(1);
+            cum[l + 1] = cum[l] + work[l].max(1);
         }
-        let total = total.max(cum[m]);
+        let total = cum[m];
         for (r, &(_, i)) in order.iter().enumerate() {
             // lanes whose midpoint of work falls in this boat's share
             let lo = total * r as u64 / k as u64;
@@ -258,7 +255,7 @@ impl Central {
         let present: Vec<bool> = obs.iter().map(|o| o.is_some()).collect();
         let growing = !area.is_final();
         if present != self.present || (growing && t - self.last_plan >= REPLAN_S) {
-            self.partition(&positions);
+            self.partition(&positions, union);
             self.present = present;
             self.last_plan = t;
         }
@@ -289,12 +286,22 @@ impl Central {
                 }
             }
         }
-        // free boats choose, in index order, seeing the claims made so far
-        let mut runs = Vec::new();
+        // free boats choose, in index order, seeing the claims made so far;
+        // the lanes' runs are found once a tick, when a boat needs them
+        let mut lane_runs: Vec<Vec<(usize, usize)>> = Vec::new();
         for (i, o) in obs.iter().enumerate() {
             let Some((p, psi)) = *o else { continue };
             if self.runs[i].is_some() {
                 continue;
+            }
+            if lane_runs.is_empty() {
+                lane_runs = (0..self.xs.len())
+                    .map(|lane| {
+                        let mut r = Vec::new();
+                        self.lane_runs(lane, &mut r);
+                        r
+                    })
+                    .collect();
             }
             let (sa, sb) = self.strips[i];
             let mut best: Option<(f64, Run)> = None;
@@ -303,9 +310,8 @@ impl Central {
             } else {
                 0
             };
-            for lane in 0..self.xs.len() {
-                self.lane_runs(lane, &mut runs);
-                for &(a, b) in &runs {
+            for (lane, runs) in lane_runs.iter().enumerate() {
+                for &(a, b) in runs {
                     if b - a < min_rows {
                         continue;
                     }

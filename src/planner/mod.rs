@@ -160,6 +160,30 @@ struct Slot {
     interventions: u64,
 }
 
+impl Slot {
+    /// Takes the selected cell (with its centre) as the target, counting a
+    /// change as a re-selection; no cell: hold.
+    fn adopt(&mut self, chosen: Option<(usize, Vec2)>, t: f64) {
+        match chosen {
+            Some((c, at)) => {
+                if self.target_cell != Some(c) {
+                    if self.target_cell.is_some() {
+                        self.reselections += 1;
+                    }
+                    self.target_cell = Some(c);
+                    self.target = at;
+                    self.target_since = t;
+                }
+                self.holding = false;
+            }
+            None => {
+                self.holding = true;
+                self.target_cell = None;
+            }
+        }
+    }
+}
+
 /// Read-only view of one vessel's planner state.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct VesselInfo {
@@ -473,12 +497,14 @@ impl<E: MapEngine> Planner<E> {
                 cells::summed_area(&geom, self.area.active(), &map, &mut self.sat);
                 sat_done = true;
             }
-            let nbs: Vec<usize> = if everyone {
-                (0..n)
+            let all: Vec<usize>;
+            let nbs: &[usize] = if everyone {
+                all = (0..n)
                     .filter(|&j| j != i && self.positions[j].is_some())
-                    .collect()
+                    .collect();
+                &all
             } else {
-                self.neighbours[i].clone()
+                &self.neighbours[i]
             };
             let nb: Vec<Vec2> = nbs.iter().filter_map(|&j| self.positions[j]).collect();
             // neighbours closer to their targets keep them
@@ -501,24 +527,7 @@ impl<E: MapEngine> Planner<E> {
             };
             let chosen = cells::select(&geom, self.area.active(), &map, &self.sat, &q);
             drop(map);
-            let s = &mut self.slots[i];
-            match chosen {
-                Some(c) => {
-                    if s.target_cell != Some(c) {
-                        if s.target_cell.is_some() {
-                            s.reselections += 1;
-                        }
-                        s.target_cell = Some(c);
-                        s.target = geom.centre(c);
-                        s.target_since = t;
-                    }
-                    s.holding = false;
-                }
-                None => {
-                    s.holding = true;
-                    s.target_cell = None;
-                }
-            }
+            self.slots[i].adopt(chosen.map(|c| (c, geom.centre(c))), t);
         }
     }
 
@@ -676,24 +685,8 @@ impl<E: MapEngine> Planner<E> {
                 q.voronoi = false; // fallback: drop the local-Voronoi condition
                 chosen = self.maps.select(&self.area, i, &q);
             }
-            let s = &mut self.slots[i];
-            match chosen {
-                Some(c) => {
-                    if s.target_cell != Some(c) {
-                        if s.target_cell.is_some() {
-                            s.reselections += 1;
-                        }
-                        s.target_cell = Some(c);
-                        s.target = self.area.geom.centre(c);
-                        s.target_since = t;
-                    }
-                    s.holding = false;
-                }
-                None => {
-                    s.holding = true;
-                    s.target_cell = None;
-                }
-            }
+            let at = chosen.map(|c| (c, self.area.geom.centre(c)));
+            self.slots[i].adopt(at, t);
         }
     }
 

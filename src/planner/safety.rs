@@ -172,14 +172,10 @@ pub fn filter(
     let steps = ((sp.horizon / dt).round() as usize).max(1);
     let here = Vec2::new(me.x, me.y);
     let want = sp.safe_distance + sp.margin;
-    let mut preds = Vec::with_capacity(others.len());
-    let mut req = Vec::with_capacity(others.len());
-    let mut hyp = Vec::with_capacity(others.len());
+    // per predicted path: the distance to keep (`req`), and the part of it
+    // that must hold when nothing keeps it all (`hard`)
+    let (mut preds, mut req, mut hard) = (Vec::new(), Vec::new(), Vec::new());
     for t in others {
-        let mut path = Vec::with_capacity(steps);
-        predict(t, dt, steps, &mut path);
-        preds.push(path);
-        hyp.push(t);
         // what to keep: the full margin when there is room for it; never
         // less than safe_distance once there (a boat may not creep closer
         // tick by tick); closer than that already (a start, an obstacle
@@ -192,28 +188,27 @@ pub fn filter(
         } else {
             now - 0.05
         };
-        req.push(t.radius + keep.max(0.0));
+        let r = t.radius + keep.max(0.0);
+        let h = r.min(t.radius + sp.safe_distance + HARD_GUARD);
+        let mut path = Vec::with_capacity(steps);
+        predict(t, dt, steps, &mut path);
+        preds.push(path);
+        req.push(r);
+        hard.push(h);
         // the other boat may also be about to stop (its own filter, or its
         // target reached): keep clear of that future too
         if !t.stale && t.speed > 0.3 {
             let mut path = Vec::with_capacity(steps);
             predict_stopping(t, dt, steps, &mut path);
             preds.push(path);
-            let r = *req.last().unwrap_or(&0.0);
             req.push(r);
-            hyp.push(t);
+            hard.push(h);
         }
     }
     let m0 = worst_margin(params, me, nominal, &preds, &req, steps);
     if m0 >= 0.0 {
         return pass;
     }
-    // the same requirement without the margin: what must hold
-    let hard: Vec<f64> = hyp
-        .iter()
-        .zip(&req)
-        .map(|(t, &r)| r.min(t.radius + sp.safe_distance + HARD_GUARD))
-        .collect();
     let u_max = params.u_max;
     let speeds = [nominal.1, u_max / 2.0, 0.0];
     // (cost, heading, speed) of the cheapest candidate keeping `req`, and

@@ -183,3 +183,28 @@ pub fn square_feature(lat: f64, lon: f64, side: f64, props: Value) -> Value {
     ];
     serde_json::json!({"type": "Feature", "properties": props, "geometry": {"type": "Polygon", "coordinates": [ring]}})
 }
+
+/// The paper's growing 30→50 m square at the test origin.
+pub fn growing_spec(name: &str) -> Value {
+    serde_json::json!({"name": name, "origin": {"lat": 22.5, "lon": 113.9},
+        "area": {"type": "rectangle", "initial": 30, "final": 50, "growth": 1.0}})
+}
+
+/// Uploads a mission (must be accepted) and returns its id.
+pub async fn create_mission(addr: SocketAddr, spec: &Value) -> i64 {
+    let r = post(addr, "/api/v1/missions", spec).await;
+    assert_eq!(r.status, 201, "{}", String::from_utf8_lossy(&r.body));
+    r.json()["id"].as_i64().unwrap()
+}
+
+/// Starts a mission (must succeed) and returns the answer.
+pub async fn start_mission(addr: SocketAddr, id: i64) -> Resp {
+    let r = post(
+        addr,
+        &format!("/api/v1/missions/{id}/start"),
+        &serde_json::json!({}),
+    )
+    .await;
+    assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
+    r
+}
