@@ -332,10 +332,32 @@ async fn mavproxy_drives_a_simulated_boat() {
     let sig = boat.signing().unwrap();
     assert!(sig.accepted > 0, "{sig:?}");
     assert_eq!(sig.bad_signature, 0, "{sig:?}");
-    assert!(
-        sig.unsigned_dropped > 0,
-        "MAVProxy's frames before the key: {sig:?}"
+    // and an unsigned command to the boat is dropped, not obeyed
+    use mavlink::dialects::ardupilotmega::{COMMAND_LONG_DATA, MavCmd, MavMessage};
+    let cmd = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        target_system: 1,
+        target_component: 1,
+        command: MavCmd::MAV_CMD_DO_SET_MODE,
+        param1: 1.0,
+        param2: rover::HOLD as f32,
+        ..Default::default()
+    });
+    let frame = usv_gcs::link::frame::encode_v2(
+        mavlink::MavHeader {
+            system_id: 250,
+            component_id: 190,
+            sequence: 0,
+        },
+        &cmd,
     );
+    let sock = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    sock.send_to(&frame, boat.local_addr).await.unwrap();
+    let before = sig.unsigned_dropped;
+    wait_for("the unsigned command dropped", 10.0, || {
+        boat.signing().unwrap().unsigned_dropped > before
+    })
+    .await;
+    assert_eq!(boat.mode(), rover::GUIDED, "an unsigned command was obeyed");
     let _ = child.kill().await;
 }
 
