@@ -473,7 +473,11 @@ async fn an_unwritable_database_is_reported_and_the_boats_stay_controlled() {
         "{h}"
     );
     let t0 = missions.status(id).unwrap().mission_time;
-    let before: Vec<(f64, f64)> = sim.boats.iter().map(|b| b.local()).collect();
+    let before: Vec<u64> = sim
+        .boats
+        .iter()
+        .map(|b| b.with(|b| b.setpoints_received))
+        .collect();
     wait_for("the loop going on", 10.0, || {
         missions
             .status(id)
@@ -485,13 +489,23 @@ async fn an_unwritable_database_is_reported_and_the_boats_stay_controlled() {
         !s.store_ok && s.error.is_some(),
         "the mission status carries the store error"
     );
+    // still driven: GUIDED, and every boat got a stream of fresh setpoints
+    // (10 Hz; a boat the plan holds gets its own position as a setpoint)
+    for (b, n0) in sim.boats.iter().zip(&before) {
+        let n = b.with(|b| b.setpoints_received);
+        assert_eq!(b.mode(), rover::GUIDED, "boat {} left GUIDED", b.sysid);
+        assert!(
+            n >= n0 + 10,
+            "boat {}: {} setpoints in 3 s of mission time",
+            b.sysid,
+            n - n0
+        );
+    }
     assert!(
         sim.boats
             .iter()
-            .zip(&before)
-            .all(|(b, p)| b.mode() == rover::GUIDED
-                && (b.local().0 - p.0).hypot(b.local().1 - p.1) > 1.0),
-        "the boats are still driven by the planner"
+            .any(|b| b.with(|b| b.vessel.state.speed) > 0.5),
+        "the fleet is still moving"
     );
     // the disk comes back: what was queued is written, nothing lost
     store.inject_write_failure(false);
