@@ -41,6 +41,11 @@ pub struct ServeConfig {
     pub token: Option<String>,
     /// Allow GET requests without a token (health is always open).
     pub public_reads: bool,
+    /// Host names and WebSocket origins accepted besides this machine's.
+    pub hosts: crate::api::guard::HostPolicy,
+    /// Sign every endpoint that has no key of its own with the key file
+    /// beside the database (generated on first use), the built-in boats too.
+    pub sign_all: bool,
 }
 
 impl ServeConfig {
@@ -59,6 +64,8 @@ impl ServeConfig {
             sim_seed: 1,
             token: None,
             public_reads: false,
+            hosts: Default::default(),
+            sign_all: false,
         }
     }
 }
@@ -78,6 +85,46 @@ pub enum AppError {
     Sim(std::io::Error),
     #[error("{0}")]
     Config(String),
+}
+
+/// The endpoints as configured, and with `sign_all` every unsigned one
+/// signed with the key file beside the database (made on first use, 0600;
+/// one timestamp state file per endpoint).
+fn endpoints_with_signing(cfg: &ServeConfig) -> Result<Vec<EndpointSpec>, AppError> {
+    let mut list = cfg.mavlink.clone();
+    if !cfg.sign_all {
+        return Ok(list);
+    }
+    let dir = cfg.db.parent().unwrap_or(std::path::Path::new("."));
+    let path = dir.join("mavlink-signing.key");
+    let (_, new) = crate::api::auth::load_or_create_token(&path)
+        .map_err(|e| AppError::Config(format!("signing key file {}: {e}", path.display())))?;
+    if new {
+        tracing::warn!(path = %path.display(), "generated a MAVLink signing key: provision it to every boat (README: Security)");
+    }
+    let key = crate::link::SigningKey::from_file(&path).map_err(AppError::Config)?;
+    for (i, e) in list.iter_mut().enumerate() {
+        if e.signing.is_some() {
+            continue;
+        }
+        let mut sc = crate::link::SigningConfig::new(key.clone());
+        sc.link_id = i as u8;
+        sc.state_file = Some(dir.join(if i == 0 {
+            "mavlink-signing.key.state".to_string()
+        } else {
+            format!("mavlink-signing.key.{i}.state")
+        }));
+        e.signing = Some(sc);
+    }
+    Ok(list)
+}
+
+/// An endpoint that others than this machine can send to.
+fn beyond_loopback(e: &EndpointConfig) -> bool {
+    match e {
+        EndpointConfig::UdpIn(a) => !a.ip().is_loopback(),
+        EndpointConfig::UdpOut(a) | EndpointConfig::TcpClient(a) => !a.ip().is_loopback(),
+    }
 }
 
 /// A running server.
@@ -139,12 +186,18 @@ impl App {
                 (t.clone(), new.then_some(t))
             }
         };
+        let mavlink = endpoints_with_signing(&cfg)?;
+        for e in &mavlink {
+            if e.signing.is_none() && beyond_loopback(&e.endpoint) {
+                tracing::warn!(endpoint = %e.endpoint, "unsigned MAVLink endpoint reachable beyond this machine: anyone who can send it UDP can appear as a boat; use --signing (see README, Security)");
+            }
+        }
         let store = Store::open(&cfg.db).await?;
         let tlog = cfg
             .tlog_dir
             .as_ref()
             .map(|d| d.join(format!("usv-gcs-{}.tlog", crate::store::now_ms())));
-        let (endpoints, signing) = EndpointSpec::split(&cfg.mavlink);
+        let (endpoints, signing) = EndpointSpec::split(&mavlink);
         let link = Link::start(LinkConfig {
             endpoints,
             signing,
@@ -192,7 +245,7 @@ impl App {
                             address: v.address.clone(),
                         });
                     }
-                    if matches!(e, LinkEvent::Lost { .. } | LinkEvent::Regained { .. } | LinkEvent::SysidConflict { .. } | LinkEvent::Rejected { .. }) {
+                    if matches!(e, LinkEvent::Lost { .. } | LinkEvent::Regained { .. } | LinkEvent::SysidConflict { .. } | LinkEvent::Rejected { .. } | LinkEvent::RouteMoved { .. } | LinkEvent::Suppressed { .. }) {
                         store.queue(Write::Event {
                             mission_id: None,
                             run_id: None,
@@ -211,6 +264,7 @@ impl App {
             missions: missions.clone(),
             started: Instant::now(),
             access: crate::api::auth::Access::new(&token, cfg.public_reads),
+            hosts: cfg.hosts.clone(),
         };
         let listener =
             tokio::net::TcpListener::bind(cfg.http)
@@ -244,7 +298,7 @@ impl App {
             sc.origin = cfg.origin;
             sc.seed = cfg.sim_seed;
             sc.signing = sim_endpoint
-                .and_then(|i| cfg.mavlink[i].signing.as_ref())
+                .and_then(|i| mavlink[i].signing.as_ref())
                 .map(|s| s.key.clone());
             Some(SimFleet::spawn(sc).await.map_err(AppError::Sim)?)
         } else {

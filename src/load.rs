@@ -106,7 +106,8 @@ pub async fn run(cfg: LoadConfig) -> Result<serde_json::Value, String> {
             &serde_json::to_string(&spec).unwrap_or_default(),
         )
         .await
-        .map_err(|e| e.to_string())?;
+        .map_err(|e| e.to_string())?
+        .id;
     app.missions.start(id).await.map_err(|e| e.to_string())?;
     let bytes = Arc::new(AtomicU64::new(0));
     let mut clients = Vec::new();

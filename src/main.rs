@@ -82,12 +82,27 @@ struct ServeArgs {
     /// Do not create the default mission on an empty database.
     #[arg(long)]
     no_default_mission: bool,
-    /// The API bearer token (default: the api-token file beside the database, made on first start).
+    /// The API bearer token. Prefer the api-token file beside the database
+    /// (made on first start, mode 0600) or the USV_GCS_TOKEN variable: a
+    /// token given as this flag is visible to every user in `ps`.
     #[arg(long, env = "USV_GCS_TOKEN", hide_env_values = true)]
     token: Option<String>,
     /// Allow read-only API requests without the token.
     #[arg(long)]
     public_reads: bool,
+    /// Sign MAVLink 2 on every endpoint (and the built-in boats) with the key
+    /// in mavlink-signing.key beside the database, generated (0600) on first
+    /// use; endpoints with their own key=FILE keep it.
+    #[arg(long)]
+    signing: bool,
+    /// A host name the API is reached by (repeatable); IP addresses and
+    /// localhost always are. Other Host headers are refused (DNS rebinding).
+    #[arg(long = "allow-host")]
+    allow_host: Vec<String>,
+    /// An origin (scheme://host[:port]) the dashboard's WebSocket may be
+    /// opened from besides the server's own (repeatable).
+    #[arg(long = "allow-origin")]
+    allow_origin: Vec<String>,
 }
 
 #[derive(serde::Deserialize, Default)]
@@ -100,6 +115,9 @@ struct ServeFile {
     speedup: Option<f64>,
     origin: Option<[f64; 2]>,
     tlog_dir: Option<PathBuf>,
+    signing: Option<bool>,
+    allow_host: Option<Vec<String>>,
+    allow_origin: Option<Vec<String>>,
 }
 
 #[derive(Args)]
@@ -176,6 +194,23 @@ fn runtime() -> Result<tokio::runtime::Runtime, Failure> {
         .map_err(|e| Failure::Other(anyhow::anyhow!("tokio runtime: {e}")))
 }
 
+/// Waits for Ctrl-C (SIGINT) or SIGTERM (what systemd and Docker send) and
+/// names which.
+async fn stop_signal() -> &'static str {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{SignalKind, signal};
+        if let Ok(mut term) = signal(SignalKind::terminate()) {
+            return tokio::select! {
+                _ = tokio::signal::ctrl_c() => "interrupt",
+                _ = term.recv() => "SIGTERM",
+            };
+        }
+    }
+    let _ = tokio::signal::ctrl_c().await;
+    "interrupt"
+}
+
 fn init_logging() {
     let filter = tracing_subscriber::EnvFilter::try_from_env("USV_GCS_LOG")
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
@@ -214,7 +249,7 @@ fn sim_cmd(a: SimArgs) -> Result<(), Failure> {
             fleet.boats.len(),
             cfg.speedup
         );
-        let _ = tokio::signal::ctrl_c().await;
+        stop_signal().await;
         drop(fleet);
         Ok(())
     })
@@ -263,6 +298,9 @@ fn serve_config(a: &ServeArgs) -> Result<usv_gcs::app::ServeConfig, Failure> {
     cfg.default_mission = !a.no_default_mission;
     cfg.token = a.token.clone();
     cfg.public_reads = a.public_reads;
+    cfg.sign_all = a.signing || file.signing.unwrap_or(false);
+    cfg.hosts.hosts = [a.allow_host.clone(), file.allow_host.unwrap_or_default()].concat();
+    cfg.hosts.origins = [a.allow_origin.clone(), file.allow_origin.unwrap_or_default()].concat();
     Ok(cfg)
 }
 
@@ -288,8 +326,8 @@ fn serve_cmd(a: ServeArgs) -> Result<(), Failure> {
             Some(t) => println!("API token (new; kept in the api-token file beside the database, shown only now): {t}"),
             None => println!("API token: in the api-token file beside the database (or --token / USV_GCS_TOKEN)"),
         }
-        let _ = tokio::signal::ctrl_c().await;
-        println!("stopping: running missions are kept as interrupted, boats LOITER");
+        let why = stop_signal().await;
+        println!("{why}: stopping; running missions are kept as interrupted, boats LOITER");
         app.stop().await;
         Ok(())
     })
@@ -350,7 +388,7 @@ fn monitor_cmd(a: MonitorArgs) -> Result<(), Failure> {
                 }
             };
             tokio::select! {
-                _ = tokio::signal::ctrl_c() => break,
+                _ = stop_signal() => break,
                 _ = stop => break,
                 e = events.recv() => {
                     if let Ok(e) = e {

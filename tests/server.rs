@@ -9,6 +9,7 @@ use common::*;
 use serde_json::json;
 use usv_gcs::app::App;
 use usv_gcs::link::rover;
+use usv_gcs::store::Fault;
 
 const K: f64 = 10.0;
 
@@ -463,14 +464,33 @@ async fn an_unwritable_database_is_reported_and_the_boats_stay_controlled() {
         missions.status(id).is_some_and(|s| s.mission_time > 3.0)
     })
     .await;
-    srv.app.store.inject_write_failure(true);
+    // a real SQLITE_FULL: the database may not grow by more than a page
     let store = srv.app.store.clone();
-    wait_for("the store reported unhealthy", 10.0, || !store.health().ok).await;
+    let pages = store.page_count().await.unwrap();
+    store
+        .set_fault(Fault {
+            max_pages: Some(pages + 1),
+            read_only: false,
+        })
+        .await
+        .unwrap();
+    wait_for("the store reported unhealthy", 20.0, || !store.health().ok).await;
     let h = get(http, "/api/v1/health").await.json();
     assert_eq!(h["status"], "degraded");
     assert!(
         h["store"]["last_error"].as_str().unwrap().contains("full"),
         "{h}"
+    );
+    // no request reports success for data that was not committed
+    let listed = get(http, "/api/v1/missions").await.json().as_array().unwrap().len();
+    for k in 0..5 {
+        let r = post(http, "/api/v1/missions", &growing_spec(&format!("while full {k}"))).await;
+        assert_eq!(r.status, 503, "{}", String::from_utf8_lossy(&r.body));
+        assert_eq!(r.error_code(), "store_unavailable");
+    }
+    assert_eq!(
+        get(http, "/api/v1/missions").await.json().as_array().unwrap().len(),
+        listed
     );
     let t0 = missions.status(id).unwrap().mission_time;
     let before: Vec<u64> = sim
@@ -507,9 +527,28 @@ async fn an_unwritable_database_is_reported_and_the_boats_stay_controlled() {
             .any(|b| b.with(|b| b.vessel.state.speed) > 0.5),
         "the fleet is still moving"
     );
-    // the disk comes back: what was queued is written, nothing lost
-    store.inject_write_failure(false);
-    wait_for("the store healthy again", 10.0, || store.health().ok).await;
+    // then read-only (SQLITE_READONLY), still retried
+    store
+        .set_fault(Fault {
+            max_pages: None,
+            read_only: true,
+        })
+        .await
+        .unwrap();
+    wait_for("a read-only error", 20.0, || {
+        store
+            .health()
+            .last_error
+            .is_some_and(|e| e.contains("readonly"))
+    })
+    .await;
+    // the disk comes back: by itself, within seconds, what was queued is written
+    store.set_fault(Fault::default()).await.unwrap();
+    wait_for("the store healthy again", 15.0, || store.health().ok).await;
+    let r = post(http, "/api/v1/missions", &growing_spec("after the fault")).await;
+    assert_eq!(r.status, 201, "{}", String::from_utf8_lossy(&r.body));
+    let new_id = r.json()["id"].as_i64().unwrap();
+    assert_eq!(mission_state(http, new_id).await["name"], "after the fault");
     let m = {
         let deadline = std::time::Instant::now() + Duration::from_secs(60);
         loop {

@@ -145,7 +145,7 @@ function onSnapshot(m) {
   S.missions = m.missions;
   renderMissions();
   renderStore(m.store);
-  $('#events').innerHTML = '';
+  $('#events').replaceChildren();
   for (const e of m.events) logEvent(`${e.kind}${e.sysid != null ? ' #' + e.sysid : ''}`, e.time_ms, e.detail);
   if (!S.frame) S.frame = makeFrame(22.5, 113.9);
   fillFormCentre();
@@ -197,19 +197,42 @@ function renderStore(h) {
   else { el.textContent = `store error: ${h.last_error}`; el.className = 'pill bad'; }
 }
 
+// ---------------------------------------------------------------- DOM
+// Everything from the server (names, modes, errors) reaches the page as
+// text: elements are built here, never parsed from strings.
+function h(tag, props = {}, ...children) {
+  const e = document.createElement(tag);
+  for (const [k, v] of Object.entries(props)) {
+    if (v == null) continue;
+    if (k === 'class') e.className = v;
+    else if (k === 'title') e.title = v;
+    else if (k === 'data') Object.assign(e.dataset, v);
+    else e.setAttribute(k, v);
+  }
+  for (const c of children) if (c != null) e.append(c instanceof Node ? c : document.createTextNode(String(c)));
+  return e;
+}
+
 // ---------------------------------------------------------------- fleet table
 function renderFleet() {
   const tb = $('#fleet tbody');
-  const rows = [...S.fleet.values()].sort((a, b) => a.id - b.id).map((v) => {
+  const vs = [...S.fleet.values()].sort((a, b) => a.id - b.id);
+  const key = JSON.stringify(vs.map((v) => [v.id, v.mode, v.armed, v.link, Math.round(v.age), v.spd, v.bat, v.volt, v.fix, v.sats]));
+  if (tb.dataset.key === key) return;
+  tb.dataset.key = key;
+  tb.replaceChildren(...vs.map((v) => {
     const gps = v.fix == null ? '–' : v.fix >= 3 ? `3D ${v.sats ?? ''}` : v.fix === 2 ? '2D' : 'no fix';
-    return `<tr class="${v.link === 'lost' ? 'lost' : ''}" data-id="${v.id}">
-      <td>${v.id}</td><td>${v.mode}</td><td>${v.armed ? 'ARMED' : 'no'}</td>
-      <td>${v.link} ${v.age.toFixed(0)}s</td><td>${v.spd == null ? '–' : v.spd.toFixed(1) + ' m/s'}</td>
-      <td>${v.bat == null ? '–' : v.bat + ' %'}${v.volt ? ' ' + v.volt.toFixed(1) + ' V' : ''}</td><td>${gps}</td>
-      <td><button data-act="GUIDED" title="GUIDED">G</button><button data-act="LOITER" title="LOITER">L</button><button data-act="${v.armed ? 'disarm' : 'arm'}">${v.armed ? 'disarm' : 'arm'}</button><button data-act="goto" title="go to a point clicked on the map">go</button></td></tr>`;
-  });
-  const html = rows.join('');
-  if (tb.dataset.html !== html) { tb.innerHTML = html; tb.dataset.html = html; }
+    const btn = (act, label, title) => h('button', { data: { act }, title }, label);
+    return h('tr', { class: v.link === 'lost' ? 'lost' : '', data: { id: String(v.id) } },
+      h('td', {}, v.id), h('td', {}, v.mode), h('td', {}, v.armed ? 'ARMED' : 'no'),
+      h('td', {}, `${v.link} ${Number(v.age).toFixed(0)}s`),
+      h('td', {}, v.spd == null ? '–' : `${Number(v.spd).toFixed(1)} m/s`),
+      h('td', {}, `${v.bat == null ? '–' : v.bat + ' %'}${v.volt ? ' ' + Number(v.volt).toFixed(1) + ' V' : ''}`),
+      h('td', {}, gps),
+      h('td', {}, btn('GUIDED', 'G', 'GUIDED'), btn('LOITER', 'L', 'LOITER'),
+        btn(v.armed ? 'disarm' : 'arm', v.armed ? 'disarm' : 'arm'),
+        btn('goto', 'go', 'go to a point clicked on the map')));
+  }));
 }
 
 $('#fleet').addEventListener('click', async (e) => {
@@ -230,15 +253,18 @@ $('#fleet').addEventListener('click', async (e) => {
 // ---------------------------------------------------------------- missions
 function renderMissions() {
   const tb = $('#missions tbody');
-  const btn = (id, act, label) => `<button data-id="${id}" data-act="${act}">${label}</button>`;
-  tb.innerHTML = S.missions.slice().reverse().map((m) => {
-    let acts = '';
-    if (m.state === 'draft') acts = btn(m.id, 'start', 'start') + btn(m.id, 'delete', 'delete');
-    else if (m.state === 'running') acts = btn(m.id, 'pause', 'pause') + btn(m.id, 'abort', 'abort');
-    else if (m.state === 'paused' || m.state === 'interrupted') acts = btn(m.id, 'resume', 'resume') + btn(m.id, 'abort', 'abort');
-    else acts = `<a href="${api(`/missions/${m.id}/report`)}" target="_blank">report</a> <a href="${api(`/missions/${m.id}/coverage.png`)}" target="_blank">png</a>`;
-    return `<tr><td>${m.id}</td><td>${m.name}</td><td>${m.method ?? ''}</td><td>${m.state}${m.error ? ' <span class="dim" title="' + m.error + '">(!)</span>' : ''}</td><td>${acts}</td></tr>`;
-  }).join('');
+  const btn = (id, act, label) => h('button', { data: { id: String(id), act } }, label);
+  tb.replaceChildren(...S.missions.slice().reverse().map((m) => {
+    let acts = [];
+    if (m.state === 'draft') acts = [btn(m.id, 'start', 'start'), btn(m.id, 'delete', 'delete')];
+    else if (m.state === 'running') acts = [btn(m.id, 'pause', 'pause'), btn(m.id, 'abort', 'abort')];
+    else if (m.state === 'paused' || m.state === 'interrupted') acts = [btn(m.id, 'resume', 'resume'), btn(m.id, 'abort', 'abort')];
+    else acts = [h('a', { href: api(`/missions/${Number(m.id)}/report`), target: '_blank', rel: 'noopener' }, 'report'), ' ',
+      h('a', { href: api(`/missions/${Number(m.id)}/coverage.png`), target: '_blank', rel: 'noopener' }, 'png')];
+    const state = h('td', {}, m.state);
+    if (m.error) state.append(' ', h('span', { class: 'dim', title: m.error }, '(!)'));
+    return h('tr', {}, h('td', {}, m.id), h('td', { class: 'mname' }, m.name), h('td', {}, m.method ?? ''), state, h('td', {}, ...acts));
+  }));
 }
 
 $('#missions').addEventListener('click', async (e) => {

@@ -77,21 +77,36 @@ pub fn load_or_create_token(path: &Path) -> std::io::Result<(String, bool)> {
         opts.mode(0o600);
     }
     let mut f = opts.open(path)?;
+    // an existing (short) file keeps its old mode on open: make it private
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        f.set_permissions(std::fs::Permissions::from_mode(0o600))?;
+    }
+    f.set_len(0)?;
     f.write_all(token.as_bytes())?;
     f.sync_all()?;
     Ok((token, true))
 }
 
+/// The token of an `Authorization: Bearer <token>` header (the scheme is
+/// case-insensitive, RFC 7235).
+pub fn header_token(headers: &axum::http::HeaderMap) -> Option<&str> {
+    let v = headers.get(header::AUTHORIZATION)?.to_str().ok()?.trim();
+    let (scheme, rest) = v.split_once(' ')?;
+    scheme
+        .eq_ignore_ascii_case("bearer")
+        .then(|| rest.trim())
+        .filter(|t| !t.is_empty())
+}
+
+/// The token a request offers, in its header or (WebSocket) subprotocol.
+pub fn offered(headers: &axum::http::HeaderMap) -> Option<&str> {
+    header_token(headers).or_else(|| ws_token(headers))
+}
+
 fn bearer(req: &Request) -> Option<&str> {
-    if let Some(v) = req
-        .headers()
-        .get(header::AUTHORIZATION)
-        .and_then(|v| v.to_str().ok())
-        && let Some(t) = v.strip_prefix("Bearer ")
-    {
-        return Some(t.trim());
-    }
-    ws_token(req.headers())
+    offered(req.headers())
 }
 
 /// The token a WebSocket client offers: `Sec-WebSocket-Protocol: usv-gcs, bearer.<token>`.
@@ -147,9 +162,36 @@ mod tests {
         }
         let (t2, new2) = load_or_create_token(&p).unwrap();
         assert_eq!((t2, new2), (t.clone(), false));
+        // a short token in a world-readable file is replaced, and the file made private
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::PermissionsExt;
+            let q = dir.path().join("short-token");
+            std::fs::write(&q, "short").unwrap();
+            std::fs::set_permissions(&q, std::fs::Permissions::from_mode(0o644)).unwrap();
+            let (t3, new3) = load_or_create_token(&q).unwrap();
+            assert!(new3 && t3.len() == 64);
+            assert_eq!(
+                std::fs::metadata(&q).unwrap().permissions().mode() & 0o777,
+                0o600
+            );
+        }
         let a = Access::new(&t, false);
         assert!(a.accepts(&t));
         assert!(!a.accepts("nope"));
         assert!(!format!("{a:?}").contains(&t));
+    }
+
+    #[test]
+    fn bearer_scheme_is_case_insensitive() {
+        let mut h = axum::http::HeaderMap::new();
+        for v in ["Bearer abc", "bearer abc", "BEARER  abc ", "bEaReR abc"] {
+            h.insert(header::AUTHORIZATION, HeaderValue::from_str(v).unwrap());
+            assert_eq!(header_token(&h), Some("abc"), "{v}");
+        }
+        for v in ["Basic abc", "Bearer", "Bearerabc"] {
+            h.insert(header::AUTHORIZATION, HeaderValue::from_str(v).unwrap());
+            assert_eq!(header_token(&h), None, "{v}");
+        }
     }
 }

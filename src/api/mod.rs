@@ -8,6 +8,7 @@
 //! an error.
 
 pub mod auth;
+pub mod guard;
 mod render;
 mod ws;
 
@@ -45,6 +46,7 @@ pub struct AppState {
     pub missions: Missions,
     pub started: Instant,
     pub access: auth::Access,
+    pub hosts: guard::HostPolicy,
 }
 
 /// An API error: status, a stable code and a message for people.
@@ -359,6 +361,11 @@ pub fn router(state: AppState) -> Router {
             Duration::from_secs(60),
         ))
         .layer(CompressionLayer::new())
+        .layer(axum::middleware::from_fn_with_state(
+            state.clone(),
+            guard::check,
+        ))
+        .layer(axum::middleware::from_fn(guard::headers))
         .layer(TraceLayer::new_for_http())
         .with_state(state)
 }
@@ -466,10 +473,11 @@ async fn set_mode(s: &AppState, raw: &str, mode: &Value) -> ApiResult<Json<Value
     known(s, id)?;
     let number = match mode {
         Value::String(name) => rover::from_name(name),
+        // out-of-range numbers are refused, never truncated to a valid mode
         Value::Number(n) => n
             .as_u64()
-            .filter(|n| rover::name(*n as u32).is_some())
-            .map(|n| n as u32),
+            .and_then(|n| u32::try_from(n).ok())
+            .filter(|n| rover::name(*n).is_some()),
         _ => None,
     }
     .ok_or_else(|| {
@@ -610,7 +618,13 @@ async fn validated_spec(
 ) -> ApiResult<MissionSpec> {
     let bytes = body(b)?;
     let spec = parse_upload(&bytes, q)?;
-    spec.resolve()?;
+    let resolved = spec.resolve()?;
+    // the fleet it will have: the listed boats, or every boat connected now
+    let boats = match &spec.fleet {
+        FleetSpec::Ids(ids) => ids.len(),
+        FleetSpec::All => s.link.vehicles().len().max(1),
+    };
+    resolved.check_tick(boats, s.missions.speedup())?;
     if let FleetSpec::Ids(ids) = &spec.fleet {
         let seen = s.store.vessels_seen().await?;
         for id in ids {
@@ -638,17 +652,10 @@ async fn create_mission(
     let spec = validated_spec(&s, b, &opts).await?;
     let text = serde_json::to_string(&spec)
         .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", e.to_string()))?;
-    let id = s.store.insert_mission(&spec.name, &text).await?;
-    s.store.queue(Write::Event {
-        mission_id: Some(id),
-        run_id: None,
-        mission_time: None,
-        sysid: None,
-        kind: "created".into(),
-        detail: json!({"name": spec.name}),
-    });
-    s.missions.notify(id, "created");
-    let row = mission_row(&s, id).await?;
+    // committed with its `created` event, or an error: never a success for
+    // data that is not in the database
+    let row = s.store.insert_mission(&spec.name, &text).await?;
+    s.missions.notify(row.id, "created");
     Ok((
         StatusCode::CREATED,
         Json(mission_json(&s, &row, true).await?),

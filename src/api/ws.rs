@@ -41,9 +41,41 @@ pub async fn ws(
     headers: HeaderMap,
     State(s): State<Arc<AppState>>,
 ) -> Response {
-    let authorized = super::auth::ws_token(&headers).is_some_and(|t| s.access.accepts(t));
+    let authorized = super::auth::offered(&headers).is_some_and(|t| s.access.accepts(t));
+    // a command is a few hundred bytes: nothing larger is read, before or after auth
     ws.protocols([super::auth::WS_PROTOCOL])
+        .max_message_size(MAX_MESSAGE)
+        .max_frame_size(MAX_MESSAGE)
         .on_upgrade(move |sock| client(sock, s, authorized))
+}
+
+/// Largest message (and frame) a client may send, bytes.
+pub const MAX_MESSAGE: usize = 4096;
+/// Commands of one connection in flight at once; more are refused as busy.
+pub const MAX_IN_FLIGHT: usize = 8;
+/// Longest string id a command may carry.
+const MAX_ID_LEN: usize = 64;
+
+/// A command's id: a number or a short string, echoed in the reply.
+#[derive(Clone, Debug, Default, serde::Serialize, PartialEq)]
+#[serde(untagged)]
+pub enum CommandId {
+    #[default]
+    None,
+    Number(serde_json::Number),
+    Text(String),
+}
+
+fn command_id<'de, D: serde::Deserializer<'de>>(d: D) -> Result<CommandId, D::Error> {
+    let v = Option::<Value>::deserialize(d)?;
+    match v {
+        None | Some(Value::Null) => Ok(CommandId::None),
+        Some(Value::Number(n)) => Ok(CommandId::Number(n)),
+        Some(Value::String(t)) if t.len() <= MAX_ID_LEN => Ok(CommandId::Text(t)),
+        Some(_) => Err(serde::de::Error::custom(format!(
+            "id must be a number or a string of at most {MAX_ID_LEN} bytes"
+        ))),
+    }
 }
 
 /// A client's command frame: what to do, or the token.
@@ -51,19 +83,19 @@ pub async fn ws(
 #[serde(tag = "type", rename_all = "snake_case")]
 enum Incoming {
     Command {
-        #[serde(default)]
-        id: Value,
+        #[serde(default, deserialize_with = "command_id")]
+        id: CommandId,
         #[serde(flatten)]
         action: Value,
     },
     Auth {
-        #[serde(default)]
-        id: Value,
+        #[serde(default, deserialize_with = "command_id")]
+        id: CommandId,
         token: String,
     },
 }
 
-fn reply_error(id: &Value, code: &str, message: impl Into<String>) -> Value {
+fn reply_error(id: &CommandId, code: &str, message: impl Into<String>) -> Value {
     json!({"type": "reply", "id": id, "ok": false, "error": {"code": code, "message": message.into()}})
 }
 
@@ -73,13 +105,14 @@ fn on_text(
     text: &str,
     s: &Arc<AppState>,
     authorized: &mut bool,
-    replies: &mpsc::UnboundedSender<Value>,
+    replies: &mpsc::Sender<Value>,
+    in_flight: &Arc<tokio::sync::Semaphore>,
 ) -> Option<Value> {
     let msg: Incoming = match serde_json::from_str(text) {
         Ok(m) => m,
         Err(e) => {
             return Some(reply_error(
-                &Value::Null,
+                &CommandId::None,
                 "bad_request",
                 format!("not a command frame: {e}"),
             ));
@@ -106,13 +139,22 @@ fn on_text(
                 Ok(a) => a,
                 Err(e) => return Some(reply_error(&id, "bad_request", e.to_string())),
             };
+            let Ok(permit) = in_flight.clone().try_acquire_owned() else {
+                return Some(reply_error(
+                    &id,
+                    "busy",
+                    format!("{MAX_IN_FLIGHT} commands of this connection are still running"),
+                ));
+            };
             let (s, replies) = (s.clone(), replies.clone());
             tokio::spawn(async move {
                 let v = match ws_command(s, action).await {
                     Ok(result) => json!({"type": "reply", "id": id, "ok": true, "result": result}),
                     Err(e) => reply_error(&id, e.code, e.message),
                 };
-                let _ = replies.send(v);
+                // room for every permit's reply: this never waits long
+                let _ = replies.send(v).await;
+                drop(permit);
             });
             None
         }
@@ -196,7 +238,8 @@ async fn send(sock: &mut WebSocket, v: &Value, bytes: &mut u64) -> bool {
 
 async fn client(mut sock: WebSocket, s: Arc<AppState>, mut authorized: bool) {
     let mut bytes = 0u64;
-    let (replies, mut reply_rx) = mpsc::unbounded_channel::<Value>();
+    let (replies, mut reply_rx) = mpsc::channel::<Value>(MAX_IN_FLIGHT);
+    let in_flight = Arc::new(tokio::sync::Semaphore::new(MAX_IN_FLIGHT));
     let mut offsets: HashMap<i64, (usize, usize)> = HashMap::new();
     let mut active = Vec::new();
     for (meta, status, log) in s.missions.live() {
@@ -293,14 +336,14 @@ async fn client(mut sock: WebSocket, s: Arc<AppState>, mut authorized: bool) {
             m = sock.recv() => match m {
                 None | Some(Err(_)) | Some(Ok(Message::Close(_))) => break,
                 Some(Ok(Message::Text(t))) => {
-                    if let Some(v) = on_text(t.as_str(), &s, &mut authorized, &replies)
+                    if let Some(v) = on_text(t.as_str(), &s, &mut authorized, &replies, &in_flight)
                         && !send(&mut sock, &v, &mut bytes).await
                     {
                         break;
                     }
                 }
                 Some(Ok(Message::Binary(_))) => {
-                    let v = reply_error(&Value::Null, "bad_request", "binary frames are not commands; send JSON text");
+                    let v = reply_error(&CommandId::None, "bad_request", "binary frames are not commands; send JSON text");
                     if !send(&mut sock, &v, &mut bytes).await {
                         break;
                     }

@@ -173,6 +173,23 @@ pub enum LinkEvent {
         address: String,
         reason: super::signing::Rejection,
     },
+    /// A system id is now heard from another address (its old one was
+    /// silent for the link timeout): replies go to the new one.
+    RouteMoved {
+        system_id: u8,
+        from: String,
+        to: String,
+    },
+    /// Reports of `kind` held back during the last window (too many, or
+    /// repeats): how many, from how many sources (`sources_at_least`: more
+    /// than could be counted).
+    Suppressed {
+        kind: String,
+        count: u64,
+        sources: usize,
+        sources_at_least: bool,
+        window_s: f64,
+    },
 }
 
 /// Frame-sequence bookkeeping per (system, component).

@@ -11,6 +11,7 @@ pub mod command;
 mod endpoint;
 pub mod fleet;
 pub mod frame;
+pub mod reports;
 pub mod signing;
 pub mod tlog;
 
@@ -220,6 +221,8 @@ pub struct LinkStats {
     pub rx: RxCounters,
     /// Frames dropped because their system id was claimed from a second address.
     pub sysid_conflicts: u64,
+    /// Times a system id's route moved to another address.
+    pub route_moves: u64,
     pub tx_frames: u64,
     pub tx_errors: u64,
     pub tlog_frames: u64,
@@ -264,8 +267,7 @@ struct State {
     tx_seq: HashMap<u8, u8>,
     pending: Vec<Pending>,
     stats: LinkStats,
-    conflicts_reported: HashSet<(u8, String)>,
-    rejections_reported: HashSet<(String, Rejection)>,
+    reports: Option<reports::Reports>,
 }
 
 pub(crate) struct Inner {
@@ -454,6 +456,14 @@ impl Inner {
         }
     }
 
+    /// Where a route leads, for people.
+    fn route_name(&self, r: &Route) -> String {
+        match r.addr {
+            Some(a) => a.to_string(),
+            None => self.endpoints[r.endpoint].name.clone(),
+        }
+    }
+
     fn send_to_vehicle(&self, sysid: u8, msg: &MavMessage) -> Result<(), CommandError> {
         let (bytes, route) = {
             let mut st = lock(&self.state);
@@ -527,24 +537,24 @@ impl Inner {
                 .get(endpoint)
                 .and_then(|s| s.as_ref())
                 .map(lock);
+            let reports = st
+                .reports
+                .get_or_insert_with(|| reports::Reports::new(now));
             let on_frame = |raw: frame::RawFrame| {
+                let sys = raw.header.system_id as u8;
                 if let Some(s) = signer.as_mut()
                     && let Err(why) = s.check(&raw)
                 {
-                    if st.rejections_reported.insert((address.clone(), why)) {
-                        tracing::warn!(sysid = raw.header.system_id, from = %address, reason = why.as_str(), "MAVLink frame refused on a signed link");
+                    if reports.admit(why.as_str(), sys, &address) {
+                        tracing::warn!(sysid = sys, from = %address, reason = why.as_str(), "MAVLink frame refused on a signed link");
                         events.push(LinkEvent::Rejected {
-                            system_id: raw.header.system_id as u8,
+                            system_id: sys,
                             address: address.clone(),
                             reason: why,
                         });
                     }
                     return;
                 }
-                if let Some(t) = tlog {
-                    let _ = lock(t).write(TlogWriter::now_us(), raw.bytes);
-                }
-                let sys = raw.header.system_id as u8;
                 if sys == own {
                     return;
                 }
@@ -552,11 +562,8 @@ impl Inner {
                     Some(r) if r.endpoint == endpoint && r.addr == from => r.last_heard = now,
                     Some(r) if now.saturating_duration_since(r.last_heard) < timeout => {
                         st.stats.sysid_conflicts += 1;
-                        let known = match r.addr {
-                            Some(a) => a.to_string(),
-                            None => self.endpoints[r.endpoint].name.clone(),
-                        };
-                        if st.conflicts_reported.insert((sys, address.clone())) {
+                        if reports.admit("sysid_conflict", sys, &address) {
+                            let known = self.route_name(r);
                             tracing::warn!(sysid = sys, %known, claimed_by = %address, "second source for a known system id: ignored");
                             events.push(LinkEvent::SysidConflict {
                                 system_id: sys,
@@ -566,7 +573,20 @@ impl Inner {
                         }
                         return;
                     }
-                    _ => {
+                    old => {
+                        // a silent route gives way, and the operator hears of it
+                        if let Some(r) = old {
+                            st.stats.route_moves += 1;
+                            if reports.admit("route_moved", sys, &address) {
+                                let from_name = self.route_name(r);
+                                tracing::warn!(sysid = sys, from = %from_name, to = %address, "a system id is now heard from another address");
+                                events.push(LinkEvent::RouteMoved {
+                                    system_id: sys,
+                                    from: from_name,
+                                    to: address.clone(),
+                                });
+                            }
+                        }
                         st.routes.insert(
                             sys,
                             Route {
@@ -576,6 +596,10 @@ impl Inner {
                             },
                         );
                     }
+                }
+                // only what was accepted is recorded
+                if let Some(t) = tlog {
+                    let _ = lock(t).write(TlogWriter::now_us(), raw.bytes);
                 }
                 let mut dec = RxCounters::default();
                 let Some(f) = decode(&raw, &mut dec) else {
@@ -701,9 +725,18 @@ async fn timeout_task(inner: Weak<Inner>) {
             let _ = tokio::task::spawn_blocking(move || i.save_signing(false)).await;
         }
         let mut events = Vec::new();
-        lock(&i.state)
-            .fleet
-            .check_timeouts(Instant::now(), i.cfg.link_timeout, &mut events);
+        let now = Instant::now();
+        {
+            let mut st = lock(&i.state);
+            st.fleet
+                .check_timeouts(now, i.cfg.link_timeout, &mut events);
+            if let Some(r) = st.reports.as_mut() {
+                for e in r.roll(now) {
+                    tracing::warn!(?e, "link reports held back in the last window");
+                    events.push(e);
+                }
+            }
+        }
         for e in events {
             tracing::info!(?e, "link");
             let _ = i.events.send(e);

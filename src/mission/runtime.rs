@@ -256,6 +256,7 @@ impl Missions {
     /// LOITER as soon as they are heard, so none drives on a stale setpoint.
     pub async fn recover(&self) -> Result<Vec<i64>, MissionError> {
         let store = &self.inner.store;
+        self.fail_invalid().await?;
         let mut ids = Vec::new();
         for st in [state::RUNNING, state::PAUSED] {
             for m in store.missions_in(st).await? {
@@ -302,6 +303,44 @@ impl Missions {
             }
         }
         Ok(ids)
+    }
+
+    /// A stored mission that no longer passes validation (written by an
+    /// older version, or by hand) is marked failed with the reason, so
+    /// neither startup nor a later start or resume trips over it.
+    async fn fail_invalid(&self) -> Result<(), MissionError> {
+        let store = &self.inner.store;
+        for st in [
+            state::DRAFT,
+            state::RUNNING,
+            state::PAUSED,
+            state::INTERRUPTED,
+        ] {
+            for m in store.missions_in(st).await? {
+                let Err(e) = spec_of(&m.spec).and_then(|s| s.resolve().map_err(Into::into))
+                else {
+                    continue;
+                };
+                let why = format!("the stored mission is no longer valid: {e}");
+                tracing::error!(mission = m.id, error = %why, "stored mission refused");
+                store
+                    .transition(m.id, &[st], state::FAILED, Some(&why))
+                    .await?;
+                if let Some(run) = store.latest_run(m.id).await?
+                    && run.ended_ms.is_none()
+                {
+                    store.end_run(run.id, state::FAILED, "{}").await?;
+                }
+                self.event(m.id, None, "failed", None, json!({"error": why}))
+                    .await;
+            }
+        }
+        Ok(())
+    }
+
+    /// Simulated seconds per wall second of the mission clocks.
+    pub fn speedup(&self) -> f64 {
+        self.inner.speedup
     }
 
     /// Tells live viewers about a change made outside a loop (created,
@@ -486,6 +525,7 @@ impl Missions {
                 "no boat is connected and ready".into(),
             ));
         }
+        resolved.check_tick(sysids.len(), self.inner.speedup)?;
         self.engage(&sysids).await?;
         let run_id = store
             .insert_run(id, &serde_json::to_string(&sysids).unwrap_or_default())
@@ -745,6 +785,7 @@ impl Missions {
         let resolved = spec.resolve()?;
         let sysids: Vec<u8> = serde_json::from_str(&run.vessels)
             .map_err(|e| MissionError::Internal(e.to_string()))?;
+        resolved.check_tick(sysids.len(), self.inner.speedup)?;
         let mut planner: Planner<FastMaps> = Planner::with_area(
             resolved.cfg.clone(),
             spec.method,
@@ -1200,7 +1241,8 @@ impl Runtime {
             LinkEvent::StatusText { system_id, .. } => ("statustext", *system_id),
             LinkEvent::SysidConflict { system_id, .. } => ("sysid_conflict", *system_id),
             LinkEvent::Rejected { system_id, .. } => ("signing_rejected", *system_id),
-            LinkEvent::Appeared { .. } => return,
+            LinkEvent::RouteMoved { system_id, .. } => ("route_moved", *system_id),
+            LinkEvent::Appeared { .. } | LinkEvent::Suppressed { .. } => return,
         };
         if !self.sysids.contains(&sysid) {
             return;

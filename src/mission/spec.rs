@@ -14,6 +14,15 @@ use crate::planner::{Extent, Method, PlannerConfig, Vec2};
 
 /// Largest polygon extent accepted (the local tangent plane is good to a few km).
 pub const MAX_EXTENT_M: f64 = 20_000.0;
+/// Highest latitude of an origin or a vertex, degrees: nearer the poles a
+/// local east–north frame of a few km degenerates (a degree of longitude
+/// shrinks to nothing).
+pub const MAX_LAT_DEG: f64 = 85.0;
+/// Fastest polygon growth accepted, scale per second (full size from a
+/// point in one second is already a flood, not a spill).
+pub const MAX_GROWTH_RATE: f64 = 1.0;
+/// Share of the tick the planner's estimated work may take.
+pub const TICK_SHARE: f64 = 0.8;
 
 /// A bad upload: `syntax` errors are malformed documents (HTTP 400); the
 /// others are valid documents with a bad value (HTTP 422). `field` names
@@ -206,6 +215,51 @@ impl Resolved {
     }
 }
 
+impl Resolved {
+    /// The planner's estimated work per control tick for `boats` boats, in
+    /// seconds of one core (release build). A cost model measured with
+    /// `cargo bench --bench planner`: sensing and merging scale with the
+    /// sensor footprint, `cells`/`central` scan the whole grid per boat, and
+    /// the safety filter rolls 48 candidates out over the horizon against
+    /// up to 9 neighbours.
+    pub fn tick_work_s(&self, boats: usize) -> f64 {
+        let cfg = &self.cfg;
+        let n = boats.max(1) as f64;
+        let cells = (cfg.area_final.w / cfg.cell).ceil() * (cfg.area_final.h / cfg.cell).ceil();
+        let footprint = std::f64::consts::PI * (cfg.d_s / cfg.cell).powi(2);
+        let mut ns = n * footprint * 20.0 + cells / 64.0 * 2.0;
+        if matches!(self.spec.method, Method::Cells | Method::Central) {
+            ns += n * cells * 8.0;
+        }
+        if cfg.safety.unwrap_or(true) && boats > 1 {
+            let steps = (cfg.safety_horizon / cfg.dt).round();
+            ns += n * 48.0 * steps * (n - 1.0).min(9.0) * 4.0;
+        }
+        ns * 1e-9
+    }
+
+    /// Refuses a mission whose planning cannot fit its tick: with `boats`
+    /// boats and the server's `speedup`, a tick is `dt / speedup` of wall
+    /// time and the planner may use [`TICK_SHARE`] of it.
+    pub fn check_tick(&self, boats: usize, speedup: f64) -> Result<(), SpecError> {
+        let budget = self.cfg.dt / speedup.max(1e-3);
+        let work = self.tick_work_s(boats);
+        if work > TICK_SHARE * budget {
+            return Err(SpecError::new(
+                "planner",
+                format!(
+                    "about {:.1} ms of planning per tick for {boats} boat(s) with method {}, but a tick is {:.1} ms (dt {} s at speed-up {speedup}); use fewer boats, a coarser cell, a smaller area, a longer dt or the paper method",
+                    work * 1e3,
+                    self.spec.method,
+                    budget * 1e3,
+                    self.cfg.dt
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
 impl MissionSpec {
     /// A static polygon mission with every other field at its default
     /// (what a foreign file gives before its properties or query options).
@@ -306,10 +360,10 @@ impl MissionSpec {
                         format!("{initial_scale} must be in (0, 1]"),
                     ));
                 }
-                if !(growth_rate.is_finite() && *growth_rate >= 0.0) {
+                if !(growth_rate.is_finite() && (0.0..=MAX_GROWTH_RATE).contains(growth_rate)) {
                     return Err(SpecError::new(
                         "area.growth_rate",
-                        format!("{growth_rate} must be >= 0 per second"),
+                        format!("{growth_rate} must be in [0, {MAX_GROWTH_RATE}] per second"),
                     ));
                 }
                 let origin = match self.origin {
@@ -345,6 +399,18 @@ impl MissionSpec {
                     return Err(SpecError::new(
                         "area.coordinates",
                         format!("degenerate polygon: {a:.2} m²"),
+                    ));
+                }
+                if let Some(far) = ring
+                    .iter()
+                    .find(|p| p.x.abs() > MAX_EXTENT_M || p.y.abs() > MAX_EXTENT_M)
+                {
+                    return Err(SpecError::new(
+                        "origin",
+                        format!(
+                            "the polygon reaches {:.0} m from the origin; it must be within {MAX_EXTENT_M} m",
+                            far.x.abs().max(far.y.abs())
+                        ),
                     ));
                 }
                 let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
@@ -394,14 +460,22 @@ impl MissionSpec {
 }
 
 fn check_latlon(field: &str, p: LatLon) -> Result<(), SpecError> {
-    if p.is_valid() {
-        Ok(())
-    } else {
-        Err(SpecError::new(
+    if !p.is_valid() {
+        return Err(SpecError::new(
             field,
             format!("({}, {}) is not a position", p.lat, p.lon),
-        ))
+        ));
     }
+    if p.lat.abs() > MAX_LAT_DEG {
+        return Err(SpecError::new(
+            field,
+            format!(
+                "latitude {} is beyond ±{MAX_LAT_DEG}°, where a local frame degenerates",
+                p.lat
+            ),
+        ));
+    }
+    Ok(())
 }
 
 /// `[lon, lat]` pairs → positions, without the closing vertex or repeats.
@@ -409,11 +483,11 @@ fn clean_ring(coords: &[[f64; 2]]) -> Result<Vec<LatLon>, SpecError> {
     let mut pts: Vec<LatLon> = Vec::with_capacity(coords.len());
     for (k, c) in coords.iter().enumerate() {
         let p = LatLon::new(c[1], c[0]);
-        if !p.is_valid() {
+        if !p.is_valid() || p.lat.abs() > MAX_LAT_DEG {
             return Err(SpecError::new(
                 "area.coordinates",
                 format!(
-                    "vertex {k} [{}, {}] is not a [lon, lat] position",
+                    "vertex {k} [{}, {}] is not a [lon, lat] position within ±{MAX_LAT_DEG}° latitude",
                     c[0], c[1]
                 ),
             ));

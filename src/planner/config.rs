@@ -8,6 +8,17 @@ use thiserror::Error;
 
 /// The largest grid a planner will allocate (cells of the final area).
 pub const MAX_CELLS: f64 = 50.0e6;
+/// Shortest control period, s (50 Hz: faster than any autopilot takes
+/// guidance over a telemetry radio).
+pub const MIN_DT: f64 = 0.02;
+/// Fastest surface vessel the planner plans for, m/s (about 49 kn).
+pub const MAX_SPEED_MPS: f64 = 25.0;
+/// Largest side of the rectangle, m (the local tangent plane's limit).
+pub const MAX_SIDE_M: f64 = 20_000.0;
+/// Fastest growth of a rectangle's side, m/s.
+pub const MAX_GROWTH_MPS: f64 = 20.0;
+/// Most control steps the safety filter rolls a candidate out over.
+pub const MAX_ROLLOUT_STEPS: usize = 600;
 
 /// Which form of the action function φ_α (PLANNER.md §2).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -222,55 +233,52 @@ impl PlannerConfig {
         }
     }
 
-    /// Checks every parameter; the error names the first bad one.
+    /// Checks every parameter against the range a real USV and its sensor
+    /// can have; the error names the first bad one. These bounds also cap
+    /// everything the planner allocates from a parameter (grids by
+    /// [`MAX_CELLS`], the safety filter's rollouts by [`MAX_ROLLOUT_STEPS`]).
     pub fn validate(&self) -> Result<(), ConfigError> {
-        let pos = |f: &str, v: f64| check(f, v, v > 0.0, "> 0");
-        let nonneg = |f: &str, v: f64| check(f, v, v >= 0.0, ">= 0");
+        let within = |f: &str, v: f64, lo: f64, hi: f64, unit: &str| {
+            check(f, v, v >= lo && v <= hi, &format!("in [{lo}, {hi}]{unit}"))
+        };
+        let above = |f: &str, v: f64, hi: f64, unit: &str| {
+            check(f, v, v > 0.0 && v <= hi, &format!("in (0, {hi}]{unit}"))
+        };
         let open01 = |f: &str, v: f64| check(f, v, v > 0.0 && v < 1.0, "in (0, 1)");
-        pos("cell", self.cell)?;
-        check(
-            "dt",
-            self.dt,
-            self.dt > 0.0 && self.dt <= 1.0,
-            "in (0, 1] s",
-        )?;
-        pos("d_c", self.d_c)?;
-        pos("d_s", self.d_s)?;
-        pos("d_a", self.d_a)?;
-        pos("epsilon", self.epsilon)?;
+        within("cell", self.cell, 0.05, 10.0, " m")?;
+        within("dt", self.dt, MIN_DT, 1.0, " s")?;
+        above("d_c", self.d_c, 10_000.0, " m")?;
+        within("d_s", self.d_s, self.cell, 500.0, " m (at least one cell)")?;
+        above("d_a", self.d_a, 1_000.0, " m")?;
+        above("epsilon", self.epsilon, 10.0, "")?;
         open01("h_a", self.h_a)?;
         open01("h_phi", self.h_phi)?;
         if let Some(r) = self.r {
-            pos("r", r)?;
+            above("r", r, 1_000.0, " m")?;
         }
-        nonneg("c1_alpha", self.c1_alpha)?;
-        nonneg("c2_alpha", self.c2_alpha)?;
-        nonneg("c1_gamma", self.c1_gamma)?;
-        nonneg("c2_gamma", self.c2_gamma)?;
-        pos("k1", self.k1)?;
-        nonneg("k2", self.k2)?;
+        within("c1_alpha", self.c1_alpha, 0.0, 1e4, "")?;
+        within("c2_alpha", self.c2_alpha, 0.0, 1e4, "")?;
+        within("c1_gamma", self.c1_gamma, 0.0, 1e4, "")?;
+        within("c2_gamma", self.c2_gamma, 0.0, 1e4, "")?;
+        above("k1", self.k1, 100.0, "")?;
+        within("k2", self.k2, 0.0, 100.0, "")?;
         check(
             "rho_gamma",
             self.rho_gamma,
             (0.0..1.0).contains(&self.rho_gamma),
             "in [0, 1)",
         )?;
-        pos("u_max", self.u_max)?;
-        check(
-            "throttle_max",
-            self.throttle_max,
-            self.throttle_max > 0.0 && self.throttle_max <= 1.0,
-            "in (0, 1]",
-        )?;
-        pos("throttle_rate", self.throttle_rate)?;
+        above("u_max", self.u_max, MAX_SPEED_MPS, " m/s")?;
+        above("throttle_max", self.throttle_max, 1.0, "")?;
+        above("throttle_rate", self.throttle_rate, 1.0, " per step")?;
         check(
             "rudder_max_deg",
             self.rudder_max_deg,
             self.rudder_max_deg > 0.0 && self.rudder_max_deg < 90.0,
             "in (0, 90) degrees",
         )?;
-        pos("rudder_rate_deg", self.rudder_rate_deg)?;
-        pos("target_timeout", self.target_timeout)?;
+        above("rudder_rate_deg", self.rudder_rate_deg, 90.0, " degrees per step")?;
+        above("target_timeout", self.target_timeout, 3_600.0, " s")?;
         check(
             "s_min",
             self.s_min,
@@ -281,8 +289,18 @@ impl PlannerConfig {
             ("area_initial", self.area_initial),
             ("area_final", self.area_final),
         ] {
-            check(name, e.w, e.w > 0.0, "> 0 m (width)")?;
-            check(name, e.h, e.h > 0.0, "> 0 m (height)")?;
+            check(
+                name,
+                e.w,
+                e.w > 0.0 && e.w <= MAX_SIDE_M,
+                &format!("in (0, {MAX_SIDE_M}] m (width)"),
+            )?;
+            check(
+                name,
+                e.h,
+                e.h > 0.0 && e.h <= MAX_SIDE_M,
+                &format!("in (0, {MAX_SIDE_M}] m (height)"),
+            )?;
         }
         if self.area_initial.w > self.area_final.w || self.area_initial.h > self.area_final.h {
             return Err(ConfigError::new(
@@ -293,21 +311,31 @@ impl PlannerConfig {
                 ),
             ));
         }
-        nonneg("growth", self.growth)?;
+        within("growth", self.growth, 0.0, MAX_GROWTH_MPS, " m/s")?;
         check(
             "completion",
             self.completion,
             self.completion > 0.0 && self.completion <= 1.0,
             "in (0, 1]",
         )?;
-        nonneg("safe_distance", self.safe_distance)?;
-        nonneg("safety_margin", self.safety_margin)?;
+        within("safe_distance", self.safe_distance, 0.0, 100.0, " m")?;
+        within("safety_margin", self.safety_margin, 0.0, 100.0, " m")?;
         check(
             "safety_horizon",
             self.safety_horizon,
             self.safety_horizon >= self.dt && self.safety_horizon <= 30.0,
             "in [dt, 30] s",
         )?;
+        let steps = (self.safety_horizon / self.dt).round();
+        if steps > MAX_ROLLOUT_STEPS as f64 {
+            return Err(ConfigError::new(
+                "safety_horizon",
+                format!(
+                    "{} s at dt {} s is {steps} control steps; at most {MAX_ROLLOUT_STEPS} (shorten the horizon or lengthen dt)",
+                    self.safety_horizon, self.dt
+                ),
+            ));
+        }
         self.check_cells(self.area_final.w, self.area_final.h)
     }
 

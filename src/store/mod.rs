@@ -135,10 +135,30 @@ pub enum Write {
 }
 
 /// The store's health as seen by its writer.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct StoreHealth {
     pub ok: bool,
     pub last_error: Option<String>,
+    /// Queued rows waiting to be written.
+    pub backlog: usize,
+    /// Rows that can never be written (a constraint they break), dropped
+    /// so that the rest is written; each is logged.
+    pub dropped_rows: u64,
+    pub last_dropped: Option<String>,
+    /// High-rate rows dropped because the backlog was over its bound while
+    /// the database could not be written.
+    pub shed_rows: u64,
+}
+
+/// A real SQLite fault to rehearse (tests, `usv-gcs` fault drills): set on
+/// every connection of the pool, present and future.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Fault {
+    /// `PRAGMA max_page_count`: the database cannot grow past this many
+    /// pages (SQLITE_FULL, as on a full disk).
+    pub max_pages: Option<u64>,
+    /// `PRAGMA query_only`: every write fails (SQLITE_READONLY).
+    pub read_only: bool,
 }
 
 #[derive(Clone)]
@@ -146,7 +166,46 @@ pub struct Store {
     pool: SqlitePool,
     tx: mpsc::UnboundedSender<Write>,
     health: watch::Receiver<StoreHealth>,
-    fail: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    fault: std::sync::Arc<std::sync::Mutex<Fault>>,
+}
+
+/// Connections in the pool.
+const MAX_CONNECTIONS: u32 = 4;
+
+/// The pragmas of a fault (or of none: the defaults back).
+fn fault_pragmas(f: Fault) -> [String; 2] {
+    [
+        format!(
+            "PRAGMA max_page_count = {}",
+            f.max_pages.unwrap_or(1_073_741_823)
+        ),
+        format!("PRAGMA query_only = {}", u8::from(f.read_only)),
+    ]
+}
+
+/// The database file and its WAL and shared-memory files are private:
+/// created 0600, and made 0600 if an older version left them readable.
+fn make_private(path: &Path) {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
+        let _ = std::fs::OpenOptions::new()
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .mode(0o600)
+            .open(path);
+        for suffix in ["", "-wal", "-shm", "-journal"] {
+            let mut p = path.as_os_str().to_owned();
+            p.push(suffix);
+            let p = std::path::PathBuf::from(p);
+            if p.exists() {
+                let _ = std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o600));
+            }
+        }
+    }
+    #[cfg(not(unix))]
+    let _ = path;
 }
 
 /// How many snapshots to keep per run (older ones are pruned).
@@ -160,6 +219,7 @@ impl Store {
         {
             let _ = std::fs::create_dir_all(dir);
         }
+        make_private(path);
         let opts = SqliteConnectOptions::from_str("sqlite://")?
             .filename(path)
             .create_if_missing(true)
@@ -167,23 +227,55 @@ impl Store {
             .synchronous(SqliteSynchronous::Normal)
             .foreign_keys(true)
             .busy_timeout(Duration::from_secs(5));
+        let fault = std::sync::Arc::new(std::sync::Mutex::new(Fault::default()));
+        let on_connect = fault.clone();
         let pool = SqlitePoolOptions::new()
-            .max_connections(4)
+            .max_connections(MAX_CONNECTIONS)
+            .after_connect(move |conn, _| {
+                let f = *on_connect.lock().unwrap_or_else(|p| p.into_inner());
+                Box::pin(async move {
+                    if f != Fault::default() {
+                        for q in fault_pragmas(f) {
+                            sqlx::query(&q).execute(&mut *conn).await?;
+                        }
+                    }
+                    Ok(())
+                })
+            })
+            // No connection goes back to the pool inside a transaction: one
+            // left open after a failed write (a full disk can fail the
+            // rollback too) would hold the write lock ("database is
+            // locked" for everyone) and swallow later writes uncommitted.
+            .after_release(|conn, _| {
+                Box::pin(async move {
+                    match sqlx::query("ROLLBACK").execute(&mut *conn).await {
+                        Ok(_) => {
+                            tracing::warn!("a database connection came back inside a transaction: rolled back");
+                            Ok(true)
+                        }
+                        Err(e) if e.to_string().contains("no transaction is active") => Ok(true),
+                        Err(e) => {
+                            tracing::warn!(error = %e, "a database connection could not be rolled back: closed");
+                            Ok(false)
+                        }
+                    }
+                })
+            })
             .connect_with(opts)
             .await?;
         sqlx::migrate!("./migrations").run(&pool).await?;
+        make_private(path);
         let (tx, rx) = mpsc::unbounded_channel();
         let (htx, hrx) = watch::channel(StoreHealth {
             ok: true,
-            last_error: None,
+            ..Default::default()
         });
-        let fail = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-        tokio::spawn(writer(pool.clone(), rx, htx, fail.clone()));
+        tokio::spawn(writer(pool.clone(), rx, htx));
         Ok(Store {
             pool,
             tx,
             health: hrx,
-            fail,
+            fault,
         })
     }
 
@@ -191,10 +283,31 @@ impl Store {
         self.health.borrow().clone()
     }
 
-    /// Fault rehearsal: while set, every batch the writer commits fails as
-    /// on a full or read-only disk (queued rows are kept and retried).
-    pub fn inject_write_failure(&self, on: bool) {
-        self.fail.store(on, std::sync::atomic::Ordering::SeqCst);
+    /// Fault rehearsal with real SQLite errors: sets (or with
+    /// `Fault::default()` clears) the fault on every connection. It waits
+    /// until it holds every connection of the pool, so no write is under
+    /// way while it changes.
+    pub async fn set_fault(&self, f: Fault) -> Result<(), StoreError> {
+        *self.fault.lock().unwrap_or_else(|p| p.into_inner()) = f;
+        let mut held = Vec::new();
+        for _ in 0..MAX_CONNECTIONS {
+            held.push(self.pool.acquire().await?);
+        }
+        for conn in &mut held {
+            for q in fault_pragmas(f) {
+                sqlx::query(&q).execute(&mut **conn).await?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Pages the database file has now.
+    pub async fn page_count(&self) -> Result<u64, StoreError> {
+        let n: i64 = sqlx::query("PRAGMA page_count")
+            .fetch_one(&self.pool)
+            .await?
+            .get(0);
+        Ok(n as u64)
     }
 
     /// Queues a write for the batching writer.
@@ -218,16 +331,36 @@ impl Store {
 
     // ------------------------------------------------------------ missions
 
-    pub async fn insert_mission(&self, name: &str, spec: &str) -> Result<i64, StoreError> {
+    /// Inserts a draft and its `created` event in one transaction: the
+    /// event can never be queued for a mission that is deleted before it
+    /// is written. Returns the row as committed.
+    pub async fn insert_mission(&self, name: &str, spec: &str) -> Result<MissionRow, StoreError> {
         let now = now_ms();
+        let mut tx = self.pool.begin().await?;
         let r = sqlx::query("INSERT INTO missions (name, spec, state, created_ms, updated_ms) VALUES (?, ?, 'draft', ?, ?)")
             .bind(name)
             .bind(spec)
             .bind(now)
             .bind(now)
-            .execute(&self.pool)
+            .execute(&mut *tx)
             .await?;
-        Ok(r.last_insert_rowid())
+        let id = r.last_insert_rowid();
+        sqlx::query("INSERT INTO events (time_ms, mission_id, kind, detail) VALUES (?, ?, 'created', ?)")
+            .bind(now)
+            .bind(id)
+            .bind(serde_json::json!({"name": name}).to_string())
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        Ok(MissionRow {
+            id,
+            name: name.to_string(),
+            spec: spec.to_string(),
+            state: "draft".into(),
+            error: None,
+            created_ms: now,
+            updated_ms: now,
+        })
     }
 
     /// Replaces a draft's spec; false if the mission is not a draft (or absent).
@@ -243,7 +376,10 @@ impl Store {
     }
 
     /// Deletes a draft; false if the mission is not a draft (or absent).
+    /// Whatever was queued before is written first, so no queued row of
+    /// the mission is left to fail its foreign key after the delete.
     pub async fn delete_draft(&self, id: i64) -> Result<bool, StoreError> {
+        self.flush().await?;
         let r = sqlx::query("DELETE FROM missions WHERE id = ? AND state = 'draft'")
             .bind(id)
             .execute(&self.pool)
@@ -560,19 +696,73 @@ async fn apply(tx: &mut Transaction<'_, Sqlite>, w: &Write) -> Result<(), sqlx::
     Ok(())
 }
 
-/// The one writer: batches whatever is queued into a transaction. A failed
-/// batch is retried (the database may come back); while it fails the health
-/// says so, and nothing queued is dropped unless the queue grows past a
-/// bound (then the oldest high-rate rows go first and an error is kept).
+/// Whether an error is the row's own fault (a constraint it breaks, a
+/// value SQLite cannot take): writing it again can never succeed. Anything
+/// else (full, read-only, locked, I/O) may pass and is retried.
+fn permanent(e: &sqlx::Error) -> bool {
+    match e {
+        sqlx::Error::Database(d) => {
+            let code = d.code().and_then(|c| c.parse::<i32>().ok()).unwrap_or(0);
+            // SQLITE_TOOBIG, SQLITE_CONSTRAINT, SQLITE_MISMATCH, SQLITE_RANGE
+            matches!(code & 0xff, 18 | 19 | 20 | 25)
+        }
+        sqlx::Error::Encode(_) | sqlx::Error::TypeNotFound { .. } => true,
+        _ => false,
+    }
+}
+
+/// Writes `rows` in one transaction. On failure: which row failed (None:
+/// the transaction itself), and the error. The connection of a failed
+/// batch is closed, not returned to the pool.
+async fn write_batch(pool: &SqlitePool, rows: &[Write]) -> Result<(), (Option<usize>, sqlx::Error)> {
+    let mut conn = pool.acquire().await.map_err(|e| (None, e))?;
+    let result = async {
+        let mut tx = sqlx::Connection::begin(&mut *conn)
+            .await
+            .map_err(|e| (None, e))?;
+        for (k, w) in rows.iter().enumerate() {
+            if let Err(e) = apply(&mut tx, w).await {
+                let _ = tx.rollback().await;
+                return Err((Some(k), e));
+            }
+        }
+        tx.commit().await.map_err(|e| (None, e))
+    }
+    .await;
+    if result.is_err() {
+        let _ = conn.close().await;
+    }
+    result
+}
+
+fn describe(w: &Write) -> String {
+    match w {
+        Write::Event { kind, mission_id, .. } => format!("event {kind} of mission {mission_id:?}"),
+        Write::Track { run_id, sysid, .. } => format!("track point of vessel {sysid} in run {run_id}"),
+        Write::Snapshot(s) => format!("snapshot of run {}", s.run_id),
+        Write::VesselSeen { sysid, .. } => format!("vessel {sysid} seen"),
+        Write::Flush(_) => "flush".into(),
+    }
+}
+
+/// The one writer: batches whatever is queued into a transaction. A row
+/// that can never be written is logged, counted in the health and dropped,
+/// and the rest of its batch is written at once. Any other failure (a full
+/// or read-only disk, a lock) is retried with back-off (0.25 s doubling to
+/// 5 s) until it passes; meanwhile the health says so and nothing queued
+/// is dropped unless the backlog passes its bound (then the oldest track
+/// points go first, counted). Flushes complete only once everything before
+/// them is committed.
 async fn writer(
     pool: SqlitePool,
     mut rx: mpsc::UnboundedReceiver<Write>,
     health: watch::Sender<StoreHealth>,
-    fail: std::sync::Arc<std::sync::atomic::AtomicBool>,
 ) {
     const BATCH: usize = 2000;
     const MAX_BACKLOG: usize = 200_000;
     let mut backlog: std::collections::VecDeque<Write> = std::collections::VecDeque::new();
+    let mut h = health.borrow().clone();
+    let mut backoff = Duration::from_millis(250);
     loop {
         if backlog.is_empty() {
             match rx.recv().await {
@@ -584,44 +774,219 @@ async fn writer(
             backlog.push_back(w);
         }
         while backlog.len() > MAX_BACKLOG {
-            backlog.pop_front();
+            let Some(i) = backlog.iter().position(|w| matches!(w, Write::Track { .. })) else {
+                break;
+            };
+            backlog.remove(i);
+            h.shed_rows += 1;
         }
         let n = backlog.len().min(BATCH);
-        let result: Result<(), sqlx::Error> = async {
-            if fail.load(std::sync::atomic::Ordering::SeqCst) {
-                return Err(sqlx::Error::Io(std::io::Error::other(
-                    "database or disk is full (injected fault)",
-                )));
-            }
-            let mut tx = pool.begin().await?;
-            for w in backlog.iter().take(n) {
-                apply(&mut tx, w).await?;
-            }
-            tx.commit().await
-        }
-        .await;
-        match result {
+        let mut batch: Vec<Write> = backlog.drain(..n).collect();
+        match write_batch(&pool, &batch).await {
             Ok(()) => {
-                for w in backlog.drain(..n) {
+                for w in batch {
                     if let Write::Flush(done) = w {
                         let _ = done.send(());
                     }
                 }
-                if !health.borrow().ok {
-                    let _ = health.send(StoreHealth {
-                        ok: true,
-                        last_error: None,
-                    });
+                backoff = Duration::from_millis(250);
+                h.ok = true;
+                h.last_error = None;
+            }
+            Err((Some(k), e)) if permanent(&e) => {
+                // drop the bad row, keep the rest (and every flush) in order
+                let bad = batch.remove(k);
+                tracing::error!(error = %e, row = %describe(&bad), "a row that can never be written was dropped");
+                h.dropped_rows += 1;
+                h.last_dropped = Some(format!("{}: {e}", describe(&bad)));
+                for w in batch.into_iter().rev() {
+                    backlog.push_front(w);
                 }
             }
-            Err(e) => {
-                tracing::error!(error = %e, "database write failed; retrying");
-                let _ = health.send(StoreHealth {
-                    ok: false,
-                    last_error: Some(e.to_string()),
-                });
-                tokio::time::sleep(Duration::from_millis(500)).await;
+            Err((_, e)) => {
+                tracing::error!(error = %e, backlog = backlog.len() + batch.len(), retry_in_ms = backoff.as_millis() as u64, "database write failed; retrying");
+                for w in batch.into_iter().rev() {
+                    backlog.push_front(w);
+                }
+                h.ok = false;
+                h.last_error = Some(e.to_string());
+                h.backlog = backlog.len();
+                let _ = health.send(h.clone());
+                tokio::time::sleep(backoff).await;
+                backoff = (backoff * 2).min(Duration::from_secs(5));
+                continue;
             }
+        }
+        h.backlog = backlog.len();
+        if *health.borrow() != h {
+            let _ = health.send(h.clone());
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn event(mission_id: Option<i64>, kind: &str) -> Write {
+        Write::Event {
+            mission_id,
+            run_id: None,
+            mission_time: None,
+            sysid: None,
+            kind: kind.into(),
+            detail: serde_json::json!({}),
+        }
+    }
+
+    async fn count(store: &Store, table: &str) -> i64 {
+        store
+            .counts()
+            .await
+            .unwrap()
+            .into_iter()
+            .find(|(t, _)| t == table)
+            .unwrap()
+            .1
+    }
+
+    async fn flush_in_time(store: &Store) {
+        tokio::time::timeout(Duration::from_secs(10), store.flush())
+            .await
+            .expect("the writer went on")
+            .unwrap();
+    }
+
+    /// A row that breaks its foreign key (an event of a mission deleted
+    /// before the event was written) is dropped and counted; the rows after
+    /// it are written.
+    #[tokio::test]
+    async fn a_row_that_can_never_be_written_does_not_stop_the_others() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(&dir.path().join("t.db")).await.unwrap();
+        let m = store.insert_mission("m", "{}").await.unwrap();
+        store.queue(event(Some(m.id + 1000), "orphan"));
+        store.queue(event(Some(m.id), "good"));
+        store.queue(event(None, "also good"));
+        flush_in_time(&store).await;
+        // created (in the insert's transaction) + the two good ones
+        assert_eq!(count(&store, "events").await, 3);
+        let h = store.health();
+        assert!(h.ok, "{h:?}");
+        assert_eq!(h.dropped_rows, 1);
+        assert!(h.last_dropped.unwrap().contains("orphan"));
+        // the race of the issue: create and delete at once, then a mission
+        // whose rows must all be written
+        for _ in 0..20 {
+            let d = store.insert_mission("gone", "{}").await.unwrap();
+            assert!(store.delete_draft(d.id).await.unwrap());
+        }
+        let run = store.insert_run(m.id, "[1]").await.unwrap();
+        for k in 0..100 {
+            store.queue(Write::Track {
+                run_id: run,
+                sysid: 1,
+                mission_time: k as f64,
+                lat: 22.5,
+                lon: 113.9,
+                heading_deg: None,
+                speed_mps: None,
+            });
+        }
+        flush_in_time(&store).await;
+        assert_eq!(count(&store, "track_points").await, 100);
+        assert_eq!(store.health().dropped_rows, 1);
+    }
+
+    /// A real SQLITE_FULL (the database may not grow): creates fail and
+    /// are not half-committed, queued rows wait; when room comes back the
+    /// writer resumes by itself and writes the backlog.
+    #[tokio::test]
+    async fn a_full_database_recovers_by_itself_and_loses_nothing() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(&dir.path().join("t.db")).await.unwrap();
+        let m = store.insert_mission("m", "{}").await.unwrap();
+        let run = store.insert_run(m.id, "[1]").await.unwrap();
+        let pages = store.page_count().await.unwrap();
+        store
+            .set_fault(Fault {
+                max_pages: Some(pages),
+                read_only: false,
+            })
+            .await
+            .unwrap();
+        // larger than a page: a create needs new pages
+        let big = "x".repeat(20_000);
+        for k in 0..2000 {
+            store.queue(Write::Track {
+                run_id: run,
+                sysid: 1,
+                mission_time: k as f64,
+                lat: 22.5,
+                lon: 113.9,
+                heading_deg: None,
+                speed_mps: None,
+            });
+        }
+        store.queue(Write::Event {
+            mission_id: Some(m.id),
+            run_id: Some(run),
+            mission_time: None,
+            sysid: None,
+            kind: "big".into(),
+            detail: serde_json::json!({ "pad": big }),
+        });
+        let deadline = std::time::Instant::now() + Duration::from_secs(10);
+        while store.health().ok {
+            assert!(std::time::Instant::now() < deadline, "never full");
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        assert!(store.health().last_error.unwrap().contains("full"));
+        for _ in 0..5 {
+            assert!(store.insert_mission(&big, &big).await.is_err());
+        }
+        assert_eq!(store.missions().await.unwrap().len(), 1, "nothing half-committed");
+        store.set_fault(Fault::default()).await.unwrap();
+        flush_in_time(&store).await;
+        let h = store.health();
+        assert!(h.ok && h.backlog == 0 && h.dropped_rows == 0 && h.shed_rows == 0, "{h:?}");
+        assert_eq!(count(&store, "track_points").await, 2000);
+        let again = store.insert_mission("after", "{}").await.unwrap();
+        assert_eq!(store.mission(again.id).await.unwrap().unwrap().name, "after");
+        // and read-only, the same way
+        store
+            .set_fault(Fault {
+                max_pages: None,
+                read_only: true,
+            })
+            .await
+            .unwrap();
+        store.queue(event(Some(m.id), "while read-only"));
+        let deadline = std::time::Instant::now() + Duration::from_secs(10);
+        while store.health().ok {
+            assert!(std::time::Instant::now() < deadline, "never refused");
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        assert!(store.insert_mission("no", "{}").await.is_err());
+        store.set_fault(Fault::default()).await.unwrap();
+        flush_in_time(&store).await;
+        assert!(store.health().ok);
+    }
+
+    #[cfg(unix)]
+    #[tokio::test]
+    async fn database_files_are_private() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("t.db");
+        std::fs::write(&path, b"").unwrap();
+        std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o644)).unwrap();
+        let store = Store::open(&path).await.unwrap();
+        store.insert_mission("m", "{}").await.unwrap();
+        for suffix in ["", "-wal", "-shm"] {
+            let p = dir.path().join(format!("t.db{suffix}"));
+            let mode = std::fs::metadata(&p).unwrap().permissions().mode() & 0o777;
+            assert_eq!(mode, 0o600, "{}", p.display());
         }
     }
 }
