@@ -108,7 +108,10 @@ pub async fn run(cfg: LoadConfig) -> Result<serde_json::Value, String> {
         .await
         .map_err(|e| e.to_string())?
         .id;
-    app.missions.start(id).await.map_err(|e| e.to_string())?;
+    app.missions
+        .start(id, false)
+        .await
+        .map_err(|e| e.to_string())?;
     let bytes = Arc::new(AtomicU64::new(0));
     let mut clients = Vec::new();
     for _ in 0..cfg.clients {

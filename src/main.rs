@@ -103,6 +103,20 @@ struct ServeArgs {
     /// opened from besides the server's own (repeatable).
     #[arg(long = "allow-origin")]
     allow_origin: Vec<String>,
+    /// Delete track points and events of finished missions after this many
+    /// days (default: keep them; link events are capped at 100 000 rows).
+    #[arg(long, value_parser = parse_days)]
+    retention_days: Option<f64>,
+}
+
+fn parse_days(s: &str) -> Result<f64, String> {
+    let d: f64 = s
+        .parse()
+        .map_err(|_| format!("{s:?} is not a number of days"))?;
+    if !(d.is_finite() && d > 0.0 && d <= 36_500.0) {
+        return Err(format!("{d}: must be in (0, 36500] days"));
+    }
+    Ok(d)
 }
 
 #[derive(serde::Deserialize, Default)]
@@ -116,6 +130,7 @@ struct ServeFile {
     origin: Option<[f64; 2]>,
     tlog_dir: Option<PathBuf>,
     signing: Option<bool>,
+    retention_days: Option<f64>,
     allow_host: Option<Vec<String>>,
     allow_origin: Option<Vec<String>>,
 }
@@ -299,8 +314,16 @@ fn serve_config(a: &ServeArgs) -> Result<usv_gcs::app::ServeConfig, Failure> {
     cfg.token = a.token.clone();
     cfg.public_reads = a.public_reads;
     cfg.sign_all = a.signing || file.signing.unwrap_or(false);
+    if let Some(d) = a.retention_days.or(file.retention_days) {
+        parse_days(&d.to_string()).map_err(|e| usage(format!("retention_days: {e}")))?;
+        cfg.retention = Some(std::time::Duration::from_secs_f64(d * 86_400.0));
+    }
     cfg.hosts.hosts = [a.allow_host.clone(), file.allow_host.unwrap_or_default()].concat();
-    cfg.hosts.origins = [a.allow_origin.clone(), file.allow_origin.unwrap_or_default()].concat();
+    cfg.hosts.origins = [
+        a.allow_origin.clone(),
+        file.allow_origin.unwrap_or_default(),
+    ]
+    .concat();
     Ok(cfg)
 }
 

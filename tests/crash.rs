@@ -165,3 +165,63 @@ async fn ten_sigkills_lose_no_mission_and_no_snapshot() {
     );
     let _ = child.kill().await;
 }
+
+/// SIGTERM (what systemd and Docker send) does what Ctrl-C does: the boats
+/// of the running mission LOITER, the mission is kept as interrupted, and
+/// everything queued is written before the process exits.
+#[cfg(unix)]
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn sigterm_stops_cleanly() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("term.db");
+    let mav = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let mut cfg = SimConfig::new(2, format!("127.0.0.1:{mav}").parse().unwrap());
+    cfg.speedup = K;
+    let boats = SimFleet::spawn(cfg).await.unwrap();
+    let (mut child, http) = start_server(&db, mav).await;
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while get(http, "/api/v1/vessels")
+        .await
+        .json()
+        .as_array()
+        .map_or(0, |v| {
+            v.iter().filter(|v| v["position"].is_object()).count()
+        })
+        < 2
+    {
+        assert!(Instant::now() < deadline, "boats not seen");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let id = create_mission(http, &growing_spec("term")).await;
+    start_mission(http, id).await;
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let pid = child.id().unwrap();
+    let status = std::process::Command::new("kill")
+        .args(["-TERM", &pid.to_string()])
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let exit = tokio::time::timeout(Duration::from_secs(30), child.wait())
+        .await
+        .expect("the server stops after SIGTERM")
+        .unwrap();
+    assert!(exit.success(), "{exit:?}");
+    for b in &boats.boats {
+        assert_eq!(
+            b.mode(),
+            usv_gcs::link::rover::LOITER,
+            "boat {} not told to LOITER",
+            b.sysid
+        );
+    }
+    let store = Store::open(&db).await.unwrap();
+    let m = store.mission(id).await.unwrap().unwrap();
+    assert_eq!(m.state, "interrupted");
+    let ev = store.events(Some(id), 0, 100).await.unwrap();
+    assert!(ev.iter().any(|e| e.kind == "interrupted"), "{ev:?}");
+    store.close().await;
+}

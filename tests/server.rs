@@ -481,15 +481,33 @@ async fn an_unwritable_database_is_reported_and_the_boats_stay_controlled() {
         h["store"]["last_error"].as_str().unwrap().contains("full"),
         "{h}"
     );
-    // no request reports success for data that was not committed
-    let listed = get(http, "/api/v1/missions").await.json().as_array().unwrap().len();
-    for k in 0..5 {
-        let r = post(http, "/api/v1/missions", &growing_spec(&format!("while full {k}"))).await;
+    // no request reports success for data that was not committed: a
+    // create that needs new pages (a 2000-vertex outline) is refused
+    let listed = get(http, "/api/v1/missions")
+        .await
+        .json()
+        .as_array()
+        .unwrap()
+        .len();
+    let ring: Vec<[f64; 2]> = (0..=2000)
+        .map(|k| {
+            let a = k as f64 / 2000.0 * std::f64::consts::TAU;
+            [113.9 + 0.0004 * a.cos(), 22.5 + 0.0004 * a.sin()]
+        })
+        .collect();
+    let outline = json!({"type": "Polygon", "coordinates": [ring]});
+    for _ in 0..3 {
+        let r = post(http, "/api/v1/missions", &outline).await;
         assert_eq!(r.status, 503, "{}", String::from_utf8_lossy(&r.body));
         assert_eq!(r.error_code(), "store_unavailable");
     }
     assert_eq!(
-        get(http, "/api/v1/missions").await.json().as_array().unwrap().len(),
+        get(http, "/api/v1/missions")
+            .await
+            .json()
+            .as_array()
+            .unwrap()
+            .len(),
         listed
     );
     let t0 = missions.status(id).unwrap().mission_time;

@@ -174,7 +174,9 @@ function onEvent(m) {
   const e = m.event;
   if (m.source === 'link') {
     const id = e.system_id;
-    logEvent(`${e.event} #${id}${e.text ? ': ' + e.text : ''}${e.name ? ' ' + e.name : ''}`);
+    if (e.event === 'suppressed') logEvent(`${e.count} more ${e.kind} reports held back from ${e.sources}${e.sources_at_least ? '+' : ''} sources in ${Math.round(e.window_s)} s`);
+    else if (e.event === 'route_moved') { logEvent(`boat #${id} now heard from ${e.to} (was ${e.from})`); toast(`boat ${id} is now heard from another address: ${e.to}`); }
+    else logEvent(`${e.event} #${id}${e.text ? ': ' + e.text : ''}${e.name ? ' ' + e.name : ''}`);
     if (e.event === 'lost') toast(`link lost with boat ${id}`);
   } else {
     logEvent(`mission ${e.mission_id}: ${e.kind}${e.sysid != null ? ' #' + e.sysid : ''}`);

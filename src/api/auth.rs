@@ -55,13 +55,19 @@ impl Access {
 /// The token file beside the database: read it, or create it with a new
 /// random token (returned with `true` so the caller prints it once).
 pub fn load_or_create_token(path: &Path) -> std::io::Result<(String, bool)> {
+    load_or_create_secret(path, 32)
+}
+
+/// A private file holding a secret of `bytes` random bytes in hex: read
+/// it, or create it (0600) and say so with `true`.
+pub fn load_or_create_secret(path: &Path, bytes: usize) -> std::io::Result<(String, bool)> {
     if let Ok(t) = std::fs::read_to_string(path) {
         let t = t.trim().to_string();
         if t.len() >= 16 {
             return Ok((t, false));
         }
     }
-    let mut raw = [0u8; 32];
+    let mut raw = vec![0u8; bytes];
     std::fs::File::open("/dev/urandom")?.read_exact(&mut raw)?;
     let token: String = raw.iter().map(|b| format!("{b:02x}")).collect();
     if let Some(dir) = path.parent()

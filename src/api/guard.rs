@@ -91,7 +91,11 @@ pub async fn check(State(s): State<Arc<AppState>>, req: Request, next: Next) -> 
         .into_response();
     }
     let upgrade = req.headers().contains_key(header::UPGRADE);
-    if upgrade && !s.hosts.origin_ok(header_str(req.headers(), header::ORIGIN), host) {
+    if upgrade
+        && !s
+            .hosts
+            .origin_ok(header_str(req.headers(), header::ORIGIN), host)
+    {
         return ApiError::new(
             StatusCode::FORBIDDEN,
             "origin_not_allowed",

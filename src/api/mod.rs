@@ -9,6 +9,7 @@
 
 pub mod auth;
 pub mod guard;
+pub mod heavy;
 mod render;
 mod ws;
 
@@ -31,8 +32,10 @@ use tower_http::trace::TraceLayer;
 
 use crate::geo::LatLon;
 use crate::link::{CommandError, Link, rover};
-use crate::mission::runtime::{MissionError, Missions, spec_of, stored_coverage};
-use crate::mission::spec::{FleetSpec, MissionSpec, SpecError, UploadOptions, parse_upload};
+use crate::mission::runtime::{MissionError, Missions, live_coverage, spec_of, stored_coverage};
+use crate::mission::spec::{
+    FleetSpec, MissionSpec, Resolved, SpecError, UploadOptions, parse_upload,
+};
 use crate::store::{MissionRow, Store, StoreError, Write};
 
 /// Largest request body accepted, bytes.
@@ -47,6 +50,8 @@ pub struct AppState {
     pub started: Instant,
     pub access: auth::Access,
     pub hosts: guard::HostPolicy,
+    /// The pool of CPU-heavy request work.
+    pub heavy: Arc<heavy::Heavy>,
 }
 
 /// An API error: status, a stable code and a message for people.
@@ -210,7 +215,7 @@ pub const ROUTES: &[(&str, &str, &str)] = &[
     (
         "POST",
         "/api/v1/missions/{id}/start",
-        "Start a draft: every boat GUIDED and armed, then the control loop",
+        "Start a draft: every boat GUIDED and armed, then the control loop (query: partial=true starts with the boats that answer; a failed start puts every boat back as it was)",
     ),
     (
         "POST",
@@ -588,11 +593,26 @@ async fn mission_json(s: &AppState, row: &MissionRow, full: bool) -> ApiResult<V
     });
     if full {
         v["spec"] = spec;
-        if let Ok(ms) = spec_of(&row.spec)
-            && let Ok(r) = ms.resolve()
-        {
-            v["outline"] = json!(r.outline());
-            v["planner"] = json!(r.cfg);
+        // resolving a large outline is work: once per version, off the workers
+        let text = row.spec.clone();
+        let key = heavy::Key {
+            what: "resolved",
+            mission: row.id,
+            version: row.updated_ms,
+            arg: 0,
+        };
+        let resolved = s
+            .heavy
+            .run(Some(key), async { Ok(()) }, move |_| {
+                Ok(spec_of(&text)
+                    .ok()
+                    .and_then(|ms| ms.resolve().ok())
+                    .map(|r| (json!(r.outline()), json!(r.cfg))))
+            })
+            .await?;
+        if let Some((outline, planner)) = resolved.as_ref() {
+            v["outline"] = outline.clone();
+            v["planner"] = planner.clone();
         }
         v["run"] = json!(s.store.latest_run(row.id).await?.map(|r| json!({
             "id": r.id, "state": r.state, "started_ms": r.started_ms, "ended_ms": r.ended_ms,
@@ -617,8 +637,16 @@ async fn validated_spec(
     q: &UploadOptions,
 ) -> ApiResult<MissionSpec> {
     let bytes = body(b)?;
-    let spec = parse_upload(&bytes, q)?;
-    let resolved = spec.resolve()?;
+    let q = q.clone();
+    let parsed = s
+        .heavy
+        .run(None, async { Ok(()) }, move |_| {
+            let spec = parse_upload(&bytes, &q)?;
+            let resolved = spec.resolve()?;
+            Ok((spec, resolved))
+        })
+        .await?;
+    let (spec, resolved) = (parsed.0.clone(), &parsed.1);
     // the fleet it will have: the listed boats, or every boat connected now
     let boats = match &spec.fleet {
         FleetSpec::Ids(ids) => ids.len(),
@@ -713,10 +741,19 @@ async fn delete_mission(State(s): S, Path(raw): Path<String>) -> ApiResult<Statu
 }
 
 async fn lifecycle(s: &AppState, raw: &str, action: &str) -> ApiResult<Json<Value>> {
+    lifecycle_with(s, raw, action, false).await
+}
+
+async fn lifecycle_with(
+    s: &AppState,
+    raw: &str,
+    action: &str,
+    partial: bool,
+) -> ApiResult<Json<Value>> {
     let id = mission_id(raw)?;
     mission_row(s, id).await?;
     match action {
-        "start" => s.missions.start(id).await?,
+        "start" => s.missions.start(id, partial).await?,
         "pause" => s.missions.pause(id).await?,
         "resume" => s.missions.resume(id).await?,
         _ => s.missions.abort(id).await?,
@@ -746,18 +783,37 @@ async fn lifecycle(s: &AppState, raw: &str, action: &str) -> ApiResult<Json<Valu
 #[derive(Debug, Deserialize)]
 #[serde(tag = "action", rename_all = "snake_case", deny_unknown_fields)]
 pub(crate) enum WsAction {
-    Start { mission: i64 },
-    Pause { mission: i64 },
-    Resume { mission: i64 },
-    Abort { mission: i64 },
-    Arm { vessel: i64 },
-    Disarm { vessel: i64 },
-    Mode { vessel: i64, mode: Value },
+    Start {
+        mission: i64,
+        #[serde(default)]
+        partial: bool,
+    },
+    Pause {
+        mission: i64,
+    },
+    Resume {
+        mission: i64,
+    },
+    Abort {
+        mission: i64,
+    },
+    Arm {
+        vessel: i64,
+    },
+    Disarm {
+        vessel: i64,
+    },
+    Mode {
+        vessel: i64,
+        mode: Value,
+    },
 }
 
 pub(crate) async fn ws_command(s: Arc<AppState>, a: WsAction) -> ApiResult<Value> {
     let r = match a {
-        WsAction::Start { mission } => lifecycle(&s, &mission.to_string(), "start").await,
+        WsAction::Start { mission, partial } => {
+            lifecycle_with(&s, &mission.to_string(), "start", partial).await
+        }
         WsAction::Pause { mission } => lifecycle(&s, &mission.to_string(), "pause").await,
         WsAction::Resume { mission } => lifecycle(&s, &mission.to_string(), "resume").await,
         WsAction::Abort { mission } => lifecycle(&s, &mission.to_string(), "abort").await,
@@ -768,8 +824,23 @@ pub(crate) async fn ws_command(s: Arc<AppState>, a: WsAction) -> ApiResult<Value
     r.map(|Json(v)| v)
 }
 
-async fn start_mission(State(s): S, Path(raw): Path<String>) -> ApiResult<Json<Value>> {
-    lifecycle(&s, &raw, "start").await
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct StartQuery {
+    /// Start with the boats that answer, putting the others back.
+    #[serde(default)]
+    partial: bool,
+}
+
+async fn start_mission(
+    State(s): S,
+    Path(raw): Path<String>,
+    q: Result<Query<StartQuery>, axum::extract::rejection::QueryRejection>,
+) -> ApiResult<Json<Value>> {
+    let q = q
+        .map_err(|e| ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid", e.body_text()))?
+        .0;
+    lifecycle_with(&s, &raw, "start", q.partial).await
 }
 async fn pause_mission(State(s): S, Path(raw): Path<String>) -> ApiResult<Json<Value>> {
     lifecycle(&s, &raw, "pause").await
@@ -781,23 +852,75 @@ async fn abort_mission(State(s): S, Path(raw): Path<String>) -> ApiResult<Json<V
     lifecycle(&s, &raw, "abort").await
 }
 
-async fn coverage_view(
+/// The body of a heavy answer, made once off the async workers.
+type Rendered = (&'static str, Vec<u8>);
+
+fn rendered(r: Arc<Rendered>) -> Response {
+    (
+        [(header::CONTENT_TYPE, HeaderValue::from_static(r.0))],
+        Bytes::from(r.1.clone()),
+    )
+        .into_response()
+}
+
+fn json_bytes(v: &Value) -> ApiResult<Vec<u8>> {
+    serde_json::to_vec(v)
+        .map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", e.to_string()))
+}
+
+/// Where a mission's coverage comes from: the live log of its loop, or its
+/// last stored snapshot.
+enum CoverageSource {
+    Live(
+        f64,
+        Arc<std::sync::RwLock<crate::mission::runtime::LiveLog>>,
+    ),
+    Stored(Option<crate::store::SnapshotRow>),
+}
+
+/// Renders a mission's coverage with `render` in the heavy pool; cached
+/// while the mission is not running (`what` and `arg` name the rendering).
+async fn coverage_job(
     s: &AppState,
-    id: i64,
-) -> ApiResult<(
-    crate::mission::runtime::CoverageView,
-    crate::mission::spec::Resolved,
-)> {
+    raw: &str,
+    what: &'static str,
+    arg: u32,
+    render: fn(&crate::mission::runtime::CoverageView, &Resolved, u32) -> ApiResult<Rendered>,
+) -> ApiResult<Response> {
+    let id = mission_id(raw)?;
     let row = mission_row(s, id).await?;
-    let resolved = spec_of(&row.spec)?.resolve()?;
-    if let Some(v) = s.missions.live_coverage(id).await {
-        return Ok((v, resolved));
-    }
-    let snap = match s.store.latest_run(id).await? {
-        Some(run) => s.store.latest_snapshot(run.id).await?,
-        None => None,
-    };
-    Ok((stored_coverage(&resolved, snap.as_ref())?, resolved))
+    let live = s.missions.live_of(id);
+    let key = live.is_none().then(|| heavy::Key {
+        what,
+        mission: id,
+        version: row.updated_ms,
+        arg,
+    });
+    let store = s.store.clone();
+    let out = s
+        .heavy
+        .run(
+            key,
+            async move {
+                Ok(match live {
+                    Some((t, log)) => CoverageSource::Live(t, log),
+                    None => CoverageSource::Stored(match store.latest_run(id).await? {
+                        Some(run) => store.latest_snapshot(run.id).await?,
+                        None => None,
+                    }),
+                })
+            },
+            move |src| {
+                let resolved = spec_of(&row.spec)?.resolve()?;
+                let view = match src {
+                    CoverageSource::Live(t, log) => live_coverage(&resolved, t, &log),
+                    CoverageSource::Stored(snap) => stored_coverage(&resolved, snap.as_ref())?,
+                };
+                render(&view, &resolved, arg)
+            },
+        )
+        .await?;
+    Ok(rendered(out))
 }
 
 #[derive(Deserialize)]
@@ -822,46 +945,75 @@ async fn coverage_png(
             "scale must be 1..=16",
         ));
     }
-    let (view, _) = coverage_view(&s, mission_id(&raw)?).await?;
-    let png = render::coverage_png(&view, scale)
-        .map_err(|e| ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "too_large", e))?;
-    Ok((
-        [(header::CONTENT_TYPE, HeaderValue::from_static("image/png"))],
-        png,
-    )
-        .into_response())
+    coverage_job(&s, &raw, "png", scale.unwrap_or(0), |view, _, scale| {
+        let png = render::coverage_png(view, (scale > 0).then_some(scale))
+            .map_err(|e| ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "too_large", e))?;
+        Ok(("image/png", png))
+    })
+    .await
 }
 
-async fn coverage_rle(State(s): S, Path(raw): Path<String>) -> ApiResult<Json<Value>> {
-    let (view, resolved) = coverage_view(&s, mission_id(&raw)?).await?;
-    Ok(Json(render::coverage_rle(&view, &resolved)))
+async fn coverage_rle(State(s): S, Path(raw): Path<String>) -> ApiResult<Response> {
+    coverage_job(&s, &raw, "rle", 0, |view, resolved, _| {
+        Ok((
+            "application/json",
+            json_bytes(&render::coverage_rle(view, resolved))?,
+        ))
+    })
+    .await
 }
 
-async fn tracks_geojson(State(s): S, Path(raw): Path<String>) -> ApiResult<Json<Value>> {
-    let id = mission_id(&raw)?;
-    mission_row(&s, id).await?;
-    let rows = match s.store.latest_run(id).await? {
-        Some(run) => s.store.tracks(run.id).await?,
-        None => Vec::new(),
-    };
-    Ok(Json(render::tracks_geojson(&rows)))
+/// Tracks rendered with `render` in the heavy pool; cached while the
+/// mission is not running.
+async fn tracks_job(
+    s: &AppState,
+    raw: &str,
+    what: &'static str,
+    render: fn(&MissionRow, &[crate::store::TrackRow]) -> ApiResult<Rendered>,
+) -> ApiResult<Response> {
+    let id = mission_id(raw)?;
+    let row = mission_row(s, id).await?;
+    let key = (!s.missions.is_active(id)).then(|| heavy::Key {
+        what,
+        mission: id,
+        version: row.updated_ms,
+        arg: 0,
+    });
+    let store = s.store.clone();
+    let out = s
+        .heavy
+        .run(
+            key,
+            async move {
+                Ok(match store.latest_run(id).await? {
+                    Some(run) => store.tracks(run.id).await?,
+                    None => Vec::new(),
+                })
+            },
+            move |rows| render(&row, &rows),
+        )
+        .await?;
+    Ok(rendered(out))
+}
+
+async fn tracks_geojson(State(s): S, Path(raw): Path<String>) -> ApiResult<Response> {
+    tracks_job(&s, &raw, "geojson", |_, rows| {
+        Ok((
+            "application/geo+json",
+            json_bytes(&render::tracks_geojson(rows))?,
+        ))
+    })
+    .await
 }
 
 async fn tracks_gpx(State(s): S, Path(raw): Path<String>) -> ApiResult<Response> {
-    let id = mission_id(&raw)?;
-    let row = mission_row(&s, id).await?;
-    let rows = match s.store.latest_run(id).await? {
-        Some(run) => s.store.tracks(run.id).await?,
-        None => Vec::new(),
-    };
-    Ok((
-        [(
-            header::CONTENT_TYPE,
-            HeaderValue::from_static("application/gpx+xml"),
-        )],
-        render::tracks_gpx(&row.name, &rows),
-    )
-        .into_response())
+    tracks_job(&s, &raw, "gpx", |row, rows| {
+        Ok((
+            "application/gpx+xml",
+            render::tracks_gpx(&row.name, rows).into_bytes(),
+        ))
+    })
+    .await
 }
 
 #[derive(Deserialize)]

@@ -19,7 +19,7 @@
 //! never waits for a client.
 
 use std::collections::HashMap;
-use std::sync::Arc;
+use std::sync::{Arc, RwLock};
 use std::time::Duration;
 
 use axum::extract::State;
@@ -203,16 +203,43 @@ fn compact_status(s: &MissionStatus) -> Value {
     })
 }
 
-/// Cells covered since `from`, with their cover times to 0.1 s.
-fn log_since(log: &LiveLog, from: usize) -> (Vec<u32>, Vec<f64>) {
-    let from = from.min(log.cells.len());
-    (
-        log.cells[from..].to_vec(),
-        log.times[from..]
-            .iter()
-            .map(|t| round(*t as f64, 1))
-            .collect(),
-    )
+/// What a mission's log gained since (`cells`, `history`) offsets.
+struct Since {
+    cells: Vec<u32>,
+    times: Vec<f64>,
+    history: Vec<[f64; 3]>,
+    /// The offsets to ask from next time.
+    next: (usize, usize),
+}
+
+/// Cells covered since `c0` (with their cover times to 0.1 s) and history
+/// since `h0`. The log is read in slices, so the control loop, which
+/// appends to it every tick, never waits long behind a new viewer's
+/// snapshot of a large mission.
+fn log_since(log: &RwLock<LiveLog>, c0: usize, h0: usize) -> Since {
+    const SLICE: usize = 1 << 16;
+    let read = || log.read().unwrap_or_else(|p| p.into_inner());
+    let (n, history) = {
+        let g = read();
+        (g.cells.len(), g.history[h0.min(g.history.len())..].to_vec())
+    };
+    let next = (n, h0 + history.len());
+    let mut off = c0.min(n);
+    let mut cells = Vec::with_capacity(n - off);
+    let mut times = Vec::with_capacity(n - off);
+    while off < n {
+        let g = read();
+        let end = (off + SLICE).min(n);
+        cells.extend_from_slice(&g.cells[off..end]);
+        times.extend(g.times[off..end].iter().map(|t| round(*t as f64, 1)));
+        off = end;
+    }
+    Since {
+        cells,
+        times,
+        history,
+        next: (next.0, next.1.max(h0)),
+    }
 }
 
 async fn missions_list(s: &AppState) -> Value {
@@ -243,10 +270,9 @@ async fn client(mut sock: WebSocket, s: Arc<AppState>, mut authorized: bool) {
     let mut offsets: HashMap<i64, (usize, usize)> = HashMap::new();
     let mut active = Vec::new();
     for (meta, status, log) in s.missions.live() {
-        let log = log.read().unwrap_or_else(|p| p.into_inner());
-        offsets.insert(meta.id, (log.cells.len(), log.history.len()));
-        let (cells, times) = log_since(&log, 0);
-        active.push(json!({"meta": meta, "status": *status.borrow(), "cells": cells, "times": times, "history": log.history}));
+        let d = log_since(&log, 0, 0);
+        offsets.insert(meta.id, d.next);
+        active.push(json!({"meta": meta, "status": *status.borrow(), "cells": d.cells, "times": d.times, "history": d.history}));
     }
     let events = s
         .store
@@ -279,14 +305,12 @@ async fn client(mut sock: WebSocket, s: Arc<AppState>, mut authorized: bool) {
                 let mut live_ids = Vec::new();
                 for (meta, status, log) in s.missions.live() {
                     live_ids.push(meta.id);
-                    let log = log.read().unwrap_or_else(|p| p.into_inner());
                     let entry = offsets.get(&meta.id).copied();
                     let (c0, h0) = entry.unwrap_or((0, 0));
-                    let (cells, times) = log_since(&log, c0);
-                    let history = log.history[h0.min(log.history.len())..].to_vec();
-                    offsets.insert(meta.id, (log.cells.len(), log.history.len()));
+                    let d = log_since(&log, c0, h0);
+                    offsets.insert(meta.id, d.next);
                     let st = compact_status(&status.borrow());
-                    let mut m = json!({"id": meta.id, "status": st, "cells": cells, "times": times, "history": history});
+                    let mut m = json!({"id": meta.id, "status": st, "cells": d.cells, "times": d.times, "history": d.history});
                     if entry.is_none() {
                         // a mission that started since the snapshot: its facts once
                         m["meta"] = json!(meta);

@@ -537,9 +537,7 @@ impl Inner {
                 .get(endpoint)
                 .and_then(|s| s.as_ref())
                 .map(lock);
-            let reports = st
-                .reports
-                .get_or_insert_with(|| reports::Reports::new(now));
+            let reports = st.reports.get_or_insert_with(|| reports::Reports::new(now));
             let on_frame = |raw: frame::RawFrame| {
                 let sys = raw.header.system_id as u8;
                 if let Some(s) = signer.as_mut()

@@ -50,13 +50,11 @@ impl Reports {
     pub fn admit(&mut self, kind: &'static str, system_id: u8, source: &str) -> bool {
         let w = self.kinds.entry(kind).or_default();
         let key = (system_id, source.to_string());
-        if w.reported.contains(&key) {
-            return false;
-        }
-        if w.reported.len() < PER_WINDOW {
+        if !w.reported.contains(&key) && w.reported.len() < PER_WINDOW {
             w.reported.insert(key);
             return true;
         }
+        // a repeat, or one too many: held back and counted
         w.suppressed += 1;
         if w.sources.len() < MAX_SOURCES {
             w.sources.insert(key.1);
@@ -106,7 +104,7 @@ mod tests {
             }
         }
         assert_eq!(full, PER_WINDOW);
-        // a repeat of one reported is not reported again in the window
+        // a repeat of one reported is not reported again in the window (counted)
         assert!(!r.admit("sysid_conflict", 1, "10.0.0.9:0"));
         // other kinds have their own quota
         assert!(r.admit("route_moved", 3, "10.0.0.9:1"));
@@ -122,7 +120,7 @@ mod tests {
                 ..
             } => {
                 assert_eq!(kind, "sysid_conflict");
-                assert_eq!(*count, 20_000 - PER_WINDOW as u64);
+                assert_eq!(*count, 20_000 - PER_WINDOW as u64 + 1);
                 assert_eq!(*sources, MAX_SOURCES);
                 assert!(*sources_at_least);
             }

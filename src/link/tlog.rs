@@ -184,7 +184,10 @@ mod tests {
         {
             use std::os::unix::fs::PermissionsExt;
             for n in &names {
-                let m = std::fs::metadata(dir.path().join(n)).unwrap().permissions().mode();
+                let m = std::fs::metadata(dir.path().join(n))
+                    .unwrap()
+                    .permissions()
+                    .mode();
                 assert_eq!(m & 0o777, 0o600, "{n}");
             }
         }

@@ -160,7 +160,6 @@ enum Cmd {
     Pause(oneshot::Sender<Result<(), MissionError>>),
     Resume(oneshot::Sender<Result<(), MissionError>>),
     Abort(oneshot::Sender<Result<(), MissionError>>),
-    Coverage(oneshot::Sender<CoverageView>),
 }
 
 /// The coverage of a mission for images and bitmaps.
@@ -225,6 +224,11 @@ struct Inner {
     link: Link,
     store: Store,
     speedup: f64,
+    /// Where the control loops run.
+    rt: tokio::runtime::Handle,
+    /// Per interrupted mission, the task that LOITERs its boats as they are
+    /// heard after a restart.
+    recovering: Mutex<HashMap<i64, tokio::task::JoinHandle<()>>>,
     active: Mutex<HashMap<i64, Handle>>,
     events: tokio::sync::broadcast::Sender<serde_json::Value>,
 }
@@ -240,11 +244,19 @@ pub fn spec_of(row_spec: &str) -> Result<MissionSpec, MissionError> {
 
 impl Missions {
     pub fn new(link: Link, store: Store, speedup: f64) -> Self {
+        Self::on(link, store, speedup, tokio::runtime::Handle::current())
+    }
+
+    /// A manager whose control loops run on `rt` (the server gives them a
+    /// runtime of their own, so that no request can delay a tick).
+    pub fn on(link: Link, store: Store, speedup: f64, rt: tokio::runtime::Handle) -> Self {
         Missions {
             inner: Arc::new(Inner {
                 link,
                 store,
                 speedup,
+                rt,
+                recovering: Mutex::new(HashMap::new()),
                 active: Mutex::new(HashMap::new()),
                 events: tokio::sync::broadcast::channel(256).0,
             }),
@@ -272,24 +284,35 @@ impl Missions {
                     store.set_run_state(run.id, state::INTERRUPTED).await?;
                     let sysids: Vec<u8> = serde_json::from_str(&run.vessels).unwrap_or_default();
                     let link = self.inner.link.clone();
-                    tokio::spawn(async move {
+                    let task = tokio::spawn(async move {
                         let deadline = Instant::now() + Duration::from_secs(120);
                         let mut left = sysids;
                         while !left.is_empty() && Instant::now() < deadline {
-                            let mut still = Vec::new();
-                            for s in left {
-                                if link.vehicle(s).is_some_and(|v| v.link == LinkStatus::Ok) {
-                                    if let Err(e) = link.set_mode(s, rover::LOITER).await {
-                                        tracing::warn!(sysid = s, error = %e, "could not LOITER a boat of an interrupted mission");
-                                    }
-                                } else {
-                                    still.push(s);
-                                }
+                            // every boat heard now, at once
+                            let (heard, still): (Vec<u8>, Vec<u8>) = left.iter().partition(|&&s| {
+                                link.vehicle(s).is_some_and(|v| v.link == LinkStatus::Ok)
+                            });
+                            let tasks: Vec<_> = heard
+                                .into_iter()
+                                .map(|s| {
+                                    let link = link.clone();
+                                    tokio::spawn(async move {
+                                        if let Err(e) = link.set_mode(s, rover::LOITER).await {
+                                            tracing::warn!(sysid = s, error = %e, "could not LOITER a boat of an interrupted mission");
+                                        }
+                                    })
+                                })
+                                .collect();
+                            for t in tasks {
+                                let _ = t.await;
                             }
                             left = still;
                             tokio::time::sleep(Duration::from_millis(200)).await;
                         }
                     });
+                    // a resume or an abort ends it: it must never LOITER a
+                    // boat the resumed mission has just engaged
+                    lock(&self.inner.recovering).insert(m.id, task);
                 }
                 store.queue(Write::Event {
                     mission_id: Some(m.id),
@@ -317,8 +340,7 @@ impl Missions {
             state::INTERRUPTED,
         ] {
             for m in store.missions_in(st).await? {
-                let Err(e) = spec_of(&m.spec).and_then(|s| s.resolve().map_err(Into::into))
-                else {
+                let Err(e) = spec_of(&m.spec).and_then(|s| s.resolve().map_err(Into::into)) else {
                     continue;
                 };
                 let why = format!("the stored mission is no longer valid: {e}");
@@ -390,12 +412,12 @@ impl Missions {
         lock(&self.inner.active).contains_key(&id)
     }
 
-    /// Live coverage of an active mission.
-    pub async fn live_coverage(&self, id: i64) -> Option<CoverageView> {
-        let cmd = lock(&self.inner.active).get(&id).map(|h| h.cmd.clone())?;
-        let (tx, rx) = oneshot::channel();
-        cmd.send(Cmd::Coverage(tx)).await.ok()?;
-        rx.await.ok()
+    /// What a viewer needs to build an active mission's coverage off the
+    /// loop: its mission time now and its shared log.
+    pub fn live_of(&self, id: i64) -> Option<(f64, Arc<RwLock<LiveLog>>)> {
+        lock(&self.inner.active)
+            .get(&id)
+            .map(|h| (h.status.borrow().mission_time, h.log.clone()))
     }
 
     async fn event(
@@ -419,11 +441,14 @@ impl Missions {
     /// Puts boats in GUIDED and arms them, all at once. Each step gets up
     /// to [`ENGAGE_ROUNDS`] rounds (each round is the link's own bounded
     /// retries), so a lossy link does not fail a start (40 % loss each way:
-    /// a round succeeds about one time in three); a clear refusal is final,
-    /// and then the boats go to LOITER and the error names the boat and its
-    /// reason.
-    async fn engage(&self, sysids: &[u8]) -> Result<(), MissionError> {
+    /// a round succeeds about one time in three); a clear refusal is final.
+    /// A boat that fails is put back as it was found (disarmed if it was,
+    /// its old mode); with `partial` the others go on, otherwise they are
+    /// put back too and the error names every boat that failed and why.
+    /// Returns the boats engaged.
+    async fn engage(&self, sysids: &[u8], partial: bool) -> Result<Vec<u8>, MissionError> {
         let link = &self.inner.link;
+        let before = self.states(sysids);
         let tasks: Vec<_> = sysids
             .iter()
             .map(|&s| {
@@ -451,21 +476,80 @@ impl Missions {
                 })
             })
             .collect();
-        let mut errors = Vec::new();
-        for (s, t) in sysids.iter().zip(tasks) {
+        let mut failed = Vec::new();
+        let mut engaged = Vec::new();
+        for (&s, t) in sysids.iter().zip(tasks) {
             match t.await {
-                Ok(Ok(())) => {}
-                Ok(Err(e)) => errors.push(format!("vessel {s}: {e}")),
-                Err(e) => errors.push(format!("vessel {s}: {e}")),
+                Ok(Ok(())) => engaged.push(s),
+                Ok(Err(e)) => failed.push(format!("vessel {s}: {e}")),
+                Err(e) => failed.push(format!("vessel {s}: {e}")),
             }
         }
-        if errors.is_empty() {
-            return Ok(());
+        if failed.is_empty() {
+            return Ok(engaged);
         }
-        for &s in sysids {
-            let _ = link.set_mode(s, rover::LOITER).await;
+        let keep = partial && !engaged.is_empty();
+        let restore: Vec<(u8, Option<(u32, bool)>)> = before
+            .into_iter()
+            .filter(|(s, _)| !keep || !engaged.contains(s))
+            .collect();
+        self.restore(&restore).await;
+        if keep {
+            tracing::warn!(failed = %failed.join("; "), ?engaged, "started with the boats that answered");
+            return Ok(engaged);
         }
-        Err(MissionError::Vessel(errors.join("; ")))
+        let hint = if engaged.is_empty() {
+            String::new()
+        } else {
+            format!(
+                "; every boat was put back as it was (start with ?partial=true to go with vessels {engaged:?})"
+            )
+        };
+        Err(MissionError::Vessel(format!("{}{hint}", failed.join("; "))))
+    }
+
+    /// Ends the LOITER-on-hearing task of an interrupted mission.
+    fn stop_recovering(&self, id: i64) {
+        if let Some(t) = lock(&self.inner.recovering).remove(&id) {
+            t.abort();
+        }
+    }
+
+    /// Each boat's (mode, armed) now, to put it back later.
+    fn states(&self, sysids: &[u8]) -> Vec<(u8, Option<(u32, bool)>)> {
+        sysids
+            .iter()
+            .map(|&s| (s, self.inner.link.vehicle(s).map(|v| (v.mode, v.armed))))
+            .collect()
+    }
+
+    /// Puts boats back as they were: disarmed if they were, then their old
+    /// mode (a boat not known before is told to LOITER).
+    async fn restore(&self, boats: &[(u8, Option<(u32, bool)>)]) {
+        let tasks: Vec<_> = boats
+            .iter()
+            .map(|&(s, before)| {
+                let link = self.inner.link.clone();
+                tokio::spawn(async move {
+                    let (mode, armed) = before.unwrap_or((rover::LOITER, true));
+                    let now = link.vehicle(s);
+                    if !armed
+                        && now.as_ref().is_some_and(|v| v.armed)
+                        && let Err(e) = link.arm(s, false).await
+                    {
+                        tracing::warn!(sysid = s, error = %e, "could not disarm a boat after a failed start");
+                    }
+                    if now.as_ref().is_some_and(|v| v.mode != mode)
+                        && let Err(e) = link.set_mode(s, mode).await
+                    {
+                        tracing::warn!(sysid = s, error = %e, "could not put a boat back in its mode after a failed start");
+                    }
+                })
+            })
+            .collect();
+        for t in tasks {
+            let _ = t.await;
+        }
     }
 
     fn claimed(&self) -> Vec<u8> {
@@ -475,8 +559,9 @@ impl Missions {
             .collect()
     }
 
-    /// Starts a draft mission.
-    pub async fn start(&self, id: i64) -> Result<(), MissionError> {
+    /// Starts a draft mission; with `partial`, with the boats that answer
+    /// even if some do not (they are put back as they were).
+    pub async fn start(&self, id: i64, partial: bool) -> Result<(), MissionError> {
         let store = &self.inner.store;
         let row = store.mission(id).await?.ok_or(MissionError::NotFound(id))?;
         if row.state != state::DRAFT || self.is_active(id) {
@@ -526,18 +611,23 @@ impl Missions {
             ));
         }
         resolved.check_tick(sysids.len(), self.inner.speedup)?;
-        self.engage(&sysids).await?;
-        let run_id = store
-            .insert_run(id, &serde_json::to_string(&sysids).unwrap_or_default())
-            .await?;
-        if !store
-            .transition(id, &[state::DRAFT], state::RUNNING, None)
-            .await?
+        let before = self.states(&sysids);
+        let sysids = self.engage(&sysids, partial).await?;
+        // the boats are engaged: if the start cannot be recorded (a full
+        // disk, a concurrent change), they are put back as they were
+        let run_id = match store
+            .start_run(id, &serde_json::to_string(&sysids).unwrap_or_default())
+            .await
         {
-            return Err(MissionError::Conflict(format!(
-                "mission {id} changed state meanwhile"
-            )));
-        }
+            Ok(Some(run)) => run,
+            failed => {
+                self.restore(&before).await;
+                return Err(match failed {
+                    Err(e) => e.into(),
+                    _ => MissionError::Conflict(format!("mission {id} changed state meanwhile")),
+                });
+            }
+        };
         self.event(
             id,
             Some(run_id),
@@ -657,7 +747,7 @@ impl Missions {
             alone_since: None,
             lateness: Vec::new(),
         };
-        let task = tokio::spawn(rt.run(cmd_rx, status_tx));
+        let task = self.inner.rt.spawn(rt.run(cmd_rx, status_tx));
         if let Some(h) = lock(&self.inner.active).get_mut(&id) {
             h.task = Some(task);
         }
@@ -751,6 +841,7 @@ impl Missions {
             let store = &self.inner.store;
             let row = store.mission(id).await?.ok_or(MissionError::NotFound(id))?;
             if row.state == state::INTERRUPTED {
+                self.stop_recovering(id);
                 store
                     .transition(id, &[state::INTERRUPTED], state::ABORTED, None)
                     .await?;
@@ -781,6 +872,7 @@ impl Missions {
             .latest_run(id)
             .await?
             .ok_or_else(|| MissionError::Internal(format!("mission {id} has no run")))?;
+        self.stop_recovering(id);
         let spec = spec_of(&row.spec)?;
         let resolved = spec.resolve()?;
         let sysids: Vec<u8> = serde_json::from_str(&run.vessels)
@@ -820,16 +912,18 @@ impl Missions {
                 "none of the mission's boats is connected".into(),
             ));
         }
-        self.engage(&present).await?;
-        if !store
-            .transition(id, &[state::INTERRUPTED], state::RUNNING, None)
-            .await?
-        {
-            return Err(MissionError::Conflict(format!(
-                "mission {id} changed state meanwhile"
-            )));
+        let before = self.states(&present);
+        self.engage(&present, false).await?;
+        match store.resume_run(id, run.id).await {
+            Ok(true) => {}
+            failed => {
+                self.restore(&before).await;
+                return Err(match failed {
+                    Err(e) => e.into(),
+                    _ => MissionError::Conflict(format!("mission {id} changed state meanwhile")),
+                });
+            }
         }
-        store.set_run_state(run.id, state::RUNNING).await?;
         self.event(
             id,
             Some(run.id),
@@ -908,6 +1002,36 @@ pub fn decode_maps(blob: &[u8], cells: usize) -> Result<SavedMaps, MissionError>
         .map(|b| f32::from_le_bytes(b.try_into().unwrap_or_default()))
         .collect();
     Ok((maps, swept, cover))
+}
+
+/// Builds an active mission's coverage at mission time `t` from its shared
+/// log, off the control loop: the area is rebuilt from the spec, and the
+/// log is read in slices so the loop, which appends to it every tick,
+/// never waits long for its lock.
+pub fn live_coverage(resolved: &Resolved, t: f64, log: &RwLock<LiveLog>) -> CoverageView {
+    const SLICE: usize = 1 << 16;
+    let mut area: Area = resolved.area();
+    area.update(t);
+    let cells = area.geom.cells();
+    let mut cover_time = vec![f32::NAN; cells];
+    let n = log.read().unwrap_or_else(|p| p.into_inner()).cells.len();
+    let mut off = 0;
+    while off < n {
+        let g = log.read().unwrap_or_else(|p| p.into_inner());
+        let end = (off + SLICE).min(n);
+        for (&c, &tc) in g.cells[off..end].iter().zip(&g.times[off..end]) {
+            if let Some(slot) = cover_time.get_mut(c as usize) {
+                *slot = tc;
+            }
+        }
+        off = end;
+    }
+    CoverageView {
+        geom: area.geom,
+        active: area.active().clone(),
+        cover_time,
+        mission_time: t,
+    }
 }
 
 /// Builds the coverage view of a stored mission from its last snapshot.
@@ -1012,14 +1136,6 @@ impl Runtime {
                         Cmd::Pause(reply) => { let _ = reply.send(self.pause().await); }
                         Cmd::Resume(reply) => { let _ = reply.send(self.resume().await); }
                         Cmd::Abort(reply) => { let _ = reply.send(Ok(())); break End::Aborted; }
-                        Cmd::Coverage(reply) => {
-                            let _ = reply.send(CoverageView {
-                                geom: self.planner.area().geom,
-                                active: self.planner.area().active().clone(),
-                                cover_time: self.cover_time.clone(),
-                                mission_time: self.t,
-                            });
-                        }
                     }
                 }
                 ev = link_events.recv() => {
@@ -1322,7 +1438,7 @@ impl Runtime {
                     .is_some_and(|v| v.link == LinkStatus::Ok)
             })
             .collect();
-        self.missions.engage(&present).await?;
+        self.missions.engage(&present, false).await?;
         self.paused = false;
         self.record(state::PAUSED, state::RUNNING, "resumed").await
     }

@@ -277,7 +277,12 @@ impl PlannerConfig {
             self.rudder_max_deg > 0.0 && self.rudder_max_deg < 90.0,
             "in (0, 90) degrees",
         )?;
-        above("rudder_rate_deg", self.rudder_rate_deg, 90.0, " degrees per step")?;
+        above(
+            "rudder_rate_deg",
+            self.rudder_rate_deg,
+            90.0,
+            " degrees per step",
+        )?;
         above("target_timeout", self.target_timeout, 3_600.0, " s")?;
         check(
             "s_min",

@@ -623,17 +623,33 @@ pub fn segments_intersect(p1: Vec2, p2: Vec2, q1: Vec2, q2: Vec2) -> bool {
 /// The first pair of non-adjacent edges that intersect, if any.
 pub fn self_intersection(ring: &[Vec2]) -> Option<(usize, usize)> {
     let n = ring.len();
-    for i in 0..n {
-        for j in i + 1..n {
-            if j == i + 1 || (i == 0 && j == n - 1) {
+    // sweep along x: only edges whose x-ranges overlap can cross, so a
+    // 10 000-vertex shoreline costs about n log n, not n²
+    let mut edges: Vec<(f64, f64, usize)> = (0..n)
+        .map(|i| {
+            let (a, b) = (ring[i], ring[(i + 1) % n]);
+            (a.x.min(b.x), a.x.max(b.x), i)
+        })
+        .collect();
+    edges.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.2.cmp(&b.2)));
+    let mut found: Option<(usize, usize)> = None;
+    for (k, &(_, x1, i)) in edges.iter().enumerate() {
+        for &(x0j, _, j) in &edges[k + 1..] {
+            if x0j > x1 {
+                break;
+            }
+            let (lo, hi) = (i.min(j), i.max(j));
+            if hi == lo + 1 || (lo == 0 && hi == n - 1) {
                 continue;
             }
-            if segments_intersect(ring[i], ring[(i + 1) % n], ring[j], ring[(j + 1) % n]) {
-                return Some((i, j));
+            if segments_intersect(ring[lo], ring[(lo + 1) % n], ring[hi], ring[(hi + 1) % n])
+                && found.is_none_or(|f| (lo, hi) < f)
+            {
+                found = Some((lo, hi));
             }
         }
     }
-    None
+    found
 }
 
 #[cfg(test)]
@@ -749,6 +765,28 @@ mod tests {
             .map(|&(x, y)| Vec2::new(x, y))
             .collect();
         assert_eq!(self_intersection(&square), None);
+    }
+
+    proptest::proptest! {
+        /// The sweep finds exactly the first crossing the all-pairs check finds.
+        #[test]
+        fn sweep_equals_all_pairs(pts in proptest::collection::vec((-20i32..20, -20i32..20), 3..24)) {
+            let ring: Vec<Vec2> = pts.iter().map(|&(x, y)| Vec2::new(x as f64, y as f64)).collect();
+            let n = ring.len();
+            let mut brute = None;
+            'o: for i in 0..n {
+                for j in i + 1..n {
+                    if j == i + 1 || (i == 0 && j == n - 1) {
+                        continue;
+                    }
+                    if segments_intersect(ring[i], ring[(i + 1) % n], ring[j], ring[(j + 1) % n]) {
+                        brute = Some((i, j));
+                        break 'o;
+                    }
+                }
+            }
+            proptest::prop_assert_eq!(self_intersection(&ring), brute);
+        }
     }
 
     #[test]

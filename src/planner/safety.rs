@@ -169,7 +169,8 @@ pub fn filter(
         return pass;
     }
     let dt = params.control_dt;
-    let steps = ((sp.horizon / dt).round() as usize).clamp(1, crate::planner::config::MAX_ROLLOUT_STEPS);
+    let steps =
+        ((sp.horizon / dt).round() as usize).clamp(1, crate::planner::config::MAX_ROLLOUT_STEPS);
     let here = Vec2::new(me.x, me.y);
     let want = sp.safe_distance + sp.margin;
     // per predicted path: the distance to keep (`req`), and the part of it

@@ -208,6 +208,9 @@ fn make_private(path: &Path) {
     let _ = path;
 }
 
+/// Link events (of no mission) kept at most; older ones are pruned.
+pub const MAX_LINK_EVENTS: i64 = 100_000;
+
 /// How many snapshots to keep per run (older ones are pruned).
 const KEEP_SNAPSHOTS: i64 = 3;
 
@@ -345,12 +348,14 @@ impl Store {
             .execute(&mut *tx)
             .await?;
         let id = r.last_insert_rowid();
-        sqlx::query("INSERT INTO events (time_ms, mission_id, kind, detail) VALUES (?, ?, 'created', ?)")
-            .bind(now)
-            .bind(id)
-            .bind(serde_json::json!({"name": name}).to_string())
-            .execute(&mut *tx)
-            .await?;
+        sqlx::query(
+            "INSERT INTO events (time_ms, mission_id, kind, detail) VALUES (?, ?, 'created', ?)",
+        )
+        .bind(now)
+        .bind(id)
+        .bind(serde_json::json!({"name": name}).to_string())
+        .execute(&mut *tx)
+        .await?;
         tx.commit().await?;
         Ok(MissionRow {
             id,
@@ -457,6 +462,59 @@ impl Store {
         .execute(&self.pool)
         .await?;
         Ok(r.last_insert_rowid())
+    }
+
+    /// Starts a run: the mission goes from `draft` to `running` and its run
+    /// is inserted, together or not at all. None: the mission was no longer
+    /// a draft.
+    pub async fn start_run(
+        &self,
+        mission_id: i64,
+        vessels: &str,
+    ) -> Result<Option<i64>, StoreError> {
+        let mut tx = self.pool.begin().await?;
+        let moved = sqlx::query("UPDATE missions SET state = 'running', error = NULL, updated_ms = ? WHERE id = ? AND state = 'draft'")
+            .bind(now_ms())
+            .bind(mission_id)
+            .execute(&mut *tx)
+            .await?
+            .rows_affected();
+        if moved != 1 {
+            tx.rollback().await?;
+            return Ok(None);
+        }
+        let r = sqlx::query(
+            "INSERT INTO runs (mission_id, started_ms, state, vessels) VALUES (?, ?, 'running', ?)",
+        )
+        .bind(mission_id)
+        .bind(now_ms())
+        .bind(vessels)
+        .execute(&mut *tx)
+        .await?;
+        tx.commit().await?;
+        Ok(Some(r.last_insert_rowid()))
+    }
+
+    /// Resumes an interrupted run: mission and run back to `running`
+    /// together. False: the mission was no longer interrupted.
+    pub async fn resume_run(&self, mission_id: i64, run_id: i64) -> Result<bool, StoreError> {
+        let mut tx = self.pool.begin().await?;
+        let moved = sqlx::query("UPDATE missions SET state = 'running', error = NULL, updated_ms = ? WHERE id = ? AND state = 'interrupted'")
+            .bind(now_ms())
+            .bind(mission_id)
+            .execute(&mut *tx)
+            .await?
+            .rows_affected();
+        if moved != 1 {
+            tx.rollback().await?;
+            return Ok(false);
+        }
+        sqlx::query("UPDATE runs SET state = 'running' WHERE id = ?")
+            .bind(run_id)
+            .execute(&mut *tx)
+            .await?;
+        tx.commit().await?;
+        Ok(true)
     }
 
     pub async fn end_run(&self, run_id: i64, state: &str, report: &str) -> Result<(), StoreError> {
@@ -589,6 +647,34 @@ impl Store {
             .collect())
     }
 
+    /// Keeps the tables bounded: link events (those of no mission) past the
+    /// newest [`MAX_LINK_EVENTS`] are deleted, and with a `retention`,
+    /// track points of runs that ended longer ago and events older than it
+    /// of missions that are over (or of none). Returns the rows deleted.
+    pub async fn prune(&self, retention: Option<Duration>) -> Result<u64, StoreError> {
+        let mut n = sqlx::query(
+            "DELETE FROM events WHERE mission_id IS NULL AND id <= (SELECT id FROM events WHERE mission_id IS NULL ORDER BY id DESC LIMIT 1 OFFSET ?)",
+        )
+        .bind(MAX_LINK_EVENTS)
+        .execute(&self.pool)
+        .await?
+        .rows_affected();
+        if let Some(r) = retention {
+            let cutoff = now_ms() - r.as_millis() as i64;
+            n += sqlx::query("DELETE FROM track_points WHERE run_id IN (SELECT id FROM runs WHERE ended_ms IS NOT NULL AND ended_ms < ?)")
+                .bind(cutoff)
+                .execute(&self.pool)
+                .await?
+                .rows_affected();
+            n += sqlx::query("DELETE FROM events WHERE time_ms < ? AND (mission_id IS NULL OR mission_id IN (SELECT id FROM missions WHERE state IN ('completed', 'aborted', 'failed')))")
+                .bind(cutoff)
+                .execute(&self.pool)
+                .await?
+                .rows_affected();
+        }
+        Ok(n)
+    }
+
     /// Row counts per table (for tests and diagnostics).
     pub async fn counts(&self) -> Result<Vec<(String, i64)>, StoreError> {
         let mut out = Vec::new();
@@ -714,7 +800,10 @@ fn permanent(e: &sqlx::Error) -> bool {
 /// Writes `rows` in one transaction. On failure: which row failed (None:
 /// the transaction itself), and the error. The connection of a failed
 /// batch is closed, not returned to the pool.
-async fn write_batch(pool: &SqlitePool, rows: &[Write]) -> Result<(), (Option<usize>, sqlx::Error)> {
+async fn write_batch(
+    pool: &SqlitePool,
+    rows: &[Write],
+) -> Result<(), (Option<usize>, sqlx::Error)> {
     let mut conn = pool.acquire().await.map_err(|e| (None, e))?;
     let result = async {
         let mut tx = sqlx::Connection::begin(&mut *conn)
@@ -737,8 +826,12 @@ async fn write_batch(pool: &SqlitePool, rows: &[Write]) -> Result<(), (Option<us
 
 fn describe(w: &Write) -> String {
     match w {
-        Write::Event { kind, mission_id, .. } => format!("event {kind} of mission {mission_id:?}"),
-        Write::Track { run_id, sysid, .. } => format!("track point of vessel {sysid} in run {run_id}"),
+        Write::Event {
+            kind, mission_id, ..
+        } => format!("event {kind} of mission {mission_id:?}"),
+        Write::Track { run_id, sysid, .. } => {
+            format!("track point of vessel {sysid} in run {run_id}")
+        }
         Write::Snapshot(s) => format!("snapshot of run {}", s.run_id),
         Write::VesselSeen { sysid, .. } => format!("vessel {sysid} seen"),
         Write::Flush(_) => "flush".into(),
@@ -774,7 +867,10 @@ async fn writer(
             backlog.push_back(w);
         }
         while backlog.len() > MAX_BACKLOG {
-            let Some(i) = backlog.iter().position(|w| matches!(w, Write::Track { .. })) else {
+            let Some(i) = backlog
+                .iter()
+                .position(|w| matches!(w, Write::Track { .. }))
+            else {
                 break;
             };
             backlog.remove(i);
@@ -945,14 +1041,24 @@ mod tests {
         for _ in 0..5 {
             assert!(store.insert_mission(&big, &big).await.is_err());
         }
-        assert_eq!(store.missions().await.unwrap().len(), 1, "nothing half-committed");
+        assert_eq!(
+            store.missions().await.unwrap().len(),
+            1,
+            "nothing half-committed"
+        );
         store.set_fault(Fault::default()).await.unwrap();
         flush_in_time(&store).await;
         let h = store.health();
-        assert!(h.ok && h.backlog == 0 && h.dropped_rows == 0 && h.shed_rows == 0, "{h:?}");
+        assert!(
+            h.ok && h.backlog == 0 && h.dropped_rows == 0 && h.shed_rows == 0,
+            "{h:?}"
+        );
         assert_eq!(count(&store, "track_points").await, 2000);
         let again = store.insert_mission("after", "{}").await.unwrap();
-        assert_eq!(store.mission(again.id).await.unwrap().unwrap().name, "after");
+        assert_eq!(
+            store.mission(again.id).await.unwrap().unwrap().name,
+            "after"
+        );
         // and read-only, the same way
         store
             .set_fault(Fault {
@@ -971,6 +1077,51 @@ mod tests {
         store.set_fault(Fault::default()).await.unwrap();
         flush_in_time(&store).await;
         assert!(store.health().ok);
+    }
+
+    #[tokio::test]
+    async fn prune_bounds_link_events_and_applies_the_retention() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(&dir.path().join("t.db")).await.unwrap();
+        let done = store.insert_mission("done", "{}").await.unwrap();
+        let live = store.insert_mission("live", "{}").await.unwrap();
+        let run = store.insert_run(done.id, "[1]").await.unwrap();
+        let track = || Write::Track {
+            run_id: run,
+            sysid: 1,
+            mission_time: 0.0,
+            lat: 22.5,
+            lon: 113.9,
+            heading_deg: None,
+            speed_mps: None,
+        };
+        store.queue(track());
+        store.queue(event(Some(live.id), "kept: mission not over"));
+        store.queue(event(None, "link"));
+        flush_in_time(&store).await;
+        store.end_run(run, "completed", "{}").await.unwrap();
+        store
+            .transition(done.id, &["draft"], "completed", None)
+            .await
+            .unwrap();
+        // nothing is old enough yet
+        assert_eq!(
+            store.prune(Some(Duration::from_secs(3600))).await.unwrap(),
+            0
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+        let n = store.prune(Some(Duration::from_millis(1))).await.unwrap();
+        // the track point, the link event, the finished mission's created event
+        assert_eq!(n, 3);
+        assert_eq!(count(&store, "track_points").await, 0);
+        let left: Vec<String> = store
+            .events(None, 0, 100)
+            .await
+            .unwrap()
+            .into_iter()
+            .map(|e| e.kind)
+            .collect();
+        assert_eq!(left, vec!["created", "kept: mission not over"]);
     }
 
     #[cfg(unix)]

@@ -47,7 +47,13 @@ try {
   page.on('dialog', (d) => (d.type() === 'prompt' ? d.accept(token) : d.accept()));
   const errors = [];
   page.on('pageerror', (e) => errors.push(String(e)));
-  await page.goto(url + '/');
+  const cspViolations = [];
+  page.on('console', (m) => { if (/Content Security Policy/i.test(m.text())) cspViolations.push(m.text()); });
+  const resp = await page.goto(url + '/');
+  const csp = resp.headers()['content-security-policy'] || '';
+  check('the page is served with a strict Content-Security-Policy',
+    /script-src 'self'/.test(csp) && !/unsafe-inline/.test(csp) && /frame-ancestors 'none'/.test(csp)
+      && resp.headers()['x-content-type-options'] === 'nosniff', csp);
   check('the dashboard asks for the token and then connects', await until('live', async () => (await page.locator('#conn').innerText()) === 'live', 20000).catch(() => false));
   await until('5 boats in the table', async () => (await page.locator('#fleet tbody tr').count()) === 5, 30000);
   check('boats appear in the fleet table', true);
@@ -87,6 +93,24 @@ try {
   check('coverage rises on the chart', later > first, `(${first} -> ${later})`);
   const history = await page.evaluate(() => { const m = [...window.usvState.live.values()][0]; return m ? m.history.length : 0; });
   check('the chart has a coverage history', history > 3, `(${history} points)`);
+  // a hostile mission name (as a GeoJSON's properties.name or a dropped
+  // file's name would bring it) is shown as text and runs nothing
+  const hostile = '<img src=x onerror="window.__xss=1"><script>window.__xss=2</script>';
+  const created = await page.evaluate(async ({ token, hostile }) => {
+    const d = 0.0002;
+    const ring = [[113.9, 22.5], [113.9 + d, 22.5], [113.9 + d, 22.5 + d], [113.9, 22.5 + d], [113.9, 22.5]];
+    const r = await fetch('/api/v1/missions', { method: 'POST', headers: { Authorization: `Bearer ${token}`, 'Content-Type': 'application/json' },
+      body: JSON.stringify({ type: 'Feature', properties: { name: hostile }, geometry: { type: 'Polygon', coordinates: [ring] } }) });
+    return r.status;
+  }, { token, hostile });
+  const hostileRow = page.locator('#missions tbody tr', { hasText: 'onerror' });
+  await until('the hostile draft listed', async () => (await hostileRow.count()) === 1, 20000).catch(() => {});
+  const shown = (await hostileRow.count()) === 1 ? await hostileRow.locator('td.mname').innerText() : '';
+  const ran = await page.evaluate(() => window.__xss);
+  const imgs = await page.locator('#missions img, #missions script').count();
+  check('a hostile mission name renders as text and runs no script', created === 201 && shown === hostile && ran === undefined && imgs === 0,
+    `(status ${created}, shown ${JSON.stringify(shown)}, __xss ${ran}, elements ${imgs})`);
+  check('the dashboard breaks no rule of its own policy', cspViolations.length === 0, cspViolations.join('; '));
   await page.screenshot({ path: join(root, 'target', 'dashboard.png') });
   check('no script errors on the page', errors.length === 0, errors.join('; '));
 } catch (e) {
