@@ -74,7 +74,7 @@ struct ServeArgs {
     #[arg(long)]
     config: Option<PathBuf>,
     /// Where built-in boats start and the default mission is centred, LAT,LON.
-    #[arg(long, value_parser = parse_latlon, allow_negative_numbers = true)]
+    #[arg(long, value_parser = parse_latlon, allow_hyphen_values = true)]
     origin: Option<usv_gcs::geo::LatLon>,
     /// Directory for the per-run .tlog of every MAVLink frame (default: beside the database).
     #[arg(long)]
@@ -147,7 +147,7 @@ struct SimArgs {
     #[arg(long, default_value_t = 1.0)]
     speedup: f64,
     /// Home / EKF origin of the boats, LAT,LON in degrees.
-    #[arg(long, default_value = "22.5,113.9", value_parser = parse_latlon, allow_negative_numbers = true)]
+    #[arg(long, default_value = "22.5,113.9", value_parser = parse_latlon, allow_hyphen_values = true)]
     origin: usv_gcs::geo::LatLon,
     /// Seed for start positions, loss and noise.
     #[arg(long, default_value_t = 1)]
@@ -746,4 +746,29 @@ fn simulate_cmd(a: SimulateArgs) -> Result<(), Failure> {
         write!(out, "{}", simulate::table(&summary)).context("stdout")?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Southern and western sites: `--origin -35.36,149.16` is a value, not
+    /// a flag (it was refused as "unexpected argument '-3'").
+    #[test]
+    fn negative_origins_parse() {
+        let cli = Cli::try_parse_from(["usv-gcs", "serve", "--origin", "-35.36,149.16"])
+            .unwrap_or_else(|e| panic!("{e}"));
+        let Some(Command::Serve(a)) = cli.command else {
+            panic!("not serve")
+        };
+        let o = a.origin.unwrap();
+        assert_eq!((o.lat, o.lon), (-35.36, 149.16));
+        let cli = Cli::try_parse_from(["usv-gcs", "sim", "--origin", "-33.9,-70.6", "--boats", "2"])
+            .unwrap_or_else(|e| panic!("{e}"));
+        let Some(Command::Sim(a)) = cli.command else {
+            panic!("not sim")
+        };
+        assert_eq!((a.origin.lat, a.origin.lon, a.boats), (-33.9, -70.6, 2));
+        assert!(Cli::try_parse_from(["usv-gcs", "serve", "--origin", "-95,0"]).is_err());
+    }
 }

@@ -270,6 +270,10 @@ async fn heavy_reads_leave_the_control_loop_on_time() {
         assert!(c.await.unwrap() < 500, "a heavy GET failed");
     }
     let s = missions.status(id).expect("still running");
+    println!(
+        "under 24 clients of heavy GETs: tick lateness p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+        s.tick.late_p50_ms, s.tick.late_p99_ms, s.tick.late_max_ms
+    );
     assert_eq!(s.state, "running");
     assert!(!lost, "a boat was marked lost");
     assert!(
@@ -582,6 +586,7 @@ async fn a_spoof_flood_is_bounded_and_a_moved_route_is_reported() {
             _ => {}
         }
     }
+    println!("{counted} spoofed conflicts: {conflicts} reported in full, {summed} in {summaries} summaries");
     assert!(
         conflicts + summed >= counted,
         "{conflicts} reported + {summed} summed < {counted}"

@@ -88,7 +88,6 @@ async fn five_boats_are_tracked_put_in_guided_armed_and_moved() {
             Setpoint::Velocity {
                 north: 1.5,
                 east: 0.0,
-                yaw_rad: 0.0,
             },
         )
         .unwrap();

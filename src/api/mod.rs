@@ -890,7 +890,7 @@ async fn coverage_job(
     let id = mission_id(raw)?;
     let row = mission_row(s, id).await?;
     let live = s.missions.live_of(id);
-    let key = live.is_none().then(|| heavy::Key {
+    let key = live.is_none().then_some(heavy::Key {
         what,
         mission: id,
         version: row.updated_ms,
@@ -973,7 +973,7 @@ async fn tracks_job(
 ) -> ApiResult<Response> {
     let id = mission_id(raw)?;
     let row = mission_row(s, id).await?;
-    let key = (!s.missions.is_active(id)).then(|| heavy::Key {
+    let key = (!s.missions.is_active(id)).then_some(heavy::Key {
         what,
         mission: id,
         version: row.updated_ms,

@@ -68,15 +68,21 @@ pub enum CommandError {
 pub enum Setpoint {
     /// Go to (and hold at) this position: type_mask 3580. Persists on the boat.
     Position(LatLon),
-    /// Velocity north/east (m/s) and yaw (rad from north, clockwise):
-    /// type_mask 2535. Expires after 3 s on ArduPilot, so keep sending.
-    Velocity { north: f64, east: f64, yaw_rad: f64 },
+    /// Velocity north/east (m/s) without yaw: type_mask 3527, so the
+    /// autopilot steers along the velocity. (With a yaw, type_mask 2535,
+    /// ArduRover takes a negative north component as reverse thrust: every
+    /// southward course becomes driving backwards.) Expires after 3 s on
+    /// ArduPilot, so keep sending.
+    Velocity { north: f64, east: f64 },
 }
 
 /// type_mask: position only (ignore velocity, acceleration, yaw, yaw rate).
 pub const TYPE_MASK_POSITION: u16 = 3580;
 /// type_mask: velocity and yaw (ignore position, acceleration, yaw rate).
+/// Not sent: ArduRover reverses on a negative north velocity with a yaw.
 pub const TYPE_MASK_VELOCITY_YAW: u16 = 2535;
+/// type_mask: velocity only (ignore position, acceleration, yaw, yaw rate).
+pub const TYPE_MASK_VELOCITY: u16 = 3527;
 
 fn cmd_name(c: MavCmd) -> String {
     let s = format!("{c:?}");
@@ -335,7 +341,11 @@ impl Link {
         }
     }
 
-    /// "Send the boat here": MAV_CMD_DO_REPOSITION (switches to GUIDED).
+    /// "Send the boat here": MAV_CMD_DO_REPOSITION (switches to GUIDED),
+    /// then, for a speed, MAV_CMD_DO_CHANGE_SPEED. The speed is never put
+    /// in the reposition itself: ArduRover refuses a reposition with a
+    /// speed from a boat not yet in GUIDED (FAILED, and the boat is left
+    /// GUIDED and holding), so a go-to from LOITER with a speed failed.
     pub async fn reposition(
         &self,
         sysid: u8,
@@ -351,12 +361,23 @@ impl Link {
                     sysid,
                     cmd,
                     MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-                    [speed_mps, 1.0, 0.0, f32::NAN],
+                    [-1.0, 1.0, 0.0, f32::NAN],
                     (lat, lon, 0.0),
                 ),
             )
             .await;
-        self.accepted(sysid, cmd, outcome?, reason)
+        self.accepted(sysid, cmd, outcome?, reason)?;
+        if speed_mps > 0.0 {
+            let cmd = MavCmd::MAV_CMD_DO_CHANGE_SPEED;
+            let (outcome, reason) = self
+                .with_reason(
+                    sysid,
+                    self.command_long(sysid, cmd, [1.0, speed_mps, -1.0, 0.0, 0.0, 0.0, 0.0]),
+                )
+                .await;
+            self.accepted(sysid, cmd, outcome?, reason)?;
+        }
+        Ok(())
     }
 
     /// One guidance setpoint (no acknowledgement; setpoints outside GUIDED
@@ -376,15 +397,10 @@ impl Link {
                 m.lon_int = lon;
                 m.type_mask = PositionTargetTypemask::from_bits_truncate(TYPE_MASK_POSITION);
             }
-            Setpoint::Velocity {
-                north,
-                east,
-                yaw_rad,
-            } => {
+            Setpoint::Velocity { north, east } => {
                 m.vx = north as f32;
                 m.vy = east as f32;
-                m.yaw = yaw_rad as f32;
-                m.type_mask = PositionTargetTypemask::from_bits_truncate(TYPE_MASK_VELOCITY_YAW);
+                m.type_mask = PositionTargetTypemask::from_bits_truncate(TYPE_MASK_VELOCITY);
             }
         }
         self.send(sysid, &MavMessage::SET_POSITION_TARGET_GLOBAL_INT(m))

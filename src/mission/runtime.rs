@@ -1570,7 +1570,6 @@ pub fn setpoint(resolved: &Resolved, g: &Guidance, o: Observation) -> Setpoint {
         GuidanceStyle::Velocity => Setpoint::Velocity {
             north: g.speed_mps * sin,
             east: g.speed_mps * cos,
-            yaw_rad: enu_to_compass(g.heading_rad),
         },
     }
 }

@@ -134,7 +134,8 @@ pub enum GuidanceStyle {
     /// point along the desired velocity; persists on the boat.
     #[default]
     Position,
-    /// Velocity + yaw (2535); expires on the boat after 3 s.
+    /// Velocity without yaw (3527): the autopilot steers along it; expires
+    /// on the boat after 3 s.
     Velocity,
 }
 

@@ -44,6 +44,14 @@ pub struct BoatConfig {
     pub vessel: VesselParams,
     /// WP_SPEED: speed to position targets, m/s.
     pub cruise_mps: f64,
+    /// Simulated seconds after boot during which the pre-arm checks fail
+    /// (ArduPilot SITL: about 40 s while the EKF settles); 0: none.
+    pub prearm_s: f64,
+    /// Water current, m/s towards east and north: the boat drifts with it.
+    pub current: (f64, f64),
+    /// Standard deviation of wind gusts pushing the boat, m/s (a slowly
+    /// varying drift, 20 s correlation time); 0: calm.
+    pub gust_mps: f64,
 }
 
 impl BoatConfig {
@@ -60,6 +68,9 @@ impl BoatConfig {
             seed: sysid as u64,
             vessel: VesselParams::default(),
             cruise_mps: 2.0,
+            prearm_s: 0.0,
+            current: (0.0, 0.0),
+            gust_mps: 0.0,
         }
     }
 }
@@ -78,6 +89,16 @@ enum Guided {
         yaw: Option<f64>,
         at: f64,
     },
+}
+
+/// GCS failsafe action (FS_ACTION): 0 nothing, 1 RTL, 2 HOLD, 3/4 SmartRTL
+/// (simulated as RTL, then HOLD).
+fn failsafe_mode(action: f32) -> Option<u32> {
+    match action as i32 {
+        1 | 3 => Some(rover::RTL),
+        2 | 4 => Some(rover::HOLD),
+        _ => None,
+    }
 }
 
 /// A telemetry stream: message id, interval (None = off), next due time.
@@ -112,6 +133,16 @@ pub struct Boat {
     pub setpoints_received: u64,
     /// Setpoints dropped because the boat was not in GUIDED.
     pub setpoints_dropped: u64,
+    /// Backwards speed commanded (ArduRover's reverse on a velocity+yaw
+    /// target with a negative north component), m/s.
+    pub reverse_mps: f64,
+    /// The gust part of the drift, m/s east/north.
+    gust: (f64, f64),
+    /// When the ground station's HEARTBEAT was last heard (MAV_GCS_SYSID).
+    last_gcs: Option<f64>,
+    /// The GCS failsafe has fired and not yet been cleared by a HEARTBEAT.
+    pub gcs_failsafe: bool,
+    next_prearm_report: f64,
 }
 
 fn text(severity: MavSeverity, s: &str) -> MavMessage {
@@ -171,6 +202,8 @@ impl Boat {
             ("ARMING_CHECK".to_string(), 1.0),
             ("BATT_CAPACITY".to_string(), 10_000.0),
             ("FS_GCS_ENABLE".to_string(), 0.0),
+            ("FS_GCS_TIMEOUT".to_string(), 5.0),
+            ("FS_ACTION".to_string(), 2.0),
             ("GUID_TIMEOUT".to_string(), VELOCITY_TARGET_TIMEOUT_S as f32),
         ];
         Boat {
@@ -190,8 +223,50 @@ impl Boat {
             battery_used_mah: 0.0,
             setpoints_received: 0,
             setpoints_dropped: 0,
+            reverse_mps: 0.0,
+            gust: (0.0, 0.0),
+            last_gcs: None,
+            gcs_failsafe: false,
+            next_prearm_report: 0.0,
             cfg,
         }
+    }
+
+    /// What keeps the boat from arming now, as ArduPilot words it (several
+    /// at once while its estimator settles after boot).
+    pub fn prearm_failures(&self) -> Vec<&'static str> {
+        let mut out = Vec::new();
+        if !self.booted() {
+            out.push("AHRS: waiting for home");
+        }
+        if !self.gps_ok() {
+            out.push("GPS 1: Bad fix");
+        }
+        if self.t < self.cfg.prearm_s {
+            if self.t < 0.5 * self.cfg.prearm_s {
+                out.push("Gyros inconsistent");
+                out.push("EKF3 waiting for GPS config data");
+            }
+            out.push("AHRS: not using configured AHRS type");
+        }
+        out
+    }
+
+    /// Water current and gusts, m/s east/north.
+    fn drift(&self) -> (f64, f64) {
+        (
+            self.cfg.current.0 + self.gust.0,
+            self.cfg.current.1 + self.gust.1,
+        )
+    }
+
+    /// Velocity over ground, m/s east/north: the hull's through the water,
+    /// backwards when reversing, plus the drift.
+    fn ground_velocity(&self) -> (f64, f64) {
+        let s = self.vessel.state;
+        let u = s.speed - self.reverse_mps;
+        let (d_e, d_n) = self.drift();
+        (u * s.heading.cos() + d_e, u * s.heading.sin() + d_n)
     }
 
     fn booted(&self) -> bool {
@@ -261,12 +336,57 @@ impl Boat {
                 "target not received last 3secs, stopping",
             ));
         }
+        self.gcs_failsafe_check();
+        if self.cfg.prearm_s > 0.0 && !self.armed && self.t >= self.next_prearm_report {
+            // ArduPilot repeats its pre-arm failures every 30 s while disarmed
+            self.next_prearm_report = self.t + 30.0;
+            for r in self.prearm_failures() {
+                self.outbox.push(text(
+                    MavSeverity::MAV_SEVERITY_CRITICAL,
+                    &format!("PreArm: {r}"),
+                ));
+            }
+        }
+        self.reverse_mps = 0.0;
         let (heading, speed) = self.guidance();
         self.vessel.step(heading, speed);
+        // what the hull's own model does not move: reversing, current, wind
+        if self.cfg.gust_mps > 0.0 {
+            let k = dt / 20.0;
+            let sd = self.cfg.gust_mps * (2.0 * k).sqrt();
+            let (g1, g2) = (self.gauss(), self.gauss());
+            self.gust = (
+                self.gust.0 * (1.0 - k) + sd * g1,
+                self.gust.1 * (1.0 - k) + sd * g2,
+            );
+        }
+        let h = self.vessel.state.heading;
+        let (d_e, d_n) = self.drift();
+        self.vessel.state.x += (d_e - self.reverse_mps * h.cos()) * dt;
+        self.vessel.state.y += (d_n - self.reverse_mps * h.sin()) * dt;
         // battery: 20 A at full throttle, 0.5 A idle
         let amps = 0.5 + 19.5 * self.vessel.state.throttle;
         self.battery_used_mah += amps * dt / 3.6;
         self.telemetry();
+    }
+
+    /// ArduPilot's GCS failsafe: armed, in a mode the GCS drives (GUIDED),
+    /// and no HEARTBEAT from MAV_GCS_SYSID for FS_GCS_TIMEOUT: FS_ACTION.
+    fn gcs_failsafe_check(&mut self) {
+        let enabled = self.param("FS_GCS_ENABLE").unwrap_or(0.0) != 0.0;
+        let timeout = self.param("FS_GCS_TIMEOUT").unwrap_or(5.0) as f64;
+        let Some(last) = self.last_gcs else { return };
+        if !enabled || !self.armed || self.gcs_failsafe || self.mode != rover::GUIDED {
+            return;
+        }
+        if self.t - last > timeout {
+            self.gcs_failsafe = true;
+            self.outbox
+                .push(text(MavSeverity::MAV_SEVERITY_CRITICAL, "Failsafe: GCS"));
+            if let Some(m) = failsafe_mode(self.param("FS_ACTION").unwrap_or(2.0)) {
+                self.set_mode(m);
+            }
+        }
     }
 
     fn drive_to(&mut self, e: f64, n: f64, speed: f64) -> (f64, f64) {
@@ -302,13 +422,18 @@ impl Boat {
             rover::GUIDED => match self.guided {
                 Guided::Position { e, n, speed } => self.drive_to(e, n, speed),
                 Guided::Velocity { ve, vn, yaw, .. } => {
-                    let s = ve.hypot(vn);
-                    let h = if s > 0.05 {
-                        vn.atan2(ve)
-                    } else {
-                        yaw.map(compass_to_enu).unwrap_or(self.vessel.state.heading)
-                    };
-                    (h, s.min(self.cfg.vessel.u_max))
+                    let s = ve.hypot(vn).min(self.cfg.vessel.u_max);
+                    match yaw {
+                        // ArduRover: with a yaw, the heading is the yaw and a
+                        // negative north velocity means reverse
+                        Some(y) if vn < 0.0 => {
+                            self.reverse_mps = s;
+                            (compass_to_enu(y), 0.0)
+                        }
+                        Some(y) => (compass_to_enu(y), s),
+                        None if s > 0.05 => (vn.atan2(ve), s),
+                        None => (self.vessel.state.heading, 0.0),
+                    }
                 }
                 Guided::None => match self.keep {
                     Some((e, n)) => self.drive_to(e, n, 1.0),
@@ -386,7 +511,7 @@ impl Boat {
     fn message(&mut self, id: u32) -> Option<MavMessage> {
         let s = self.vessel.state;
         let compass = enu_to_compass(s.heading);
-        let (ve, vn) = (s.speed * s.heading.cos(), s.speed * s.heading.sin());
+        let (ve, vn) = self.ground_velocity();
         Some(match id {
             33 => {
                 let (lat, lon) = self.reported().map_or((0, 0), |p| p.to_e7());
@@ -411,17 +536,26 @@ impl Boat {
             1 => {
                 let cap = self.param("BATT_CAPACITY").unwrap_or(10_000.0) as f64;
                 let remaining = (100.0 * (1.0 - self.battery_used_mah / cap)).clamp(0.0, 100.0);
+                // ArduPilot reports its pre-arm checks as a sensor: present
+                // and enabled, healthy when they pass
                 let sensors = MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_GPS
                     | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_3D_GYRO
-                    | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS;
+                    | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+                    | MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK;
+                let mut health = sensors;
+                if !self.gps_ok() {
+                    health &= !MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_GPS;
+                }
+                if !self.prearm_failures().is_empty() {
+                    health &= !MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK;
+                }
+                if self.t < 0.5 * self.cfg.prearm_s {
+                    health &= !MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_3D_GYRO;
+                }
                 MavMessage::SYS_STATUS(SYS_STATUS_DATA {
                     onboard_control_sensors_present: sensors,
                     onboard_control_sensors_enabled: sensors,
-                    onboard_control_sensors_health: if self.gps_ok() {
-                        sensors
-                    } else {
-                        sensors & !MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_GPS
-                    },
+                    onboard_control_sensors_health: health,
                     voltage_battery: (12_600.0 - 1_800.0 * (1.0 - remaining / 100.0)) as u16,
                     current_battery: ((0.5 + 19.5 * s.throttle) * 100.0) as i16,
                     battery_remaining: remaining.round() as i8,
@@ -451,7 +585,7 @@ impl Boat {
             }
             74 => MavMessage::VFR_HUD(VFR_HUD_DATA {
                 airspeed: s.speed as f32,
-                groundspeed: s.speed as f32,
+                groundspeed: ve.hypot(vn) as f32,
                 alt: 0.0,
                 climb: 0.0,
                 heading: (compass.to_degrees().round() as i16).rem_euclid(360),
@@ -490,6 +624,20 @@ impl Boat {
             }
             _ => return None,
         })
+    }
+
+    /// Sets a parameter that exists (as PARAM_SET would); false if not.
+    pub fn set_param(&mut self, name: &str, value: f32) -> bool {
+        match self.params.iter_mut().find(|(n, _)| n == name) {
+            Some(p) if value.is_finite() => {
+                p.1 = value;
+                if name == "WP_SPEED" {
+                    self.cfg.cruise_mps = value.max(0.1) as f64;
+                }
+                true
+            }
+            _ => false,
+        }
     }
 
     fn param(&self, name: &str) -> Option<f32> {
@@ -562,16 +710,15 @@ impl Boat {
             return MavResult::MAV_RESULT_ACCEPTED;
         }
         if !force {
-            let reason = if !self.booted() {
-                Some("Arm: AHRS: waiting for home")
-            } else if !self.gps_ok() {
-                Some("Arm: GPS: waiting for fix")
-            } else {
-                None
-            };
-            if let Some(r) = reason {
-                self.outbox
-                    .push(text(MavSeverity::MAV_SEVERITY_CRITICAL, r));
+            // every failing check, as ArduPilot reports them on an arm attempt
+            let reasons = self.prearm_failures();
+            if !reasons.is_empty() {
+                for r in reasons {
+                    self.outbox.push(text(
+                        MavSeverity::MAV_SEVERITY_CRITICAL,
+                        &format!("PreArm: {r}"),
+                    ));
+                }
                 return MavResult::MAV_RESULT_FAILED;
             }
         }
@@ -671,6 +818,7 @@ impl Boat {
                 if !target.is_valid() {
                     return MavResult::MAV_RESULT_DENIED;
                 }
+                let speed = (p[0].is_finite() && p[0] > 0.0).then_some(p[0] as f64);
                 if self.mode != rover::GUIDED {
                     if (p[1] as u32) & 1 == 0 {
                         return MavResult::MAV_RESULT_FAILED;
@@ -680,10 +828,29 @@ impl Boat {
                     {
                         return MavResult::MAV_RESULT_FAILED;
                     }
+                    // ArduRover: entering GUIDED here, the new mode cannot
+                    // take a speed yet; the reposition FAILS and the boat is
+                    // left GUIDED, holding where it is
+                    if speed.is_some() {
+                        return MavResult::MAV_RESULT_FAILED;
+                    }
                 }
-                let speed = (p[0].is_finite() && p[0] > 0.0).then_some(p[0] as f64);
                 self.go_to(target, speed);
                 MavResult::MAV_RESULT_ACCEPTED
+            }
+            MAV_CMD_DO_CHANGE_SPEED => {
+                // param2: the speed, m/s (negative: no change)
+                let speed = p[1] as f64;
+                match &mut self.guided {
+                    Guided::Position { speed: s, .. } if self.mode == rover::GUIDED => {
+                        if speed > 0.0 {
+                            *s = speed;
+                        }
+                        MavResult::MAV_RESULT_ACCEPTED
+                    }
+                    // a mode without a destination takes no speed
+                    _ => MavResult::MAV_RESULT_FAILED,
+                }
             }
             _ => MavResult::MAV_RESULT_UNSUPPORTED,
         }
@@ -710,6 +877,13 @@ impl Boat {
             return;
         }
         match msg {
+            MavMessage::HEARTBEAT(h) => {
+                let gcs = self.param("MAV_GCS_SYSID").unwrap_or(255.0) as u8;
+                if from.0 == gcs && h.mavtype == MavType::MAV_TYPE_GCS {
+                    self.last_gcs = Some(self.t);
+                    self.gcs_failsafe = false;
+                }
+            }
             MavMessage::COMMAND_LONG(c) => {
                 let r = self.command(
                     c.command,
@@ -870,12 +1044,7 @@ impl Boat {
                     .trim_end_matches('\0')
                     .to_string();
                 if let Some(i) = self.params.iter().position(|(n, _)| *n == id) {
-                    if s.param_value.is_finite() {
-                        self.params[i].1 = s.param_value;
-                        if id == "WP_SPEED" {
-                            self.cfg.cruise_mps = s.param_value.max(0.1) as f64;
-                        }
-                    }
+                    self.set_param(&id, s.param_value);
                     let m = self.param_value(i);
                     self.outbox.push(m);
                 }
@@ -946,6 +1115,170 @@ mod tests {
             MavMessage::COMMAND_ACK(a) => Some(a.result),
             _ => None,
         })
+    }
+
+    fn guided_armed(b: &mut Boat) {
+        run(b, 2.5);
+        b.handle(GCS, &long(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, rover::GUIDED as f32));
+        b.handle(GCS, &long(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0));
+        assert!(b.armed && b.mode == rover::GUIDED);
+        b.drain();
+    }
+
+    fn velocity(vn: f32, ve: f32, yaw: Option<f32>) -> MavMessage {
+        let mask = if yaw.is_some() { 2535 } else { 3527 };
+        MavMessage::SET_POSITION_TARGET_GLOBAL_INT(SET_POSITION_TARGET_GLOBAL_INT_DATA {
+            target_system: 1,
+            target_component: 1,
+            coordinate_frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+            type_mask: PositionTargetTypemask::from_bits_truncate(mask),
+            vx: vn,
+            vy: ve,
+            yaw: yaw.unwrap_or(0.0),
+            ..Default::default()
+        })
+    }
+
+    /// ArduRover: a velocity+yaw target (type_mask 2535) with a negative
+    /// north velocity is reverse thrust; without the yaw (3527) the boat
+    /// turns and goes that way.
+    #[test]
+    fn velocity_with_yaw_southwards_reverses() {
+        let mut b = boat();
+        b.vessel.state.heading = std::f64::consts::FRAC_PI_2; // facing north
+        guided_armed(&mut b);
+        let (_, y0) = b.local();
+        for _ in 0..50 {
+            b.handle(GCS, &velocity(-1.5, 0.0, Some(std::f32::consts::PI)));
+            b.step();
+        }
+        let (_, y1) = b.local();
+        assert!(b.reverse_mps > 1.0, "reversing");
+        assert!(y1 < y0 - 3.0, "it went south, backwards: {y0} -> {y1}");
+        // it points where the yaw says (south) but drives backwards: north of the hull's bow
+        let mut c = boat();
+        c.vessel.state.heading = std::f64::consts::FRAC_PI_2;
+        guided_armed(&mut c);
+        for _ in 0..200 {
+            c.handle(GCS, &velocity(-1.5, 0.0, None));
+            c.step();
+        }
+        let h = enu_to_compass(c.vessel.state.heading).to_degrees().rem_euclid(360.0);
+        assert!((h - 180.0).abs() < 10.0, "turned to the south: {h}");
+        assert_eq!(c.reverse_mps, 0.0);
+        assert!(c.vessel.state.speed > 1.0, "forward, south");
+    }
+
+    /// ArduPilot's pre-arm checks fail for the first tens of seconds, several
+    /// at once, each reported; SYS_STATUS says the checks fail until then.
+    #[test]
+    fn prearm_checks_fail_with_several_reasons_until_the_estimator_settles() {
+        let mut cfg = BoatConfig::new(1, LatLon::new(22.5, 113.9));
+        cfg.prearm_s = 40.0;
+        let mut b = Boat::new(cfg);
+        run(&mut b, 5.0);
+        b.drain();
+        b.handle(GCS, &long(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0));
+        let msgs = b.drain();
+        let reasons: Vec<String> = msgs
+            .iter()
+            .filter_map(|m| match m {
+                MavMessage::STATUSTEXT(t) => t.text.to_str().ok().map(str::to_string),
+                _ => None,
+            })
+            .collect();
+        assert!(reasons.len() >= 3, "{reasons:?}");
+        assert!(reasons.iter().all(|r| r.starts_with("PreArm: ")), "{reasons:?}");
+        assert!(reasons.iter().any(|r| r.contains("Gyros inconsistent")));
+        assert!(!b.armed);
+        let health = |b: &mut Boat| match b.message(1) {
+            Some(MavMessage::SYS_STATUS(s)) => s
+                .onboard_control_sensors_health
+                .contains(MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK),
+            _ => panic!("no SYS_STATUS"),
+        };
+        assert!(!health(&mut b));
+        run(&mut b, 36.0);
+        assert!(health(&mut b));
+        b.handle(GCS, &long(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0));
+        assert_eq!(last_ack(&mut b), Some(MavResult::MAV_RESULT_ACCEPTED));
+    }
+
+    /// FS_GCS_ENABLE: when the ground station's HEARTBEAT stops for
+    /// FS_GCS_TIMEOUT, an armed boat in GUIDED does FS_ACTION (2: HOLD).
+    #[test]
+    fn gcs_failsafe_holds_when_our_heartbeat_stops() {
+        let mut b = boat();
+        assert!(b.set_param("FS_GCS_ENABLE", 1.0));
+        guided_armed(&mut b);
+        let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            mavtype: MavType::MAV_TYPE_GCS,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+            ..Default::default()
+        });
+        for _ in 0..10 {
+            b.handle(GCS, &hb);
+            run(&mut b, 1.0);
+        }
+        assert_eq!(b.mode, rover::GUIDED, "heartbeats keep it");
+        run(&mut b, 5.5);
+        assert_eq!(b.mode, rover::HOLD);
+        assert!(b.gcs_failsafe);
+        // a heartbeat clears the failsafe; the mode stays what it became
+        b.handle(GCS, &hb);
+        assert!(!b.gcs_failsafe);
+        assert_eq!(b.mode, rover::HOLD);
+    }
+
+    /// DO_REPOSITION with a speed from a boat not in GUIDED: ArduRover
+    /// enters GUIDED, FAILS and holds; without the speed it goes, and
+    /// DO_CHANGE_SPEED then sets the speed.
+    #[test]
+    fn reposition_with_a_speed_from_loiter_fails_and_holds() {
+        let mut b = boat();
+        run(&mut b, 2.5);
+        b.handle(GCS, &long(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, rover::LOITER as f32));
+        b.handle(GCS, &long(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0));
+        b.drain();
+        let to = b.frame.to_global(30.0, 0.0).to_e7();
+        let repo = |speed: f32| {
+            MavMessage::COMMAND_INT(COMMAND_INT_DATA {
+                command: MavCmd::MAV_CMD_DO_REPOSITION,
+                param1: speed,
+                param2: 1.0,
+                x: to.0,
+                y: to.1,
+                target_system: 1,
+                target_component: 1,
+                ..Default::default()
+            })
+        };
+        b.handle(GCS, &repo(1.0));
+        assert_eq!(last_ack(&mut b), Some(MavResult::MAV_RESULT_FAILED));
+        assert_eq!(b.mode, rover::GUIDED);
+        assert_eq!(b.guided, Guided::None, "holding");
+        b.handle(GCS, &long(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, rover::LOITER as f32));
+        b.handle(GCS, &repo(-1.0));
+        assert_eq!(last_ack(&mut b), Some(MavResult::MAV_RESULT_ACCEPTED));
+        b.handle(GCS, &long(MavCmd::MAV_CMD_DO_CHANGE_SPEED, 1.0, 1.0));
+        assert_eq!(last_ack(&mut b), Some(MavResult::MAV_RESULT_ACCEPTED));
+        assert!(matches!(b.guided, Guided::Position { speed, .. } if speed == 1.0));
+    }
+
+    /// A current carries a boat that holds still, and its reported velocity
+    /// says so.
+    #[test]
+    fn current_drifts_the_boat() {
+        let mut cfg = BoatConfig::new(1, LatLon::new(22.5, 113.9));
+        cfg.current = (0.3, 0.0);
+        let mut b = Boat::new(cfg);
+        run(&mut b, 10.0);
+        let (x, _) = b.local();
+        assert!((x - 3.0).abs() < 0.1, "{x}");
+        match b.message(33) {
+            Some(MavMessage::GLOBAL_POSITION_INT(p)) => assert_eq!(p.vy, 30),
+            _ => panic!(),
+        }
     }
 
     #[test]

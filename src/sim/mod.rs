@@ -53,6 +53,17 @@ pub struct SimConfig {
     /// MAVLink 2 signing key: the boats sign everything they send and drop
     /// unsigned or badly signed frames, like ArduPilot with a key installed.
     pub signing: Option<SigningKey>,
+    /// Simulated seconds after boot with failing pre-arm checks (ArduPilot
+    /// SITL: about 40); 0 in tests that need armable boats at once.
+    pub prearm_s: f64,
+    /// Water current: speed m/s and the compass direction it flows to, deg.
+    pub current_mps: f64,
+    pub current_to_deg: f64,
+    /// Wind gusts pushing the boats, standard deviation m/s.
+    pub gust_mps: f64,
+    /// Parameters set at boot (e.g. FS_GCS_ENABLE=1), as on a configured
+    /// autopilot.
+    pub params: Vec<(String, f32)>,
 }
 
 impl SimConfig {
@@ -76,6 +87,11 @@ impl SimConfig {
                 IpAddr::from([0, 0, 0, 0])
             },
             signing: None,
+            prearm_s: 0.0,
+            current_mps: 0.0,
+            current_to_deg: 0.0,
+            gust_mps: 0.0,
+            params: Vec::new(),
         }
     }
 
@@ -102,8 +118,20 @@ impl SimConfig {
                 self.origin.lat, self.origin.lon
             ));
         }
-        if !(self.gps_noise_m.is_finite() && self.gps_noise_m >= 0.0) {
-            return Err(format!("--gps-noise {}: must be >= 0 m", self.gps_noise_m));
+        if !(self.gps_noise_m.is_finite() && (0.0..=100.0).contains(&self.gps_noise_m)) {
+            return Err(format!("--gps-noise {}: must be in [0, 100] m", self.gps_noise_m));
+        }
+        if !(self.prearm_s.is_finite() && (0.0..=600.0).contains(&self.prearm_s)) {
+            return Err(format!("--prearm {}: must be in [0, 600] s", self.prearm_s));
+        }
+        if !(self.current_mps.is_finite() && (0.0..=3.0).contains(&self.current_mps)) {
+            return Err(format!("--current {}: must be in [0, 3] m/s", self.current_mps));
+        }
+        if !self.current_to_deg.is_finite() {
+            return Err("--current-to: not a direction".into());
+        }
+        if !(self.gust_mps.is_finite() && (0.0..=2.0).contains(&self.gust_mps)) {
+            return Err(format!("--gusts {}: must be in [0, 2] m/s", self.gust_mps));
         }
         Ok(())
     }
@@ -180,8 +208,16 @@ impl SimFleet {
             bc.gps_noise_m = cfg.gps_noise_m;
             bc.boot_s = cfg.boot_s;
             bc.gps_fix_s = cfg.gps_fix_s;
+            bc.prearm_s = cfg.prearm_s;
+            let to = crate::geo::compass_to_enu(cfg.current_to_deg.to_radians());
+            bc.current = (cfg.current_mps * to.cos(), cfg.current_mps * to.sin());
+            bc.gust_mps = cfg.gust_mps;
             bc.seed = cfg.seed.wrapping_mul(1000).wrapping_add(sysid as u64);
-            let state = Arc::new(Mutex::new(Boat::new(bc)));
+            let mut boat = Boat::new(bc);
+            for (name, value) in &cfg.params {
+                boat.set_param(name, *value);
+            }
+            let state = Arc::new(Mutex::new(boat));
             let sock = UdpSocket::bind(SocketAddr::new(cfg.bind, 0)).await?;
             let local_addr = sock.local_addr()?;
             let signer = match &cfg.signing {
