@@ -49,6 +49,11 @@ pub struct ServeConfig {
     /// Delete track points and events of finished missions older than this
     /// (None: keep them); link events are capped at the newest 100 000.
     pub retention: Option<std::time::Duration>,
+    /// Built-in boats: seconds of failing pre-arm checks after boot, water
+    /// current (m/s, flowing east) and gusts (m/s).
+    pub sim_prearm_s: f64,
+    pub sim_current_mps: f64,
+    pub sim_gust_mps: f64,
 }
 
 impl ServeConfig {
@@ -70,6 +75,9 @@ impl ServeConfig {
             hosts: Default::default(),
             sign_all: false,
             retention: None,
+            sim_prearm_s: 0.0,
+            sim_current_mps: 0.0,
+            sim_gust_mps: 0.0,
         }
     }
 }
@@ -373,6 +381,11 @@ impl App {
             sc.speedup = cfg.speedup;
             sc.origin = cfg.origin;
             sc.seed = cfg.sim_seed;
+            sc.prearm_s = cfg.sim_prearm_s;
+            sc.current_mps = cfg.sim_current_mps;
+            sc.current_to_deg = 90.0;
+            sc.gust_mps = cfg.sim_gust_mps;
+            sc.validate().map_err(AppError::Config)?;
             sc.signing = sim_endpoint
                 .and_then(|i| mavlink[i].signing.as_ref())
                 .map(|s| s.key.clone());

@@ -109,7 +109,7 @@ pub async fn run(cfg: LoadConfig) -> Result<serde_json::Value, String> {
         .map_err(|e| e.to_string())?
         .id;
     app.missions
-        .start(id, false)
+        .start(id, Default::default())
         .await
         .map_err(|e| e.to_string())?;
     let bytes = Arc::new(AtomicU64::new(0));

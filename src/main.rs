@@ -107,6 +107,16 @@ struct ServeArgs {
     /// days (default: keep them; link events are capped at 100 000 rows).
     #[arg(long, value_parser = parse_days)]
     retention_days: Option<f64>,
+    /// Built-in boats: simulated seconds after boot with failing pre-arm
+    /// checks, as ArduPilot SITL (default 40; 0: armable at once).
+    #[arg(long)]
+    sim_prearm: Option<f64>,
+    /// Built-in boats: a water current, m/s, flowing east.
+    #[arg(long)]
+    sim_current: Option<f64>,
+    /// Built-in boats: wind gusts, standard deviation m/s.
+    #[arg(long)]
+    sim_gusts: Option<f64>,
 }
 
 fn parse_days(s: &str) -> Result<f64, String> {
@@ -168,6 +178,36 @@ struct SimArgs {
     /// passphrase) and drop unsigned or badly signed frames.
     #[arg(long)]
     signing_key: Option<PathBuf>,
+    /// Simulated seconds after boot with failing pre-arm checks, as
+    /// ArduPilot SITL's estimator takes (0: armable at once).
+    #[arg(long, default_value_t = 40.0)]
+    prearm: f64,
+    /// Water current, m/s, flowing towards --current-to degrees (compass).
+    #[arg(long, default_value_t = 0.0)]
+    current: f64,
+    #[arg(long, default_value_t = 90.0)]
+    current_to: f64,
+    /// Wind gusts pushing the boats, standard deviation m/s.
+    #[arg(long, default_value_t = 0.0)]
+    gusts: f64,
+    /// An autopilot parameter set at boot, NAME=VALUE (repeatable), e.g.
+    /// FS_GCS_ENABLE=1.
+    #[arg(long = "param", value_parser = parse_param)]
+    params: Vec<(String, f32)>,
+}
+
+fn parse_param(s: &str) -> Result<(String, f32), String> {
+    let (n, v) = s
+        .split_once('=')
+        .ok_or_else(|| format!("{s:?}: expected NAME=VALUE"))?;
+    let v: f32 = v
+        .trim()
+        .parse()
+        .map_err(|_| format!("{s:?}: {v:?} is not a number"))?;
+    if !v.is_finite() || n.trim().is_empty() || n.len() > 16 {
+        return Err(format!("{s:?}: not a parameter"));
+    }
+    Ok((n.trim().to_string(), v))
 }
 
 #[derive(Args)]
@@ -244,6 +284,11 @@ fn sim_cmd(a: SimArgs) -> Result<(), Failure> {
     cfg.latency_ms = a.latency;
     cfg.gps_noise_m = a.gps_noise;
     cfg.first_sysid = a.first_sysid;
+    cfg.prearm_s = a.prearm;
+    cfg.current_mps = a.current;
+    cfg.current_to_deg = a.current_to;
+    cfg.gust_mps = a.gusts;
+    cfg.params = a.params.clone();
     if let Some(path) = &a.signing_key {
         cfg.signing = Some(usv_gcs::link::SigningKey::from_file(path).map_err(usage)?);
     }
@@ -314,6 +359,9 @@ fn serve_config(a: &ServeArgs) -> Result<usv_gcs::app::ServeConfig, Failure> {
     cfg.token = a.token.clone();
     cfg.public_reads = a.public_reads;
     cfg.sign_all = a.signing || file.signing.unwrap_or(false);
+    cfg.sim_prearm_s = a.sim_prearm.unwrap_or(40.0);
+    cfg.sim_current_mps = a.sim_current.unwrap_or(0.0);
+    cfg.sim_gust_mps = a.sim_gusts.unwrap_or(0.0);
     if let Some(d) = a.retention_days.or(file.retention_days) {
         parse_days(&d.to_string()).map_err(|e| usage(format!("retention_days: {e}")))?;
         cfg.retention = Some(std::time::Duration::from_secs_f64(d * 86_400.0));
@@ -763,8 +811,9 @@ mod tests {
         };
         let o = a.origin.unwrap();
         assert_eq!((o.lat, o.lon), (-35.36, 149.16));
-        let cli = Cli::try_parse_from(["usv-gcs", "sim", "--origin", "-33.9,-70.6", "--boats", "2"])
-            .unwrap_or_else(|e| panic!("{e}"));
+        let cli =
+            Cli::try_parse_from(["usv-gcs", "sim", "--origin", "-33.9,-70.6", "--boats", "2"])
+                .unwrap_or_else(|e| panic!("{e}"));
         let Some(Command::Sim(a)) = cli.command else {
             panic!("not sim")
         };

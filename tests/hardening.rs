@@ -586,7 +586,9 @@ async fn a_spoof_flood_is_bounded_and_a_moved_route_is_reported() {
             _ => {}
         }
     }
-    println!("{counted} spoofed conflicts: {conflicts} reported in full, {summed} in {summaries} summaries");
+    println!(
+        "{counted} spoofed conflicts: {conflicts} reported in full, {summed} in {summaries} summaries"
+    );
     assert!(
         conflicts + summed >= counted,
         "{conflicts} reported + {summed} summed < {counted}"

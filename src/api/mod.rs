@@ -32,7 +32,10 @@ use tower_http::trace::TraceLayer;
 
 use crate::geo::LatLon;
 use crate::link::{CommandError, Link, rover};
-use crate::mission::runtime::{MissionError, Missions, live_coverage, spec_of, stored_coverage};
+use crate::mission::runtime::{
+    DEFAULT_START_WAIT_S, MAX_START_WAIT_S, MissionError, Missions, StartOptions, live_coverage,
+    spec_of, stored_coverage,
+};
 use crate::mission::spec::{
     FleetSpec, MissionSpec, Resolved, SpecError, UploadOptions, parse_upload,
 };
@@ -233,6 +236,11 @@ pub const ROUTES: &[(&str, &str, &str)] = &[
         "Abort: boats LOITER, the run ends",
     ),
     (
+        "POST",
+        "/api/v1/missions/{id}/vessels/{sysid}/rejoin",
+        "Put a boat that left the mission (its mode was changed by someone else, or it was disarmed) back in: GUIDED, armed, driven again",
+    ),
+    (
         "GET",
         "/api/v1/missions/{id}/coverage.png",
         "Coverage image, shaded by the time each cell was covered (query: scale)",
@@ -317,6 +325,7 @@ pub fn router(state: AppState) -> Router {
         .route("/missions/{id}/pause", post(pause_mission))
         .route("/missions/{id}/resume", post(resume_mission))
         .route("/missions/{id}/abort", post(abort_mission))
+        .route("/missions/{id}/vessels/{sysid}/rejoin", post(rejoin_vessel))
         .route("/missions/{id}/coverage.png", get(coverage_png))
         .route("/missions/{id}/coverage", get(coverage_rle))
         .route("/missions/{id}/tracks", get(tracks_geojson))
@@ -741,21 +750,31 @@ async fn delete_mission(State(s): S, Path(raw): Path<String>) -> ApiResult<Statu
 }
 
 async fn lifecycle(s: &AppState, raw: &str, action: &str) -> ApiResult<Json<Value>> {
-    lifecycle_with(s, raw, action, false).await
+    lifecycle_with(s, raw, action, StartOptions::default()).await
 }
 
 async fn lifecycle_with(
     s: &AppState,
     raw: &str,
     action: &str,
-    partial: bool,
+    opts: StartOptions,
 ) -> ApiResult<Json<Value>> {
     let id = mission_id(raw)?;
     mission_row(s, id).await?;
+    // a start or resume runs to its end in its own task: a client that
+    // gives up (or the request timeout) must not leave boats half-engaged
+    let m = s.missions.clone();
+    let detached = |f: std::pin::Pin<
+        Box<dyn std::future::Future<Output = Result<(), MissionError>> + Send>,
+    >| async move {
+        tokio::spawn(f).await.map_err(|e| {
+            ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", e.to_string())
+        })
+    };
     match action {
-        "start" => s.missions.start(id, partial).await?,
+        "start" => detached(Box::pin(async move { m.start(id, opts).await })).await??,
         "pause" => s.missions.pause(id).await?,
-        "resume" => s.missions.resume(id).await?,
+        "resume" => detached(Box::pin(async move { m.resume(id).await })).await??,
         _ => s.missions.abort(id).await?,
     }
     s.store.queue(Write::Event {
@@ -787,6 +806,8 @@ pub(crate) enum WsAction {
         mission: i64,
         #[serde(default)]
         partial: bool,
+        #[serde(default)]
+        wait_s: Option<f64>,
     },
     Pause {
         mission: i64,
@@ -811,8 +832,13 @@ pub(crate) enum WsAction {
 
 pub(crate) async fn ws_command(s: Arc<AppState>, a: WsAction) -> ApiResult<Value> {
     let r = match a {
-        WsAction::Start { mission, partial } => {
-            lifecycle_with(&s, &mission.to_string(), "start", partial).await
+        WsAction::Start {
+            mission,
+            partial,
+            wait_s,
+        } => {
+            let opts = start_options(partial, wait_s)?;
+            lifecycle_with(&s, &mission.to_string(), "start", opts).await
         }
         WsAction::Pause { mission } => lifecycle(&s, &mission.to_string(), "pause").await,
         WsAction::Resume { mission } => lifecycle(&s, &mission.to_string(), "resume").await,
@@ -827,9 +853,24 @@ pub(crate) async fn ws_command(s: Arc<AppState>, a: WsAction) -> ApiResult<Value
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct StartQuery {
-    /// Start with the boats that answer, putting the others back.
+    /// Start with the boats that are ready and answer, leaving the others.
     #[serde(default)]
     partial: bool,
+    /// Seconds to wait for the boats to become armable (default 30, at most 50).
+    #[serde(default)]
+    wait: Option<f64>,
+}
+
+fn start_options(partial: bool, wait: Option<f64>) -> ApiResult<StartOptions> {
+    let wait_s = wait.unwrap_or(DEFAULT_START_WAIT_S);
+    if !(wait_s.is_finite() && (0.0..=MAX_START_WAIT_S).contains(&wait_s)) {
+        return Err(ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid",
+            format!("wait must be 0..={MAX_START_WAIT_S} s"),
+        ));
+    }
+    Ok(StartOptions { partial, wait_s })
 }
 
 async fn start_mission(
@@ -840,7 +881,7 @@ async fn start_mission(
     let q = q
         .map_err(|e| ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid", e.body_text()))?
         .0;
-    lifecycle_with(&s, &raw, "start", q.partial).await
+    lifecycle_with(&s, &raw, "start", start_options(q.partial, q.wait)?).await
 }
 async fn pause_mission(State(s): S, Path(raw): Path<String>) -> ApiResult<Json<Value>> {
     lifecycle(&s, &raw, "pause").await
@@ -850,6 +891,19 @@ async fn resume_mission(State(s): S, Path(raw): Path<String>) -> ApiResult<Json<
 }
 async fn abort_mission(State(s): S, Path(raw): Path<String>) -> ApiResult<Json<Value>> {
     lifecycle(&s, &raw, "abort").await
+}
+
+async fn rejoin_vessel(
+    State(s): S,
+    Path((raw, vessel)): Path<(String, String)>,
+) -> ApiResult<Json<Value>> {
+    let id = mission_id(&raw)?;
+    let sysid = sysid_of(&vessel)?;
+    mission_row(&s, id).await?;
+    s.missions.rejoin(id, sysid).await?;
+    operator_event(&s, sysid, "rejoin", json!({"mission": id})).await;
+    let row = mission_row(&s, id).await?;
+    Ok(Json(mission_json(&s, &row, true).await?))
 }
 
 /// The body of a heavy answer, made once off the async workers.

@@ -110,13 +110,106 @@ pub struct VehicleState {
     /// Seconds since the last position report (GLOBAL_POSITION_INT), at the
     /// time of the snapshot; infinite before the first.
     pub position_age_s: f64,
+    /// Whether it can be armed, and why not.
+    pub readiness: Readiness,
+    /// The link is lost: mode, armed, speed, battery and position are the
+    /// last ones heard, not the boat's state now.
+    pub stale: bool,
     #[serde(skip)]
     pub(crate) last_heartbeat: Instant,
     #[serde(skip)]
     pub(crate) last_position: Option<Instant>,
 }
 
+/// How long a pre-arm failure the autopilot reported counts (ArduPilot
+/// repeats them every 30 s while they last).
+pub const PREARM_REASON_S: f64 = 35.0;
+/// Reasons kept at most.
+const MAX_REASONS: usize = 8;
+
+/// Whether a vehicle can be armed, and why not: ArduPilot's pre-arm check
+/// state (SYS_STATUS' MAV_SYS_STATUS_PREARM_CHECK sensor: healthy when the
+/// checks pass), the failures it reported (STATUSTEXT "PreArm: …" and
+/// "Arm: …"), and the unhealthy sensors.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct Readiness {
+    /// None until the autopilot says (no SYS_STATUS with the pre-arm bit).
+    pub armable: Option<bool>,
+    /// The failures reported in the last [`PREARM_REASON_S`], newest last.
+    pub reasons: Vec<String>,
+    /// Sensors enabled but not healthy (SYS_STATUS), by name.
+    pub unhealthy: Vec<String>,
+    #[serde(skip)]
+    reported: Vec<(Instant, String)>,
+}
+
+impl Readiness {
+    fn note_text(&mut self, text: &str, now: Instant) {
+        let reason = text
+            .strip_prefix("PreArm: ")
+            .or_else(|| text.strip_prefix("Arm: "));
+        if let Some(r) = reason {
+            self.reported.retain(|(_, t)| t != r);
+            self.reported.push((now, r.to_string()));
+            if self.reported.len() > MAX_REASONS {
+                self.reported.remove(0);
+            }
+        }
+    }
+
+    fn note_status(&mut self, s: &mavlink::dialects::ardupilotmega::SYS_STATUS_DATA) {
+        use mavlink::dialects::ardupilotmega::MavSysStatusSensor as S;
+        if s.onboard_control_sensors_present
+            .contains(S::MAV_SYS_STATUS_PREARM_CHECK)
+        {
+            let ok = s
+                .onboard_control_sensors_health
+                .contains(S::MAV_SYS_STATUS_PREARM_CHECK);
+            self.armable = Some(ok);
+            if ok {
+                self.reported.clear();
+            }
+        }
+        let bad = s.onboard_control_sensors_enabled & !s.onboard_control_sensors_health;
+        self.unhealthy = bad
+            .iter_names()
+            .filter(|(_, f)| *f != S::MAV_SYS_STATUS_PREARM_CHECK)
+            .map(|(n, _)| n.trim_start_matches("MAV_SYS_STATUS_").to_string())
+            .collect();
+    }
+
+    /// The reasons still current at `now`.
+    fn refresh(&mut self, now: Instant) {
+        self.reported
+            .retain(|(t, _)| now.saturating_duration_since(*t).as_secs_f64() <= PREARM_REASON_S);
+        self.reasons = self.reported.iter().map(|(_, r)| r.clone()).collect();
+    }
+
+    /// Why it cannot arm, in a line (empty when nothing is known).
+    pub fn why_not(&self) -> String {
+        let mut parts = self.reasons.clone();
+        if parts.is_empty() && !self.unhealthy.is_empty() {
+            parts.push(format!("unhealthy: {}", self.unhealthy.join(", ")));
+        }
+        parts.join("; ")
+    }
+}
+
 impl VehicleState {
+    /// This vehicle as seen at `now`: ages, current pre-arm reasons, stale.
+    pub fn at(&self, now: Instant) -> VehicleState {
+        let mut v = self.clone();
+        v.heartbeat_age_s = now
+            .saturating_duration_since(v.last_heartbeat)
+            .as_secs_f64();
+        v.position_age_s = v.last_position.map_or(f64::INFINITY, |t| {
+            now.saturating_duration_since(t).as_secs_f64()
+        });
+        v.readiness.refresh(now);
+        v.stale = v.link == LinkStatus::Lost;
+        v
+    }
+
     /// Position as local metres is the caller's business; this is the raw
     /// link quality: lost / (received + lost).
     pub fn loss_ratio(&self) -> f64 {
@@ -238,19 +331,7 @@ impl Fleet {
 
     /// Every vehicle, with `heartbeat_age_s` filled in for `now`.
     pub fn snapshot(&self, now: Instant) -> Vec<VehicleState> {
-        self.vehicles
-            .values()
-            .map(|v| {
-                let mut v = v.clone();
-                v.heartbeat_age_s = now
-                    .saturating_duration_since(v.last_heartbeat)
-                    .as_secs_f64();
-                v.position_age_s = v.last_position.map_or(f64::INFINITY, |t| {
-                    now.saturating_duration_since(t).as_secs_f64()
-                });
-                v
-            })
-            .collect()
+        self.vehicles.values().map(|v| v.at(now)).collect()
     }
 
     /// Counts a frame's sequence number (any message of a known or unknown
@@ -322,6 +403,8 @@ impl Fleet {
                             last_statustext: None,
                             address: address.to_string(),
                             position_age_s: f64::INFINITY,
+                            readiness: Readiness::default(),
+                            stale: false,
                             last_heartbeat: now,
                             last_position: None,
                         },
@@ -388,6 +471,7 @@ impl Fleet {
                 v.heading_deg = Some((a.yaw as f64).to_degrees().rem_euclid(360.0));
             }
             MavMessage::SYS_STATUS(s) => {
+                v.readiness.note_status(s);
                 if s.voltage_battery != u16::MAX {
                     v.battery_voltage_v = Some(s.voltage_battery as f64 / 1000.0);
                 }
@@ -413,6 +497,7 @@ impl Fleet {
                     .trim_end_matches('\0')
                     .to_string();
                 v.last_statustext = Some(text.clone());
+                v.readiness.note_text(&text, now);
                 events.push(LinkEvent::StatusText {
                     system_id: sysid,
                     severity: s.severity as u8,

@@ -376,14 +376,7 @@ impl Link {
 
     pub fn vehicle(&self, sysid: u8) -> Option<VehicleState> {
         let st = lock(&self.inner.state);
-        st.fleet.get(sysid).map(|v| {
-            let mut v = v.clone();
-            v.heartbeat_age_s = v.last_heartbeat.elapsed().as_secs_f64();
-            v.position_age_s = v
-                .last_position
-                .map_or(f64::INFINITY, |t| t.elapsed().as_secs_f64());
-            v
-        })
+        st.fleet.get(sysid).map(|v| v.at(Instant::now()))
     }
 
     pub fn stats(&self) -> LinkStats {

@@ -86,6 +86,9 @@ pub struct VesselStatus {
     pub holding: bool,
     /// Ticks on which the safety filter changed this boat's command.
     pub safety_interventions: u64,
+    /// Out of the mission, and why (someone else changed its mode or
+    /// disarmed it): no setpoint is sent to it until an operator rejoins it.
+    pub released: Option<String>,
 }
 
 /// What a running mission publishes every tick.
@@ -160,6 +163,8 @@ enum Cmd {
     Pause(oneshot::Sender<Result<(), MissionError>>),
     Resume(oneshot::Sender<Result<(), MissionError>>),
     Abort(oneshot::Sender<Result<(), MissionError>>),
+    /// An operator put this boat back in the mission (it was engaged).
+    Rejoin(u8, oneshot::Sender<Result<(), MissionError>>),
 }
 
 /// The coverage of a mission for images and bitmaps.
@@ -508,6 +513,90 @@ impl Missions {
         Err(MissionError::Vessel(format!("{}{hint}", failed.join("; "))))
     }
 
+    /// Waits until every boat is ready to arm (heard, with a position, and
+    /// its autopilot's pre-arm checks passing — a boat whose autopilot does
+    /// not say counts as ready), up to `opts.wait_s`. Every 2 s it tells
+    /// viewers who holds the start back and why. At the deadline: with
+    /// `opts.partial` the ready boats, otherwise an error naming the others.
+    async fn wait_ready(
+        &self,
+        id: i64,
+        sysids: &[u8],
+        opts: StartOptions,
+    ) -> Result<Vec<u8>, MissionError> {
+        let started = Instant::now();
+        let deadline = started + Duration::from_secs_f64(opts.wait_s.clamp(0.0, MAX_START_WAIT_S));
+        let mut next_report = started;
+        loop {
+            let waiting: Vec<(u8, String)> = sysids
+                .iter()
+                .filter_map(|&s| {
+                    let why = match self.inner.link.vehicle(s) {
+                        None => "not heard".to_string(),
+                        Some(v) if v.link != LinkStatus::Ok => "link lost".to_string(),
+                        Some(v) if v.position.is_none() => "no position yet".to_string(),
+                        Some(v) if v.readiness.armable == Some(false) => {
+                            let w = v.readiness.why_not();
+                            if w.is_empty() {
+                                "pre-arm checks failing".to_string()
+                            } else {
+                                w
+                            }
+                        }
+                        Some(_) => return None,
+                    };
+                    Some((s, why))
+                })
+                .collect();
+            let now = Instant::now();
+            if waiting.is_empty() {
+                return Ok(sysids.to_vec());
+            }
+            if now >= deadline {
+                let ready: Vec<u8> = sysids
+                    .iter()
+                    .copied()
+                    .filter(|s| !waiting.iter().any(|w| w.0 == *s))
+                    .collect();
+                if opts.partial && !ready.is_empty() {
+                    tracing::warn!(
+                        mission = id,
+                        ?waiting,
+                        "starting without the boats that are not ready"
+                    );
+                    return Ok(ready);
+                }
+                let list: Vec<String> = waiting
+                    .iter()
+                    .map(|(s, w)| format!("vessel {s}: {w}"))
+                    .collect();
+                let hint = if ready.is_empty() {
+                    String::new()
+                } else {
+                    format!(" (start with ?partial=true to go with vessels {ready:?})")
+                };
+                return Err(MissionError::Vessel(format!(
+                    "not ready after {:.0} s: {}{hint}; nothing was changed",
+                    opts.wait_s,
+                    list.join("; ")
+                )));
+            }
+            if now >= next_report {
+                next_report = now + Duration::from_secs(2);
+                let detail = json!({
+                    "waiting": waiting.iter().map(|(s, w)| json!({"sysid": s, "why": w})).collect::<Vec<_>>(),
+                    "elapsed_s": now.duration_since(started).as_secs_f64(),
+                    "deadline_s": opts.wait_s,
+                });
+                let _ = self.inner.events.send(
+                    json!({"mission_id": id, "kind": "start_waiting", "detail": detail.clone()}),
+                );
+                self.event(id, None, "start_waiting", None, detail).await;
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    }
+
     /// Ends the LOITER-on-hearing task of an interrupted mission.
     fn stop_recovering(&self, id: i64) {
         if let Some(t) = lock(&self.inner.recovering).remove(&id) {
@@ -559,9 +648,12 @@ impl Missions {
             .collect()
     }
 
-    /// Starts a draft mission; with `partial`, with the boats that answer
-    /// even if some do not (they are put back as they were).
-    pub async fn start(&self, id: i64, partial: bool) -> Result<(), MissionError> {
+    /// Starts a draft mission: waits up to `opts.wait_s` for its boats to be
+    /// armable (reporting progress and who holds it back), then engages
+    /// them; with `opts.partial`, it goes with the boats that are ready and
+    /// answer (the others are left, or put back, as they were).
+    pub async fn start(&self, id: i64, opts: StartOptions) -> Result<(), MissionError> {
+        let partial = opts.partial;
         let store = &self.inner.store;
         let row = store.mission(id).await?.ok_or(MissionError::NotFound(id))?;
         if row.state != state::DRAFT || self.is_active(id) {
@@ -611,6 +703,7 @@ impl Missions {
             ));
         }
         resolved.check_tick(sysids.len(), self.inner.speedup)?;
+        let sysids = self.wait_ready(id, &sysids, opts).await?;
         let before = self.states(&sysids);
         let sysids = self.engage(&sysids, partial).await?;
         // the boats are engaged: if the start cannot be recorded (a full
@@ -642,6 +735,7 @@ impl Missions {
             resolved.area(),
             sysids.len(),
         );
+        let n_boats = sysids.len();
         self.spawn_loop(
             id,
             run_id,
@@ -651,6 +745,7 @@ impl Missions {
             0.0,
             RunMetrics::default(),
             None,
+            vec![None; n_boats],
         );
         Ok(())
     }
@@ -666,6 +761,7 @@ impl Missions {
         t: f64,
         metrics: RunMetrics,
         cover_time: Option<Vec<f32>>,
+        released: Vec<Option<String>>,
     ) {
         let n_cells = planner.area().geom.cells();
         let (cmd_tx, cmd_rx) = mpsc::channel(16);
@@ -746,6 +842,10 @@ impl Missions {
             last_snapshot: t,
             alone_since: None,
             lateness: Vec::new(),
+            released,
+            progress_at: t,
+            stall_reported: false,
+            last_covered: 0,
         };
         let task = self.inner.rt.spawn(rt.run(cmd_rx, status_tx));
         if let Some(h) = lock(&self.inner.active).get_mut(&id) {
@@ -835,6 +935,27 @@ impl Missions {
         self.command(id, Cmd::Pause).await
     }
 
+    /// An operator puts a boat that left the mission back in: GUIDED and
+    /// armed, then the mission drives it again.
+    pub async fn rejoin(&self, id: i64, sysid: u8) -> Result<(), MissionError> {
+        let (boats, paused) = {
+            let active = lock(&self.inner.active);
+            let h = active
+                .get(&id)
+                .ok_or_else(|| MissionError::Conflict(format!("mission {id} is not running")))?;
+            (h.sysids.clone(), h.status.borrow().state == state::PAUSED)
+        };
+        if !boats.contains(&sysid) {
+            return Err(MissionError::Conflict(format!(
+                "vessel {sysid} is not in mission {id}"
+            )));
+        }
+        if !paused {
+            self.engage(&[sysid], false).await?;
+        }
+        self.command(id, |tx| Cmd::Rejoin(sysid, tx)).await
+    }
+
     pub async fn abort(&self, id: i64) -> Result<(), MissionError> {
         if !self.is_active(id) {
             // an interrupted mission can be aborted without its loop
@@ -897,19 +1018,29 @@ impl Missions {
             }
             None => (0.0, RunMetrics::default(), None),
         };
-        let present: Vec<u8> = sysids
-            .iter()
-            .copied()
-            .filter(|s| {
-                self.inner
-                    .link
-                    .vehicle(*s)
-                    .is_some_and(|v| v.link == LinkStatus::Ok)
-            })
-            .collect();
+        // boats heard again; one found in another mode than LOITER (which
+        // we set at the restart) or GUIDED was taken over meanwhile: it is
+        // not engaged, and stays out until an operator rejoins it
+        let mut released: Vec<Option<String>> = vec![None; sysids.len()];
+        let mut present = Vec::new();
+        for (i, &s) in sysids.iter().enumerate() {
+            match self.inner.link.vehicle(s) {
+                Some(v) if v.link == LinkStatus::Ok => {
+                    if v.mode == rover::LOITER || v.mode == rover::GUIDED {
+                        present.push(s);
+                    } else {
+                        released[i] = Some(format!(
+                            "found in {} when the mission was resumed: someone else has it",
+                            v.mode_name.clone().unwrap_or_else(|| v.mode.to_string())
+                        ));
+                    }
+                }
+                _ => {}
+            }
+        }
         if present.is_empty() {
             return Err(MissionError::Conflict(
-                "none of the mission's boats is connected".into(),
+                "none of the mission's boats is connected (and ours)".into(),
             ));
         }
         let before = self.states(&present);
@@ -932,7 +1063,21 @@ impl Missions {
             json!({"from_snapshot_at": t}),
         )
         .await;
-        self.spawn_loop(id, run.id, resolved, planner, sysids, t, metrics, cover);
+        for (i, r) in released.iter().enumerate() {
+            if let Some(why) = r {
+                self.event(
+                    id,
+                    Some(run.id),
+                    "vessel_released",
+                    Some(sysids[i]),
+                    json!({"reason": why}),
+                )
+                .await;
+            }
+        }
+        self.spawn_loop(
+            id, run.id, resolved, planner, sysids, t, metrics, cover, released,
+        );
         Ok(())
     }
 }
@@ -1079,7 +1224,18 @@ struct Runtime {
     last_snapshot: f64,
     alone_since: Option<f64>,
     lateness: Vec<f64>,
+    /// Per boat: out of the mission, and why.
+    released: Vec<Option<String>>,
+    /// Mission time of the last new coverage, and whether a stall was
+    /// reported since.
+    progress_at: f64,
+    stall_reported: bool,
+    last_covered: usize,
 }
+
+/// Mission time without new coverage, while boats are engaged, after which
+/// the mission reports a stall, s.
+pub const STALL_S: f64 = 60.0;
 
 enum End {
     Completed,
@@ -1132,11 +1288,15 @@ impl Runtime {
                     let _ = status.send(self.status());
                 }
                 Some(cmd) = cmds.recv() => {
-                    match cmd {
-                        Cmd::Pause(reply) => { let _ = reply.send(self.pause().await); }
-                        Cmd::Resume(reply) => { let _ = reply.send(self.resume().await); }
+                    let (reply, result) = match cmd {
+                        Cmd::Pause(reply) => (reply, self.pause().await),
+                        Cmd::Resume(reply) => (reply, self.resume().await),
+                        Cmd::Rejoin(sysid, reply) => (reply, self.rejoin(sysid)),
                         Cmd::Abort(reply) => { let _ = reply.send(Ok(())); break End::Aborted; }
-                    }
+                    };
+                    // the answer shows the state the command left
+                    let _ = status.send(self.status());
+                    let _ = reply.send(result);
                 }
                 ev = link_events.recv() => {
                     if let Ok(e) = ev {
@@ -1154,6 +1314,57 @@ impl Runtime {
         for (slot, s) in self.fleet.iter_mut().zip(&self.sysids) {
             *slot = all.iter().find(|v| v.system_id == *s).cloned();
         }
+        if !self.paused {
+            self.notice_takeovers();
+        }
+    }
+
+    /// A boat of the running mission heard out of GUIDED or disarmed was
+    /// changed by someone else (an operator at another GCS or the RC, its
+    /// own failsafe, our own mode call): it leaves the mission — no
+    /// setpoints, no re-engaging on a link regain, a resume or a restart —
+    /// until an operator rejoins it.
+    fn notice_takeovers(&mut self) {
+        for i in 0..self.sysids.len() {
+            let Some(v) = self.fleet[i].as_ref() else {
+                continue;
+            };
+            if self.released[i].is_some() || v.link != LinkStatus::Ok {
+                continue;
+            }
+            let why = if v.mode != rover::GUIDED {
+                format!(
+                    "now in {}: someone else changed its mode",
+                    v.mode_name.clone().unwrap_or_else(|| v.mode.to_string())
+                )
+            } else if !v.armed {
+                "disarmed by someone else".to_string()
+            } else {
+                continue;
+            };
+            let sysid = self.sysids[i];
+            tracing::warn!(mission = self.id, sysid, reason = %why, "a boat left the mission");
+            self.event(
+                "vessel_released",
+                Some(sysid),
+                json!({"reason": why, "mode": v.mode_name}),
+            );
+            self.released[i] = Some(why);
+        }
+    }
+
+    /// Puts a released boat back (the caller has engaged it).
+    fn rejoin(&mut self, sysid: u8) -> Result<(), MissionError> {
+        let Some(i) = self.sysids.iter().position(|&s| s == sysid) else {
+            return Err(MissionError::Conflict(format!(
+                "vessel {sysid} is not in mission {}",
+                self.id
+            )));
+        };
+        if self.released[i].take().is_some() {
+            self.event("vessel_rejoined", Some(sysid), json!({}));
+        }
+        Ok(())
     }
 
     fn status(&mut self) -> MissionStatus {
@@ -1173,6 +1384,7 @@ impl Runtime {
                     target: info.target.map(|t| frame.to_global(t[0], t[1])),
                     holding: info.holding,
                     safety_interventions: info.safety_interventions,
+                    released: self.released[i].clone(),
                 }
             })
             .collect();
@@ -1229,8 +1441,16 @@ impl Runtime {
                 let radius = (1.0 + 0.25 * self.resolved.cfg.u_max * age_m).min(STALE_RADIUS_M);
                 obstacles.push((p, radius));
             }
+            let released = self.released[i].is_some();
+            if released && let Some(p) = v.and_then(|v| v.position) {
+                // someone else drives it: keep clear of where it is
+                let (e, n) = frame.to_local(p);
+                obstacles.push((Vec2::new(e, n), STALE_RADIUS_M));
+            }
             let o = v
-                .filter(|v| v.link == LinkStatus::Ok && v.position_age_s <= STALE_POSITION_S)
+                .filter(|v| {
+                    !released && v.link == LinkStatus::Ok && v.position_age_s <= STALE_POSITION_S
+                })
                 .and_then(|v| {
                     let p = v.position?;
                     let (e, n) = frame.to_local(p);
@@ -1278,7 +1498,7 @@ impl Runtime {
             let (Some(g), Some(o)) = (g, obs[i]) else {
                 continue;
             };
-            if modes[i] != Some(rover::GUIDED) {
+            if modes[i] != Some(rover::GUIDED) || self.released[i].is_some() {
                 continue;
             }
             let sp = setpoint(&self.resolved, g, o);
@@ -1317,6 +1537,7 @@ impl Runtime {
         if complete {
             return Some(End::Completed);
         }
+        self.watch_progress(&cov, &obstacles);
         if obs.iter().all(Option::is_none) {
             let since = *self.alone_since.get_or_insert(self.t);
             if self.t - since >= NO_BOAT_GRACE_S {
@@ -1327,6 +1548,56 @@ impl Runtime {
         }
         self.t += dt;
         None
+    }
+
+    /// Reports, once per stall, a mission that has had no new coverage for
+    /// [`STALL_S`] of mission time while boats are engaged, with the likely
+    /// cause.
+    fn watch_progress(&mut self, cov: &Coverage, obstacles: &[(Vec2, f64)]) {
+        if cov.covered_cells > self.last_covered {
+            self.last_covered = cov.covered_cells;
+            self.progress_at = self.t;
+            self.stall_reported = false;
+            return;
+        }
+        let engaged = (0..self.sysids.len())
+            .filter(|&i| self.released[i].is_none() && self.positions[i].is_some())
+            .count();
+        if self.stall_reported || engaged == 0 || self.t - self.progress_at < STALL_S {
+            return;
+        }
+        self.stall_reported = true;
+        let lost: Vec<u8> = (0..self.sysids.len())
+            .filter(|&i| self.positions[i].is_none() && self.released[i].is_none())
+            .map(|i| self.sysids[i])
+            .collect();
+        let out: Vec<u8> = (0..self.sysids.len())
+            .filter(|&i| self.released[i].is_some())
+            .map(|i| self.sysids[i])
+            .collect();
+        let holding = (0..self.sysids.len())
+            .filter(|&i| self.positions[i].is_some() && self.planner.vessel(i).holding)
+            .count();
+        let cause = if !lost.is_empty() && !obstacles.is_empty() {
+            format!(
+                "vessel(s) {lost:?} lost: the water near their last positions is kept clear and may be what is left"
+            )
+        } else if !out.is_empty() {
+            format!(
+                "vessel(s) {out:?} are out of the mission: rejoin them or let the others finish"
+            )
+        } else if holding == engaged {
+            "every engaged boat is holding: what is left may be out of reach".to_string()
+        } else {
+            "the boats are moving but find no new water (re-visits)".to_string()
+        };
+        let left = cov.active_cells.saturating_sub(cov.covered_cells);
+        tracing::warn!(mission = self.id, %cause, left, "mission stalled");
+        self.event(
+            "stalled",
+            None,
+            json!({"since_s": self.progress_at, "cells_left": left, "cause": cause, "lost": lost, "released": out}),
+        );
     }
 
     fn snapshot(&mut self) {
@@ -1368,24 +1639,22 @@ impl Runtime {
             Some(sysid),
             serde_json::to_value(&e).unwrap_or_default(),
         );
-        if let LinkEvent::Regained { system_id } = e
-            && !self.paused
-        {
-            // a boat back from a link loss rejoins: GUIDED and armed again
-            let link = self.link().clone();
-            tokio::spawn(async move {
-                let _ = link.set_mode(system_id, rover::GUIDED).await;
-                let _ = link.arm(system_id, true).await;
-            });
-        }
+        // A boat back from a link loss is not re-engaged: if it is still
+        // GUIDED and armed it goes on; if anyone (a person, its own GCS
+        // failsafe) changed it meanwhile, `notice_takeovers` takes it out.
+        let _ = e;
     }
 
+    /// LOITER for every boat still in the mission (a boat someone else has
+    /// taken is left to them).
     async fn loiter_all(&self) {
         let link = self.link().clone();
         let tasks: Vec<_> = self
             .sysids
             .iter()
-            .map(|&s| {
+            .zip(&self.released)
+            .filter(|(_, r)| r.is_none())
+            .map(|(&s, _)| {
                 let link = link.clone();
                 tokio::spawn(async move { (s, link.set_mode(s, rover::LOITER).await) })
             })
@@ -1428,15 +1697,19 @@ impl Runtime {
                 self.id
             )));
         }
+        // boats an operator took out stay out: a resume engages only the rest
         let present: Vec<u8> = self
             .sysids
             .iter()
-            .copied()
-            .filter(|s| {
-                self.link()
-                    .vehicle(*s)
-                    .is_some_and(|v| v.link == LinkStatus::Ok)
+            .enumerate()
+            .filter(|(i, s)| {
+                self.released[*i].is_none()
+                    && self
+                        .link()
+                        .vehicle(**s)
+                        .is_some_and(|v| v.link == LinkStatus::Ok)
             })
+            .map(|(_, s)| *s)
             .collect();
         self.missions.engage(&present, false).await?;
         self.paused = false;
@@ -1542,6 +1815,29 @@ fn tick_stats(lateness: &[f64], ticks: u64) -> TickStats {
     }
 }
 
+/// How a start goes.
+#[derive(Clone, Copy, Debug)]
+pub struct StartOptions {
+    /// Go with the boats that are ready and answer.
+    pub partial: bool,
+    /// How long to wait for the boats to become armable, s.
+    pub wait_s: f64,
+}
+
+impl Default for StartOptions {
+    fn default() -> Self {
+        StartOptions {
+            partial: false,
+            wait_s: DEFAULT_START_WAIT_S,
+        }
+    }
+}
+
+/// How long a start waits for boats to become armable by default, s.
+pub const DEFAULT_START_WAIT_S: f64 = 30.0;
+/// The longest wait a start may ask for, s (a request times out at 60 s).
+pub const MAX_START_WAIT_S: f64 = 50.0;
+
 /// Rounds of retries for each of GUIDED and arming at a mission start.
 const ENGAGE_ROUNDS: usize = 6;
 
@@ -1557,19 +1853,129 @@ const STALE_RADIUS_M: f64 = 3.0;
 pub fn setpoint(resolved: &Resolved, g: &Guidance, o: Observation) -> Setpoint {
     let frame = resolved.frame;
     let (sin, cos) = g.heading_rad.sin_cos();
+    let ahead = if g.holding || g.speed_mps < 0.05 {
+        0.0
+    } else {
+        (g.speed_mps * LOOKAHEAD_S).max(1.0)
+    };
+    // the look-ahead point never leaves the mission's final area: at the
+    // edge it is pulled back to the last point inside
+    let p = inside_area(
+        resolved,
+        o.position,
+        o.position + Vec2::new(cos, sin) * ahead,
+    );
     match resolved.spec.guidance {
-        GuidanceStyle::Position => {
-            let ahead = if g.holding || g.speed_mps < 0.05 {
-                0.0
+        GuidanceStyle::Position => Setpoint::Position(frame.to_global(p.x, p.y)),
+        GuidanceStyle::Velocity => {
+            // the velocity that reaches the (kept-inside) point in the look-ahead
+            let v = (p - o.position) / LOOKAHEAD_S;
+            let k = if v.norm() > g.speed_mps && v.norm() > 0.0 {
+                g.speed_mps / v.norm()
             } else {
-                (g.speed_mps * LOOKAHEAD_S).max(1.0)
+                1.0
             };
-            let p = o.position + Vec2::new(cos, sin) * ahead;
-            Setpoint::Position(frame.to_global(p.x, p.y))
+            Setpoint::Velocity {
+                north: v.y * k,
+                east: v.x * k,
+            }
         }
-        GuidanceStyle::Velocity => Setpoint::Velocity {
-            north: g.speed_mps * sin,
-            east: g.speed_mps * cos,
-        },
+    }
+}
+
+/// `to`, or the farthest point inside the final area on the way from
+/// `from` (a boat already outside is left to the planner, which steers it
+/// in).
+fn inside_area(resolved: &Resolved, from: Vec2, to: Vec2) -> Vec2 {
+    let inside = |p: Vec2| match &resolved.ring {
+        Some(ring) => crate::planner::grid::point_in_polygon(p, ring),
+        None => {
+            let (w, h) = (
+                resolved.cfg.area_final.w / 2.0,
+                resolved.cfg.area_final.h / 2.0,
+            );
+            p.x.abs() <= w && p.y.abs() <= h
+        }
+    };
+    if inside(to) || !inside(from) {
+        return to;
+    }
+    // bisection: 20 halvings of a few metres is well under a centimetre
+    let (mut a, mut b) = (0.0, 1.0);
+    for _ in 0..20 {
+        let m = 0.5 * (a + b);
+        if inside(from + (to - from) * m) {
+            a = m;
+        } else {
+            b = m;
+        }
+    }
+    from + (to - from) * a
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mission::spec::{AreaSpec, FleetSpec};
+
+    fn square_mission(guidance: GuidanceStyle) -> Resolved {
+        MissionSpec {
+            name: "t".into(),
+            origin: Some(LatLon::new(22.5, 113.9)),
+            area: AreaSpec::Rectangle {
+                initial: crate::planner::Extent::square(50.0),
+                final_: crate::planner::Extent::square(50.0),
+                growth: 0.0,
+            },
+            fleet: FleetSpec::All,
+            planner: Default::default(),
+            method: crate::planner::Method::Central,
+            completion: None,
+            guidance,
+        }
+        .resolve()
+        .unwrap()
+    }
+
+    /// At the edge, heading out at full speed: the setpoint stays inside
+    /// the area (it was 6 m past it, the boats' tracks 5–7 m out).
+    #[test]
+    fn setpoints_stay_inside_the_area() {
+        for style in [GuidanceStyle::Position, GuidanceStyle::Velocity] {
+            let r = square_mission(style);
+            let o = Observation {
+                position: Vec2::new(23.0, 0.0),
+                velocity: Vec2::new(2.0, 0.0),
+                heading_rad: 0.0,
+            };
+            let g = Guidance {
+                velocity: [2.0, 0.0],
+                heading_rad: 0.0,
+                speed_mps: 2.0,
+                target: [30.0, 0.0],
+                holding: false,
+            };
+            let reached = match setpoint(&r, &g, o) {
+                Setpoint::Position(p) => {
+                    let (e, _) = r.frame.to_local(p);
+                    e
+                }
+                Setpoint::Velocity { east, .. } => 23.0 + east * LOOKAHEAD_S,
+            };
+            assert!(reached <= 25.0 + 1e-6, "{style:?}: {reached}");
+            assert!(
+                reached > 24.5,
+                "{style:?}: it still goes to the edge: {reached}"
+            );
+            // inside, away from the edge: unchanged
+            let o2 = Observation {
+                position: Vec2::new(0.0, 0.0),
+                ..o
+            };
+            if let Setpoint::Position(p) = setpoint(&r, &g, o2) {
+                let (e, _) = r.frame.to_local(p);
+                assert!((e - 6.0).abs() < 1e-6);
+            }
+        }
     }
 }

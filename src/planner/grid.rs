@@ -132,6 +132,10 @@ impl Bitset {
         self.words[i / 64] |= 1 << (i % 64);
     }
 
+    pub fn clear(&mut self, i: usize) {
+        self.words[i / 64] &= !(1 << (i % 64));
+    }
+
     pub fn count_ones(&self) -> usize {
         self.words.iter().map(|w| w.count_ones() as usize).sum()
     }
@@ -449,6 +453,46 @@ impl Area {
 
     pub fn active(&self) -> &Bitset {
         &self.active
+    }
+
+    /// A copy at its current extent with the cells whose centres lie in any
+    /// of the disks `(centre, radius)` taken out of the active set (it does
+    /// not grow: a view for one tick's target selection).
+    pub fn without_disks(&self, disks: &[(Vec2, f64)]) -> Area {
+        let mut a = Area {
+            mask: None,
+            geom: self.geom,
+            active: self.active.clone(),
+            active_count: self.active_count,
+            final_count: self.final_count,
+            initial: self.initial,
+            final_rect: self.final_rect,
+            layers: self.layers,
+            layer_rate: 0.0,
+            current: self.current,
+        };
+        let g = self.geom;
+        for &(c, r) in disks {
+            if !(r.is_finite() && r > 0.0 && c.x.is_finite() && c.y.is_finite()) {
+                continue;
+            }
+            let (fx0, fx1) = (g.fx(c.x - r).floor().max(0.0), g.fx(c.x + r).ceil());
+            let (fy0, fy1) = (g.fy(c.y - r).floor().max(0.0), g.fy(c.y + r).ceil());
+            let (ix1, iy1) = (
+                (fx1 as usize).min(g.nx.saturating_sub(1)),
+                (fy1 as usize).min(g.ny.saturating_sub(1)),
+            );
+            for ix in fx0 as usize..=ix1 {
+                for iy in fy0 as usize..=iy1 {
+                    let idx = g.index(ix, iy);
+                    if (g.centre(idx) - c).norm() <= r && a.active.get(idx) {
+                        a.active.clear(idx);
+                        a.active_count -= 1;
+                    }
+                }
+            }
+        }
+        a
     }
 
     /// Every cell's activation time, s (infinite for cells outside the

@@ -344,6 +344,22 @@ impl<E: MapEngine> Planner<E> {
         self.safety
     }
 
+    /// The area for this tick's target selection when there are obstacles:
+    /// the active cells within an obstacle's radius plus `safe_distance`
+    /// taken out (they stay in the real area, and count for coverage when
+    /// sensed from outside).
+    fn blocked_area(&self) -> Option<grid::Area> {
+        if self.obstacles.is_empty() {
+            return None;
+        }
+        let disks: Vec<(Vec2, f64)> = self
+            .obstacles
+            .iter()
+            .map(|o| (o.p, o.radius + self.cfg.safe_distance))
+            .collect();
+        Some(self.area.without_disks(&disks))
+    }
+
     /// Boats the observations do not carry (stale telemetry) that the
     /// safety filter must keep clear of this tick: `(position, radius)`.
     pub fn set_obstacles(&mut self, obstacles: &[(Vec2, f64)]) {
@@ -456,6 +472,10 @@ impl<E: MapEngine> Planner<E> {
                 None => s.prev_heading = None,
             }
         }
+        // no target is chosen inside an obstacle's keep-clear disk (a lost
+        // boat may still be there): selection sees the area without them
+        let blocked = self.blocked_area();
+        let real_area = blocked.map(|b| std::mem::replace(&mut self.area, b));
         match self.method {
             Method::Paper | Method::Shared => self.select_targets(t),
             Method::Lawnmower => self.start_sweeps(),
@@ -470,6 +490,9 @@ impl<E: MapEngine> Planner<E> {
                 }
                 None => self.select_cells(t, true),
             },
+        }
+        if let Some(a) = real_area {
+            self.area = a;
         }
         self.control(obs);
         if self.safety {

@@ -227,7 +227,8 @@ impl Boat {
             gust: (0.0, 0.0),
             last_gcs: None,
             gcs_failsafe: false,
-            next_prearm_report: 0.0,
+            // the first report comes soon after boot, then every 30 s
+            next_prearm_report: cfg.boot_s + 1.0,
             cfg,
         }
     }
@@ -624,6 +625,12 @@ impl Boat {
             }
             _ => return None,
         })
+    }
+
+    /// A mode switch on the RC transmitter (or another ground station):
+    /// not a command from us, but the HEARTBEAT shows it all the same.
+    pub fn rc_mode(&mut self, mode: u32) {
+        self.set_mode(mode);
     }
 
     /// Sets a parameter that exists (as PARAM_SET would); false if not.
@@ -1119,7 +1126,10 @@ mod tests {
 
     fn guided_armed(b: &mut Boat) {
         run(b, 2.5);
-        b.handle(GCS, &long(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, rover::GUIDED as f32));
+        b.handle(
+            GCS,
+            &long(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, rover::GUIDED as f32),
+        );
         b.handle(GCS, &long(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0));
         assert!(b.armed && b.mode == rover::GUIDED);
         b.drain();
@@ -1163,7 +1173,9 @@ mod tests {
             c.handle(GCS, &velocity(-1.5, 0.0, None));
             c.step();
         }
-        let h = enu_to_compass(c.vessel.state.heading).to_degrees().rem_euclid(360.0);
+        let h = enu_to_compass(c.vessel.state.heading)
+            .to_degrees()
+            .rem_euclid(360.0);
         assert!((h - 180.0).abs() < 10.0, "turned to the south: {h}");
         assert_eq!(c.reverse_mps, 0.0);
         assert!(c.vessel.state.speed > 1.0, "forward, south");
@@ -1188,7 +1200,10 @@ mod tests {
             })
             .collect();
         assert!(reasons.len() >= 3, "{reasons:?}");
-        assert!(reasons.iter().all(|r| r.starts_with("PreArm: ")), "{reasons:?}");
+        assert!(
+            reasons.iter().all(|r| r.starts_with("PreArm: ")),
+            "{reasons:?}"
+        );
         assert!(reasons.iter().any(|r| r.contains("Gyros inconsistent")));
         assert!(!b.armed);
         let health = |b: &mut Boat| match b.message(1) {
@@ -1237,7 +1252,10 @@ mod tests {
     fn reposition_with_a_speed_from_loiter_fails_and_holds() {
         let mut b = boat();
         run(&mut b, 2.5);
-        b.handle(GCS, &long(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, rover::LOITER as f32));
+        b.handle(
+            GCS,
+            &long(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, rover::LOITER as f32),
+        );
         b.handle(GCS, &long(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0));
         b.drain();
         let to = b.frame.to_global(30.0, 0.0).to_e7();
@@ -1257,7 +1275,10 @@ mod tests {
         assert_eq!(last_ack(&mut b), Some(MavResult::MAV_RESULT_FAILED));
         assert_eq!(b.mode, rover::GUIDED);
         assert_eq!(b.guided, Guided::None, "holding");
-        b.handle(GCS, &long(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, rover::LOITER as f32));
+        b.handle(
+            GCS,
+            &long(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, rover::LOITER as f32),
+        );
         b.handle(GCS, &repo(-1.0));
         assert_eq!(last_ack(&mut b), Some(MavResult::MAV_RESULT_ACCEPTED));
         b.handle(GCS, &long(MavCmd::MAV_CMD_DO_CHANGE_SPEED, 1.0, 1.0));

@@ -119,13 +119,19 @@ impl SimConfig {
             ));
         }
         if !(self.gps_noise_m.is_finite() && (0.0..=100.0).contains(&self.gps_noise_m)) {
-            return Err(format!("--gps-noise {}: must be in [0, 100] m", self.gps_noise_m));
+            return Err(format!(
+                "--gps-noise {}: must be in [0, 100] m",
+                self.gps_noise_m
+            ));
         }
         if !(self.prearm_s.is_finite() && (0.0..=600.0).contains(&self.prearm_s)) {
             return Err(format!("--prearm {}: must be in [0, 600] s", self.prearm_s));
         }
         if !(self.current_mps.is_finite() && (0.0..=3.0).contains(&self.current_mps)) {
-            return Err(format!("--current {}: must be in [0, 3] m/s", self.current_mps));
+            return Err(format!(
+                "--current {}: must be in [0, 3] m/s",
+                self.current_mps
+            ));
         }
         if !self.current_to_deg.is_finite() {
             return Err("--current-to: not a direction".into());
@@ -144,9 +150,27 @@ pub struct SimBoat {
     pub local_addr: SocketAddr,
     state: Arc<Mutex<Boat>>,
     signer: Option<Arc<Mutex<Signer>>>,
+    /// While set, the boat's radio is out: nothing in, nothing out (it
+    /// keeps running, as a boat out of radio range does).
+    radio_out: Arc<std::sync::atomic::AtomicBool>,
 }
 
 impl SimBoat {
+    /// Takes the boat's radio out of range (`false`) or back (`true`).
+    pub fn radio(&self, on: bool) {
+        self.radio_out
+            .store(!on, std::sync::atomic::Ordering::SeqCst);
+    }
+
+    /// A person on the boat's RC transmitter (or at its own ground
+    /// station) switches its mode.
+    pub fn rc_mode(&self, mode: u32) {
+        self.state
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .rc_mode(mode);
+    }
+
     /// Runs `f` on the boat's state.
     pub fn with<T>(&self, f: impl FnOnce(&Boat) -> T) -> T {
         f(&self.state.lock().unwrap_or_else(|p| p.into_inner()))
@@ -226,18 +250,21 @@ impl SimFleet {
                 ))),
                 None => None,
             };
+            let radio_out = Arc::new(std::sync::atomic::AtomicBool::new(false));
             tasks.push(tokio::spawn(run_boat(
                 sock,
                 state.clone(),
                 signer.clone(),
                 cfg.clone(),
                 sysid,
+                radio_out.clone(),
             )));
             boats.push(SimBoat {
                 sysid,
                 local_addr,
                 state,
                 signer,
+                radio_out,
             });
         }
         Ok(SimFleet { boats, tasks })
@@ -267,7 +294,9 @@ async fn run_boat(
     signer: Option<Arc<Mutex<Signer>>>,
     cfg: SimConfig,
     sysid: u8,
+    radio_out: Arc<std::sync::atomic::AtomicBool>,
 ) {
+    let out_of_range = || radio_out.load(std::sync::atomic::Ordering::SeqCst);
     let dt = state.lock().map(|b| b.cfg.vessel.control_dt).unwrap_or(0.1);
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ (0x5eed_0000 + sysid as u64));
     let mut lose =
@@ -287,7 +316,7 @@ async fn run_boat(
         tokio::select! {
             r = sock.recv_from(&mut buf) => {
                 let Ok((n, from)) = r else { continue };
-                if lose() {
+                if lose() || out_of_range() {
                     continue;
                 }
                 inbox.push_back((Instant::now() + latency, buf[..n].to_vec(), from));
@@ -337,8 +366,11 @@ async fn run_boat(
         if steps_done < due_steps {
             steps_done = due_steps; // too far behind: skip rather than spiral
         }
-        let out = b.drain();
+        let mut out = b.drain();
         drop(b);
+        if out_of_range() {
+            out.clear();
+        }
         peers.retain(|(_, seen)| now.duration_since(*seen) < Duration::from_secs(30));
         for msg in out {
             let h = MavHeader {
