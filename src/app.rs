@@ -134,14 +134,6 @@ fn endpoints_with_signing(cfg: &ServeConfig) -> Result<Vec<EndpointSpec>, AppErr
     Ok(list)
 }
 
-/// An endpoint that others than this machine can send to.
-fn beyond_loopback(e: &EndpointConfig) -> bool {
-    match e {
-        EndpointConfig::UdpIn(a) => !a.ip().is_loopback(),
-        EndpointConfig::UdpOut(a) | EndpointConfig::TcpClient(a) => !a.ip().is_loopback(),
-    }
-}
-
 /// A running server.
 pub struct App {
     pub http_addr: SocketAddr,
@@ -245,7 +237,7 @@ impl App {
         };
         let mavlink = endpoints_with_signing(&cfg)?;
         for e in &mavlink {
-            if e.signing.is_none() && beyond_loopback(&e.endpoint) {
+            if e.signing.is_none() && e.endpoint.beyond_loopback() {
                 tracing::warn!(endpoint = %e.endpoint, "unsigned MAVLink endpoint reachable beyond this machine: anyone who can send it UDP can appear as a boat; use --signing (see README, Security)");
             }
         }
@@ -276,6 +268,7 @@ impl App {
             store.clone(),
             cfg.speedup,
             control.handle().clone(),
+            cfg.tlog_dir.clone(),
         );
         let interrupted = missions
             .recover()

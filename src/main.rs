@@ -62,8 +62,11 @@ struct ServeArgs {
     /// SQLite database file (created if missing).
     #[arg(long)]
     db: Option<PathBuf>,
-    /// MAVLink endpoints (repeatable): udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT,
-    /// each optionally signed: ADDR,key=FILE[,link-id=N][,allow-unsigned][,state=FILE]
+    /// MAVLink endpoints (repeatable): udpin:ADDR:PORT, udpout:HOST:PORT,
+    /// tcp:HOST:PORT (a SITL, router or BlueOS; names resolved on every
+    /// reconnect), tcpin:ADDR:PORT (a TCP server), serial:DEVICE:BAUD (a
+    /// SiK/RFD900 radio), each optionally signed:
+    /// ADDR,key=FILE[,link-id=N][,allow-unsigned][,state=FILE]
     /// (FILE: 64 hex digits or a passphrase, as MAVProxy's `signing key`).
     #[arg(long)]
     mavlink: Vec<usv_gcs::link::EndpointSpec>,
@@ -76,7 +79,9 @@ struct ServeArgs {
     /// Where built-in boats start and the default mission is centred, LAT,LON.
     #[arg(long, value_parser = parse_latlon, allow_hyphen_values = true)]
     origin: Option<usv_gcs::geo::LatLon>,
-    /// Directory for the per-run .tlog of every MAVLink frame (default: beside the database).
+    /// Directory for .tlog files: one per mission run (mission-ID-run-RUN-MS.tlog,
+    /// the frames from and to its boats) and a rotating log of the whole link
+    /// (default: tlogs/ beside the database).
     #[arg(long)]
     tlog_dir: Option<PathBuf>,
     /// Do not create the default mission on an empty database.
@@ -212,7 +217,8 @@ fn parse_param(s: &str) -> Result<(String, f32), String> {
 
 #[derive(Args)]
 struct MonitorArgs {
-    /// Endpoints: udpin:HOST:PORT (default udpin:0.0.0.0:14550), udpout:HOST:PORT, tcp:HOST:PORT,
+    /// Endpoints: udpin:ADDR:PORT (default udpin:0.0.0.0:14550), udpout:HOST:PORT, tcp:HOST:PORT,
+    /// tcpin:ADDR:PORT, serial:DEVICE:BAUD,
     /// each optionally signed: ADDR,key=FILE[,link-id=N][,allow-unsigned][,state=FILE].
     #[arg(long = "endpoint", default_value = "udpin:0.0.0.0:14550")]
     endpoints: Vec<usv_gcs::link::EndpointSpec>,

@@ -56,15 +56,17 @@ async fn a_lost_boat_does_not_stall_the_mission_silently() {
     let http = srv.app.http_addr;
     let sim = boats(&srv.app, 2, K).await;
     ready(&srv.app, 2).await;
-    let mut spec = square(50.0);
+    // as measured on real boats: the paper's growing area, two boats, one
+    // killed at 30 s; with a sensor shorter than the keep-clear radius the
+    // water where the boat was lost cannot be seen from outside the disk
+    let mut spec = growing_spec("lost boat");
     spec["fleet"] = json!([1, 2]);
+    spec["planner"] = json!({"d_s": 2.5});
     let id = create_mission(http, &spec).await;
     start_mission(http, id).await;
     let missions = srv.app.missions.clone();
-    wait_for("a third covered", 30.0, || {
-        missions
-            .status(id)
-            .is_some_and(|s| s.coverage.of_final > 0.3)
+    wait_for("30 s of mission", 30.0, || {
+        missions.status(id).is_some_and(|s| s.mission_time > 30.0)
     })
     .await;
     sim.kill(2);
@@ -73,10 +75,12 @@ async fn a_lost_boat_does_not_stall_the_mission_silently() {
     loop {
         let m = mission(http, id).await;
         if m["state"] == "completed" {
+            println!("completed: {}", m["status"]["coverage"]);
             break;
         }
         let ev = events(http, id).await;
         if let Some(e) = ev.iter().find(|e| e["kind"] == "stalled") {
+            println!("stalled: {e}");
             let d = &e["detail"];
             assert_eq!(d["lost"], json!([2]), "{e}");
             assert!(d["cause"].as_str().unwrap().contains("lost"), "{e}");

@@ -334,7 +334,7 @@ async fn tcp_client_endpoint_talks_to_a_sitl_style_server() {
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let server = listener.local_addr().unwrap();
     let cfg = LinkConfig {
-        endpoints: vec![EndpointConfig::TcpClient(server)],
+        endpoints: vec![EndpointConfig::TcpClient(server.into())],
         request_streams: false,
         heartbeat_interval: Duration::from_millis(200),
         ..Default::default()

@@ -181,6 +181,12 @@ function onEvent(m) {
   } else {
     logEvent(`mission ${e.mission_id}: ${e.kind}${e.sysid != null ? ' #' + e.sysid : ''}`);
     if (e.kind === 'completed') toast(`mission ${e.mission_id} completed`, true);
+    if (e.kind === 'vessel_released') toast(`boat ${e.sysid} left mission ${e.mission_id}: ${e.detail && e.detail.reason}`);
+    if (e.kind === 'stalled') toast(`mission ${e.mission_id} is not progressing: ${e.detail && e.detail.cause}`);
+    if (e.kind === 'start_waiting') {
+      const w = (e.detail && e.detail.waiting) || [];
+      $('#ptext').textContent = `starting: waiting for ${w.map((x) => `boat ${x.sysid} (${x.why})`).join(', ')}`;
+    }
     if (e.kind === 'failed' || e.kind === 'error') toast(`mission ${e.mission_id}: ${e.kind} ${JSON.stringify(e.detail)}`);
   }
 }
@@ -216,24 +222,42 @@ function h(tag, props = {}, ...children) {
 }
 
 // ---------------------------------------------------------------- fleet table
+function releasedIn(id) {
+  // the running mission a boat has left, and why (someone else has it)
+  for (const m of S.live.values()) {
+    const v = (m.status && m.status.vessels || []).find((x) => x.sysid === id);
+    if (v && v.released) return { mission: m.meta.id, why: v.released };
+  }
+  return null;
+}
+
 function renderFleet() {
   const tb = $('#fleet tbody');
   const vs = [...S.fleet.values()].sort((a, b) => a.id - b.id);
-  const key = JSON.stringify(vs.map((v) => [v.id, v.mode, v.armed, v.link, Math.round(v.age), v.spd, v.bat, v.volt, v.fix, v.sats]));
+  const out = new Map(vs.map((v) => [v.id, releasedIn(v.id)]));
+  const key = JSON.stringify(vs.map((v) => [v.id, v.mode, v.armed, v.link, Math.round(v.age), v.spd, v.bat, v.volt, v.fix, v.sats, v.ready, v.why, v.stale, out.get(v.id)]));
   if (tb.dataset.key === key) return;
   tb.dataset.key = key;
   tb.replaceChildren(...vs.map((v) => {
     const gps = v.fix == null ? '–' : v.fix >= 3 ? `3D ${v.sats ?? ''}` : v.fix === 2 ? '2D' : 'no fix';
-    const btn = (act, label, title) => h('button', { data: { act }, title }, label);
-    return h('tr', { class: v.link === 'lost' ? 'lost' : '', data: { id: String(v.id) } },
-      h('td', {}, v.id), h('td', {}, v.mode), h('td', {}, v.armed ? 'ARMED' : 'no'),
-      h('td', {}, `${v.link} ${Number(v.age).toFixed(0)}s`),
-      h('td', {}, v.spd == null ? '–' : `${Number(v.spd).toFixed(1)} m/s`),
-      h('td', {}, `${v.bat == null ? '–' : v.bat + ' %'}${v.volt ? ' ' + Number(v.volt).toFixed(1) + ' V' : ''}`),
-      h('td', {}, gps),
-      h('td', {}, btn('GUIDED', 'G', 'GUIDED'), btn('LOITER', 'L', 'LOITER'),
-        btn(v.armed ? 'disarm' : 'arm', v.armed ? 'disarm' : 'arm'),
-        btn('goto', 'go', 'go to a point clicked on the map')));
+    const btn = (act, label, title, data = {}) => h('button', { data: { act, ...data }, title }, label);
+    // a lost boat's values are the last ones heard, not its state now
+    const last = (x) => (v.stale ? `(${x})` : x);
+    const ready = v.ready == null ? h('td', { class: 'dim' }, '?')
+      : v.ready ? h('td', {}, 'yes') : h('td', { class: 'warn', title: v.why || 'pre-arm checks failing' }, `no: ${v.why || 'pre-arm'}`);
+    const acts = h('td', {}, btn('GUIDED', 'G', 'GUIDED'), btn('LOITER', 'L', 'LOITER'),
+      btn(v.armed ? 'disarm' : 'arm', v.armed ? 'disarm' : 'arm'),
+      btn('goto', 'go', 'go to a point clicked on the map'));
+    const o = out.get(v.id);
+    if (o) acts.append(btn('rejoin', 'rejoin', `out of mission ${o.mission}: ${o.why}`, { mission: String(o.mission) }));
+    const row = h('tr', { class: [v.link === 'lost' ? 'lost' : '', o ? 'out' : ''].join(' ').trim(), data: { id: String(v.id) },
+      title: o ? `out of mission ${o.mission}: ${o.why}` : (v.stale ? 'link lost: values are the last heard' : null) },
+    h('td', {}, v.id), h('td', {}, last(v.mode)), h('td', {}, last(v.armed ? 'ARMED' : 'no')),
+    h('td', {}, `${v.link} ${Number(v.age).toFixed(0)}s`),
+    h('td', {}, v.spd == null ? '–' : last(`${Number(v.spd).toFixed(1)} m/s`)),
+    h('td', {}, `${v.bat == null ? '–' : v.bat + ' %'}${v.volt ? ' ' + Number(v.volt).toFixed(1) + ' V' : ''}`),
+    h('td', {}, gps), ready, acts);
+    return row;
   }));
 }
 
@@ -243,6 +267,7 @@ $('#fleet').addEventListener('click', async (e) => {
   const id = +b.closest('tr').dataset.id;
   const act = b.dataset.act;
   try {
+    if (act === 'rejoin') { await call('POST', `/missions/${Number(b.dataset.mission)}/vessels/${id}/rejoin`); toast(`boat ${id} back in mission ${b.dataset.mission}`, true); return; }
     if (act === 'GUIDED' || act === 'LOITER') await call('POST', `/vessels/${id}/mode`, { mode: act });
     else if (act === 'arm' || act === 'disarm') {
       if (act === 'disarm' && !confirm(`Disarm boat ${id}?`)) return;

@@ -856,7 +856,7 @@ struct StartQuery {
     /// Start with the boats that are ready and answer, leaving the others.
     #[serde(default)]
     partial: bool,
-    /// Seconds to wait for the boats to become armable (default 30, at most 50).
+    /// Seconds to wait for the boats to become armable (default 45, at most 50).
     #[serde(default)]
     wait: Option<f64>,
 }

@@ -182,6 +182,9 @@ fn compact(v: &VehicleState) -> Value {
         "volt": v.battery_voltage_v.map(|x| round(x, 1)),
         "fix": v.gps_fix,
         "sats": v.satellites,
+        "ready": v.readiness.armable,
+        "why": v.readiness.why_not(),
+        "stale": v.stale,
     })
 }
 
@@ -193,7 +196,7 @@ fn compact_status(s: &MissionStatus) -> Value {
         "coverage": {"of_final": round(s.coverage.of_final, 4), "current": round(s.coverage.current, 4)},
         "milestones": s.milestones.map(|m| m.map(|t| round(t, 1))),
         "vessels": s.vessels.iter().map(|v| json!({
-            "sysid": v.sysid, "holding": v.holding,
+            "sysid": v.sysid, "holding": v.holding, "released": v.released,
             "target": v.target.map(|t| json!({"lat": round(t.lat, 7), "lon": round(t.lon, 7)})),
         })).collect::<Vec<_>>(),
         "area_now_m": s.area_now_m,

@@ -1,24 +1,76 @@
 //! The transports: UDP sockets (one serves every boat; `udpout` also has a
-//! fixed peer) and a reconnecting TCP client. Each endpoint's task reads
+//! fixed peer, by name, re-resolved every 10 s), a reconnecting TCP client
+//! (the name resolved again on every connect), a TCP server (each client a
+//! link of its own) and a serial port (a SiK/RFD900 radio; reopened when it
+//! goes away, as a USB radio that is unplugged). Each endpoint's task reads
 //! bytes and hands them to the link; sending goes through [`super::Tx`].
 
+use std::collections::HashMap;
 use std::net::SocketAddr;
-use std::sync::{Arc, Weak};
+use std::sync::{Arc, Mutex, Weak};
 use std::time::Duration;
 
-use tokio::io::{AsyncReadExt, AsyncWriteExt};
-use tokio::net::{TcpStream, UdpSocket};
+use tokio::io::{AsyncRead, AsyncReadExt, AsyncWrite, AsyncWriteExt};
+use tokio::net::{TcpListener, TcpStream, UdpSocket};
 use tokio::sync::mpsc;
 
-use super::{EndpointConfig, EndpointHandle, Inner, Tx};
+use super::{EndpointConfig, EndpointHandle, Inner, Target, Tx};
+
+/// Most TCP clients a `tcpin` endpoint serves at once.
+pub const MAX_TCP_CLIENTS: usize = 64;
+/// How often a `udpout` peer's name is resolved again.
+const RESOLVE_EVERY: Duration = Duration::from_secs(10);
+
+/// The clients of a TCP server endpoint, by address.
+#[derive(Clone, Default)]
+pub(crate) struct Clients(Arc<Mutex<HashMap<SocketAddr, mpsc::UnboundedSender<Vec<u8>>>>>);
+
+impl Clients {
+    fn lock(
+        &self,
+    ) -> std::sync::MutexGuard<'_, HashMap<SocketAddr, mpsc::UnboundedSender<Vec<u8>>>> {
+        self.0.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    pub(crate) fn send(&self, to: SocketAddr, bytes: &[u8]) -> std::io::Result<()> {
+        match self.lock().get(&to) {
+            Some(tx) => tx
+                .send(bytes.to_vec())
+                .map_err(|_| std::io::Error::other("TCP client gone")),
+            None => Err(std::io::Error::other("no such TCP client")),
+        }
+    }
+}
 
 /// What the endpoint's task reads from.
 pub(crate) enum Rx {
-    Udp(Arc<UdpSocket>),
+    Udp {
+        sock: Arc<UdpSocket>,
+        /// udpout: the peer to resolve, and where the result goes
+        peer: Option<(Target, Arc<Mutex<Option<SocketAddr>>>)>,
+    },
     Tcp {
-        addr: SocketAddr,
+        target: Target,
         outgoing: mpsc::UnboundedReceiver<Vec<u8>>,
     },
+    TcpIn {
+        listener: TcpListener,
+        clients: Clients,
+    },
+    Serial {
+        path: String,
+        baud: u32,
+        outgoing: mpsc::UnboundedReceiver<Vec<u8>>,
+    },
+}
+
+fn handle(tx: Tx, local: Option<SocketAddr>, name: String) -> EndpointHandle {
+    EndpointHandle {
+        tx,
+        local,
+        fixed_peer: Arc::new(Mutex::new(None)),
+        name,
+    }
 }
 
 pub(crate) async fn open(cfg: &EndpointConfig) -> std::io::Result<(EndpointHandle, Rx)> {
@@ -27,44 +79,63 @@ pub(crate) async fn open(cfg: &EndpointConfig) -> std::io::Result<(EndpointHandl
             let sock = Arc::new(UdpSocket::bind(addr).await?);
             let local = sock.local_addr()?;
             Ok((
-                EndpointHandle {
-                    tx: Tx::Udp(sock.clone()),
-                    local: Some(local),
-                    fixed_peer: None,
-                    name: format!("udpin:{local}"),
-                },
-                Rx::Udp(sock),
+                handle(Tx::Udp(sock.clone()), Some(local), format!("udpin:{local}")),
+                Rx::Udp { sock, peer: None },
             ))
         }
-        EndpointConfig::UdpOut(peer) => {
-            let bind: SocketAddr = if peer.is_ipv4() {
-                "0.0.0.0:0".parse().expect("literal")
-            } else {
+        EndpointConfig::UdpOut(target) => {
+            // a name that does not resolve yet (the boat is not up) is
+            // retried by the task; a numeric peer is known at once
+            let first = target.resolve().await.ok();
+            let v6 = first
+                .map(|a| a.is_ipv6())
+                .unwrap_or(target.host.contains(':'));
+            let bind: SocketAddr = if v6 {
                 "[::]:0".parse().expect("literal")
+            } else {
+                "0.0.0.0:0".parse().expect("literal")
             };
             let sock = Arc::new(UdpSocket::bind(bind).await?);
             let local = sock.local_addr()?;
-            Ok((
-                EndpointHandle {
-                    tx: Tx::Udp(sock.clone()),
-                    local: Some(local),
-                    fixed_peer: Some(*peer),
-                    name: format!("udpout:{peer}"),
-                },
-                Rx::Udp(sock),
-            ))
+            let h = handle(
+                Tx::Udp(sock.clone()),
+                Some(local),
+                format!("udpout:{target}"),
+            );
+            *h.fixed_peer.lock().unwrap_or_else(|p| p.into_inner()) = first;
+            let peer = Some((target.clone(), h.fixed_peer.clone()));
+            Ok((h, Rx::Udp { sock, peer }))
         }
-        EndpointConfig::TcpClient(addr) => {
+        EndpointConfig::TcpClient(target) => {
             let (tx, rx) = mpsc::unbounded_channel();
             Ok((
-                EndpointHandle {
-                    tx: Tx::Tcp(tx),
-                    local: None,
-                    fixed_peer: None,
-                    name: format!("tcp:{addr}"),
-                },
+                handle(Tx::Stream(tx), None, format!("tcp:{target}")),
                 Rx::Tcp {
-                    addr: *addr,
+                    target: target.clone(),
+                    outgoing: rx,
+                },
+            ))
+        }
+        EndpointConfig::TcpIn(addr) => {
+            let listener = TcpListener::bind(addr).await?;
+            let local = listener.local_addr()?;
+            let clients = Clients::default();
+            Ok((
+                handle(
+                    Tx::Clients(clients.clone()),
+                    Some(local),
+                    format!("tcpin:{local}"),
+                ),
+                Rx::TcpIn { listener, clients },
+            ))
+        }
+        EndpointConfig::Serial { path, baud } => {
+            let (tx, rx) = mpsc::unbounded_channel();
+            Ok((
+                handle(Tx::Stream(tx), None, format!("serial:{path}:{baud}")),
+                Rx::Serial {
+                    path: path.clone(),
+                    baud: *baud,
                     outgoing: rx,
                 },
             ))
@@ -72,9 +143,67 @@ pub(crate) async fn open(cfg: &EndpointConfig) -> std::io::Result<(EndpointHandl
     }
 }
 
+/// Serves one byte stream (a TCP connection or a serial port) until it
+/// ends or fails: frames in to the link, our frames out. Returns false when
+/// the link is gone (the task should stop).
+async fn serve_stream<S: AsyncRead + AsyncWrite + Unpin>(
+    inner: &Weak<Inner>,
+    idx: usize,
+    from: Option<SocketAddr>,
+    stream: S,
+    outgoing: &mut mpsc::UnboundedReceiver<Vec<u8>>,
+) -> bool {
+    let (mut r, mut w) = tokio::io::split(stream);
+    let mut buf = vec![0u8; 16_384];
+    let mut pending: Vec<u8> = Vec::new();
+    loop {
+        tokio::select! {
+            read = r.read(&mut buf) => {
+                let n = match read { Ok(0) | Err(_) => return true, Ok(n) => n };
+                let Some(i) = inner.upgrade() else { return false };
+                pending.extend_from_slice(&buf[..n]);
+                let used = i.handle_bytes(idx, from, &pending, true);
+                pending.drain(..used);
+                if pending.len() > 65_536 {
+                    pending.clear();
+                }
+            }
+            out = outgoing.recv() => {
+                let Some(bytes) = out else { return false };
+                if w.write_all(&bytes).await.is_err() {
+                    return true;
+                }
+            }
+        }
+    }
+}
+
 pub(crate) async fn run(inner: Weak<Inner>, idx: usize, rx: Rx) {
     match rx {
-        Rx::Udp(sock) => {
+        Rx::Udp { sock, peer } => {
+            if let Some((target, slot)) = peer {
+                let weak = inner.clone();
+                tokio::spawn(async move {
+                    loop {
+                        if weak.strong_count() == 0 {
+                            return;
+                        }
+                        match target.resolve().await {
+                            Ok(a) => {
+                                let mut s = slot.lock().unwrap_or_else(|p| p.into_inner());
+                                if *s != Some(a) {
+                                    tracing::info!(peer = %target, address = %a, "udpout peer resolved");
+                                    *s = Some(a);
+                                }
+                            }
+                            Err(e) => {
+                                tracing::debug!(peer = %target, error = %e, "udpout peer does not resolve")
+                            }
+                        }
+                        tokio::time::sleep(RESOLVE_EVERY).await;
+                    }
+                });
+            }
             let mut buf = vec![0u8; 65_536];
             loop {
                 let Ok((n, from)) = sock.recv_from(&mut buf).await else {
@@ -86,11 +215,19 @@ pub(crate) async fn run(inner: Weak<Inner>, idx: usize, rx: Rx) {
                 i.handle_bytes(idx, Some(from), &buf[..n], false);
             }
         }
-        Rx::Tcp { addr, mut outgoing } => loop {
-            let stream = match TcpStream::connect(addr).await {
+        Rx::Tcp {
+            target,
+            mut outgoing,
+        } => loop {
+            // the name is resolved again on every connect
+            let connected = match target.resolve().await {
+                Ok(addr) => TcpStream::connect(addr).await,
+                Err(e) => Err(e),
+            };
+            let stream = match connected {
                 Ok(s) => s,
                 Err(e) => {
-                    tracing::debug!(%addr, error = %e, "TCP endpoint: connect failed; retrying");
+                    tracing::debug!(%target, error = %e, "TCP endpoint: connect failed; retrying");
                     tokio::time::sleep(Duration::from_secs(1)).await;
                     if inner.strong_count() == 0 {
                         return;
@@ -98,33 +235,61 @@ pub(crate) async fn run(inner: Weak<Inner>, idx: usize, rx: Rx) {
                     continue;
                 }
             };
-            tracing::info!(%addr, "TCP endpoint connected");
+            tracing::info!(%target, "TCP endpoint connected");
             let _ = stream.set_nodelay(true);
-            let (mut r, mut w) = stream.into_split();
-            let mut buf = vec![0u8; 16_384];
-            let mut pending: Vec<u8> = Vec::new();
-            loop {
-                tokio::select! {
-                    read = r.read(&mut buf) => {
-                        let n = match read { Ok(0) | Err(_) => break, Ok(n) => n };
-                        let Some(i) = inner.upgrade() else { return };
-                        pending.extend_from_slice(&buf[..n]);
-                        let used = i.handle_bytes(idx, None, &pending, true);
-                        pending.drain(..used);
-                        if pending.len() > 65_536 {
-                            pending.clear();
-                        }
+            if !serve_stream(&inner, idx, None, stream, &mut outgoing).await {
+                return;
+            }
+            tracing::warn!(%target, "TCP endpoint disconnected; reconnecting");
+            tokio::time::sleep(Duration::from_millis(500)).await;
+        },
+        Rx::TcpIn { listener, clients } => loop {
+            let Ok((stream, addr)) = listener.accept().await else {
+                tokio::time::sleep(Duration::from_millis(50)).await;
+                continue;
+            };
+            if inner.strong_count() == 0 {
+                return;
+            }
+            if clients.lock().len() >= MAX_TCP_CLIENTS {
+                tracing::warn!(%addr, "TCP endpoint: too many clients; refused");
+                continue;
+            }
+            let (tx, mut rx) = mpsc::unbounded_channel();
+            clients.lock().insert(addr, tx);
+            let (inner, clients) = (inner.clone(), clients.clone());
+            tokio::spawn(async move {
+                tracing::info!(%addr, "TCP client connected");
+                let _ = stream.set_nodelay(true);
+                serve_stream(&inner, idx, Some(addr), stream, &mut rx).await;
+                clients.lock().remove(&addr);
+                tracing::info!(%addr, "TCP client left");
+            });
+        },
+        Rx::Serial {
+            path,
+            baud,
+            mut outgoing,
+        } => loop {
+            use tokio_serial::SerialPortBuilderExt;
+            match tokio_serial::new(&path, baud).open_native_async() {
+                Ok(port) => {
+                    tracing::info!(%path, baud, "serial endpoint open");
+                    if !serve_stream(&inner, idx, None, port, &mut outgoing).await {
+                        return;
                     }
-                    out = outgoing.recv() => {
-                        let Some(bytes) = out else { return };
-                        if w.write_all(&bytes).await.is_err() {
-                            break;
-                        }
-                    }
+                    tracing::warn!(%path, "serial endpoint closed; reopening");
+                }
+                Err(e) => {
+                    tracing::debug!(%path, error = %e, "serial endpoint: cannot open; retrying");
                 }
             }
-            tracing::warn!(%addr, "TCP endpoint disconnected; reconnecting");
-            tokio::time::sleep(Duration::from_millis(500)).await;
+            // frames sent while the radio is away are dropped, not queued
+            while outgoing.try_recv().is_ok() {}
+            tokio::time::sleep(Duration::from_secs(1)).await;
+            if inner.strong_count() == 0 {
+                return;
+            }
         },
     }
 }

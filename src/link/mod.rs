@@ -39,32 +39,136 @@ use signing::Signer;
 pub use signing::{Rejection, SigningConfig, SigningCounters, SigningKey};
 use tlog::TlogWriter;
 
+/// A peer by name or address: `HOST:PORT` (`[v6]:PORT`), resolved when the
+/// link connects and again on every reconnect (a boat's DHCP lease, a
+/// BlueOS `*.local` name).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Target {
+    pub host: String,
+    pub port: u16,
+}
+
+impl From<SocketAddr> for Target {
+    fn from(a: SocketAddr) -> Self {
+        Target {
+            host: a.ip().to_string(),
+            port: a.port(),
+        }
+    }
+}
+
+impl FromStr for Target {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (host, port) = s
+            .rsplit_once(':')
+            .ok_or_else(|| format!("{s:?}: expected HOST:PORT"))?;
+        let host = host.trim_start_matches('[').trim_end_matches(']');
+        let port: u16 = port
+            .parse()
+            .map_err(|_| format!("{s:?}: {port:?} is not a port"))?;
+        let ok = !host.is_empty()
+            && host.len() <= 253
+            && host
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || ".-:_".contains(c));
+        if !ok {
+            return Err(format!("{s:?}: {host:?} is not a host name or address"));
+        }
+        Ok(Target {
+            host: host.to_string(),
+            port,
+        })
+    }
+}
+
+impl std::fmt::Display for Target {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.host.contains(':') {
+            write!(f, "[{}]:{}", self.host, self.port)
+        } else {
+            write!(f, "{}:{}", self.host, self.port)
+        }
+    }
+}
+
+impl Target {
+    /// The first address the name resolves to now.
+    pub async fn resolve(&self) -> std::io::Result<SocketAddr> {
+        if let Ok(ip) = self.host.parse::<std::net::IpAddr>() {
+            return Ok(SocketAddr::new(ip, self.port));
+        }
+        tokio::net::lookup_host((self.host.as_str(), self.port))
+            .await?
+            .next()
+            .ok_or_else(|| std::io::Error::other(format!("{self}: no address")))
+    }
+
+    /// Whether it names this machine (loopback address or `localhost`).
+    pub fn is_loopback(&self) -> bool {
+        self.host == "localhost"
+            || self
+                .host
+                .parse::<std::net::IpAddr>()
+                .is_ok_and(|ip| ip.is_loopback())
+    }
+}
+
 /// Where the link listens or connects.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum EndpointConfig {
     /// A UDP socket bound here that serves every boat that sends to it.
     UdpIn(SocketAddr),
-    /// A UDP socket that sends to a fixed address (and hears its replies).
-    UdpOut(SocketAddr),
-    /// A TCP connection to a SITL or router (reconnects when dropped).
-    TcpClient(SocketAddr),
+    /// A UDP socket that sends to a fixed peer (and hears its replies).
+    UdpOut(Target),
+    /// A TCP connection to a SITL, router or BlueOS (reconnects when
+    /// dropped, resolving the name again).
+    TcpClient(Target),
+    /// A TCP server: each client (a radio bridge, mavlink-router, a SITL
+    /// started with `--serialN tcpclient:…`) is a link of its own.
+    TcpIn(SocketAddr),
+    /// A serial port (a SiK/RFD900 telemetry radio): device and baud rate.
+    Serial { path: String, baud: u32 },
 }
 
 impl FromStr for EndpointConfig {
     type Err = String;
-    /// `udpin:HOST:PORT` (or plain `HOST:PORT`), `udpout:HOST:PORT`, `tcp:HOST:PORT`.
+    /// `udpin:ADDR:PORT` (or plain `ADDR:PORT`), `udpout:HOST:PORT`,
+    /// `tcp:HOST:PORT`, `tcpin:ADDR:PORT`, `serial:DEVICE:BAUD`.
     fn from_str(s: &str) -> Result<Self, String> {
-        let (kind, addr) = match s.split_once(':') {
-            Some((k @ ("udpin" | "udpout" | "tcp"), rest)) => (k, rest),
+        let (kind, rest) = match s.split_once(':') {
+            Some((k @ ("udpin" | "udpout" | "tcp" | "tcpin" | "serial"), rest)) => (k, rest),
             _ => ("udpin", s),
         };
-        let addr: SocketAddr = addr
-            .parse()
-            .map_err(|_| format!("{s:?}: expected udpin:HOST:PORT, udpout:HOST:PORT or tcp:HOST:PORT with a numeric IP"))?;
+        let numeric = |r: &str| -> Result<SocketAddr, String> {
+            r.parse().map_err(|_| {
+                format!("{s:?}: expected {kind}:ADDR:PORT with a numeric address to listen on")
+            })
+        };
         Ok(match kind {
-            "udpout" => EndpointConfig::UdpOut(addr),
-            "tcp" => EndpointConfig::TcpClient(addr),
-            _ => EndpointConfig::UdpIn(addr),
+            "udpout" => EndpointConfig::UdpOut(rest.parse()?),
+            "tcp" => EndpointConfig::TcpClient(rest.parse()?),
+            "tcpin" => EndpointConfig::TcpIn(numeric(rest)?),
+            "serial" => {
+                let (path, baud) = rest.rsplit_once(':').ok_or_else(|| {
+                    format!("{s:?}: expected serial:DEVICE:BAUD, e.g. serial:/dev/ttyUSB0:57600")
+                })?;
+                let baud: u32 = baud
+                    .parse()
+                    .ok()
+                    .filter(|b| (1200..=4_000_000).contains(b))
+                    .ok_or_else(|| {
+                        format!("{s:?}: {baud:?} is not a baud rate (1200..=4000000)")
+                    })?;
+                if path.is_empty() || path.len() > 255 {
+                    return Err(format!("{s:?}: no device"));
+                }
+                EndpointConfig::Serial {
+                    path: path.to_string(),
+                    baud,
+                }
+            }
+            _ => EndpointConfig::UdpIn(numeric(rest)?),
         })
     }
 }
@@ -75,6 +179,19 @@ impl std::fmt::Display for EndpointConfig {
             EndpointConfig::UdpIn(a) => write!(f, "udpin:{a}"),
             EndpointConfig::UdpOut(a) => write!(f, "udpout:{a}"),
             EndpointConfig::TcpClient(a) => write!(f, "tcp:{a}"),
+            EndpointConfig::TcpIn(a) => write!(f, "tcpin:{a}"),
+            EndpointConfig::Serial { path, baud } => write!(f, "serial:{path}:{baud}"),
+        }
+    }
+}
+
+impl EndpointConfig {
+    /// Whether others than this machine can reach it (a serial radio can).
+    pub fn beyond_loopback(&self) -> bool {
+        match self {
+            EndpointConfig::UdpIn(a) | EndpointConfig::TcpIn(a) => !a.ip().is_loopback(),
+            EndpointConfig::UdpOut(t) | EndpointConfig::TcpClient(t) => !t.is_loopback(),
+            EndpointConfig::Serial { .. } => true,
         }
     }
 }
@@ -232,17 +349,27 @@ pub struct LinkStats {
     pub signing: SigningCounters,
 }
 
+/// A mission run's telemetry log.
+struct RunLog {
+    key: i64,
+    sysids: Vec<u8>,
+    writer: TlogWriter,
+}
+
 /// How to send on one endpoint.
 pub(crate) enum Tx {
     Udp(Arc<tokio::net::UdpSocket>),
-    Tcp(mpsc::UnboundedSender<Vec<u8>>),
+    /// A TCP client or a serial port: one stream.
+    Stream(mpsc::UnboundedSender<Vec<u8>>),
+    /// A TCP server: one stream per client address.
+    Clients(endpoint::Clients),
 }
 
 pub(crate) struct EndpointHandle {
     pub(crate) tx: Tx,
     pub(crate) local: Option<SocketAddr>,
-    /// udpout's fixed peer
-    pub(crate) fixed_peer: Option<SocketAddr>,
+    /// udpout's fixed peer (resolved by the endpoint's task)
+    pub(crate) fixed_peer: Arc<Mutex<Option<SocketAddr>>>,
     pub(crate) name: String,
 }
 
@@ -277,6 +404,8 @@ pub(crate) struct Inner {
     endpoints: Vec<EndpointHandle>,
     tasks: Mutex<Vec<JoinHandle<()>>>,
     tlog: Option<Mutex<TlogWriter>>,
+    /// One `.tlog` per mission run: the frames from and to its boats.
+    run_logs: Mutex<Vec<RunLog>>,
     /// One per endpoint; `None`: that endpoint does not sign.
     signers: Vec<Option<Mutex<Signer>>>,
 }
@@ -345,6 +474,7 @@ impl Link {
             endpoints,
             tasks: Mutex::new(Vec::new()),
             tlog,
+            run_logs: Mutex::new(Vec::new()),
             signers,
         });
         let mut tasks = Vec::new();
@@ -391,8 +521,35 @@ impl Link {
         s
     }
 
+    /// Starts a run's own `.tlog` (rotating like the server's): every frame
+    /// from and to `sysids` until [`Link::close_run_log`] with the same key.
+    pub fn open_run_log(
+        &self,
+        key: i64,
+        path: &std::path::Path,
+        sysids: &[u8],
+    ) -> std::io::Result<()> {
+        let writer = TlogWriter::create(path)?;
+        let mut logs = lock(&self.inner.run_logs);
+        logs.retain(|l| l.key != key);
+        logs.push(RunLog {
+            key,
+            sysids: sysids.to_vec(),
+            writer,
+        });
+        Ok(())
+    }
+
+    /// Ends a run's `.tlog` (flushed).
+    pub fn close_run_log(&self, key: i64) {
+        lock(&self.inner.run_logs).retain(|l| l.key != key);
+    }
+
     /// Flushes the telemetry log.
     pub fn flush_tlog(&self) -> std::io::Result<()> {
+        for l in lock(&self.inner.run_logs).iter_mut() {
+            let _ = l.writer.flush();
+        }
         match &self.inner.tlog {
             Some(t) => lock(t).flush(),
             None => Ok(()),
@@ -449,6 +606,14 @@ impl Inner {
         }
     }
 
+    /// Records a frame from or to `sysid` in the logs of the runs it is in.
+    fn log_run(&self, sysid: u8, bytes: &[u8]) {
+        let mut logs = lock(&self.run_logs);
+        for l in logs.iter_mut().filter(|l| l.sysids.contains(&sysid)) {
+            let _ = l.writer.write(TlogWriter::now_us(), bytes);
+        }
+    }
+
     /// Where a route leads, for people.
     fn route_name(&self, r: &Route) -> String {
         match r.addr {
@@ -469,8 +634,13 @@ impl Inner {
             let h = self.header_for(&mut st, sysid);
             (self.encode(route.endpoint, h, msg), route)
         };
-        self.transmit(route.endpoint, route.addr, &bytes)
-            .map_err(|e| CommandError::Send(e.to_string()))
+        let r = self
+            .transmit(route.endpoint, route.addr, &bytes)
+            .map_err(|e| CommandError::Send(e.to_string()));
+        if r.is_ok() {
+            self.log_run(sysid, &bytes);
+        }
+        r
     }
 
     fn transmit(
@@ -480,12 +650,15 @@ impl Inner {
         bytes: &[u8],
     ) -> std::io::Result<()> {
         let ep = &self.endpoints[endpoint];
-        let r = match (&ep.tx, addr.or(ep.fixed_peer)) {
+        let fixed = *lock(&ep.fixed_peer);
+        let r = match (&ep.tx, addr.or(fixed)) {
             (Tx::Udp(sock), Some(a)) => sock.try_send_to(bytes, a).map(|_| ()),
             (Tx::Udp(_), None) => Err(std::io::Error::other("no peer address")),
-            (Tx::Tcp(tx), _) => tx
+            (Tx::Stream(tx), _) => tx
                 .send(bytes.to_vec())
-                .map_err(|_| std::io::Error::other("TCP endpoint closed")),
+                .map_err(|_| std::io::Error::other("endpoint closed")),
+            (Tx::Clients(c), Some(a)) => c.send(a, bytes),
+            (Tx::Clients(_), None) => Err(std::io::Error::other("no client address")),
         };
         {
             let mut st = lock(&self.state);
@@ -592,6 +765,7 @@ impl Inner {
                 if let Some(t) = tlog {
                     let _ = lock(t).write(TlogWriter::now_us(), raw.bytes);
                 }
+                self.log_run(sys, raw.bytes);
                 let mut dec = RxCounters::default();
                 let Some(f) = decode(&raw, &mut dec) else {
                     st.stats.rx.undecodable += dec.undecodable;
@@ -680,10 +854,11 @@ impl Inner {
             }
             // fixed peers (udpout, tcp) hear us even before they speak
             for (idx, ep) in self.endpoints.iter().enumerate() {
-                let fixed = matches!(ep.tx, Tx::Tcp(_)) || ep.fixed_peer.is_some();
-                if fixed && seen.insert((idx, ep.fixed_peer)) {
+                let peer = *lock(&ep.fixed_peer);
+                let fixed = matches!(ep.tx, Tx::Stream(_)) || peer.is_some();
+                if fixed && seen.insert((idx, peer)) {
                     let h = self.header_for(&mut st, 0);
-                    out.push((idx, ep.fixed_peer, self.encode(idx, h, &hb)));
+                    out.push((idx, peer, self.encode(idx, h, &hb)));
                 }
             }
         }
@@ -757,6 +932,44 @@ mod tests {
             "tcp:127.0.0.1:5760".parse::<EndpointConfig>().unwrap(),
             EndpointConfig::TcpClient("127.0.0.1:5760".parse().unwrap())
         );
+        // host names, re-resolved on reconnect; a TCP server; a serial radio
+        assert_eq!(
+            "tcp:blueos.local:5777".parse::<EndpointConfig>().unwrap(),
+            EndpointConfig::TcpClient(Target {
+                host: "blueos.local".into(),
+                port: 5777
+            })
+        );
+        assert_eq!(
+            "udpout:boat3.lan:14550"
+                .parse::<EndpointConfig>()
+                .unwrap()
+                .to_string(),
+            "udpout:boat3.lan:14550"
+        );
+        assert_eq!(
+            "tcpin:0.0.0.0:5760".parse::<EndpointConfig>().unwrap(),
+            EndpointConfig::TcpIn("0.0.0.0:5760".parse().unwrap())
+        );
+        assert_eq!(
+            "serial:/dev/ttyUSB0:57600"
+                .parse::<EndpointConfig>()
+                .unwrap(),
+            EndpointConfig::Serial {
+                path: "/dev/ttyUSB0".into(),
+                baud: 57600
+            }
+        );
+        for bad in [
+            "serial:/dev/ttyUSB0",
+            "serial:/dev/ttyUSB0:fast",
+            "serial:/dev/ttyUSB0:9",
+            "tcp:bad host:1",
+            "tcpin:somewhere:5760",
+            "udpout:host:99999",
+        ] {
+            assert!(bad.parse::<EndpointConfig>().is_err(), "{bad}");
+        }
         assert!("udpin:nowhere".parse::<EndpointConfig>().is_err());
         assert!("bogus".parse::<EndpointConfig>().is_err());
     }

@@ -231,6 +231,8 @@ struct Inner {
     speedup: f64,
     /// Where the control loops run.
     rt: tokio::runtime::Handle,
+    /// Where each run's `.tlog` goes.
+    tlog_dir: Option<std::path::PathBuf>,
     /// Per interrupted mission, the task that LOITERs its boats as they are
     /// heard after a restart.
     recovering: Mutex<HashMap<i64, tokio::task::JoinHandle<()>>>,
@@ -249,18 +251,32 @@ pub fn spec_of(row_spec: &str) -> Result<MissionSpec, MissionError> {
 
 impl Missions {
     pub fn new(link: Link, store: Store, speedup: f64) -> Self {
-        Self::on(link, store, speedup, tokio::runtime::Handle::current())
+        Self::on(
+            link,
+            store,
+            speedup,
+            tokio::runtime::Handle::current(),
+            None,
+        )
     }
 
     /// A manager whose control loops run on `rt` (the server gives them a
-    /// runtime of their own, so that no request can delay a tick).
-    pub fn on(link: Link, store: Store, speedup: f64, rt: tokio::runtime::Handle) -> Self {
+    /// runtime of their own, so that no request can delay a tick), writing
+    /// a `.tlog` of each run into `tlog_dir`.
+    pub fn on(
+        link: Link,
+        store: Store,
+        speedup: f64,
+        rt: tokio::runtime::Handle,
+        tlog_dir: Option<std::path::PathBuf>,
+    ) -> Self {
         Missions {
             inner: Arc::new(Inner {
                 link,
                 store,
                 speedup,
                 rt,
+                tlog_dir,
                 recovering: Mutex::new(HashMap::new()),
                 active: Mutex::new(HashMap::new()),
                 events: tokio::sync::broadcast::channel(256).0,
@@ -847,6 +863,14 @@ impl Missions {
             stall_reported: false,
             last_covered: 0,
         };
+        if let Some(dir) = &self.inner.tlog_dir {
+            // a new file for every start and resume: nothing is overwritten
+            let path = dir.join(format!("mission-{id}-run-{run_id}-{}.tlog", now_ms()));
+            match self.inner.link.open_run_log(id, &path, &rt.sysids) {
+                Ok(()) => rt.event("tlog", None, json!({"path": path.display().to_string()})),
+                Err(e) => tracing::warn!(mission = id, error = %e, "could not open the run's tlog"),
+            }
+        }
         let task = self.inner.rt.spawn(rt.run(cmd_rx, status_tx));
         if let Some(h) = lock(&self.inner.active).get_mut(&id) {
             h.task = Some(task);
@@ -861,6 +885,7 @@ impl Missions {
             if let Some(t) = h.task {
                 t.abort();
             }
+            self.inner.link.close_run_log(id);
             // all boats at once: a fleet of 100 must not take 100 confirmations in a row
             let tasks: Vec<_> = h
                 .sysids
@@ -1791,6 +1816,7 @@ impl Runtime {
         s.error = err;
         let _ = status.send(s);
         lock(&self.missions.inner.active).remove(&self.id);
+        self.link().close_run_log(self.id);
         tracing::info!(mission = self.id, state = st, t = self.t, "mission ended");
     }
 }
@@ -1834,7 +1860,7 @@ impl Default for StartOptions {
 }
 
 /// How long a start waits for boats to become armable by default, s.
-pub const DEFAULT_START_WAIT_S: f64 = 30.0;
+pub const DEFAULT_START_WAIT_S: f64 = 45.0;
 /// The longest wait a start may ask for, s (a request times out at 60 s).
 pub const MAX_START_WAIT_S: f64 = 50.0;
 
