@@ -205,6 +205,7 @@ pub fn default_mission(origin: LatLon) -> MissionSpec {
         method: Method::BEST,
         completion: None,
         guidance: GuidanceStyle::Position,
+        stall_s: None,
     }
 }
 

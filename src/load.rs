@@ -98,6 +98,7 @@ pub async fn run(cfg: LoadConfig) -> Result<serde_json::Value, String> {
         method: Method::Paper,
         completion: None,
         guidance: GuidanceStyle::Position,
+        stall_s: None,
     };
     let id = app
         .store

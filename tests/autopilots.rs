@@ -96,38 +96,44 @@ async fn a_lost_boat_does_not_stall_the_mission_silently() {
     srv.app.stop().await;
 }
 
-/// Defect 2: with `"guidance": "velocity"` the setpoints carry no yaw
-/// (type_mask 3527), so a boat heading south drives forwards, not in
-/// reverse; every boat stays within a few metres of the area and the
+/// Defects 2 and 4: with `"guidance": "velocity"` the setpoints carry no
+/// yaw (type_mask 3527), so a boat heading south drives forwards, not in
+/// reverse; with either guidance style the setpoints stay inside the area
+/// and the tracks within a few metres of it (they were 5–7 m out); the
 /// mission completes.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn velocity_guidance_drives_forwards_and_stays_in_the_area() {
+async fn guidance_drives_forwards_and_stays_in_the_area() {
     let srv = server(K).await;
     let http = srv.app.http_addr;
     let sim = boats(&srv.app, 3, K).await;
     ready(&srv.app, 3).await;
-    let mut spec = square(40.0);
-    spec["guidance"] = json!("velocity");
-    let id = create_mission(http, &spec).await;
-    start_mission(http, id).await;
-    let missions = srv.app.missions.clone();
-    let (mut worst, mut reversed) = (0.0f64, 0.0f64);
-    let deadline = Instant::now() + Duration::from_secs(90);
-    while missions.status(id).is_some() {
-        for b in &sim.boats {
-            let (x, y) = b.local();
-            worst = worst.max((x.abs() - 20.0).max(y.abs() - 20.0));
-            reversed = reversed.max(b.with(|b| b.reverse_mps));
+    // the hull's momentum and turning circle carry it a little past a
+    // setpoint at the edge; velocity targets less tightly than positions
+    for (style, allowed) in [("position", 2.0), ("velocity", 5.0)] {
+        let mut spec = square(40.0);
+        spec["guidance"] = json!(style);
+        let id = create_mission(http, &spec).await;
+        start_mission(http, id).await;
+        let missions = srv.app.missions.clone();
+        let (mut worst, mut reversed) = (0.0f64, 0.0f64);
+        let deadline = Instant::now() + Duration::from_secs(90);
+        while missions.status(id).is_some() {
+            for b in &sim.boats {
+                let (x, y) = b.local();
+                worst = worst.max((x.abs() - 20.0).max(y.abs() - 20.0));
+                reversed = reversed.max(b.with(|b| b.reverse_mps));
+            }
+            assert!(Instant::now() < deadline, "{style}: not completed");
+            tokio::time::sleep(Duration::from_millis(50)).await;
         }
-        assert!(Instant::now() < deadline, "not completed");
-        tokio::time::sleep(Duration::from_millis(50)).await;
+        assert_eq!(mission(http, id).await["state"], "completed", "{style}");
+        assert_eq!(reversed, 0.0, "{style}: a boat was driven in reverse");
+        println!("{style} guidance: farthest outside the area {worst:.1} m");
+        assert!(
+            worst < allowed,
+            "{style}: a boat went {worst:.1} m outside the area"
+        );
     }
-    assert_eq!(mission(http, id).await["state"], "completed");
-    assert_eq!(reversed, 0.0, "a boat was driven in reverse");
-    println!("velocity guidance: farthest outside the area {worst:.1} m");
-    // the setpoints never point outside (a unit test); the hull's momentum
-    // and turning circle carry it a little past the edge
-    assert!(worst < 5.0, "a boat went {worst:.1} m outside the area");
     srv.app.stop().await;
 }
 

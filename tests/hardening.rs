@@ -617,12 +617,16 @@ async fn a_spoof_flood_is_bounded_and_a_moved_route_is_reported() {
     .await;
     let sock = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
     let new_addr = sock.local_addr().unwrap().to_string();
-    sock.send_to(&frame(1, 0, &heartbeat(rover::MANUAL)), mav)
-        .await
-        .unwrap();
-    let deadline = Instant::now() + Duration::from_secs(5);
+    // the route gives way once the old address has been silent for the link
+    // timeout (its last frame may be later than its last HEARTBEAT)
+    let deadline = Instant::now() + Duration::from_secs(8);
     let mut moved = None;
+    let mut seq = 0u8;
     while moved.is_none() && Instant::now() < deadline {
+        sock.send_to(&frame(1, seq, &heartbeat(rover::MANUAL)), mav)
+            .await
+            .unwrap();
+        seq = seq.wrapping_add(1);
         if let Ok(Ok(LinkEvent::RouteMoved {
             system_id: 1, to, ..
         })) = tokio::time::timeout(Duration::from_millis(200), events.recv()).await

@@ -249,10 +249,21 @@ impl Link {
     }
 
     /// Waits until `ok(vehicle)` holds, for at most the confirm timeout.
-    async fn confirm(&self, sysid: u8, ok: impl Fn(&super::VehicleState) -> bool) -> bool {
+    /// Waits for a HEARTBEAT heard after `since` that shows `ok`: the table
+    /// may still show a state from before a command in flight (ours or
+    /// another station's), so an older one proves nothing.
+    async fn confirm(
+        &self,
+        sysid: u8,
+        since: Instant,
+        ok: impl Fn(&super::VehicleState) -> bool,
+    ) -> bool {
         let deadline = Instant::now() + self.inner.cfg.confirm_timeout;
         loop {
-            if self.vehicle(sysid).is_some_and(|v| ok(&v)) {
+            if self
+                .vehicle(sysid)
+                .is_some_and(|v| v.last_heartbeat >= since && ok(&v))
+            {
                 return true;
             }
             if Instant::now() >= deadline {
@@ -319,17 +330,16 @@ impl Link {
         what: String,
         done: impl Fn(&super::VehicleState) -> bool,
     ) -> Result<(), CommandError> {
-        if self
-            .vehicle(sysid)
-            .is_some_and(|v| done(&v) && v.link == LinkStatus::Ok)
-        {
-            return Ok(());
-        }
+        // always sent, even when the table already shows it: the table may
+        // be a HEARTBEAT behind a mode change in flight
         let (outcome, reason) = self
             .with_reason(sysid, self.command_long(sysid, cmd, params))
             .await;
         self.accepted(sysid, cmd, outcome?, reason.clone())?;
-        let (ok, later) = self.with_reason(sysid, self.confirm(sysid, &done)).await;
+        let acked = Instant::now();
+        let (ok, later) = self
+            .with_reason(sysid, self.confirm(sysid, acked, &done))
+            .await;
         if ok {
             Ok(())
         } else {

@@ -139,6 +139,9 @@ pub struct Readiness {
     pub reasons: Vec<String>,
     /// Sensors enabled but not healthy (SYS_STATUS), by name.
     pub unhealthy: Vec<String>,
+    /// The estimator has a good absolute horizontal position
+    /// (EKF_STATUS_REPORT); None until it reports.
+    pub ekf_position_ok: Option<bool>,
     #[serde(skip)]
     reported: Vec<(Instant, String)>,
 }
@@ -185,11 +188,25 @@ impl Readiness {
         self.reasons = self.reported.iter().map(|(_, r)| r.clone()).collect();
     }
 
+    fn note_ekf(&mut self, r: &mavlink::dialects::ardupilotmega::EKF_STATUS_REPORT_DATA) {
+        use mavlink::dialects::ardupilotmega::EkfStatusFlags as F;
+        let good = F::EKF_ATTITUDE | F::EKF_POS_HORIZ_ABS;
+        self.ekf_position_ok = Some(
+            r.flags.contains(good)
+                && !r
+                    .flags
+                    .intersects(F::EKF_CONST_POS_MODE | F::EKF_GPS_GLITCHING),
+        );
+    }
+
     /// Why it cannot arm, in a line (empty when nothing is known).
     pub fn why_not(&self) -> String {
         let mut parts = self.reasons.clone();
         if parts.is_empty() && !self.unhealthy.is_empty() {
             parts.push(format!("unhealthy: {}", self.unhealthy.join(", ")));
+        }
+        if parts.is_empty() && self.ekf_position_ok == Some(false) {
+            parts.push("EKF: no position estimate yet".into());
         }
         parts.join("; ")
     }
@@ -470,6 +487,7 @@ impl Fleet {
             MavMessage::ATTITUDE(a) if v.heading_deg.is_none() => {
                 v.heading_deg = Some((a.yaw as f64).to_degrees().rem_euclid(360.0));
             }
+            MavMessage::EKF_STATUS_REPORT(r) => v.readiness.note_ekf(r),
             MavMessage::SYS_STATUS(s) => {
                 v.readiness.note_status(s);
                 if s.voltage_battery != u16::MAX {

@@ -313,20 +313,17 @@ impl Missions {
                             let (heard, still): (Vec<u8>, Vec<u8>) = left.iter().partition(|&&s| {
                                 link.vehicle(s).is_some_and(|v| v.link == LinkStatus::Ok)
                             });
-                            let tasks: Vec<_> = heard
-                                .into_iter()
-                                .map(|s| {
-                                    let link = link.clone();
-                                    tokio::spawn(async move {
-                                        if let Err(e) = link.set_mode(s, rover::LOITER).await {
-                                            tracing::warn!(sysid = s, error = %e, "could not LOITER a boat of an interrupted mission");
-                                        }
-                                    })
-                                })
-                                .collect();
-                            for t in tasks {
-                                let _ = t.await;
-                            }
+                            // joined, not spawned: aborting this task (a resume)
+                            // must stop every LOITER still being retried
+                            futures_util::future::join_all(heard.into_iter().map(|s| {
+                                let link = link.clone();
+                                async move {
+                                    if let Err(e) = link.set_mode(s, rover::LOITER).await {
+                                        tracing::warn!(sysid = s, error = %e, "could not LOITER a boat of an interrupted mission");
+                                    }
+                                }
+                            }))
+                            .await;
                             left = still;
                             tokio::time::sleep(Duration::from_millis(200)).await;
                         }
@@ -1563,7 +1560,9 @@ impl Runtime {
             return Some(End::Completed);
         }
         self.watch_progress(&cov, &obstacles);
-        if obs.iter().all(Option::is_none) {
+        // every boat gone, and not because an operator took them all: fail
+        // after the grace (boats someone else has wait for a rejoin)
+        if obs.iter().all(Option::is_none) && self.released.iter().any(Option::is_none) {
             let since = *self.alone_since.get_or_insert(self.t);
             if self.t - since >= NO_BOAT_GRACE_S {
                 return Some(End::Failed(format!("no boat left for {NO_BOAT_GRACE_S} s")));
@@ -1576,7 +1575,7 @@ impl Runtime {
     }
 
     /// Reports, once per stall, a mission that has had no new coverage for
-    /// [`STALL_S`] of mission time while boats are engaged, with the likely
+    /// its `stall_s` ([`STALL_S`] by default) of mission time while boats are engaged, with the likely
     /// cause.
     fn watch_progress(&mut self, cov: &Coverage, obstacles: &[(Vec2, f64)]) {
         if cov.covered_cells > self.last_covered {
@@ -1588,7 +1587,8 @@ impl Runtime {
         let engaged = (0..self.sysids.len())
             .filter(|&i| self.released[i].is_none() && self.positions[i].is_some())
             .count();
-        if self.stall_reported || engaged == 0 || self.t - self.progress_at < STALL_S {
+        let stall_s = self.resolved.spec.stall_s.unwrap_or(STALL_S);
+        if self.stall_reported || engaged == 0 || self.t - self.progress_at < stall_s {
             return;
         }
         self.stall_reported = true;
@@ -1958,6 +1958,7 @@ mod tests {
             method: crate::planner::Method::Central,
             completion: None,
             guidance,
+            stall_s: None,
         }
         .resolve()
         .unwrap()

@@ -161,6 +161,10 @@ pub struct MissionSpec {
     pub completion: Option<f64>,
     #[serde(default)]
     pub guidance: GuidanceStyle,
+    /// Mission time without new coverage (while boats are engaged) after
+    /// which the mission reports a stall, s; default 60.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stall_s: Option<f64>,
 }
 
 fn default_method() -> Method {
@@ -278,6 +282,7 @@ impl MissionSpec {
             method: Method::BEST,
             completion: None,
             guidance: GuidanceStyle::Position,
+            stall_s: None,
         }
     }
 
@@ -310,6 +315,14 @@ impl MissionSpec {
         }
         if let Some(c) = self.completion {
             cfg.completion = c;
+        }
+        if let Some(st) = self.stall_s
+            && !(st.is_finite() && (10.0..=3600.0).contains(&st))
+        {
+            return Err(SpecError::new(
+                "stall_s",
+                format!("{st} must be in [10, 3600] s"),
+            ));
         }
         if let FleetSpec::Ids(ids) = &self.fleet {
             if ids.is_empty() {
@@ -665,7 +678,8 @@ fn from_geojson(v: &Value) -> Result<MissionSpec, SpecError> {
                 "initial_scale" | "growth_rate" => {
                     m["area"][k.as_str()] = val.clone();
                 }
-                "name" | "origin" | "fleet" | "planner" | "method" | "completion" | "guidance" => {
+                "name" | "origin" | "fleet" | "planner" | "method" | "completion" | "guidance"
+                | "stall_s" => {
                     m[k.as_str()] = val.clone();
                 }
                 _ => {} // foreign properties (styles, ids) are ignored

@@ -191,6 +191,12 @@ impl Boat {
                 default: 0.5,
                 next: 0.0,
             }, // VFR_HUD
+            Stream {
+                id: 193,
+                interval: Some(1.0),
+                default: 1.0,
+                next: 0.0,
+            }, // EKF_STATUS_REPORT (ArduPilot sends it with EXTENDED_STATUS)
         ];
         let params = vec![
             ("SYSID_THISMAV".to_string(), cfg.sysid as f32),
@@ -584,6 +590,27 @@ impl Boat {
                     ..Default::default()
                 })
             }
+            193 => {
+                // the estimator: attitude first, position once it has settled
+                let mut flags = EkfStatusFlags::EKF_ATTITUDE;
+                if self.gps_ok() && self.t >= 0.5 * self.cfg.prearm_s {
+                    flags |= EkfStatusFlags::EKF_VELOCITY_HORIZ
+                        | EkfStatusFlags::EKF_POS_HORIZ_REL
+                        | EkfStatusFlags::EKF_POS_HORIZ_ABS
+                        | EkfStatusFlags::EKF_PRED_POS_HORIZ_REL
+                        | EkfStatusFlags::EKF_PRED_POS_HORIZ_ABS;
+                } else {
+                    flags |= EkfStatusFlags::EKF_CONST_POS_MODE;
+                }
+                MavMessage::EKF_STATUS_REPORT(EKF_STATUS_REPORT_DATA {
+                    flags,
+                    velocity_variance: 0.1,
+                    pos_horiz_variance: 0.1,
+                    pos_vert_variance: 0.1,
+                    compass_variance: 0.1,
+                    ..Default::default()
+                })
+            }
             74 => MavMessage::VFR_HUD(VFR_HUD_DATA {
                 airspeed: s.speed as f32,
                 groundspeed: ve.hypot(vn) as f32,
@@ -866,8 +893,8 @@ impl Boat {
     fn streams_for(stream: MavDataStream) -> &'static [u32] {
         use MavDataStream::*;
         match stream {
-            MAV_DATA_STREAM_ALL => &[33, 30, 1, 24, 74],
-            MAV_DATA_STREAM_EXTENDED_STATUS => &[1, 24],
+            MAV_DATA_STREAM_ALL => &[33, 30, 1, 24, 74, 193],
+            MAV_DATA_STREAM_EXTENDED_STATUS => &[1, 24, 193],
             MAV_DATA_STREAM_POSITION => &[33],
             MAV_DATA_STREAM_EXTRA1 => &[30],
             MAV_DATA_STREAM_EXTRA2 => &[74],
