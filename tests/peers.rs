@@ -378,7 +378,7 @@ async fn pymavlink_reads_our_tlog() {
     cfg.speedup = 4.0;
     let sim = SimFleet::spawn(cfg).await.unwrap();
     wait_for("traffic both ways", 10.0, || {
-        link.stats().rx.frames > 80 && link.stats().tx_frames > 4
+        link.stats().rx.frames > 240 && link.stats().tx_frames > 4
     })
     .await;
     drop(sim);

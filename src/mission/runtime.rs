@@ -1909,22 +1909,29 @@ pub fn setpoint(resolved: &Resolved, g: &Guidance, o: Observation) -> Setpoint {
     }
 }
 
-/// `to`, or the farthest point inside the final area on the way from
-/// `from` (a boat already outside is left to the planner, which steers it
-/// in).
+/// `to` if it is inside the final area; else the farthest point inside on
+/// the way from `from`, or — for a boat already outside (a turn carried it
+/// past the edge) — the nearest point of the area's edge, so no setpoint
+/// leads out of the area. (Keeping the hull itself off the edge, against
+/// its momentum, is the planner's job: a margin for its targets and lanes.)
 fn inside_area(resolved: &Resolved, from: Vec2, to: Vec2) -> Vec2 {
-    let inside = |p: Vec2| match &resolved.ring {
-        Some(ring) => crate::planner::grid::point_in_polygon(p, ring),
-        None => {
-            let (w, h) = (
-                resolved.cfg.area_final.w / 2.0,
-                resolved.cfg.area_final.h / 2.0,
-            );
-            p.x.abs() <= w && p.y.abs() <= h
-        }
-    };
-    if inside(to) || !inside(from) {
+    let (w, h) = (
+        resolved.cfg.area_final.w / 2.0,
+        resolved.cfg.area_final.h / 2.0,
+    );
+    let rect = [
+        Vec2::new(-w, -h),
+        Vec2::new(w, -h),
+        Vec2::new(w, h),
+        Vec2::new(-w, h),
+    ];
+    let ring: &[Vec2] = resolved.ring.as_deref().unwrap_or(&rect);
+    let inside = |p: Vec2| crate::planner::grid::point_in_polygon(p, ring);
+    if inside(to) {
         return to;
+    }
+    if !inside(from) {
+        return nearest_on_ring(ring, to);
     }
     // bisection: 20 halvings of a few metres is well under a centimetre
     let (mut a, mut b) = (0.0, 1.0);
@@ -1937,6 +1944,26 @@ fn inside_area(resolved: &Resolved, from: Vec2, to: Vec2) -> Vec2 {
         }
     }
     from + (to - from) * a
+}
+
+/// The point of a closed ring's edges nearest to `p`.
+fn nearest_on_ring(ring: &[Vec2], p: Vec2) -> Vec2 {
+    let mut best = (f64::INFINITY, p);
+    for k in 0..ring.len() {
+        let (a, b) = (ring[k], ring[(k + 1) % ring.len()]);
+        let ab = b - a;
+        let t = if ab.norm_squared() > 0.0 {
+            ((p - a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let q = a + ab * t;
+        let d = (q - p).norm();
+        if d < best.0 {
+            best = (d, q);
+        }
+    }
+    best.1
 }
 
 #[cfg(test)]
@@ -1994,6 +2021,18 @@ mod tests {
                 reached > 24.5,
                 "{style:?}: it still goes to the edge: {reached}"
             );
+            // a boat a turn carried 1 m past the edge is sent back to it
+            let o3 = Observation {
+                position: Vec2::new(26.0, 0.0),
+                ..o
+            };
+            match setpoint(&r, &g, o3) {
+                Setpoint::Position(p) => {
+                    let (e, _) = r.frame.to_local(p);
+                    assert!((e - 25.0).abs() < 1e-6, "{e}");
+                }
+                Setpoint::Velocity { east, .. } => assert!(east <= 0.0, "{east}"),
+            }
             // inside, away from the edge: unchanged
             let o2 = Observation {
                 position: Vec2::new(0.0, 0.0),

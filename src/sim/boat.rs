@@ -654,6 +654,14 @@ impl Boat {
         })
     }
 
+    /// The GUIDED position target it drives to, m east/north (None without one).
+    pub fn position_target(&self) -> Option<(f64, f64)> {
+        match self.guided {
+            Guided::Position { e, n, .. } if self.mode == rover::GUIDED => Some((e, n)),
+            _ => None,
+        }
+    }
+
     /// A mode switch on the RC transmitter (or another ground station):
     /// not a command from us, but the HEARTBEAT shows it all the same.
     pub fn rc_mode(&mut self, mode: u32) {
