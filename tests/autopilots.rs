@@ -13,20 +13,10 @@ use std::time::{Duration, Instant};
 
 use common::*;
 use serde_json::{Value, json};
-use usv_gcs::app::App;
 use usv_gcs::link::{LinkStatus, rover};
 use usv_gcs::sim::{SimConfig, SimFleet};
 
 const K: f64 = 10.0;
-
-async fn ready(s: &App, n: usize) {
-    let link = s.link.clone();
-    wait_for("boats with a position", 20.0, || {
-        let v = link.vehicles();
-        v.len() >= n && v.iter().all(|v| v.position.is_some())
-    })
-    .await;
-}
 
 async fn mission(http: SocketAddr, id: i64) -> Value {
     get(http, &format!("/api/v1/missions/{id}")).await.json()

@@ -53,6 +53,23 @@ async fn start_server(db: &std::path::Path, mav: u16) -> (Child, std::net::Socke
     (child, addr.expect("the server printed its address"))
 }
 
+/// Waits (30 s at most) until the server lists `n` boats with a position.
+async fn boats_with_positions(http: std::net::SocketAddr, n: usize) {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while get(http, "/api/v1/vessels")
+        .await
+        .json()
+        .as_array()
+        .map_or(0, |v| {
+            v.iter().filter(|v| v["position"].is_object()).count()
+        })
+        < n
+    {
+        assert!(Instant::now() < deadline, "boats not seen");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn ten_sigkills_lose_no_mission_and_no_snapshot() {
     let dir = tempfile::tempdir().unwrap();
@@ -66,19 +83,7 @@ async fn ten_sigkills_lose_no_mission_and_no_snapshot() {
     cfg.speedup = K;
     let _boats = SimFleet::spawn(cfg).await.unwrap();
     let (mut child, mut http) = start_server(&db, mav).await;
-    let deadline = Instant::now() + Duration::from_secs(30);
-    while get(http, "/api/v1/vessels")
-        .await
-        .json()
-        .as_array()
-        .map_or(0, |v| {
-            v.iter().filter(|v| v["position"].is_object()).count()
-        })
-        < 4
-    {
-        assert!(Instant::now() < deadline, "boats not seen");
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
+    boats_with_positions(http, 4).await;
     let id = create_mission(http, &growing_spec("crash")).await;
     start_mission(http, id).await;
     let mut rng = 0x9e37_79b9_7f4a_7c15u64;
@@ -183,19 +188,7 @@ async fn sigterm_stops_cleanly() {
     cfg.speedup = K;
     let boats = SimFleet::spawn(cfg).await.unwrap();
     let (mut child, http) = start_server(&db, mav).await;
-    let deadline = Instant::now() + Duration::from_secs(30);
-    while get(http, "/api/v1/vessels")
-        .await
-        .json()
-        .as_array()
-        .map_or(0, |v| {
-            v.iter().filter(|v| v["position"].is_object()).count()
-        })
-        < 2
-    {
-        assert!(Instant::now() < deadline, "boats not seen");
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
+    boats_with_positions(http, 2).await;
     let id = create_mission(http, &growing_spec("term")).await;
     start_mission(http, id).await;
     tokio::time::sleep(Duration::from_secs(2)).await;

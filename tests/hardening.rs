@@ -11,10 +11,7 @@ use std::time::{Duration, Instant};
 use common::*;
 use futures_util::{SinkExt, StreamExt};
 use mavlink::MavHeader;
-use mavlink::dialects::ardupilotmega::{
-    GLOBAL_POSITION_INT_DATA, HEARTBEAT_DATA, MavAutopilot, MavMessage, MavModeFlag, MavState,
-    MavType,
-};
+use mavlink::dialects::ardupilotmega::{GLOBAL_POSITION_INT_DATA, MavMessage};
 use serde_json::{Value, json};
 use tokio_tungstenite::tungstenite::Message;
 use tokio_tungstenite::tungstenite::client::IntoClientRequest;
@@ -24,26 +21,6 @@ use usv_gcs::link::{LinkEvent, LinkStatus, rover};
 use usv_gcs::store::Store;
 
 const K: f64 = 10.0;
-
-async fn ready(s: &App, n: usize) {
-    let link = s.link.clone();
-    wait_for("boats with a position", 20.0, || {
-        let v = link.vehicles();
-        v.len() >= n && v.iter().all(|v| v.position.is_some())
-    })
-    .await;
-}
-
-fn heartbeat(mode: u32) -> MavMessage {
-    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-        custom_mode: mode,
-        mavtype: MavType::MAV_TYPE_SURFACE_BOAT,
-        autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
-        base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-        system_status: MavState::MAV_STATE_STANDBY,
-        mavlink_version: 3,
-    })
-}
 
 fn frame(sysid: u8, seq: u8, msg: &MavMessage) -> Vec<u8> {
     encode_v2(
@@ -502,7 +479,7 @@ async fn a_failed_start_leaves_the_fleet_as_it_was() {
         for seq in 0u32.. {
             let s = (seq % 256) as u8;
             let _ = sock
-                .send_to(&frame(42, s, &heartbeat(rover::MANUAL)), mav)
+                .send_to(&frame(42, s, &boat_heartbeat(rover::MANUAL)), mav)
                 .await;
             let _ = sock
                 .send_to(&frame(42, s, &position(22.5001, 113.9001)), mav)
@@ -561,7 +538,7 @@ async fn a_spoof_flood_is_bounded_and_a_moved_route_is_reported() {
     const FLOOD: usize = 3000;
     for k in 0..FLOOD {
         let sock = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-        let _ = sock.send_to(&frame(1, k as u8, &heartbeat(rover::GUIDED)), mav);
+        let _ = sock.send_to(&frame(1, k as u8, &boat_heartbeat(rover::GUIDED)), mav);
         if k % 50 == 49 {
             // paced so the socket buffer holds them: each one is to count
             tokio::time::sleep(Duration::from_millis(5)).await;
@@ -623,7 +600,7 @@ async fn a_spoof_flood_is_bounded_and_a_moved_route_is_reported() {
     let mut moved = None;
     let mut seq = 0u8;
     while moved.is_none() && Instant::now() < deadline {
-        sock.send_to(&frame(1, seq, &heartbeat(rover::MANUAL)), mav)
+        sock.send_to(&frame(1, seq, &boat_heartbeat(rover::MANUAL)), mav)
             .await
             .unwrap();
         seq = seq.wrapping_add(1);

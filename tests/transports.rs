@@ -8,29 +8,20 @@ use std::time::{Duration, Instant};
 
 use common::*;
 use mavlink::MavHeader;
-use mavlink::dialects::ardupilotmega::{
-    HEARTBEAT_DATA, MavAutopilot, MavMessage, MavModeFlag, MavState, MavType,
-};
+use mavlink::dialects::ardupilotmega::{HEARTBEAT_DATA, MavMessage};
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use usv_gcs::link::frame::{RxCounters, decode, encode_v2, for_each_raw};
 use usv_gcs::link::tlog::read_tlog;
 use usv_gcs::link::{EndpointConfig, Link, LinkConfig, Target, rover};
 
-fn boat_heartbeat(sysid: u8, seq: u8) -> Vec<u8> {
+fn boat_frame(sysid: u8, seq: u8) -> Vec<u8> {
     encode_v2(
         MavHeader {
             system_id: sysid as u32,
             component_id: 1,
             sequence: seq,
         },
-        &MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-            custom_mode: rover::MANUAL,
-            mavtype: MavType::MAV_TYPE_SURFACE_BOAT,
-            autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
-            base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-            system_status: MavState::MAV_STATE_STANDBY,
-            mavlink_version: 3,
-        }),
+        &boat_heartbeat(rover::MANUAL),
     )
 }
 
@@ -65,8 +56,8 @@ async fn a_tcp_server_serves_each_client_as_its_own_link() {
     let addr = link.local_addrs()[0].unwrap();
     let mut a = tokio::net::TcpStream::connect(addr).await.unwrap();
     let mut b = tokio::net::TcpStream::connect(addr).await.unwrap();
-    a.write_all(&boat_heartbeat(1, 0)).await.unwrap();
-    b.write_all(&boat_heartbeat(2, 0)).await.unwrap();
+    a.write_all(&boat_frame(1, 0)).await.unwrap();
+    b.write_all(&boat_frame(2, 0)).await.unwrap();
     wait_for("both boats", 10.0, || link.vehicles().len() == 2).await;
     link.send(
         2,

@@ -406,6 +406,8 @@ pub(crate) struct Inner {
     tlog: Option<Mutex<TlogWriter>>,
     /// One `.tlog` per mission run: the frames from and to its boats.
     run_logs: Mutex<Vec<RunLog>>,
+    /// Set by [`Link::shutdown`]: nothing is sent, received or logged after.
+    stopped: std::sync::atomic::AtomicBool,
     /// One per endpoint; `None`: that endpoint does not sign.
     signers: Vec<Option<Mutex<Signer>>>,
 }
@@ -475,6 +477,7 @@ impl Link {
             tasks: Mutex::new(Vec::new()),
             tlog,
             run_logs: Mutex::new(Vec::new()),
+            stopped: std::sync::atomic::AtomicBool::new(false),
             signers,
         });
         let mut tasks = Vec::new();
@@ -556,8 +559,12 @@ impl Link {
         }
     }
 
-    /// Stops the link's tasks now.
+    /// Stops the link's tasks now; a send still under way elsewhere after
+    /// this is dropped, so the logs end here.
     pub fn shutdown(&self) {
+        self.inner
+            .stopped
+            .store(true, std::sync::atomic::Ordering::SeqCst);
         for t in lock(&self.inner.tasks).drain(..) {
             t.abort();
         }
@@ -649,6 +656,9 @@ impl Inner {
         addr: Option<SocketAddr>,
         bytes: &[u8],
     ) -> std::io::Result<()> {
+        if self.stopped.load(std::sync::atomic::Ordering::SeqCst) {
+            return Err(std::io::Error::other("the link is stopped"));
+        }
         let ep = &self.endpoints[endpoint];
         let fixed = *lock(&ep.fixed_peer);
         let r = match (&ep.tx, addr.or(fixed)) {
@@ -683,6 +693,9 @@ impl Inner {
         buf: &[u8],
         stream: bool,
     ) -> usize {
+        if self.stopped.load(std::sync::atomic::Ordering::SeqCst) {
+            return buf.len();
+        }
         let now = Instant::now();
         let address = match from {
             Some(a) => a.to_string(),

@@ -473,13 +473,7 @@ impl Store {
         vessels: &str,
     ) -> Result<Option<i64>, StoreError> {
         let mut tx = self.pool.begin().await?;
-        let moved = sqlx::query("UPDATE missions SET state = 'running', error = NULL, updated_ms = ? WHERE id = ? AND state = 'draft'")
-            .bind(now_ms())
-            .bind(mission_id)
-            .execute(&mut *tx)
-            .await?
-            .rows_affected();
-        if moved != 1 {
+        if !to_running(&mut tx, mission_id, "draft").await? {
             tx.rollback().await?;
             return Ok(None);
         }
@@ -499,13 +493,7 @@ impl Store {
     /// together. False: the mission was no longer interrupted.
     pub async fn resume_run(&self, mission_id: i64, run_id: i64) -> Result<bool, StoreError> {
         let mut tx = self.pool.begin().await?;
-        let moved = sqlx::query("UPDATE missions SET state = 'running', error = NULL, updated_ms = ? WHERE id = ? AND state = 'interrupted'")
-            .bind(now_ms())
-            .bind(mission_id)
-            .execute(&mut *tx)
-            .await?
-            .rows_affected();
-        if moved != 1 {
+        if !to_running(&mut tx, mission_id, "interrupted").await? {
             tx.rollback().await?;
             return Ok(false);
         }
@@ -694,6 +682,25 @@ impl Store {
         }
         Ok(out)
     }
+}
+
+/// Moves a mission from `from` to `running` inside a transaction; false if
+/// it was not in `from`.
+async fn to_running(
+    tx: &mut Transaction<'_, Sqlite>,
+    mission_id: i64,
+    from: &str,
+) -> Result<bool, sqlx::Error> {
+    let moved = sqlx::query(
+        "UPDATE missions SET state = 'running', error = NULL, updated_ms = ? WHERE id = ? AND state = ?",
+    )
+    .bind(now_ms())
+    .bind(mission_id)
+    .bind(from)
+    .execute(&mut **tx)
+    .await?
+    .rows_affected();
+    Ok(moved == 1)
 }
 
 async fn apply(tx: &mut Transaction<'_, Sqlite>, w: &Write) -> Result<(), sqlx::Error> {

@@ -226,3 +226,26 @@ pub async fn start_mission(addr: SocketAddr, id: i64) -> Resp {
     assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
     r
 }
+
+/// Waits until at least `n` boats are heard with a position.
+pub async fn ready(s: &App, n: usize) {
+    let link = s.link.clone();
+    wait_for("boats with a position", 20.0, || {
+        let v = link.vehicles();
+        v.len() >= n && v.iter().all(|v| v.position.is_some())
+    })
+    .await;
+}
+
+/// An ArduPilot boat's HEARTBEAT in `mode`.
+pub fn boat_heartbeat(mode: u32) -> mavlink::dialects::ardupilotmega::MavMessage {
+    use mavlink::dialects::ardupilotmega::*;
+    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: mode,
+        mavtype: MavType::MAV_TYPE_SURFACE_BOAT,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+        base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+        system_status: MavState::MAV_STATE_STANDBY,
+        mavlink_version: 3,
+    })
+}
