@@ -673,11 +673,16 @@ async fn validated_spec(
     Ok(spec)
 }
 
+/// A query string, or a 422 that says what was wrong with it.
+fn query<T>(q: Result<Query<T>, axum::extract::rejection::QueryRejection>) -> ApiResult<T> {
+    q.map(|Query(q)| q)
+        .map_err(|e| ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid", e.body_text()))
+}
+
 fn query_opts(
     q: Result<Query<UploadOptions>, axum::extract::rejection::QueryRejection>,
 ) -> ApiResult<UploadOptions> {
-    q.map(|Query(q)| q)
-        .map_err(|e| ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid", e.body_text()))
+    query(q)
 }
 
 async fn create_mission(
@@ -878,9 +883,7 @@ async fn start_mission(
     Path(raw): Path<String>,
     q: Result<Query<StartQuery>, axum::extract::rejection::QueryRejection>,
 ) -> ApiResult<Json<Value>> {
-    let q = q
-        .map_err(|e| ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid", e.body_text()))?
-        .0;
+    let q = query(q)?;
     lifecycle_with(&s, &raw, "start", start_options(q.partial, q.wait)?).await
 }
 async fn pause_mission(State(s): S, Path(raw): Path<String>) -> ApiResult<Json<Value>> {
@@ -988,10 +991,7 @@ async fn coverage_png(
     Path(raw): Path<String>,
     q: Result<Query<PngQuery>, axum::extract::rejection::QueryRejection>,
 ) -> ApiResult<Response> {
-    let scale = q
-        .map_err(|e| ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid", e.body_text()))?
-        .0
-        .scale;
+    let scale = query(q)?.scale;
     if scale.is_some_and(|k| !(1..=16).contains(&k)) {
         return Err(ApiError::new(
             StatusCode::UNPROCESSABLE_ENTITY,
@@ -1082,9 +1082,7 @@ async fn events(
     Path(raw): Path<String>,
     q: Result<Query<EventsQuery>, axum::extract::rejection::QueryRejection>,
 ) -> ApiResult<Json<Value>> {
-    let q = q
-        .map_err(|e| ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid", e.body_text()))?
-        .0;
+    let q = query(q)?;
     let id = mission_id(&raw)?;
     mission_row(&s, id).await?;
     let limit = q.limit.unwrap_or(500).clamp(1, 5000);

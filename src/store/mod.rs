@@ -953,6 +953,24 @@ mod tests {
             .1
     }
 
+    fn track(run_id: i64, k: usize) -> Write {
+        Write::Track {
+            run_id,
+            sysid: 1,
+            mission_time: k as f64,
+            lat: 22.5,
+            lon: 113.9,
+            heading_deg: None,
+            speed_mps: None,
+        }
+    }
+
+    fn queue_tracks(store: &Store, run: i64, n: usize) {
+        for k in 0..n {
+            store.queue(track(run, k));
+        }
+    }
+
     async fn flush_in_time(store: &Store) {
         tokio::time::timeout(Duration::from_secs(10), store.flush())
             .await
@@ -985,17 +1003,7 @@ mod tests {
             assert!(store.delete_draft(d.id).await.unwrap());
         }
         let run = store.insert_run(m.id, "[1]").await.unwrap();
-        for k in 0..100 {
-            store.queue(Write::Track {
-                run_id: run,
-                sysid: 1,
-                mission_time: k as f64,
-                lat: 22.5,
-                lon: 113.9,
-                heading_deg: None,
-                speed_mps: None,
-            });
-        }
+        queue_tracks(&store, run, 100);
         flush_in_time(&store).await;
         assert_eq!(count(&store, "track_points").await, 100);
         assert_eq!(store.health().dropped_rows, 1);
@@ -1020,17 +1028,7 @@ mod tests {
             .unwrap();
         // larger than a page: a create needs new pages
         let big = "x".repeat(20_000);
-        for k in 0..2000 {
-            store.queue(Write::Track {
-                run_id: run,
-                sysid: 1,
-                mission_time: k as f64,
-                lat: 22.5,
-                lon: 113.9,
-                heading_deg: None,
-                speed_mps: None,
-            });
-        }
+        queue_tracks(&store, run, 2000);
         store.queue(Write::Event {
             mission_id: Some(m.id),
             run_id: Some(run),
@@ -1093,16 +1091,7 @@ mod tests {
         let done = store.insert_mission("done", "{}").await.unwrap();
         let live = store.insert_mission("live", "{}").await.unwrap();
         let run = store.insert_run(done.id, "[1]").await.unwrap();
-        let track = || Write::Track {
-            run_id: run,
-            sysid: 1,
-            mission_time: 0.0,
-            lat: 22.5,
-            lon: 113.9,
-            heading_deg: None,
-            speed_mps: None,
-        };
-        store.queue(track());
+        store.queue(track(run, 0));
         store.queue(event(Some(live.id), "kept: mission not over"));
         store.queue(event(None, "link"));
         flush_in_time(&store).await;
