@@ -662,10 +662,7 @@ async fn a_start_that_cannot_be_recorded_puts_the_boats_back() {
     let id = create_mission(http, &growing_spec("unrecorded")).await;
     srv.app
         .store
-        .set_fault(usv_gcs::store::Fault {
-            max_pages: None,
-            read_only: true,
-        })
+        .set_fault(usv_gcs::store::Fault::read_only())
         .await
         .unwrap();
     let r = post(http, &format!("/api/v1/missions/{id}/start"), &json!({})).await;

@@ -4,9 +4,12 @@
 // REQUEST_DATA_STREAM is what the stream fallback must send.
 #![allow(deprecated)]
 
+mod common;
+
 use std::net::SocketAddr;
 use std::time::{Duration, Instant};
 
+use common::boat_heartbeat as heartbeat;
 use mavlink::MavHeader;
 use mavlink::dialects::ardupilotmega::*;
 use usv_gcs::geo::{LatLon, LocalFrame};
@@ -184,17 +187,6 @@ async fn link_loss_and_regain_are_events() {
             "{seen:?}"
         );
     }
-}
-
-fn heartbeat(mode: u32) -> MavMessage {
-    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-        custom_mode: mode,
-        mavtype: MavType::MAV_TYPE_SURFACE_BOAT,
-        autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
-        base_mode: MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-        system_status: MavState::MAV_STATE_STANDBY,
-        mavlink_version: 3,
-    })
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

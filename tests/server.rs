@@ -467,13 +467,7 @@ async fn an_unwritable_database_is_reported_and_the_boats_stay_controlled() {
     // a real SQLITE_FULL: the database may not grow by more than a page
     let store = srv.app.store.clone();
     let pages = store.page_count().await.unwrap();
-    store
-        .set_fault(Fault {
-            max_pages: Some(pages + 1),
-            read_only: false,
-        })
-        .await
-        .unwrap();
+    store.set_fault(Fault::full(pages + 1)).await.unwrap();
     wait_for("the store reported unhealthy", 20.0, || !store.health().ok).await;
     let h = get(http, "/api/v1/health").await.json();
     assert_eq!(h["status"], "degraded");
@@ -546,13 +540,7 @@ async fn an_unwritable_database_is_reported_and_the_boats_stay_controlled() {
         "the fleet is still moving"
     );
     // then read-only (SQLITE_READONLY), still retried
-    store
-        .set_fault(Fault {
-            max_pages: None,
-            read_only: true,
-        })
-        .await
-        .unwrap();
+    store.set_fault(Fault::read_only()).await.unwrap();
     wait_for("a read-only error", 20.0, || {
         store
             .health()

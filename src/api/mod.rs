@@ -769,17 +769,13 @@ async fn lifecycle_with(
     // a start or resume runs to its end in its own task: a client that
     // gives up (or the request timeout) must not leave boats half-engaged
     let m = s.missions.clone();
-    let detached = |f: std::pin::Pin<
-        Box<dyn std::future::Future<Output = Result<(), MissionError>> + Send>,
-    >| async move {
-        tokio::spawn(f).await.map_err(|e| {
-            ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", e.to_string())
-        })
+    let joined = |r: Result<Result<(), MissionError>, tokio::task::JoinError>| {
+        r.map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", e.to_string()))
     };
     match action {
-        "start" => detached(Box::pin(async move { m.start(id, opts).await })).await??,
+        "start" => joined(tokio::spawn(async move { m.start(id, opts).await }).await)??,
         "pause" => s.missions.pause(id).await?,
-        "resume" => detached(Box::pin(async move { m.resume(id).await })).await??,
+        "resume" => joined(tokio::spawn(async move { m.resume(id).await }).await)??,
         _ => s.missions.abort(id).await?,
     }
     s.store.queue(Write::Event {

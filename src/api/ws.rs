@@ -222,11 +222,12 @@ struct Since {
 fn log_since(log: &RwLock<LiveLog>, c0: usize, h0: usize) -> Since {
     const SLICE: usize = 1 << 16;
     let read = || log.read().unwrap_or_else(|p| p.into_inner());
-    let (n, history) = {
+    let (n, n_history, history) = {
         let g = read();
-        (g.cells.len(), g.history[h0.min(g.history.len())..].to_vec())
+        let h = g.history.len();
+        (g.cells.len(), h, g.history[h0.min(h)..].to_vec())
     };
-    let next = (n, h0 + history.len());
+    let next = (n, h0.min(n_history) + history.len());
     let mut off = c0.min(n);
     let mut cells = Vec::with_capacity(n - off);
     let mut times = Vec::with_capacity(n - off);
@@ -241,7 +242,7 @@ fn log_since(log: &RwLock<LiveLog>, c0: usize, h0: usize) -> Since {
         cells,
         times,
         history,
-        next: (next.0, next.1.max(h0)),
+        next,
     }
 }
 

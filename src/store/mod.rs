@@ -161,6 +161,24 @@ pub struct Fault {
     pub read_only: bool,
 }
 
+impl Fault {
+    /// A full disk: the database may not grow past `pages`.
+    pub fn full(pages: u64) -> Self {
+        Fault {
+            max_pages: Some(pages),
+            read_only: false,
+        }
+    }
+
+    /// A read-only disk.
+    pub fn read_only() -> Self {
+        Fault {
+            max_pages: None,
+            read_only: true,
+        }
+    }
+}
+
 #[derive(Clone)]
 pub struct Store {
     pool: SqlitePool,
@@ -1019,13 +1037,7 @@ mod tests {
         let m = store.insert_mission("m", "{}").await.unwrap();
         let run = store.insert_run(m.id, "[1]").await.unwrap();
         let pages = store.page_count().await.unwrap();
-        store
-            .set_fault(Fault {
-                max_pages: Some(pages),
-                read_only: false,
-            })
-            .await
-            .unwrap();
+        store.set_fault(Fault::full(pages)).await.unwrap();
         // larger than a page: a create needs new pages
         let big = "x".repeat(20_000);
         queue_tracks(&store, run, 2000);
@@ -1065,13 +1077,7 @@ mod tests {
             "after"
         );
         // and read-only, the same way
-        store
-            .set_fault(Fault {
-                max_pages: None,
-                read_only: true,
-            })
-            .await
-            .unwrap();
+        store.set_fault(Fault::read_only()).await.unwrap();
         store.queue(event(Some(m.id), "while read-only"));
         let deadline = std::time::Instant::now() + Duration::from_secs(10);
         while store.health().ok {
