@@ -13,7 +13,7 @@ use tokio::task::JoinHandle;
 use crate::api::{AppState, router};
 use crate::geo::LatLon;
 use crate::link::{EndpointConfig, EndpointSpec, Link, LinkConfig, LinkError, LinkEvent};
-use crate::mission::runtime::Missions;
+use crate::mission::Missions;
 use crate::mission::spec::{AreaSpec, FleetSpec, GuidanceStyle, MissionSpec};
 use crate::planner::Method;
 use crate::sim::{SimConfig, SimFleet};
@@ -265,7 +265,7 @@ impl App {
         let sim_endpoint = link.local_addrs().iter().position(|a| a.is_some());
         let mavlink_addr = sim_endpoint.and_then(|i| link.local_addrs()[i]);
         let missions = Missions::on(
-            link.clone(),
+            std::sync::Arc::new(link.clone()),
             store.clone(),
             cfg.speedup,
             control.handle().clone(),

@@ -22,3 +22,4 @@ pub mod simulate;
 pub mod store;
 pub mod suite;
 pub mod vessel;
+pub mod vocab;

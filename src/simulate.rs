@@ -11,12 +11,10 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+pub use crate::mission::metrics::{MILESTONES, Milestones};
+use crate::mission::metrics::{lower_bound, overlap, pair_distances};
 use crate::planner::{ConfigError, FastMaps, Method, Planner, PlannerConfig};
 use crate::vessel::{Vessel, VesselParams};
-
-/// Coverage milestones reported by every run, in percent. 30–90 are over the
-/// current area; 99 (completion) is over the final area once it has grown.
-pub const MILESTONES: [u32; 6] = [30, 45, 60, 75, 90, 99];
 
 /// A vessel's initial state, as `--init FILE` lists them.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -69,34 +67,6 @@ pub fn initial_states(cfg: &PlannerConfig, vessels: usize, seed: u64) -> Vec<Ini
             vy: uni(-1.0, 1.0),
         })
         .collect()
-}
-
-/// Times (s) at which each milestone of [`MILESTONES`] was first reached.
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
-pub struct Milestones {
-    pub t30: Option<f64>,
-    pub t45: Option<f64>,
-    pub t60: Option<f64>,
-    pub t75: Option<f64>,
-    pub t90: Option<f64>,
-    pub t99: Option<f64>,
-}
-
-impl Milestones {
-    fn slot(&mut self, k: usize) -> &mut Option<f64> {
-        match k {
-            0 => &mut self.t30,
-            1 => &mut self.t45,
-            2 => &mut self.t60,
-            3 => &mut self.t75,
-            4 => &mut self.t90,
-            _ => &mut self.t99,
-        }
-    }
-
-    pub fn get(&self, k: usize) -> Option<f64> {
-        [self.t30, self.t45, self.t60, self.t75, self.t90, self.t99][k]
-    }
 }
 
 /// The metrics of one run (PLANNER.md §7).
@@ -187,6 +157,7 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
     let mut control_steps = 0u64;
     let mut seen_at_start = 0usize;
     let mut trace = Vec::new();
+    let mut points = Vec::with_capacity(n);
     let mut curve = Vec::new();
     let mut t = 0.0;
     let per_second = (1.0 / cfg.dt).round().max(1.0) as u64;
@@ -204,22 +175,16 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
         if k % per_second == 0 {
             curve.push((cov.current * 100.0) as f32);
         }
-        for (m, pct) in MILESTONES.iter().enumerate().take(5) {
-            let slot = milestones.slot(m);
-            if slot.is_none() && cov.current >= *pct as f64 / 100.0 {
-                *slot = Some(t);
+        let complete = planner.complete();
+        milestones.observe(t, cov.current, complete);
+        points.clear();
+        points.extend(boats.iter().map(|b| Some((b.state.x, b.state.y))));
+        pair_distances(&points, |d| {
+            min_sep = min_sep.min(d);
+            if t >= 5.0 {
+                min_sep_5 = min_sep_5.min(d);
             }
-        }
-        for i in 0..n {
-            for j in i + 1..n {
-                let d = (boats[i].state.x - boats[j].state.x)
-                    .hypot(boats[i].state.y - boats[j].state.y);
-                min_sep = min_sep.min(d);
-                if t >= 5.0 {
-                    min_sep_5 = min_sep_5.min(d);
-                }
-            }
-        }
+        });
         if spec.trace {
             trace.push(TraceTick {
                 t,
@@ -237,8 +202,7 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
                     .collect(),
             });
         }
-        if planner.complete() {
-            milestones.t99 = Some(t);
+        if complete {
             break;
         }
         if k == max_ticks {
@@ -253,11 +217,7 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
         }
     }
     let cov = planner.coverage();
-    let cell_area = cfg.cell * cfg.cell;
-    let a_final = cov.final_cells as f64 * cell_area;
-    let lower_bound = ((cfg.completion * a_final - seen_at_start as f64 * cell_area)
-        / (n as f64 * 2.0 * cfg.d_s * cfg.u_max))
-        .max(0.0);
+    let lower_bound = lower_bound(cfg, cov.final_cells, seen_at_start, n);
     let swept: usize = (0..n).map(|i| planner.vessel(i).swept_cells).sum();
     let reselections = (0..n).map(|i| planner.vessel(i).reselections).sum();
     let result = RunResult {
@@ -271,7 +231,7 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
         final_coverage: cov.of_final,
         path_length_total: path.iter().sum(),
         path_length: path,
-        overlap: swept as f64 / cov.covered_cells.max(1) as f64,
+        overlap: overlap(swept, cov.covered_cells),
         min_separation: min_sep,
         min_separation_after_5s: min_sep_5,
         reselections,

@@ -19,6 +19,7 @@ use usv_gcs::app::App;
 use usv_gcs::link::frame::encode_v2;
 use usv_gcs::link::{LinkEvent, LinkStatus, rover};
 use usv_gcs::store::Store;
+use usv_gcs::vocab::MissionState;
 
 const K: f64 = 10.0;
 
@@ -162,7 +163,7 @@ async fn a_stored_mission_that_no_longer_validates_comes_back_failed() {
             .await
             .unwrap();
         store
-            .transition(m.id, &["draft"], "running", None)
+            .transition(m.id, &[MissionState::Draft], MissionState::Running, None)
             .await
             .unwrap();
         store.insert_run(m.id, "[1]").await.unwrap();

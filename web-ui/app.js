@@ -356,7 +356,7 @@ function renderProgress() {
   hist.forEach(([t, p], i) => (i ? g.lineTo(X(t), Y(p)) : g.moveTo(X(t), Y(p))));
   g.stroke(); g.lineWidth = 1;
   g.fillStyle = '#c0392b';
-  st.milestones.forEach((t, i) => { if (t != null) { g.beginPath(); g.arc(X(t), Y(MILESTONES[i]), 3, 0, 7); g.fill(); } });
+  Object.values(st.milestones).forEach((t, i) => { if (t != null) { g.beginPath(); g.arc(X(t), Y(MILESTONES[i]), 3, 0, 7); g.fill(); } });
   const pct = st.coverage.of_final * 100;
   let eta = '–';
   if (hist.length > 10 && pct < 99) {

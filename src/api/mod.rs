@@ -32,14 +32,17 @@ use tower_http::trace::TraceLayer;
 
 use crate::geo::LatLon;
 use crate::link::{CommandError, Link, rover};
-use crate::mission::runtime::{
-    DEFAULT_START_WAIT_S, MAX_START_WAIT_S, MissionError, Missions, StartOptions, live_coverage,
-    spec_of, stored_coverage,
-};
+use crate::mission::events::{MissionEvent, Published};
+use crate::mission::live::LiveLog;
+use crate::mission::snapshot::{CoverageView, live_coverage, stored_coverage};
 use crate::mission::spec::{
     FleetSpec, MissionSpec, Resolved, SpecError, UploadOptions, parse_upload,
 };
-use crate::store::{MissionRow, Store, StoreError, Write};
+use crate::mission::{
+    DEFAULT_START_WAIT_S, MAX_START_WAIT_S, MissionError, Missions, StartOptions, spec_of,
+};
+use crate::store::{MissionRow, Store, StoreError};
+use crate::vocab::{Lifecycle, MissionState};
 
 /// Largest request body accepted, bytes.
 pub const MAX_BODY: usize = 1 << 20;
@@ -455,15 +458,14 @@ fn known(s: &AppState, id: u8) -> ApiResult<()> {
     Ok(())
 }
 
-async fn operator_event(s: &AppState, sysid: u8, action: &str, detail: Value) {
-    s.store.queue(Write::Event {
-        mission_id: None,
-        run_id: None,
-        mission_time: None,
-        sysid: Some(sysid as i64),
-        kind: "operator".into(),
-        detail: json!({"action": action, "detail": detail}),
-    });
+fn operator_event(s: &AppState, sysid: u8, action: &str, detail: Option<Value>) {
+    let event = MissionEvent::Operator {
+        action: action.into(),
+        detail,
+    };
+    s.missions
+        .bus()
+        .publish(Published::global(Some(sysid), event));
 }
 
 #[derive(Deserialize)]
@@ -502,7 +504,7 @@ async fn set_mode(s: &AppState, raw: &str, mode: &Value) -> ApiResult<Json<Value
         )
     })?;
     s.link.set_mode(id, number).await?;
-    operator_event(s, id, "mode", json!(rover::name(number))).await;
+    operator_event(s, id, "mode", Some(json!(rover::name(number))));
     Ok(Json(json!(s.link.vehicle(id))))
 }
 
@@ -519,7 +521,7 @@ async fn set_armed(s: &AppState, raw: &str, arm: bool) -> ApiResult<Json<Value>>
     let id = sysid_of(raw)?;
     known(s, id)?;
     s.link.arm(id, arm).await?;
-    operator_event(s, id, if arm { "arm" } else { "disarm" }, Value::Null).await;
+    operator_event(s, id, if arm { "arm" } else { "disarm" }, None);
     Ok(Json(json!(s.link.vehicle(id))))
 }
 
@@ -557,13 +559,8 @@ async fn vessel_goto(
         ));
     }
     s.link.reposition(id, p, speed).await?;
-    operator_event(
-        &s,
-        id,
-        "goto",
-        json!({"lat": g.lat, "lon": g.lon, "speed_mps": speed}),
-    )
-    .await;
+    let detail = json!({"lat": g.lat, "lon": g.lon, "speed_mps": speed});
+    operator_event(&s, id, "goto", Some(detail));
     Ok(Json(json!(s.link.vehicle(id))))
 }
 
@@ -593,7 +590,7 @@ async fn mission_json(s: &AppState, row: &MissionRow, full: bool) -> ApiResult<V
     let mut v = json!({
         "id": row.id,
         "name": row.name,
-        "state": live.as_ref().map_or(row.state.clone(), |l| l.state.clone()),
+        "state": live.as_ref().map_or(row.state, |l| l.state),
         "error": row.error,
         "created_ms": row.created_ms,
         "updated_ms": row.updated_ms,
@@ -697,7 +694,9 @@ async fn create_mission(
     // committed with its `created` event, or an error: never a success for
     // data that is not in the database
     let row = s.store.insert_mission(&spec.name, &text).await?;
-    s.missions.notify(row.id, "created");
+    s.missions
+        .bus()
+        .announce(Published::mission(row.id, MissionEvent::Created));
     Ok((
         StatusCode::CREATED,
         Json(mission_json(&s, &row, true).await?),
@@ -717,7 +716,7 @@ async fn update_mission(
 ) -> ApiResult<Json<Value>> {
     let id = mission_id(&raw)?;
     let row = mission_row(&s, id).await?;
-    if row.state != "draft" {
+    if row.state != MissionState::Draft {
         return Err(ApiError::new(
             StatusCode::CONFLICT,
             "conflict",
@@ -735,7 +734,9 @@ async fn update_mission(
             format!("mission {id} is no longer a draft"),
         ));
     }
-    s.missions.notify(id, "edited");
+    s.missions
+        .bus()
+        .announce(Published::mission(id, MissionEvent::Edited));
     let row = mission_row(&s, id).await?;
     Ok(Json(mission_json(&s, &row, true).await?))
 }
@@ -743,25 +744,27 @@ async fn update_mission(
 async fn delete_mission(State(s): S, Path(raw): Path<String>) -> ApiResult<StatusCode> {
     let id = mission_id(&raw)?;
     let row = mission_row(&s, id).await?;
-    if row.state != "draft" || !s.store.delete_draft(id).await? {
+    if row.state != MissionState::Draft || !s.store.delete_draft(id).await? {
         return Err(ApiError::new(
             StatusCode::CONFLICT,
             "conflict",
             format!("mission {id} is {}, only a draft can be deleted", row.state),
         ));
     }
-    s.missions.notify(id, "deleted");
+    s.missions
+        .bus()
+        .announce(Published::mission(id, MissionEvent::Deleted));
     Ok(StatusCode::NO_CONTENT)
 }
 
-async fn lifecycle(s: &AppState, raw: &str, action: &str) -> ApiResult<Json<Value>> {
+async fn lifecycle(s: &AppState, raw: &str, action: Lifecycle) -> ApiResult<Json<Value>> {
     lifecycle_with(s, raw, action, StartOptions::default()).await
 }
 
 async fn lifecycle_with(
     s: &AppState,
     raw: &str,
-    action: &str,
+    action: Lifecycle,
     opts: StartOptions,
 ) -> ApiResult<Json<Value>> {
     let id = mission_id(raw)?;
@@ -769,26 +772,18 @@ async fn lifecycle_with(
     // a start or resume runs to its end in its own task: a client that
     // gives up (or the request timeout) must not leave boats half-engaged
     let m = s.missions.clone();
-    let joined = |r: Result<Result<(), MissionError>, tokio::task::JoinError>| {
-        r.map_err(|e| ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", e.to_string()))
+    tokio::spawn(async move { m.act(id, action, opts).await })
+        .await
+        .map_err(|e| {
+            ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", e.to_string())
+        })??;
+    let event = MissionEvent::Operator {
+        action: action.to_string(),
+        detail: None,
     };
-    match action {
-        "start" => joined(tokio::spawn(async move { m.start(id, opts).await }).await)??,
-        "pause" => s.missions.pause(id).await?,
-        "resume" => joined(tokio::spawn(async move { m.resume(id).await }).await)??,
-        _ => s.missions.abort(id).await?,
-    }
-    s.store.queue(Write::Event {
-        mission_id: Some(id),
-        run_id: None,
-        mission_time: None,
-        sysid: None,
-        kind: "operator".into(),
-        detail: json!({"action": action}),
-    });
-    s.missions.notify(id, action);
+    s.missions.bus().publish(Published::mission(id, event));
     // an abort ends the loop asynchronously; give it a moment to settle
-    if action == "abort" {
+    if action == Lifecycle::Abort {
         let deadline = Instant::now() + Duration::from_secs(10);
         while s.missions.is_active(id) && Instant::now() < deadline {
             tokio::time::sleep(Duration::from_millis(20)).await;
@@ -839,11 +834,13 @@ pub(crate) async fn ws_command(s: Arc<AppState>, a: WsAction) -> ApiResult<Value
             wait_s,
         } => {
             let opts = start_options(partial, wait_s)?;
-            lifecycle_with(&s, &mission.to_string(), "start", opts).await
+            lifecycle_with(&s, &mission.to_string(), Lifecycle::Start, opts).await
         }
-        WsAction::Pause { mission } => lifecycle(&s, &mission.to_string(), "pause").await,
-        WsAction::Resume { mission } => lifecycle(&s, &mission.to_string(), "resume").await,
-        WsAction::Abort { mission } => lifecycle(&s, &mission.to_string(), "abort").await,
+        WsAction::Pause { mission } => lifecycle(&s, &mission.to_string(), Lifecycle::Pause).await,
+        WsAction::Resume { mission } => {
+            lifecycle(&s, &mission.to_string(), Lifecycle::Resume).await
+        }
+        WsAction::Abort { mission } => lifecycle(&s, &mission.to_string(), Lifecycle::Abort).await,
         WsAction::Arm { vessel } => set_armed(&s, &vessel.to_string(), true).await,
         WsAction::Disarm { vessel } => set_armed(&s, &vessel.to_string(), false).await,
         WsAction::Mode { vessel, mode } => set_mode(&s, &vessel.to_string(), &mode).await,
@@ -880,16 +877,22 @@ async fn start_mission(
     q: Result<Query<StartQuery>, axum::extract::rejection::QueryRejection>,
 ) -> ApiResult<Json<Value>> {
     let q = query(q)?;
-    lifecycle_with(&s, &raw, "start", start_options(q.partial, q.wait)?).await
+    lifecycle_with(
+        &s,
+        &raw,
+        Lifecycle::Start,
+        start_options(q.partial, q.wait)?,
+    )
+    .await
 }
 async fn pause_mission(State(s): S, Path(raw): Path<String>) -> ApiResult<Json<Value>> {
-    lifecycle(&s, &raw, "pause").await
+    lifecycle(&s, &raw, Lifecycle::Pause).await
 }
 async fn resume_mission(State(s): S, Path(raw): Path<String>) -> ApiResult<Json<Value>> {
-    lifecycle(&s, &raw, "resume").await
+    lifecycle(&s, &raw, Lifecycle::Resume).await
 }
 async fn abort_mission(State(s): S, Path(raw): Path<String>) -> ApiResult<Json<Value>> {
-    lifecycle(&s, &raw, "abort").await
+    lifecycle(&s, &raw, Lifecycle::Abort).await
 }
 
 async fn rejoin_vessel(
@@ -900,7 +903,7 @@ async fn rejoin_vessel(
     let sysid = sysid_of(&vessel)?;
     mission_row(&s, id).await?;
     s.missions.rejoin(id, sysid).await?;
-    operator_event(&s, sysid, "rejoin", json!({"mission": id})).await;
+    operator_event(&s, sysid, "rejoin", Some(json!({"mission": id})));
     let row = mission_row(&s, id).await?;
     Ok(Json(mission_json(&s, &row, true).await?))
 }
@@ -924,10 +927,7 @@ fn json_bytes(v: &Value) -> ApiResult<Vec<u8>> {
 /// Where a mission's coverage comes from: the live log of its loop, or its
 /// last stored snapshot.
 enum CoverageSource {
-    Live(
-        f64,
-        Arc<std::sync::RwLock<crate::mission::runtime::LiveLog>>,
-    ),
+    Live(f64, Arc<std::sync::RwLock<LiveLog>>),
     Stored(Option<crate::store::SnapshotRow>),
 }
 
@@ -938,7 +938,7 @@ async fn coverage_job(
     raw: &str,
     what: &'static str,
     arg: u32,
-    render: fn(&crate::mission::runtime::CoverageView, &Resolved, u32) -> ApiResult<Rendered>,
+    render: fn(&CoverageView, &Resolved, u32) -> ApiResult<Rendered>,
 ) -> ApiResult<Response> {
     let id = mission_id(raw)?;
     let row = mission_row(s, id).await?;
@@ -1097,8 +1097,7 @@ async fn report(State(s): S, Path(raw): Path<String>) -> ApiResult<Json<Value>> 
             "mission_id": id, "state": live.state, "completed": false, "partial": true,
             "mission_time_s": live.mission_time, "coverage_final": live.coverage.of_final,
             "coverage_current": live.coverage.current,
-            "milestones": {"t30": live.milestones[0], "t45": live.milestones[1], "t60": live.milestones[2],
-                           "t75": live.milestones[3], "t90": live.milestones[4], "t99": live.milestones[5]},
+            "milestones": live.milestones,
             "tick": live.tick,
         })));
     }

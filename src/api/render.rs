@@ -2,7 +2,7 @@
 
 use serde_json::{Value, json};
 
-use crate::mission::runtime::CoverageView;
+use crate::mission::snapshot::CoverageView;
 use crate::mission::spec::Resolved;
 use crate::store::TrackRow;
 

@@ -33,7 +33,8 @@ use tokio::sync::mpsc;
 
 use super::{AppState, WsAction, ws_command};
 use crate::link::VehicleState;
-use crate::mission::runtime::{LiveLog, MissionStatus};
+use crate::mission::live::{Live, LiveLog, MissionStatus};
+use crate::mission::metrics::Milestones;
 use crate::store::now_ms;
 
 pub async fn ws(
@@ -194,7 +195,7 @@ fn compact_status(s: &MissionStatus) -> Value {
         "state": s.state,
         "mission_time": round(s.mission_time, 1),
         "coverage": {"of_final": round(s.coverage.of_final, 4), "current": round(s.coverage.current, 4)},
-        "milestones": s.milestones.map(|m| m.map(|t| round(t, 1))),
+        "milestones": Milestones::from_array(s.milestones.as_array().map(|m| m.map(|t| round(t, 1)))),
         "vessels": s.vessels.iter().map(|v| json!({
             "sysid": v.sysid, "holding": v.holding, "released": v.released,
             "target": v.target.map(|t| json!({"lat": round(t.lat, 7), "lon": round(t.lon, 7)})),
@@ -273,7 +274,7 @@ async fn client(mut sock: WebSocket, s: Arc<AppState>, mut authorized: bool) {
     let in_flight = Arc::new(tokio::sync::Semaphore::new(MAX_IN_FLIGHT));
     let mut offsets: HashMap<i64, (usize, usize)> = HashMap::new();
     let mut active = Vec::new();
-    for (meta, status, log) in s.missions.live() {
+    for Live { meta, status, log } in s.missions.live() {
         let d = log_since(&log, 0, 0);
         offsets.insert(meta.id, d.next);
         active.push(json!({"meta": meta, "status": *status.borrow(), "cells": d.cells, "times": d.times, "history": d.history}));
@@ -298,7 +299,7 @@ async fn client(mut sock: WebSocket, s: Arc<AppState>, mut authorized: bool) {
         return;
     }
     let mut link_events = s.link.subscribe();
-    let mut mission_events = s.missions.subscribe();
+    let mut mission_events = s.missions.bus().subscribe();
     let mut tick = tokio::time::interval(Duration::from_millis(100));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut list_due = true;
@@ -307,7 +308,7 @@ async fn client(mut sock: WebSocket, s: Arc<AppState>, mut authorized: bool) {
             _ = tick.tick() => {
                 let mut ms = Vec::new();
                 let mut live_ids = Vec::new();
-                for (meta, status, log) in s.missions.live() {
+                for Live { meta, status, log } in s.missions.live() {
                     live_ids.push(meta.id);
                     let entry = offsets.get(&meta.id).copied();
                     let (c0, h0) = entry.unwrap_or((0, 0));

@@ -239,6 +239,62 @@ impl VehicleState {
     }
 }
 
+/// The few facts of a vehicle the control loop reads every tick: `Copy`, so
+/// a tick takes its boats without cloning strings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct VehicleView {
+    pub system_id: u8,
+    pub link: LinkStatus,
+    /// HEARTBEAT.custom_mode.
+    pub mode: u32,
+    pub armed: bool,
+    pub position: Option<LatLon>,
+    pub velocity_north_mps: f64,
+    pub velocity_east_mps: f64,
+    /// Degrees from north, clockwise.
+    pub heading_deg: Option<f64>,
+    /// Seconds since the last position report; infinite before the first.
+    pub position_age_s: f64,
+    /// Seconds since the last HEARTBEAT.
+    pub heartbeat_age_s: f64,
+    /// The autopilot's pre-arm state (None: it does not say).
+    pub armable: Option<bool>,
+}
+
+impl VehicleView {
+    pub fn link_ok(&self) -> bool {
+        self.link == LinkStatus::Ok
+    }
+
+    /// The mode's name for people (ArduPilot Rover's table), or its number.
+    pub fn mode_label(&self) -> String {
+        rover::name(self.mode).map_or_else(|| self.mode.to_string(), str::to_string)
+    }
+}
+
+impl VehicleState {
+    /// The control loop's view of this vehicle at `now`.
+    pub fn view(&self, now: Instant) -> VehicleView {
+        VehicleView {
+            system_id: self.system_id,
+            link: self.link,
+            mode: self.mode,
+            armed: self.armed,
+            position: self.position,
+            velocity_north_mps: self.velocity_north_mps,
+            velocity_east_mps: self.velocity_east_mps,
+            heading_deg: self.heading_deg,
+            position_age_s: self.last_position.map_or(f64::INFINITY, |t| {
+                now.saturating_duration_since(t).as_secs_f64()
+            }),
+            heartbeat_age_s: now
+                .saturating_duration_since(self.last_heartbeat)
+                .as_secs_f64(),
+            armable: self.readiness.armable,
+        }
+    }
+}
+
 /// What the link tells its subscribers.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 #[serde(tag = "event", rename_all = "snake_case")]
@@ -340,6 +396,10 @@ fn autopilot_name(a: MavAutopilot) -> String {
 impl Fleet {
     pub fn get(&self, sysid: u8) -> Option<&VehicleState> {
         self.vehicles.get(&sysid)
+    }
+
+    pub fn iter(&self) -> impl Iterator<Item = &VehicleState> {
+        self.vehicles.values()
     }
 
     pub fn contains(&self, sysid: u8) -> bool {

@@ -32,7 +32,7 @@ use tokio::sync::{broadcast, mpsc};
 use tokio::task::JoinHandle;
 
 pub use command::{CommandError, CommandOutcome, Setpoint};
-pub use fleet::{LinkEvent, LinkStatus, VehicleState, rover};
+pub use fleet::{LinkEvent, LinkStatus, VehicleState, VehicleView, rover};
 pub use frame::RxCounters;
 use frame::{decode, encode_v2};
 use signing::Signer;
@@ -510,6 +510,22 @@ impl Link {
     pub fn vehicle(&self, sysid: u8) -> Option<VehicleState> {
         let st = lock(&self.inner.state);
         st.fleet.get(sysid).map(|v| v.at(Instant::now()))
+    }
+
+    /// The control loop's view of `sysids` (in that order) into `out`: one
+    /// lock, nothing cloned but a few numbers per boat.
+    pub fn views(&self, sysids: &[u8], out: &mut Vec<Option<VehicleView>>) {
+        let now = Instant::now();
+        let st = lock(&self.inner.state);
+        out.clear();
+        out.extend(sysids.iter().map(|&s| st.fleet.get(s).map(|v| v.view(now))));
+    }
+
+    /// The control view of every vehicle heard.
+    pub fn all_views(&self) -> Vec<VehicleView> {
+        let now = Instant::now();
+        let st = lock(&self.inner.state);
+        st.fleet.iter().map(|v| v.view(now)).collect()
     }
 
     pub fn stats(&self) -> LinkStats {

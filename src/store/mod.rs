@@ -12,6 +12,7 @@ use std::path::Path;
 use std::str::FromStr;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
+use crate::vocab::MissionState;
 use serde::Serialize;
 use sqlx::sqlite::{
     SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteSynchronous,
@@ -43,7 +44,7 @@ pub struct MissionRow {
     pub id: i64,
     pub name: String,
     pub spec: String,
-    pub state: String,
+    pub state: MissionState,
     pub error: Option<String>,
     pub created_ms: i64,
     pub updated_ms: i64,
@@ -55,7 +56,7 @@ pub struct RunRow {
     pub mission_id: i64,
     pub started_ms: i64,
     pub ended_ms: Option<i64>,
-    pub state: String,
+    pub state: MissionState,
     pub vessels: String,
     pub report: Option<String>,
 }
@@ -379,7 +380,7 @@ impl Store {
             id,
             name: name.to_string(),
             spec: spec.to_string(),
-            state: "draft".into(),
+            state: MissionState::Draft,
             error: None,
             created_ms: now,
             updated_ms: now,
@@ -414,8 +415,8 @@ impl Store {
     pub async fn transition(
         &self,
         id: i64,
-        from: &[&str],
-        state: &str,
+        from: &[MissionState],
+        state: MissionState,
         error: Option<&str>,
     ) -> Result<bool, StoreError> {
         let placeholders = vec!["?"; from.len()].join(", ");
@@ -423,12 +424,12 @@ impl Store {
             "UPDATE missions SET state = ?, error = ?, updated_ms = ? WHERE id = ? AND state IN ({placeholders})"
         );
         let mut q = sqlx::query(&sql)
-            .bind(state)
+            .bind(state.as_str())
             .bind(error)
             .bind(now_ms())
             .bind(id);
         for f in from {
-            q = q.bind(*f);
+            q = q.bind(f.as_str());
         }
         Ok(q.execute(&self.pool).await?.rows_affected() == 1)
     }
@@ -438,7 +439,7 @@ impl Store {
             id: r.get("id"),
             name: r.get("name"),
             spec: r.get("spec"),
-            state: r.get("state"),
+            state: parse_state(r.get("state")),
             error: r.get("error"),
             created_ms: r.get("created_ms"),
             updated_ms: r.get("updated_ms"),
@@ -460,9 +461,9 @@ impl Store {
         Ok(rows.iter().map(Self::mission_row).collect())
     }
 
-    pub async fn missions_in(&self, state: &str) -> Result<Vec<MissionRow>, StoreError> {
+    pub async fn missions_in(&self, state: MissionState) -> Result<Vec<MissionRow>, StoreError> {
         let rows = sqlx::query("SELECT * FROM missions WHERE state = ? ORDER BY id")
-            .bind(state)
+            .bind(state.as_str())
             .fetch_all(&self.pool)
             .await?;
         Ok(rows.iter().map(Self::mission_row).collect())
@@ -491,7 +492,7 @@ impl Store {
         vessels: &str,
     ) -> Result<Option<i64>, StoreError> {
         let mut tx = self.pool.begin().await?;
-        if !to_running(&mut tx, mission_id, "draft").await? {
+        if !to_running(&mut tx, mission_id, MissionState::Draft).await? {
             tx.rollback().await?;
             return Ok(None);
         }
@@ -511,7 +512,7 @@ impl Store {
     /// together. False: the mission was no longer interrupted.
     pub async fn resume_run(&self, mission_id: i64, run_id: i64) -> Result<bool, StoreError> {
         let mut tx = self.pool.begin().await?;
-        if !to_running(&mut tx, mission_id, "interrupted").await? {
+        if !to_running(&mut tx, mission_id, MissionState::Interrupted).await? {
             tx.rollback().await?;
             return Ok(false);
         }
@@ -523,10 +524,15 @@ impl Store {
         Ok(true)
     }
 
-    pub async fn end_run(&self, run_id: i64, state: &str, report: &str) -> Result<(), StoreError> {
+    pub async fn end_run(
+        &self,
+        run_id: i64,
+        state: MissionState,
+        report: &str,
+    ) -> Result<(), StoreError> {
         sqlx::query("UPDATE runs SET ended_ms = ?, state = ?, report = ? WHERE id = ?")
             .bind(now_ms())
-            .bind(state)
+            .bind(state.as_str())
             .bind(report)
             .bind(run_id)
             .execute(&self.pool)
@@ -534,9 +540,9 @@ impl Store {
         Ok(())
     }
 
-    pub async fn set_run_state(&self, run_id: i64, state: &str) -> Result<(), StoreError> {
+    pub async fn set_run_state(&self, run_id: i64, state: MissionState) -> Result<(), StoreError> {
         sqlx::query("UPDATE runs SET state = ? WHERE id = ?")
-            .bind(state)
+            .bind(state.as_str())
             .bind(run_id)
             .execute(&self.pool)
             .await?;
@@ -553,7 +559,7 @@ impl Store {
             mission_id: r.get("mission_id"),
             started_ms: r.get("started_ms"),
             ended_ms: r.get("ended_ms"),
-            state: r.get("state"),
+            state: parse_state(r.get("state")),
             vessels: r.get("vessels"),
             report: r.get("report"),
         }))
@@ -704,17 +710,26 @@ impl Store {
 
 /// Moves a mission from `from` to `running` inside a transaction; false if
 /// it was not in `from`.
+/// A stored state word; one this version does not know (written by hand,
+/// or by a newer version) reads as failed, so nothing acts on it.
+fn parse_state(word: String) -> MissionState {
+    word.parse().unwrap_or_else(|e| {
+        tracing::error!(error = %e, "stored mission state");
+        MissionState::Failed
+    })
+}
+
 async fn to_running(
     tx: &mut Transaction<'_, Sqlite>,
     mission_id: i64,
-    from: &str,
+    from: MissionState,
 ) -> Result<bool, sqlx::Error> {
     let moved = sqlx::query(
         "UPDATE missions SET state = 'running', error = NULL, updated_ms = ? WHERE id = ? AND state = ?",
     )
     .bind(now_ms())
     .bind(mission_id)
-    .bind(from)
+    .bind(from.as_str())
     .execute(&mut **tx)
     .await?
     .rows_affected();
@@ -1101,9 +1116,17 @@ mod tests {
         store.queue(event(Some(live.id), "kept: mission not over"));
         store.queue(event(None, "link"));
         flush_in_time(&store).await;
-        store.end_run(run, "completed", "{}").await.unwrap();
         store
-            .transition(done.id, &["draft"], "completed", None)
+            .end_run(run, MissionState::Completed, "{}")
+            .await
+            .unwrap();
+        store
+            .transition(
+                done.id,
+                &[MissionState::Draft],
+                MissionState::Completed,
+                None,
+            )
             .await
             .unwrap();
         // nothing is old enough yet

@@ -1,0 +1,256 @@
+//! Bringing boats into a mission and out of it, with one retry policy for
+//! everything: GUIDED and armed for a start, a resume and a rejoin; LOITER
+//! for a pause, an end, a restart's recovery and a shutdown; the way back to
+//! how a boat was found when a start fails; and the wait for boats to be
+//! ready to arm.
+
+use std::time::{Duration, Instant};
+
+use super::MissionError;
+use super::events::{EventBus, MissionEvent, Published, Waiting};
+use super::fleet::{Fleet, Reply};
+use crate::link::{CommandError, rover};
+
+/// Rounds of retries for each of GUIDED and arming when boats are engaged.
+pub const ENGAGE_ROUNDS: usize = 6;
+/// How long a start waits for boats to become armable by default, s.
+pub const DEFAULT_START_WAIT_S: f64 = 45.0;
+/// The longest wait a start may ask for, s (a request times out at 60 s).
+pub const MAX_START_WAIT_S: f64 = 50.0;
+
+/// How a start goes.
+#[derive(Clone, Copy, Debug)]
+pub struct StartOptions {
+    /// Go with the boats that are ready and answer.
+    pub partial: bool,
+    /// How long to wait for the boats to become armable, s.
+    pub wait_s: f64,
+}
+
+impl Default for StartOptions {
+    fn default() -> Self {
+        StartOptions {
+            partial: false,
+            wait_s: DEFAULT_START_WAIT_S,
+        }
+    }
+}
+
+/// A boat's (mode, armed) when it was found, to put it back.
+pub type Before = (u8, Option<(u32, bool)>);
+
+/// The retry policy: up to `rounds` tries (each the link's own bounded
+/// retries), 200 ms apart; a clear refusal or an unknown boat is final
+/// (silence may be loss, a "no" is not).
+async fn retried(rounds: usize, attempt: impl Fn() -> Reply) -> Result<(), CommandError> {
+    let mut last = Ok(());
+    for _ in 0..rounds.max(1) {
+        last = attempt().await;
+        match &last {
+            Ok(()) => break,
+            Err(CommandError::Denied { .. }) | Err(CommandError::UnknownVehicle(_)) => break,
+            Err(_) => tokio::time::sleep(Duration::from_millis(200)).await,
+        }
+    }
+    last
+}
+
+/// Puts boats in GUIDED and arms them, all at once. Each step gets up to
+/// [`ENGAGE_ROUNDS`] rounds, so a lossy link does not fail a start (40 %
+/// loss each way: a round succeeds about one time in three). A boat that
+/// fails is put back as it was found (disarmed if it was, its old mode);
+/// with `partial` the others go on, otherwise they are put back too and the
+/// error names every boat that failed and why. Returns the boats engaged.
+pub async fn engage(fleet: &Fleet, sysids: &[u8], partial: bool) -> Result<Vec<u8>, MissionError> {
+    let before = states(fleet, sysids);
+    let tasks: Vec<_> = sysids
+        .iter()
+        .map(|&s| {
+            let fleet = fleet.clone();
+            tokio::spawn(async move {
+                retried(ENGAGE_ROUNDS, || fleet.set_mode(s, rover::GUIDED)).await?;
+                retried(ENGAGE_ROUNDS, || fleet.arm(s, true)).await
+            })
+        })
+        .collect();
+    let mut failed = Vec::new();
+    let mut engaged = Vec::new();
+    for (&s, t) in sysids.iter().zip(tasks) {
+        match t.await {
+            Ok(Ok(())) => engaged.push(s),
+            Ok(Err(e)) => failed.push(format!("vessel {s}: {e}")),
+            Err(e) => failed.push(format!("vessel {s}: {e}")),
+        }
+    }
+    if failed.is_empty() {
+        return Ok(engaged);
+    }
+    let keep = partial && !engaged.is_empty();
+    let back: Vec<Before> = before
+        .into_iter()
+        .filter(|(s, _)| !keep || !engaged.contains(s))
+        .collect();
+    restore(fleet, &back).await;
+    if keep {
+        tracing::warn!(failed = %failed.join("; "), ?engaged, "started with the boats that answered");
+        return Ok(engaged);
+    }
+    let hint = if engaged.is_empty() {
+        String::new()
+    } else {
+        format!(
+            "; every boat was put back as it was (start with ?partial=true to go with vessels {engaged:?})"
+        )
+    };
+    Err(MissionError::Vessel(format!("{}{hint}", failed.join("; "))))
+}
+
+/// LOITER for `sysids`, all at once (a fleet of 100 must not take 100
+/// confirmations in a row), one round each: a stop must not wait on a
+/// silent boat, and a restart's recovery asks again as boats are heard.
+/// Returns the boats that did not confirm, and why.
+pub async fn loiter(fleet: &Fleet, sysids: &[u8]) -> Vec<(u8, CommandError)> {
+    // joined, not spawned: aborting the caller (a resume ending a
+    // recovery) stops every LOITER still being retried
+    let results = futures_util::future::join_all(
+        sysids
+            .iter()
+            .map(|&s| async move { (s, retried(1, || fleet.set_mode(s, rover::LOITER)).await) }),
+    )
+    .await;
+    results
+        .into_iter()
+        .filter_map(|(s, r)| r.err().map(|e| (s, e)))
+        .collect()
+}
+
+/// Each boat's (mode, armed) now, to put it back later.
+pub fn states(fleet: &Fleet, sysids: &[u8]) -> Vec<Before> {
+    sysids
+        .iter()
+        .map(|&s| (s, fleet.view(s).map(|v| (v.mode, v.armed))))
+        .collect()
+}
+
+/// Puts boats back as they were: disarmed if they were, then their old
+/// mode (a boat not known before is told to LOITER).
+pub async fn restore(fleet: &Fleet, boats: &[Before]) {
+    futures_util::future::join_all(boats.iter().map(|&(s, before)| async move {
+        let (mode, armed) = before.unwrap_or((rover::LOITER, true));
+        let now = fleet.view(s);
+        if !armed
+            && now.is_some_and(|v| v.armed)
+            && let Err(e) = fleet.arm(s, false).await
+        {
+            tracing::warn!(sysid = s, error = %e, "could not disarm a boat after a failed start");
+        }
+        if now.is_some_and(|v| v.mode != mode)
+            && let Err(e) = fleet.set_mode(s, mode).await
+        {
+            tracing::warn!(sysid = s, error = %e, "could not put a boat back in its mode after a failed start");
+        }
+    }))
+    .await;
+}
+
+/// Why a boat is not ready to arm, or None when it is (heard, with a
+/// position, and its autopilot's pre-arm checks passing — a boat whose
+/// autopilot does not say counts as ready).
+fn not_ready(fleet: &Fleet, s: u8) -> Option<String> {
+    let Some(v) = fleet.view(s) else {
+        return Some("not heard".into());
+    };
+    if !v.link_ok() {
+        return Some("link lost".into());
+    }
+    if v.position.is_none() {
+        return Some("no position yet".into());
+    }
+    if v.armable == Some(false) {
+        let why = fleet
+            .vehicle(s)
+            .map(|v| v.readiness.why_not())
+            .unwrap_or_default();
+        return Some(if why.is_empty() {
+            "pre-arm checks failing".into()
+        } else {
+            why
+        });
+    }
+    None
+}
+
+/// Waits until every boat is ready to arm, up to `opts.wait_s`. Every 2 s
+/// it tells viewers who holds the start back and why. At the deadline: with
+/// `opts.partial` the ready boats, otherwise an error naming the others.
+pub async fn wait_ready(
+    fleet: &Fleet,
+    bus: &EventBus,
+    id: i64,
+    sysids: &[u8],
+    opts: StartOptions,
+) -> Result<Vec<u8>, MissionError> {
+    let started = Instant::now();
+    let deadline = started + Duration::from_secs_f64(opts.wait_s.clamp(0.0, MAX_START_WAIT_S));
+    let mut next_report = started;
+    loop {
+        let waiting: Vec<Waiting> = sysids
+            .iter()
+            .filter_map(|&s| not_ready(fleet, s).map(|why| Waiting { sysid: s, why }))
+            .collect();
+        if waiting.is_empty() {
+            return Ok(sysids.to_vec());
+        }
+        let now = Instant::now();
+        if now >= deadline {
+            return at_deadline(id, sysids, &waiting, opts);
+        }
+        if now >= next_report {
+            next_report = now + Duration::from_secs(2);
+            bus.publish(Published::mission(
+                id,
+                MissionEvent::StartWaiting {
+                    waiting,
+                    elapsed_s: now.duration_since(started).as_secs_f64(),
+                    deadline_s: opts.wait_s,
+                },
+            ));
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+fn at_deadline(
+    id: i64,
+    sysids: &[u8],
+    waiting: &[Waiting],
+    opts: StartOptions,
+) -> Result<Vec<u8>, MissionError> {
+    let ready: Vec<u8> = sysids
+        .iter()
+        .copied()
+        .filter(|s| !waiting.iter().any(|w| w.sysid == *s))
+        .collect();
+    if opts.partial && !ready.is_empty() {
+        tracing::warn!(
+            mission = id,
+            ?waiting,
+            "starting without the boats that are not ready"
+        );
+        return Ok(ready);
+    }
+    let list: Vec<String> = waiting
+        .iter()
+        .map(|w| format!("vessel {}: {}", w.sysid, w.why))
+        .collect();
+    let hint = if ready.is_empty() {
+        String::new()
+    } else {
+        format!(" (start with ?partial=true to go with vessels {ready:?})")
+    };
+    Err(MissionError::Vessel(format!(
+        "not ready after {:.0} s: {}{hint}; nothing was changed",
+        opts.wait_s,
+        list.join("; ")
+    )))
+}

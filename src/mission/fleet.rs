@@ -1,0 +1,76 @@
+//! The control loop's port to the boats: what it reads of them and the
+//! commands it sends. [`Link`] implements it for real MAVLink; tests
+//! implement it with a fake fleet.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use futures_util::future::BoxFuture;
+use tokio::sync::broadcast;
+
+use crate::link::{CommandError, Link, LinkEvent, Setpoint, VehicleState, VehicleView};
+
+/// A command's answer, to be awaited (owned: it can be spawned).
+pub type Reply = BoxFuture<'static, Result<(), CommandError>>;
+
+/// The boats as the mission runtime needs them.
+pub trait FleetPort: Send + Sync + 'static {
+    /// `sysids`' views (in that order) into `out`.
+    fn views(&self, sysids: &[u8], out: &mut Vec<Option<VehicleView>>);
+    /// Every boat heard.
+    fn all_views(&self) -> Vec<VehicleView>;
+    /// Everything known about one boat (for the rare paths: a start's
+    /// readiness report).
+    fn vehicle(&self, sysid: u8) -> Option<VehicleState>;
+    /// Mode change, confirmed by the boat.
+    fn set_mode(&self, sysid: u8, mode: u32) -> Reply;
+    /// Arm or disarm, confirmed by the boat.
+    fn arm(&self, sysid: u8, arm: bool) -> Reply;
+    /// A guidance setpoint (not acknowledged).
+    fn send_setpoint(&self, sysid: u8, sp: Setpoint);
+    fn events(&self) -> broadcast::Receiver<LinkEvent>;
+    /// A run's own telemetry log of `sysids`' frames, until closed.
+    fn open_run_log(&self, key: i64, path: &Path, sysids: &[u8]) -> std::io::Result<()>;
+    fn close_run_log(&self, key: i64);
+
+    fn view(&self, sysid: u8) -> Option<VehicleView> {
+        let mut out = Vec::with_capacity(1);
+        self.views(&[sysid], &mut out);
+        out.pop().flatten()
+    }
+}
+
+/// The fleet a manager and its loops share.
+pub type Fleet = Arc<dyn FleetPort>;
+
+impl FleetPort for Link {
+    fn views(&self, sysids: &[u8], out: &mut Vec<Option<VehicleView>>) {
+        Link::views(self, sysids, out)
+    }
+    fn all_views(&self) -> Vec<VehicleView> {
+        Link::all_views(self)
+    }
+    fn vehicle(&self, sysid: u8) -> Option<VehicleState> {
+        Link::vehicle(self, sysid)
+    }
+    fn set_mode(&self, sysid: u8, mode: u32) -> Reply {
+        let link = self.clone();
+        Box::pin(async move { link.set_mode(sysid, mode).await })
+    }
+    fn arm(&self, sysid: u8, arm: bool) -> Reply {
+        let link = self.clone();
+        Box::pin(async move { link.arm(sysid, arm).await })
+    }
+    fn send_setpoint(&self, sysid: u8, sp: Setpoint) {
+        let _ = Link::send_setpoint(self, sysid, sp);
+    }
+    fn events(&self) -> broadcast::Receiver<LinkEvent> {
+        self.subscribe()
+    }
+    fn open_run_log(&self, key: i64, path: &Path, sysids: &[u8]) -> std::io::Result<()> {
+        Link::open_run_log(self, key, path, sysids)
+    }
+    fn close_run_log(&self, key: i64) {
+        Link::close_run_log(self, key)
+    }
+}

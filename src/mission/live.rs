@@ -1,0 +1,108 @@
+//! What a running mission shows live viewers: its status every tick (a
+//! `watch`), the cells as they are covered (an append-only log viewers read
+//! from an offset), and the fixed facts they need once.
+
+use std::sync::{Arc, RwLock};
+
+use serde::Serialize;
+use tokio::sync::watch;
+
+use super::metrics::{Milestones, TickStats};
+use crate::geo::LatLon;
+use crate::planner::{Coverage, Method};
+use crate::vocab::MissionState;
+
+/// One boat as the mission sees it.
+#[derive(Clone, Debug, Serialize)]
+pub struct VesselStatus {
+    pub sysid: u8,
+    pub present: bool,
+    pub in_guided: bool,
+    pub position: Option<LatLon>,
+    pub target: Option<LatLon>,
+    pub holding: bool,
+    /// Ticks on which the safety filter changed this boat's command.
+    pub safety_interventions: u64,
+    /// Out of the mission, and why (someone else changed its mode or
+    /// disarmed it): no setpoint is sent to it until an operator rejoins it.
+    pub released: Option<String>,
+}
+
+/// What a running mission publishes every tick.
+#[derive(Clone, Debug, Serialize)]
+pub struct MissionStatus {
+    pub id: i64,
+    pub run_id: i64,
+    pub state: MissionState,
+    pub method: String,
+    /// Whether the safety filter runs on the guidance.
+    pub safety: bool,
+    pub mission_time: f64,
+    pub coverage: Coverage,
+    pub milestones: Milestones,
+    pub vessels: Vec<VesselStatus>,
+    pub tick: TickStats,
+    pub store_ok: bool,
+    pub error: Option<String>,
+    /// Bounding box of the current (active) area, local m: [x0, y0, x1, y1].
+    pub area_now_m: [f64; 4],
+}
+
+/// What a running mission shares with live viewers: every covered cell in
+/// the order it was covered (viewers keep an offset and take what is new),
+/// and coverage against time at 1 Hz of mission time.
+#[derive(Debug, Default)]
+pub struct LiveLog {
+    pub cells: Vec<u32>,
+    pub times: Vec<f32>,
+    /// [mission time s, covered % of the final area, covered % of the current area]
+    pub history: Vec<[f64; 3]>,
+}
+
+/// The fixed facts of a running mission a viewer needs once.
+#[derive(Clone, Debug, Serialize)]
+pub struct LiveMeta {
+    pub id: i64,
+    pub name: String,
+    pub origin: LatLon,
+    pub nx: usize,
+    pub ny: usize,
+    pub cell_m: f64,
+    pub x0_m: f64,
+    pub y0_m: f64,
+    /// Final area outline, [lon, lat] ring.
+    pub outline: Vec<[f64; 2]>,
+    pub d_c_m: f64,
+    pub d_s_m: f64,
+    pub method: Method,
+    /// The safety filter runs on this mission's guidance.
+    pub safety: bool,
+    pub completion: f64,
+}
+
+/// One active mission as a viewer sees it.
+#[derive(Clone)]
+pub struct Live {
+    pub meta: LiveMeta,
+    pub status: watch::Receiver<MissionStatus>,
+    pub log: Arc<RwLock<LiveLog>>,
+}
+
+impl LiveLog {
+    /// A log rebuilt from cover times (a resume): cells in the order they
+    /// were covered.
+    pub fn from_cover_times(cover_time: &[f32]) -> LiveLog {
+        let mut cells: Vec<(f32, u32)> = cover_time
+            .iter()
+            .enumerate()
+            .filter(|(_, t)| t.is_finite())
+            .map(|(i, t)| (*t, i as u32))
+            .collect();
+        cells.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        LiveLog {
+            times: cells.iter().map(|c| c.0).collect(),
+            cells: cells.iter().map(|c| c.1).collect(),
+            history: Vec::new(),
+        }
+    }
+}

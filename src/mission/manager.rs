@@ -1,0 +1,636 @@
+//! The mission manager: starts, pauses, resumes, aborts and recovers
+//! missions, and owns the lifetimes of their control loops (a registry of
+//! the active ones; a loop that ends is removed by the task that ran it,
+//! the loop itself knows nothing of the registry).
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+
+use tokio::sync::{mpsc, oneshot};
+use tokio::task::JoinHandle;
+
+use super::MissionError;
+use super::control::{Cmd, Control, Deps};
+use super::engage::{self, StartOptions};
+use super::events::{EventBus, MissionEvent, Outcome, Published};
+use super::fleet::Fleet;
+use super::live::{Live, LiveLog, LiveMeta, MissionStatus};
+use super::metrics::RunMetrics;
+use super::snapshot::decode_maps;
+use super::spec::{FleetSpec, MissionSpec, Resolved};
+use super::tick::{Restored, RunState};
+use crate::link::{VehicleView, rover};
+use crate::planner::{FastMaps, Planner};
+use crate::store::{MissionRow, Store, now_ms};
+use crate::vocab::{Lifecycle, MissionState};
+
+struct Handle {
+    live: Live,
+    cmd: mpsc::Sender<Cmd>,
+    sysids: Vec<u8>,
+    task: Option<JoinHandle<()>>,
+    run_id: i64,
+}
+
+type Registry = Arc<Mutex<HashMap<i64, Handle>>>;
+
+/// Starts, steers and watches missions.
+#[derive(Clone)]
+pub struct Missions {
+    inner: Arc<Inner>,
+}
+
+struct Inner {
+    deps: Deps,
+    speedup: f64,
+    /// Where the control loops run.
+    rt: tokio::runtime::Handle,
+    /// Where each run's `.tlog` goes.
+    tlog_dir: Option<std::path::PathBuf>,
+    /// Per interrupted mission, the task that LOITERs its boats as they are
+    /// heard after a restart.
+    recovering: Mutex<HashMap<i64, JoinHandle<()>>>,
+    active: Registry,
+}
+
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// Parses a stored spec.
+pub fn spec_of(row_spec: &str) -> Result<MissionSpec, MissionError> {
+    serde_json::from_str(row_spec).map_err(|e| MissionError::Internal(format!("stored spec: {e}")))
+}
+
+impl Missions {
+    /// A manager whose control loops run on `rt` (the server gives them a
+    /// runtime of their own, so that no request can delay a tick), writing
+    /// a `.tlog` of each run into `tlog_dir`.
+    pub fn on(
+        fleet: Fleet,
+        store: Store,
+        speedup: f64,
+        rt: tokio::runtime::Handle,
+        tlog_dir: Option<std::path::PathBuf>,
+    ) -> Self {
+        let bus = EventBus::new(store.clone());
+        Missions {
+            inner: Arc::new(Inner {
+                deps: Deps { fleet, store, bus },
+                speedup,
+                rt,
+                tlog_dir,
+                recovering: Mutex::new(HashMap::new()),
+                active: Arc::new(Mutex::new(HashMap::new())),
+            }),
+        }
+    }
+
+    fn store(&self) -> &Store {
+        &self.inner.deps.store
+    }
+
+    fn fleet(&self) -> &Fleet {
+        &self.inner.deps.fleet
+    }
+
+    /// The event bus every mission event goes through.
+    pub fn bus(&self) -> &EventBus {
+        &self.inner.deps.bus
+    }
+
+    /// Simulated seconds per wall second of the mission clocks.
+    pub fn speedup(&self) -> f64 {
+        self.inner.speedup
+    }
+
+    /// After a restart: missions that were running or paused become
+    /// interrupted (an operator resumes them), and their boats are told to
+    /// LOITER as soon as they are heard, so none drives on a stale setpoint.
+    pub async fn recover(&self) -> Result<Vec<i64>, MissionError> {
+        self.fail_invalid().await?;
+        let store = self.store();
+        let mut ids = Vec::new();
+        for st in [MissionState::Running, MissionState::Paused] {
+            for m in store.missions_in(st).await? {
+                let why = Some("the server stopped while the mission ran");
+                store
+                    .transition(m.id, &[st], MissionState::Interrupted, why)
+                    .await?;
+                if let Some(run) = store.latest_run(m.id).await? {
+                    store
+                        .set_run_state(run.id, MissionState::Interrupted)
+                        .await?;
+                    let sysids: Vec<u8> = serde_json::from_str(&run.vessels).unwrap_or_default();
+                    let task = tokio::spawn(loiter_as_heard(self.fleet().clone(), sysids));
+                    // a resume or an abort ends it: it must never LOITER a
+                    // boat the resumed mission has just engaged
+                    lock(&self.inner.recovering).insert(m.id, task);
+                }
+                let reason = "server restarted; resume to continue".to_string();
+                self.bus().publish(Published::mission(
+                    m.id,
+                    MissionEvent::Interrupted { reason },
+                ));
+                ids.push(m.id);
+            }
+        }
+        Ok(ids)
+    }
+
+    /// A stored mission that no longer passes validation (written by an
+    /// older version, or by hand) is marked failed with the reason, so
+    /// neither startup nor a later start or resume trips over it.
+    async fn fail_invalid(&self) -> Result<(), MissionError> {
+        let store = self.store();
+        for st in MissionState::ALL.into_iter().filter(|s| !s.is_terminal()) {
+            for m in store.missions_in(st).await? {
+                let Err(e) = spec_of(&m.spec).and_then(|s| s.resolve().map_err(Into::into)) else {
+                    continue;
+                };
+                let why = format!("the stored mission is no longer valid: {e}");
+                tracing::error!(mission = m.id, error = %why, "stored mission refused");
+                store
+                    .transition(m.id, &[st], MissionState::Failed, Some(&why))
+                    .await?;
+                if let Some(run) = store.latest_run(m.id).await?
+                    && run.ended_ms.is_none()
+                {
+                    store.end_run(run.id, MissionState::Failed, "{}").await?;
+                }
+                let failed = MissionEvent::Failed(Outcome {
+                    error: Some(why),
+                    coverage: None,
+                });
+                self.bus().publish(Published::mission(m.id, failed));
+            }
+        }
+        Ok(())
+    }
+
+    /// Every active mission as viewers see it.
+    pub fn live(&self) -> Vec<Live> {
+        lock(&self.inner.active)
+            .values()
+            .map(|h| h.live.clone())
+            .collect()
+    }
+
+    /// Live status of a running or paused mission.
+    pub fn status(&self, id: i64) -> Option<MissionStatus> {
+        lock(&self.inner.active)
+            .get(&id)
+            .map(|h| h.live.status.borrow().clone())
+    }
+
+    pub fn is_active(&self, id: i64) -> bool {
+        lock(&self.inner.active).contains_key(&id)
+    }
+
+    /// What a viewer needs to build an active mission's coverage off the
+    /// loop: its mission time now and its shared log.
+    pub fn live_of(&self, id: i64) -> Option<(f64, Arc<std::sync::RwLock<LiveLog>>)> {
+        lock(&self.inner.active)
+            .get(&id)
+            .map(|h| (h.live.status.borrow().mission_time, h.live.log.clone()))
+    }
+
+    /// Boats in any active mission.
+    fn claimed(&self) -> Vec<u8> {
+        lock(&self.inner.active)
+            .values()
+            .flat_map(|h| h.sysids.clone())
+            .collect()
+    }
+
+    /// Ends the LOITER-on-hearing task of an interrupted mission.
+    fn stop_recovering(&self, id: i64) {
+        if let Some(t) = lock(&self.inner.recovering).remove(&id) {
+            t.abort();
+        }
+    }
+
+    async fn row(&self, id: i64) -> Result<MissionRow, MissionError> {
+        self.store()
+            .mission(id)
+            .await?
+            .ok_or(MissionError::NotFound(id))
+    }
+
+    /// Takes a lifecycle action on a mission.
+    pub async fn act(
+        &self,
+        id: i64,
+        action: Lifecycle,
+        opts: StartOptions,
+    ) -> Result<(), MissionError> {
+        match action {
+            Lifecycle::Start => self.start(id, opts).await,
+            Lifecycle::Pause => self.pause(id).await,
+            Lifecycle::Resume => self.resume(id).await,
+            Lifecycle::Abort => self.abort(id).await,
+        }
+    }
+
+    /// The boats a start takes: the listed ones (each connected, with a
+    /// position, in no other mission), or every such boat.
+    fn fleet_for(&self, spec: &MissionSpec) -> Result<Vec<u8>, MissionError> {
+        let views = self.fleet().all_views();
+        let ready = |v: &VehicleView| v.link_ok() && v.position.is_some();
+        let claimed = self.claimed();
+        let sysids: Vec<u8> = match &spec.fleet {
+            FleetSpec::All => views
+                .iter()
+                .filter(|v| ready(v) && !claimed.contains(&v.system_id))
+                .map(|v| v.system_id)
+                .collect(),
+            FleetSpec::Ids(ids) => {
+                for s in ids {
+                    let conflict = match views.iter().find(|v| v.system_id == *s) {
+                        None => format!("vessel {s} is not connected"),
+                        Some(v) if !ready(v) => {
+                            format!("vessel {s} is not ready (link lost or no position)")
+                        }
+                        _ if claimed.contains(s) => {
+                            format!("vessel {s} is in another running mission")
+                        }
+                        _ => continue,
+                    };
+                    return Err(MissionError::Conflict(conflict));
+                }
+                ids.clone()
+            }
+        };
+        if sysids.is_empty() {
+            return Err(MissionError::Conflict(
+                "no boat is connected and ready".into(),
+            ));
+        }
+        Ok(sysids)
+    }
+
+    /// Starts a draft mission: waits up to `opts.wait_s` for its boats to be
+    /// armable (reporting progress and who holds it back), then engages
+    /// them; with `opts.partial`, it goes with the boats that are ready and
+    /// answer (the others are left, or put back, as they were).
+    pub async fn start(&self, id: i64, opts: StartOptions) -> Result<(), MissionError> {
+        let row = self.row(id).await?;
+        if self.is_active(id) {
+            return Err(MissionError::Conflict(format!(
+                "mission {id} is running, only a draft can be started"
+            )));
+        }
+        row.state
+            .apply(Lifecycle::Start)
+            .map_err(|c| MissionError::Conflict(c.message(id)))?;
+        let spec = spec_of(&row.spec)?;
+        let resolved = spec.resolve()?;
+        let sysids = self.fleet_for(&spec)?;
+        resolved.check_tick(sysids.len(), self.inner.speedup)?;
+        let fleet = self.fleet();
+        let sysids = engage::wait_ready(fleet, self.bus(), id, &sysids, opts).await?;
+        let before = engage::states(fleet, &sysids);
+        let sysids = engage::engage(fleet, &sysids, opts.partial).await?;
+        // the boats are engaged: if the start cannot be recorded (a full
+        // disk, a concurrent change), they are put back as they were
+        let vessels = serde_json::to_string(&sysids).unwrap_or_default();
+        let run_id = match self.store().start_run(id, &vessels).await {
+            Ok(Some(run)) => run,
+            failed => {
+                engage::restore(fleet, &before).await;
+                return Err(match failed {
+                    Err(e) => e.into(),
+                    _ => MissionError::Conflict(format!("mission {id} changed state meanwhile")),
+                });
+            }
+        };
+        let started = MissionEvent::Started {
+            vessels: sysids.clone(),
+            method: spec.method,
+        };
+        self.bus()
+            .publish(Published::mission(id, started).in_run(run_id, None));
+        let planner = Planner::with_area(
+            resolved.cfg.clone(),
+            spec.method,
+            resolved.area(),
+            sysids.len(),
+        );
+        self.spawn_loop(id, run_id, resolved, planner, sysids, Restored::start());
+        tracing::info!(mission = id, run = run_id, "mission started");
+        Ok(())
+    }
+
+    fn spawn_loop(
+        &self,
+        id: i64,
+        run_id: i64,
+        resolved: Resolved,
+        planner: Planner<FastMaps>,
+        sysids: Vec<u8>,
+        from: Restored,
+    ) {
+        let geom = planner.area().geom;
+        let meta = LiveMeta {
+            id,
+            name: resolved.spec.name.clone(),
+            origin: resolved.frame.origin,
+            nx: geom.nx,
+            ny: geom.ny,
+            cell_m: geom.cell,
+            x0_m: geom.x0,
+            y0_m: geom.y0,
+            outline: resolved.outline(),
+            d_c_m: resolved.cfg.d_c,
+            d_s_m: resolved.cfg.d_s,
+            method: resolved.spec.method,
+            safety: planner.safety(),
+            completion: resolved.cfg.completion,
+        };
+        let log = match &from.cover_time {
+            Some(ct) => LiveLog::from_cover_times(ct),
+            None => LiveLog::default(),
+        };
+        let log = Arc::new(std::sync::RwLock::new(log));
+        let run = RunState::new(resolved, planner, sysids.clone(), self.inner.speedup, from);
+        let deps = self.inner.deps.clone();
+        if let Some(dir) = &self.inner.tlog_dir {
+            // a new file for every start and resume: nothing is overwritten
+            let path = dir.join(format!("mission-{id}-run-{run_id}-{}.tlog", now_ms()));
+            match deps.fleet.open_run_log(id, &path, &sysids) {
+                Ok(()) => {
+                    let tlog = MissionEvent::Tlog {
+                        path: path.display().to_string(),
+                    };
+                    let at = Some(run.t);
+                    deps.bus
+                        .publish(Published::mission(id, tlog).in_run(run_id, at));
+                }
+                Err(e) => tracing::warn!(mission = id, error = %e, "could not open the run's tlog"),
+            }
+        }
+        let (control, status) = Control::new(id, run_id, run, deps.clone(), log.clone());
+        let (cmd_tx, cmd_rx) = mpsc::channel(16);
+        let live = Live { meta, status, log };
+        let handle = Handle {
+            live,
+            cmd: cmd_tx,
+            sysids,
+            task: None,
+            run_id,
+        };
+        lock(&self.inner.active).insert(id, handle);
+        let registry = self.inner.active.clone();
+        let task = self.inner.rt.spawn(async move {
+            control.run(cmd_rx).await;
+            lock(&registry).remove(&id);
+            deps.fleet.close_run_log(id);
+        });
+        if let Some(h) = lock(&self.inner.active).get_mut(&id) {
+            h.task = Some(task);
+        }
+    }
+
+    /// Server shutdown: every active mission's loop stops, its boats LOITER,
+    /// and it is kept as interrupted (resumable from its last snapshot).
+    pub async fn shutdown(&self) {
+        let handles: Vec<(i64, Handle)> = lock(&self.inner.active).drain().collect();
+        let store = self.store();
+        for (id, h) in handles {
+            if let Some(t) = h.task {
+                t.abort();
+            }
+            self.fleet().close_run_log(id);
+            engage::loiter(self.fleet(), &h.sysids).await;
+            let from = [MissionState::Running, MissionState::Paused];
+            let why = Some("the server was stopped");
+            let _ = store
+                .transition(id, &from, MissionState::Interrupted, why)
+                .await;
+            let _ = store
+                .set_run_state(h.run_id, MissionState::Interrupted)
+                .await;
+            let reason = "server stopped".to_string();
+            let event = MissionEvent::Interrupted { reason };
+            self.bus()
+                .publish(Published::mission(id, event).in_run(h.run_id, None));
+            tracing::info!(mission = id, "mission interrupted by the shutdown");
+        }
+        let _ = store.flush().await;
+    }
+
+    /// Stops every loop at once without touching boats or states, as a
+    /// crash would (tests use it to rehearse a crash).
+    pub fn kill(&self) {
+        for (_, h) in lock(&self.inner.active).drain() {
+            if let Some(t) = h.task {
+                t.abort();
+            }
+        }
+    }
+
+    async fn command(
+        &self,
+        id: i64,
+        make: impl FnOnce(oneshot::Sender<Result<(), MissionError>>) -> Cmd,
+    ) -> Result<(), MissionError> {
+        let cmd = lock(&self.inner.active).get(&id).map(|h| h.cmd.clone());
+        let Some(cmd) = cmd else {
+            let row = self.row(id).await?;
+            return Err(MissionError::Conflict(format!(
+                "mission {id} is {}, not running",
+                row.state
+            )));
+        };
+        let (tx, rx) = oneshot::channel();
+        let ended = || MissionError::Conflict(format!("mission {id} has ended"));
+        cmd.send(make(tx)).await.map_err(|_| ended())?;
+        rx.await.map_err(|_| ended())?
+    }
+
+    pub async fn pause(&self, id: i64) -> Result<(), MissionError> {
+        self.command(id, Cmd::Pause).await
+    }
+
+    /// An operator puts a boat that left the mission back in: GUIDED and
+    /// armed, then the mission drives it again.
+    pub async fn rejoin(&self, id: i64, sysid: u8) -> Result<(), MissionError> {
+        let (boats, paused) = {
+            let active = lock(&self.inner.active);
+            let h = active
+                .get(&id)
+                .ok_or_else(|| MissionError::Conflict(format!("mission {id} is not running")))?;
+            let paused = h.live.status.borrow().state == MissionState::Paused;
+            (h.sysids.clone(), paused)
+        };
+        if !boats.contains(&sysid) {
+            return Err(MissionError::Conflict(format!(
+                "vessel {sysid} is not in mission {id}"
+            )));
+        }
+        if !paused {
+            engage::engage(self.fleet(), &[sysid], false).await?;
+        }
+        self.command(id, |tx| Cmd::Rejoin(sysid, tx)).await
+    }
+
+    pub async fn abort(&self, id: i64) -> Result<(), MissionError> {
+        if !self.is_active(id) {
+            // an interrupted mission can be aborted without its loop
+            let row = self.row(id).await?;
+            if row.state == MissionState::Interrupted {
+                self.stop_recovering(id);
+                let store = self.store();
+                store
+                    .transition(
+                        id,
+                        &[MissionState::Interrupted],
+                        MissionState::Aborted,
+                        None,
+                    )
+                    .await?;
+                if let Some(run) = store.latest_run(id).await? {
+                    store.end_run(run.id, MissionState::Aborted, "{}").await?;
+                }
+                let event = MissionEvent::Aborted(Outcome::default());
+                self.bus().publish(Published::mission(id, event));
+                return Ok(());
+            }
+        }
+        self.command(id, Cmd::Abort).await
+    }
+
+    /// Resumes a paused mission, or an interrupted one from its last snapshot.
+    pub async fn resume(&self, id: i64) -> Result<(), MissionError> {
+        if self.is_active(id) {
+            return self.command(id, Cmd::Resume).await;
+        }
+        let row = self.row(id).await?;
+        if row.state != MissionState::Interrupted {
+            let c = row.state.apply(Lifecycle::Resume).err();
+            let msg = c.map_or_else(
+                || format!("mission {id} is {}, not paused or interrupted", row.state),
+                |c| c.message(id),
+            );
+            return Err(MissionError::Conflict(msg));
+        }
+        let store = self.store();
+        let run = store
+            .latest_run(id)
+            .await?
+            .ok_or_else(|| MissionError::Internal(format!("mission {id} has no run")))?;
+        self.stop_recovering(id);
+        let spec = spec_of(&row.spec)?;
+        let resolved = spec.resolve()?;
+        let sysids: Vec<u8> = serde_json::from_str(&run.vessels)
+            .map_err(|e| MissionError::Internal(e.to_string()))?;
+        resolved.check_tick(sysids.len(), self.inner.speedup)?;
+        let mut planner: Planner<FastMaps> = Planner::with_area(
+            resolved.cfg.clone(),
+            spec.method,
+            resolved.area(),
+            sysids.len(),
+        );
+        let mut from = match store.latest_snapshot(run.id).await? {
+            Some(s) => {
+                let (maps, swept, cover) = decode_maps(&s.maps, planner.area().geom.cells())?;
+                planner
+                    .maps_mut()
+                    .load(maps, swept)
+                    .map_err(MissionError::Internal)?;
+                planner.advance_area(s.mission_time);
+                let metrics: RunMetrics = serde_json::from_str(&s.state).unwrap_or_default();
+                Restored {
+                    t: s.mission_time,
+                    metrics,
+                    cover_time: Some(cover),
+                    released: Vec::new(),
+                }
+            }
+            None => Restored::start(),
+        };
+        let (present, released) = self.found_on_resume(&sysids);
+        if present.is_empty() {
+            return Err(MissionError::Conflict(
+                "none of the mission's boats is connected (and ours)".into(),
+            ));
+        }
+        let fleet = self.fleet();
+        let before = engage::states(fleet, &present);
+        engage::engage(fleet, &present, false).await?;
+        match store.resume_run(id, run.id).await {
+            Ok(true) => {}
+            failed => {
+                engage::restore(fleet, &before).await;
+                return Err(match failed {
+                    Err(e) => e.into(),
+                    _ => MissionError::Conflict(format!("mission {id} changed state meanwhile")),
+                });
+            }
+        }
+        let resumed = MissionEvent::Resumed {
+            from_snapshot_at: Some(from.t),
+        };
+        self.bus()
+            .publish(Published::mission(id, resumed).in_run(run.id, None));
+        for (i, r) in released.iter().enumerate() {
+            if let Some(why) = r {
+                let event = MissionEvent::VesselReleased {
+                    reason: why.clone(),
+                    mode: None,
+                };
+                let p = Published::mission(id, event).in_run(run.id, None);
+                self.bus().publish(p.boat(Some(sysids[i])));
+            }
+        }
+        from.released = released;
+        self.spawn_loop(id, run.id, resolved, planner, sysids, from);
+        tracing::info!(mission = id, run = run.id, "mission resumed");
+        Ok(())
+    }
+
+    /// The boats of a resumed mission heard again: one in LOITER (which we
+    /// set at the restart) or GUIDED is engaged; one found in another mode
+    /// was taken over meanwhile and stays out until an operator rejoins it.
+    fn found_on_resume(&self, sysids: &[u8]) -> (Vec<u8>, Vec<Option<String>>) {
+        let mut released = vec![None; sysids.len()];
+        let mut present = Vec::new();
+        for (i, &s) in sysids.iter().enumerate() {
+            let Some(v) = self.fleet().view(s).filter(|v| v.link_ok()) else {
+                continue;
+            };
+            if v.mode == rover::LOITER || v.mode == rover::GUIDED {
+                present.push(s);
+            } else {
+                released[i] = Some(format!(
+                    "found in {} when the mission was resumed: someone else has it",
+                    v.mode_label()
+                ));
+            }
+        }
+        (present, released)
+    }
+}
+
+/// After a restart, LOITERs each of `sysids` as soon as it is heard (up to
+/// 2 min).
+async fn loiter_as_heard(fleet: Fleet, sysids: Vec<u8>) {
+    let deadline = Instant::now() + Duration::from_secs(120);
+    let mut left = sysids;
+    while !left.is_empty() && Instant::now() < deadline {
+        // every boat heard now, at once
+        let (heard, still): (Vec<u8>, Vec<u8>) = left
+            .iter()
+            .partition(|&&s| fleet.view(s).is_some_and(|v| v.link_ok()));
+        for (s, e) in engage::loiter(&fleet, &heard).await {
+            tracing::warn!(sysid = s, error = %e, "could not LOITER a boat of an interrupted mission");
+        }
+        left = still;
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+}
+
+#[cfg(test)]
+#[path = "manager_tests.rs"]
+mod tests;

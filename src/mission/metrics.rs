@@ -1,0 +1,281 @@
+//! The metrics of a run (PLANNER.md §7), one set of types for the server's
+//! missions and the headless simulator: milestones, separation, path
+//! length, the lower bound, the run report.
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+use crate::planner::{Coverage, Method, PlannerConfig};
+use crate::vocab::MissionState;
+
+/// Coverage milestones, percent. 30–90 are over the current area; 99
+/// (completion) is over the final area once it has grown.
+pub const MILESTONES: [u32; 6] = [30, 45, 60, 75, 90, 99];
+
+/// Times (s) at which each milestone of [`MILESTONES`] was first reached.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct Milestones {
+    pub t30: Option<f64>,
+    pub t45: Option<f64>,
+    pub t60: Option<f64>,
+    pub t75: Option<f64>,
+    pub t90: Option<f64>,
+    pub t99: Option<f64>,
+}
+
+impl<'de> Deserialize<'de> for Milestones {
+    /// The object, or the six-element array older snapshots stored.
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        #[derive(Deserialize)]
+        struct Named {
+            t30: Option<f64>,
+            t45: Option<f64>,
+            t60: Option<f64>,
+            t75: Option<f64>,
+            t90: Option<f64>,
+            t99: Option<f64>,
+        }
+        #[derive(Deserialize)]
+        #[serde(untagged)]
+        enum Either {
+            Named(Named),
+            List([Option<f64>; 6]),
+        }
+        Ok(match Either::deserialize(d)? {
+            Either::Named(n) => Milestones {
+                t30: n.t30,
+                t45: n.t45,
+                t60: n.t60,
+                t75: n.t75,
+                t90: n.t90,
+                t99: n.t99,
+            },
+            Either::List(l) => Milestones::from_array(l),
+        })
+    }
+}
+
+impl Milestones {
+    pub fn from_array(l: [Option<f64>; 6]) -> Self {
+        Milestones {
+            t30: l[0],
+            t45: l[1],
+            t60: l[2],
+            t75: l[3],
+            t90: l[4],
+            t99: l[5],
+        }
+    }
+
+    pub fn as_array(&self) -> [Option<f64>; 6] {
+        [self.t30, self.t45, self.t60, self.t75, self.t90, self.t99]
+    }
+
+    pub fn get(&self, k: usize) -> Option<f64> {
+        self.as_array()[k]
+    }
+
+    fn slot(&mut self, k: usize) -> &mut Option<f64> {
+        match k {
+            0 => &mut self.t30,
+            1 => &mut self.t45,
+            2 => &mut self.t60,
+            3 => &mut self.t75,
+            4 => &mut self.t90,
+            _ => &mut self.t99,
+        }
+    }
+
+    /// Notes the milestones reached at `t`: 30–90 % of the current area
+    /// (`current`), and completion.
+    pub fn observe(&mut self, t: f64, current: f64, complete: bool) {
+        for (k, pct) in MILESTONES.iter().enumerate().take(5) {
+            let slot = self.slot(k);
+            if slot.is_none() && current >= *pct as f64 / 100.0 {
+                *slot = Some(t);
+            }
+        }
+        if complete && self.t99.is_none() {
+            self.t99 = Some(t);
+        }
+    }
+}
+
+/// Calls `f` with the distance of every pair of known points.
+pub fn pair_distances(points: &[Option<(f64, f64)>], mut f: impl FnMut(f64)) {
+    for i in 0..points.len() {
+        for j in i + 1..points.len() {
+            if let (Some(a), Some(b)) = (points[i], points[j]) {
+                f((a.0 - b.0).hypot(a.1 - b.1));
+            }
+        }
+    }
+}
+
+/// T_lb = (C·A_final − A_seen_at_start) / (n·2·d_s·U_max), s: no fleet can
+/// finish sooner than sweeping what is left at full speed without overlap.
+pub fn lower_bound(cfg: &PlannerConfig, final_cells: usize, seen_at_start: usize, n: usize) -> f64 {
+    let cell_area = cfg.cell * cfg.cell;
+    let a_final = final_cells as f64 * cell_area;
+    ((cfg.completion * a_final - seen_at_start as f64 * cell_area)
+        / (n as f64 * 2.0 * cfg.d_s * cfg.u_max))
+        .max(0.0)
+}
+
+/// Σ cells each vessel swept itself / covered cells (≥ 1).
+pub fn overlap(swept: usize, covered: usize) -> f64 {
+    swept as f64 / covered.max(1) as f64
+}
+
+/// Tick lateness over the last [`TICK_WINDOW`] ticks.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TickStats {
+    pub ticks: u64,
+    pub late_p50_ms: f64,
+    pub late_p99_ms: f64,
+    pub late_max_ms: f64,
+}
+
+/// Ticks over which lateness is summarised (30 s at 10 Hz).
+pub const TICK_WINDOW: usize = 300;
+
+impl TickStats {
+    /// The summary of the recent lateness (ms), with `ticks` so far.
+    pub fn of(lateness: &[f64], ticks: u64) -> TickStats {
+        if lateness.is_empty() {
+            return TickStats {
+                ticks,
+                ..Default::default()
+            };
+        }
+        // the recent 30 s at 10 Hz: what the loop is doing now, not at start-up
+        let tail = &lateness[lateness.len().saturating_sub(TICK_WINDOW)..];
+        let mut v = tail.to_vec();
+        v.sort_by(f64::total_cmp);
+        let q = |p: f64| v[((v.len() - 1) as f64 * p).round() as usize];
+        TickStats {
+            ticks,
+            late_p50_ms: q(0.5),
+            late_p99_ms: q(0.99),
+            late_max_ms: v[v.len() - 1],
+        }
+    }
+}
+
+/// Metrics of a server run so far (kept in snapshots so a restart
+/// continues them).
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct RunMetrics {
+    pub milestones: Milestones,
+    pub path_m: Vec<f64>,
+    pub min_separation: Option<f64>,
+    pub min_separation_after_5s: Option<f64>,
+    pub seen_at_start: Option<usize>,
+    pub tick: TickStats,
+}
+
+impl RunMetrics {
+    /// Notes a tick at mission time `t`: milestones and separation of the
+    /// boats seen (local m).
+    pub fn observe(
+        &mut self,
+        t: f64,
+        cov: &Coverage,
+        complete: bool,
+        positions: &[Option<(f64, f64)>],
+    ) {
+        if self.seen_at_start.is_none() {
+            self.seen_at_start = Some(cov.covered_cells);
+        }
+        self.milestones.observe(t, cov.current, complete);
+        let (min, min5) = (&mut self.min_separation, &mut self.min_separation_after_5s);
+        pair_distances(positions, |d| {
+            *min = Some(min.map_or(d, |m| m.min(d)));
+            if t >= 5.0 {
+                *min5 = Some(min5.map_or(d, |m| m.min(d)));
+            }
+        });
+    }
+}
+
+/// The report of a server run, stored with it when it ends.
+#[derive(Clone, Debug, Serialize)]
+pub struct RunReport {
+    pub mission_id: i64,
+    pub run_id: i64,
+    pub state: MissionState,
+    pub method: Method,
+    pub vessels: Vec<u8>,
+    pub mission_time_s: f64,
+    pub completed: bool,
+    pub coverage_final: f64,
+    pub coverage_current: f64,
+    pub covered_cells: usize,
+    pub final_cells: usize,
+    pub area_m2: f64,
+    pub t99: Option<f64>,
+    pub milestones: Milestones,
+    /// Per boat (by system id), m.
+    pub path_length_m: BTreeMap<String, f64>,
+    pub path_length_total_m: f64,
+    pub overlap: f64,
+    pub min_separation_m: Option<f64>,
+    pub min_separation_after_5s_m: Option<f64>,
+    pub reselections: u64,
+    pub lower_bound_s: f64,
+    pub growth_end_s: f64,
+    pub tick: TickStats,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn milestones_read_both_stored_shapes() {
+        let m = Milestones::from_array([Some(1.0), None, None, None, None, Some(9.0)]);
+        let named = serde_json::to_string(&m).unwrap();
+        assert_eq!(serde_json::from_str::<Milestones>(&named).unwrap(), m);
+        let old: Milestones = serde_json::from_str("[1.0,null,null,null,null,9.0]").unwrap();
+        assert_eq!(old, m);
+        let stored: RunMetrics = serde_json::from_str(
+            r#"{"milestones":[null,null,null,null,null,null],"path_m":[1.5],"min_separation":null,
+                "min_separation_after_5s":null,"seen_at_start":4,"tick":{"ticks":3,"late_p50_ms":0,
+                "late_p99_ms":0,"late_max_ms":0}}"#,
+        )
+        .unwrap();
+        assert_eq!(stored.path_m, vec![1.5]);
+        assert_eq!(stored.tick.ticks, 3);
+    }
+
+    #[test]
+    fn milestones_are_first_times() {
+        let mut m = Milestones::default();
+        m.observe(1.0, 0.29, false);
+        m.observe(2.0, 0.50, false);
+        m.observe(3.0, 0.95, false);
+        m.observe(4.0, 0.97, true);
+        m.observe(5.0, 1.0, true);
+        assert_eq!(
+            m.as_array(),
+            [
+                Some(2.0),
+                Some(2.0),
+                Some(3.0),
+                Some(3.0),
+                Some(3.0),
+                Some(4.0)
+            ]
+        );
+    }
+
+    #[test]
+    fn tick_stats_use_the_recent_window() {
+        let mut late = vec![1000.0; 10];
+        late.extend(std::iter::repeat_n(1.0, TICK_WINDOW));
+        let s = TickStats::of(&late, 7);
+        assert_eq!((s.ticks, s.late_p50_ms, s.late_max_ms), (7, 1.0, 1.0));
+        assert_eq!(TickStats::of(&[], 2).ticks, 2);
+    }
+}

@@ -1,0 +1,508 @@
+//! One control tick of a running mission, as a pure function: the boats'
+//! views in; setpoints, newly covered cells, track points, events, whether a
+//! snapshot is due and whether the run has ended out. No I/O, no clock:
+//! the control loop does the sending and storing, tests call it directly.
+
+use super::events::MissionEvent;
+use super::metrics::RunMetrics;
+use super::spec::{GuidanceStyle, Resolved};
+use crate::geo::{LatLon, compass_to_enu, enu_to_compass};
+use crate::link::{Setpoint, VehicleView, rover};
+use crate::planner::{Coverage, FastMaps, Guidance, Observation, Planner, Vec2};
+
+/// Mission time between coverage snapshots, s.
+pub const SNAPSHOT_INTERVAL_S: f64 = 2.0;
+/// Mission time between track points, s.
+pub const TRACK_INTERVAL_S: f64 = 1.0;
+/// A mission with no boat left for this long (mission time) fails, s.
+pub const NO_BOAT_GRACE_S: f64 = 30.0;
+/// Look-ahead of position setpoints along the desired velocity, s.
+pub const LOOKAHEAD_S: f64 = 3.0;
+/// Mission time without new coverage, while boats are engaged, after which
+/// the mission reports a stall, s.
+pub const STALL_S: f64 = 60.0;
+/// A position older than this (wall clock) is stale: the boat is not
+/// planned with it and the safety filter treats it as an obstacle, s.
+pub const STALE_POSITION_S: f64 = 1.5;
+/// How large a stale boat's obstacle may grow, m.
+pub const STALE_RADIUS_M: f64 = 3.0;
+
+/// How a run ended.
+#[derive(Clone, Debug, PartialEq)]
+pub enum End {
+    Completed,
+    Aborted,
+    Failed(String),
+}
+
+/// A boat's position at a track time.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TrackPoint {
+    pub sysid: u8,
+    pub at: LatLon,
+    pub heading_deg: f64,
+    pub speed_mps: f64,
+}
+
+/// What one tick produced.
+#[derive(Debug, Default)]
+pub struct TickOut {
+    /// The mission time of this tick, s.
+    pub t: f64,
+    pub setpoints: Vec<(u8, Setpoint)>,
+    /// Cells first covered on this tick.
+    pub new_cells: Vec<u32>,
+    /// Every [`TRACK_INTERVAL_S`]: a point per boat seen, and the coverage
+    /// (mission time, % of the final area, % of the current area).
+    pub tracks: Vec<TrackPoint>,
+    pub history: Option<[f64; 3]>,
+    /// Events, with the boat they are about.
+    pub events: Vec<(Option<u8>, MissionEvent)>,
+    /// Every [`SNAPSHOT_INTERVAL_S`]: store the maps now.
+    pub snapshot_due: bool,
+    pub end: Option<End>,
+}
+
+/// Where a run picks up: the start (all zero) or a resume's last snapshot.
+#[derive(Clone, Debug, Default)]
+pub struct Restored {
+    /// Mission time, s.
+    pub t: f64,
+    pub metrics: RunMetrics,
+    /// Mission time each cell was first covered, if known.
+    pub cover_time: Option<Vec<f32>>,
+    /// Per boat: out of the mission, and why.
+    pub released: Vec<Option<String>>,
+}
+
+impl Restored {
+    pub fn start() -> Self {
+        Restored::default()
+    }
+}
+
+/// Everything a run keeps between ticks.
+pub struct RunState {
+    pub resolved: Resolved,
+    pub planner: Planner<FastMaps>,
+    pub sysids: Vec<u8>,
+    /// Simulated seconds per wall second (ages are wall time).
+    pub speedup: f64,
+    /// Mission time of the next tick, s.
+    pub t: f64,
+    pub metrics: RunMetrics,
+    /// Mission time each cell was first covered (NaN: not yet).
+    pub cover_time: Vec<f32>,
+    pub paused: bool,
+    /// Per boat: out of the mission, and why (someone else has it).
+    pub released: Vec<Option<String>>,
+    /// Per boat: where it was planned this tick (local m).
+    pub positions: Vec<Option<(f64, f64)>>,
+    /// Each boat's last fresh observation (path length, the stale-boat
+    /// obstacle).
+    last_obs: Vec<Option<Observation>>,
+    last_track: f64,
+    last_snapshot: f64,
+    alone_since: Option<f64>,
+    /// Mission time of the last new coverage, whether a stall was reported
+    /// since, and the covered cells then.
+    progress_at: f64,
+    stall_reported: bool,
+    last_covered: usize,
+}
+
+impl RunState {
+    /// A run of `sysids` from `from` (a start: [`Restored::start`]).
+    pub fn new(
+        resolved: Resolved,
+        planner: Planner<FastMaps>,
+        sysids: Vec<u8>,
+        speedup: f64,
+        from: Restored,
+    ) -> Self {
+        let n = sysids.len();
+        let cells = planner.area().geom.cells();
+        let Restored {
+            t,
+            mut metrics,
+            cover_time,
+            mut released,
+        } = from;
+        metrics.path_m.resize(n, 0.0);
+        released.resize(n, None);
+        RunState {
+            resolved,
+            planner,
+            sysids,
+            speedup,
+            t,
+            metrics,
+            cover_time: cover_time.unwrap_or_else(|| vec![f32::NAN; cells]),
+            paused: false,
+            released,
+            positions: vec![None; n],
+            last_obs: vec![None; n],
+            last_track: f64::NEG_INFINITY,
+            last_snapshot: t,
+            alone_since: None,
+            progress_at: t,
+            stall_reported: false,
+            last_covered: 0,
+        }
+    }
+
+    pub fn index(&self, sysid: u8) -> Option<usize> {
+        self.sysids.iter().position(|&s| s == sysid)
+    }
+
+    /// One tick over the boats' views (one per boat, in `sysids` order).
+    /// Paused: nothing moves, nothing is noticed.
+    pub fn tick(&mut self, views: &[Option<VehicleView>]) -> TickOut {
+        let mut out = TickOut {
+            t: self.t,
+            ..Default::default()
+        };
+        if self.paused {
+            return out;
+        }
+        self.notice_takeovers(views, &mut out);
+        let (obs, obstacles) = self.observe(views);
+        self.planner.set_obstacles(&obstacles);
+        let guidance: Vec<Option<Guidance>> = self.planner.step(self.t, &obs).to_vec();
+        self.collect_new_cells(&mut out);
+        for (i, g) in guidance.iter().enumerate() {
+            let (Some(g), Some(o)) = (g, obs[i]) else {
+                continue;
+            };
+            let guided = views[i].is_some_and(|v| v.mode == rover::GUIDED);
+            if guided && self.released[i].is_none() {
+                out.setpoints
+                    .push((self.sysids[i], setpoint(&self.resolved, g, o)));
+            }
+        }
+        let cov = self.planner.coverage();
+        let complete = self.planner.complete();
+        self.metrics
+            .observe(self.t, &cov, complete, &self.positions);
+        self.metrics.tick.ticks += 1;
+        if self.t - self.last_track >= TRACK_INTERVAL_S - 1e-9 {
+            self.last_track = self.t;
+            out.history = Some([self.t, cov.of_final * 100.0, cov.current * 100.0]);
+            out.tracks = self.track_points(&obs);
+        }
+        if self.t - self.last_snapshot >= SNAPSHOT_INTERVAL_S - 1e-9 {
+            self.last_snapshot = self.t;
+            out.snapshot_due = true;
+        }
+        if complete {
+            out.end = Some(End::Completed);
+            return out;
+        }
+        self.watch_progress(&cov, !obstacles.is_empty(), &mut out);
+        // every boat gone, and not because an operator took them all: fail
+        // after the grace (boats someone else has wait for a rejoin)
+        if obs.iter().all(Option::is_none) && self.released.iter().any(Option::is_none) {
+            let since = *self.alone_since.get_or_insert(self.t);
+            if self.t - since >= NO_BOAT_GRACE_S {
+                out.end = Some(End::Failed(format!("no boat left for {NO_BOAT_GRACE_S} s")));
+                return out;
+            }
+        } else {
+            self.alone_since = None;
+        }
+        self.t += self.resolved.cfg.dt;
+        out
+    }
+
+    /// The planner's observations of the boats (None: not planned with this
+    /// tick) and the obstacles the safety filter keeps clear of: boats whose
+    /// position is stale, and boats someone else drives.
+    fn observe(
+        &mut self,
+        views: &[Option<VehicleView>],
+    ) -> (Vec<Option<Observation>>, Vec<(Vec2, f64)>) {
+        let frame = self.resolved.frame;
+        let mut obs = Vec::with_capacity(self.sysids.len());
+        let mut obstacles = Vec::new();
+        for i in 0..self.sysids.len() {
+            let v = views[i].as_ref();
+            // a boat lost, or whose position is stale, does not sense; the
+            // safety filter keeps clear of where it may be by now
+            let age = v.map_or(f64::INFINITY, |v| {
+                if v.link_ok() {
+                    v.position_age_s
+                } else {
+                    v.position_age_s.max(v.heartbeat_age_s)
+                }
+            });
+            if age > STALE_POSITION_S
+                && let Some(last) = self.last_obs[i]
+            {
+                // it drives on to its last position target (ArduPilot keeps
+                // it), at most the look-ahead ahead, then stops; the disk
+                // grows with the uncertainty
+                let age_m = age * self.speedup;
+                let p = last.position + last.velocity * age_m.min(LOOKAHEAD_S);
+                let radius = (1.0 + 0.25 * self.resolved.cfg.u_max * age_m).min(STALE_RADIUS_M);
+                obstacles.push((p, radius));
+            }
+            let released = self.released[i].is_some();
+            if released && let Some(p) = v.and_then(|v| v.position) {
+                // someone else drives it: keep clear of where it is
+                let (e, n) = frame.to_local(p);
+                obstacles.push((Vec2::new(e, n), STALE_RADIUS_M));
+            }
+            let o = v
+                .filter(|v| !released && v.link_ok() && v.position_age_s <= STALE_POSITION_S)
+                .and_then(|v| observation(&self.resolved, v));
+            self.positions[i] = o.map(|o| (o.position.x, o.position.y));
+            if let Some(now) = o {
+                if let Some(prev) = self.last_obs[i] {
+                    self.metrics.path_m[i] += (now.position - prev.position).norm();
+                }
+                self.last_obs[i] = o;
+            }
+            obs.push(o);
+        }
+        (obs, obstacles)
+    }
+
+    /// Cells the fleet covered this tick: stamped with its time, and listed.
+    fn collect_new_cells(&mut self, out: &mut TickOut) {
+        let cells = self.planner.area().geom.cells();
+        for &(w, bits) in self.planner.maps().union_added() {
+            let mut b = bits;
+            while b != 0 {
+                let idx = w as usize * 64 + b.trailing_zeros() as usize;
+                if idx < cells {
+                    self.cover_time[idx] = self.t as f32;
+                    out.new_cells.push(idx as u32);
+                }
+                b &= b - 1;
+            }
+        }
+    }
+
+    fn track_points(&self, obs: &[Option<Observation>]) -> Vec<TrackPoint> {
+        let frame = self.resolved.frame;
+        self.sysids
+            .iter()
+            .zip(obs)
+            .filter_map(|(&sysid, o)| {
+                let o = o.as_ref()?;
+                Some(TrackPoint {
+                    sysid,
+                    at: frame.to_global(o.position.x, o.position.y),
+                    heading_deg: enu_to_compass(o.heading_rad).to_degrees(),
+                    speed_mps: o.velocity.norm(),
+                })
+            })
+            .collect()
+    }
+
+    /// A boat of the running mission heard out of GUIDED or disarmed was
+    /// changed by someone else (an operator at another GCS or the RC, its
+    /// own failsafe, our own mode call): it leaves the mission — no
+    /// setpoints, no re-engaging on a link regain, a resume or a restart —
+    /// until an operator rejoins it.
+    fn notice_takeovers(&mut self, views: &[Option<VehicleView>], out: &mut TickOut) {
+        for i in 0..self.sysids.len() {
+            let Some(v) = views[i] else {
+                continue;
+            };
+            if self.released[i].is_some() || !v.link_ok() {
+                continue;
+            }
+            let why = if v.mode != rover::GUIDED {
+                format!("now in {}: someone else changed its mode", v.mode_label())
+            } else if !v.armed {
+                "disarmed by someone else".to_string()
+            } else {
+                continue;
+            };
+            let sysid = self.sysids[i];
+            tracing::warn!(sysid, reason = %why, "a boat left the mission");
+            out.events.push((
+                Some(sysid),
+                MissionEvent::VesselReleased {
+                    reason: why.clone(),
+                    mode: rover::name(v.mode).map(str::to_string),
+                },
+            ));
+            self.released[i] = Some(why);
+        }
+    }
+
+    /// Puts a released boat back (the caller has engaged it); whether it
+    /// was out.
+    pub fn rejoin(&mut self, i: usize) -> bool {
+        self.released[i].take().is_some()
+    }
+
+    /// Reports, once per stall, a mission that has had no new coverage for
+    /// its `stall_s` ([`STALL_S`] by default) of mission time while boats
+    /// are engaged, with the likely cause.
+    fn watch_progress(&mut self, cov: &Coverage, obstacles: bool, out: &mut TickOut) {
+        if cov.covered_cells > self.last_covered {
+            self.last_covered = cov.covered_cells;
+            self.progress_at = self.t;
+            self.stall_reported = false;
+            return;
+        }
+        let n = self.sysids.len();
+        let seen = |i: usize| self.positions[i].is_some();
+        let out_of = |i: usize| self.released[i].is_some();
+        let engaged = (0..n).filter(|&i| !out_of(i) && seen(i)).count();
+        let stall_s = self.resolved.spec.stall_s.unwrap_or(STALL_S);
+        if self.stall_reported || engaged == 0 || self.t - self.progress_at < stall_s {
+            return;
+        }
+        self.stall_reported = true;
+        let pick = |f: &dyn Fn(usize) -> bool| -> Vec<u8> {
+            (0..n).filter(|&i| f(i)).map(|i| self.sysids[i]).collect()
+        };
+        let lost = pick(&|i| !seen(i) && !out_of(i));
+        let released = pick(&|i| out_of(i));
+        let holding = (0..n)
+            .filter(|&i| seen(i) && self.planner.vessel(i).holding)
+            .count();
+        let cause = if !lost.is_empty() && obstacles {
+            format!(
+                "vessel(s) {lost:?} lost: the water near their last positions is kept clear and may be what is left"
+            )
+        } else if !released.is_empty() {
+            format!(
+                "vessel(s) {released:?} are out of the mission: rejoin them or let the others finish"
+            )
+        } else if holding == engaged {
+            "every engaged boat is holding: what is left may be out of reach".to_string()
+        } else {
+            "the boats are moving but find no new water (re-visits)".to_string()
+        };
+        let left = cov.active_cells.saturating_sub(cov.covered_cells);
+        tracing::warn!(%cause, left, "mission stalled");
+        out.events.push((
+            None,
+            MissionEvent::Stalled {
+                since_s: self.progress_at,
+                cells_left: left,
+                cause,
+                lost,
+                released,
+            },
+        ));
+    }
+}
+
+/// The planner's observation of a boat from its view (local frame).
+fn observation(resolved: &Resolved, v: &VehicleView) -> Option<Observation> {
+    let p = v.position?;
+    let (e, n) = resolved.frame.to_local(p);
+    let vel = Vec2::new(v.velocity_east_mps, v.velocity_north_mps);
+    let heading = match v.heading_deg {
+        Some(h) => compass_to_enu(h.to_radians()),
+        None => vel.y.atan2(vel.x),
+    };
+    Some(Observation {
+        position: Vec2::new(e, n),
+        velocity: vel,
+        heading_rad: heading,
+    })
+}
+
+/// The setpoint for one boat from its guidance (MAVLINK.md): a look-ahead
+/// point along the desired velocity (the boat's own position to stop), or
+/// velocity + yaw.
+pub fn setpoint(resolved: &Resolved, g: &Guidance, o: Observation) -> Setpoint {
+    let frame = resolved.frame;
+    let (sin, cos) = g.heading_rad.sin_cos();
+    let ahead = if g.holding || g.speed_mps < 0.05 {
+        0.0
+    } else {
+        (g.speed_mps * LOOKAHEAD_S).max(1.0)
+    };
+    // the look-ahead point never leaves the mission's final area: at the
+    // edge it is pulled back to the last point inside
+    let p = inside_area(
+        resolved,
+        o.position,
+        o.position + Vec2::new(cos, sin) * ahead,
+    );
+    match resolved.spec.guidance {
+        GuidanceStyle::Position => Setpoint::Position(frame.to_global(p.x, p.y)),
+        GuidanceStyle::Velocity => {
+            // the velocity that reaches the (kept-inside) point in the look-ahead
+            let v = (p - o.position) / LOOKAHEAD_S;
+            let k = if v.norm() > g.speed_mps && v.norm() > 0.0 {
+                g.speed_mps / v.norm()
+            } else {
+                1.0
+            };
+            Setpoint::Velocity {
+                north: v.y * k,
+                east: v.x * k,
+            }
+        }
+    }
+}
+
+/// `to` if it is inside the final area; else the farthest point inside on
+/// the way from `from`, or — for a boat already outside (a turn carried it
+/// past the edge) — the nearest point of the area's edge, so no setpoint
+/// leads out of the area. (Keeping the hull itself off the edge, against
+/// its momentum, is the planner's job: a margin for its targets and lanes.)
+fn inside_area(resolved: &Resolved, from: Vec2, to: Vec2) -> Vec2 {
+    let (w, h) = (
+        resolved.cfg.area_final.w / 2.0,
+        resolved.cfg.area_final.h / 2.0,
+    );
+    let rect = [
+        Vec2::new(-w, -h),
+        Vec2::new(w, -h),
+        Vec2::new(w, h),
+        Vec2::new(-w, h),
+    ];
+    let ring: &[Vec2] = resolved.ring.as_deref().unwrap_or(&rect);
+    let inside = |p: Vec2| crate::planner::grid::point_in_polygon(p, ring);
+    if inside(to) {
+        return to;
+    }
+    if !inside(from) {
+        return nearest_on_ring(ring, to);
+    }
+    // bisection: 20 halvings of a few metres is well under a centimetre
+    let (mut a, mut b) = (0.0, 1.0);
+    for _ in 0..20 {
+        let m = 0.5 * (a + b);
+        if inside(from + (to - from) * m) {
+            a = m;
+        } else {
+            b = m;
+        }
+    }
+    from + (to - from) * a
+}
+
+/// The point of a closed ring's edges nearest to `p`.
+fn nearest_on_ring(ring: &[Vec2], p: Vec2) -> Vec2 {
+    let mut best = (f64::INFINITY, p);
+    for k in 0..ring.len() {
+        let (a, b) = (ring[k], ring[(k + 1) % ring.len()]);
+        let ab = b - a;
+        let t = if ab.norm_squared() > 0.0 {
+            ((p - a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let q = a + ab * t;
+        let d = (q - p).norm();
+        if d < best.0 {
+            best = (d, q);
+        }
+    }
+    best.1
+}
+
+#[cfg(test)]
+#[path = "tick_tests.rs"]
+mod tests;

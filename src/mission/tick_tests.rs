@@ -1,0 +1,228 @@
+use super::*;
+use crate::link::LinkStatus;
+use crate::mission::spec::{AreaSpec, FleetSpec, MissionSpec};
+use crate::planner::{Extent, Method};
+
+fn mission(side: f64, guidance: GuidanceStyle, stall_s: Option<f64>) -> Resolved {
+    MissionSpec {
+        name: "t".into(),
+        origin: Some(LatLon::new(22.5, 113.9)),
+        area: AreaSpec::Rectangle {
+            initial: Extent::square(side),
+            final_: Extent::square(side),
+            growth: 0.0,
+        },
+        fleet: FleetSpec::All,
+        planner: Default::default(),
+        method: Method::Central,
+        completion: None,
+        guidance,
+        stall_s,
+    }
+    .resolve()
+    .unwrap()
+}
+
+fn run_of(r: Resolved, sysids: Vec<u8>) -> RunState {
+    let planner = Planner::with_area(r.cfg.clone(), Method::Central, r.area(), sysids.len());
+    RunState::new(r, planner, sysids, 1.0, Restored::start())
+}
+
+/// A boat at local (e, n), in `mode`, armed, heard just now.
+fn boat(r: &Resolved, sysid: u8, e: f64, n: f64, mode: u32) -> Option<VehicleView> {
+    Some(VehicleView {
+        system_id: sysid,
+        link: LinkStatus::Ok,
+        mode,
+        armed: true,
+        position: Some(r.frame.to_global(e, n)),
+        velocity_north_mps: 0.0,
+        velocity_east_mps: 0.5,
+        heading_deg: Some(90.0),
+        position_age_s: 0.1,
+        heartbeat_age_s: 0.1,
+        armable: Some(true),
+    })
+}
+
+/// At the edge, heading out at full speed: the setpoint stays inside
+/// the area (it was 6 m past it, the boats' tracks 5–7 m out).
+#[test]
+fn setpoints_stay_inside_the_area() {
+    for style in [GuidanceStyle::Position, GuidanceStyle::Velocity] {
+        let r = mission(50.0, style, None);
+        let o = Observation {
+            position: Vec2::new(23.0, 0.0),
+            velocity: Vec2::new(2.0, 0.0),
+            heading_rad: 0.0,
+        };
+        let g = Guidance {
+            velocity: [2.0, 0.0],
+            heading_rad: 0.0,
+            speed_mps: 2.0,
+            target: [30.0, 0.0],
+            holding: false,
+        };
+        let reached = match setpoint(&r, &g, o) {
+            Setpoint::Position(p) => r.frame.to_local(p).0,
+            Setpoint::Velocity { east, .. } => 23.0 + east * LOOKAHEAD_S,
+        };
+        assert!(reached <= 25.0 + 1e-6, "{style:?}: {reached}");
+        assert!(
+            reached > 24.5,
+            "{style:?}: it still goes to the edge: {reached}"
+        );
+        // a boat a turn carried 1 m past the edge is sent back to it
+        let o3 = Observation {
+            position: Vec2::new(26.0, 0.0),
+            ..o
+        };
+        match setpoint(&r, &g, o3) {
+            Setpoint::Position(p) => {
+                let (e, _) = r.frame.to_local(p);
+                assert!((e - 25.0).abs() < 1e-6, "{e}");
+            }
+            Setpoint::Velocity { east, .. } => assert!(east <= 0.0, "{east}"),
+        }
+        // inside, away from the edge: unchanged
+        let o2 = Observation {
+            position: Vec2::new(0.0, 0.0),
+            ..o
+        };
+        if let Setpoint::Position(p) = setpoint(&r, &g, o2) {
+            let (e, _) = r.frame.to_local(p);
+            assert!((e - 6.0).abs() < 1e-6);
+        }
+    }
+}
+
+/// Setpoints go to GUIDED boats only; a boat found in another mode is
+/// released once, with its event, and gets nothing after.
+#[test]
+fn a_boat_out_of_guided_is_released_and_sent_nothing() {
+    let r = mission(60.0, GuidanceStyle::Position, None);
+    let mut run = run_of(r.clone(), vec![1, 2]);
+    let views = [
+        boat(&r, 1, -10.0, 0.0, rover::GUIDED),
+        boat(&r, 2, 10.0, 0.0, rover::GUIDED),
+    ];
+    let out = run.tick(&views);
+    assert_eq!(out.t, 0.0);
+    let to: Vec<u8> = out.setpoints.iter().map(|s| s.0).collect();
+    assert_eq!(to, vec![1, 2]);
+    assert!(out.events.is_empty(), "{:?}", out.events);
+    assert!(
+        !out.new_cells.is_empty(),
+        "the boats' footprints are covered"
+    );
+    assert_eq!(out.tracks.len(), 2, "the first tick is a track time");
+    let views = [
+        boat(&r, 1, -10.0, 0.0, rover::GUIDED),
+        boat(&r, 2, 10.0, 0.0, rover::MANUAL),
+    ];
+    let out = run.tick(&views);
+    assert!((out.t - r.cfg.dt).abs() < 1e-12);
+    let to: Vec<u8> = out.setpoints.iter().map(|s| s.0).collect();
+    assert_eq!(to, vec![1]);
+    match &out.events[..] {
+        [(Some(2), MissionEvent::VesselReleased { reason, mode })] => {
+            assert!(reason.contains("MANUAL"), "{reason}");
+            assert_eq!(mode.as_deref(), Some("MANUAL"));
+        }
+        other => panic!("{other:?}"),
+    }
+    // back in GUIDED on its own: still out until an operator rejoins it
+    let views = [
+        boat(&r, 1, -10.0, 0.0, rover::GUIDED),
+        boat(&r, 2, 10.0, 0.0, rover::GUIDED),
+    ];
+    let out = run.tick(&views);
+    assert_eq!(out.setpoints.len(), 1);
+    assert!(out.events.is_empty());
+    assert!(run.rejoin(1));
+    assert!(!run.rejoin(1));
+    assert_eq!(run.tick(&views).setpoints.len(), 2);
+}
+
+#[test]
+fn a_paused_run_does_nothing() {
+    let r = mission(60.0, GuidanceStyle::Position, None);
+    let mut run = run_of(r.clone(), vec![1]);
+    run.paused = true;
+    let out = run.tick(&[boat(&r, 1, 0.0, 0.0, rover::MANUAL)]);
+    assert!(out.setpoints.is_empty() && out.events.is_empty() && out.new_cells.is_empty());
+    assert!(out.end.is_none());
+    assert_eq!(run.t, 0.0, "mission time stands still");
+    assert!(run.released[0].is_none(), "nothing is noticed while paused");
+}
+
+/// Track points every second, snapshots every two, of mission time.
+#[test]
+fn tracks_and_snapshots_follow_mission_time() {
+    let r = mission(200.0, GuidanceStyle::Position, None);
+    let mut run = run_of(r.clone(), vec![1]);
+    let per_s = (1.0 / r.cfg.dt).round() as usize;
+    let (mut tracks, mut snaps) = (0, 0);
+    for _ in 0..(5 * per_s) {
+        let out = run.tick(&[boat(&r, 1, 0.0, 0.0, rover::GUIDED)]);
+        tracks += out.tracks.len();
+        snaps += out.snapshot_due as usize;
+        assert!(out.end.is_none());
+    }
+    assert_eq!(tracks, 5);
+    assert_eq!(snaps, 2);
+}
+
+/// No boat seen for the grace: the run fails, saying why.
+#[test]
+fn a_run_with_no_boat_fails_after_the_grace() {
+    let r = mission(60.0, GuidanceStyle::Position, None);
+    let mut run = run_of(r.clone(), vec![1]);
+    let ticks = (NO_BOAT_GRACE_S / r.cfg.dt).round() as usize;
+    for k in 0..ticks {
+        let out = run.tick(&[None]);
+        assert!(out.end.is_none(), "ended at tick {k}");
+    }
+    match run.tick(&[None]).end {
+        Some(End::Failed(why)) => assert!(why.contains("no boat"), "{why}"),
+        other => panic!("{other:?}"),
+    }
+}
+
+/// A boat that stays put covers its footprint once, then nothing: one
+/// stall report after the mission's stall time.
+#[test]
+fn a_stall_is_reported_once() {
+    let r = mission(200.0, GuidanceStyle::Position, Some(10.0));
+    let mut run = run_of(r.clone(), vec![1]);
+    let mut stalls = Vec::new();
+    for _ in 0..(20.0 / r.cfg.dt) as usize {
+        let out = run.tick(&[boat(&r, 1, 0.0, 0.0, rover::GUIDED)]);
+        for (_, e) in out.events {
+            if let MissionEvent::Stalled {
+                since_s,
+                cells_left,
+                ..
+            } = e
+            {
+                stalls.push((out.t, since_s, cells_left));
+            }
+        }
+    }
+    assert_eq!(stalls.len(), 1, "{stalls:?}");
+    let (at, since, left) = stalls[0];
+    assert!(at - since >= 10.0 - 1e-9 && at - since < 10.5, "{stalls:?}");
+    assert!(left > 0);
+}
+
+/// A small area the boat sees whole: complete on the first tick.
+#[test]
+fn a_run_completes_when_the_area_is_covered() {
+    let r = mission(4.0, GuidanceStyle::Position, None);
+    let mut run = run_of(r.clone(), vec![1]);
+    let out = run.tick(&[boat(&r, 1, 0.0, 0.0, rover::GUIDED)]);
+    assert_eq!(out.end, Some(End::Completed));
+    assert_eq!(out.new_cells.len(), run.planner.coverage().covered_cells);
+    assert_eq!(run.metrics.milestones.t99, Some(0.0));
+    assert!(run.cover_time.iter().any(|t| *t == 0.0));
+}
