@@ -12,7 +12,7 @@ const A: f64 = 6_378_137.0; // WGS-84 semi-major axis, m
 const F: f64 = 1.0 / 298.257_223_563;
 
 /// A latitude/longitude in degrees.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct LatLon {
     pub lat: f64,
     pub lon: f64,

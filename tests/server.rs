@@ -387,7 +387,7 @@ async fn openapi_lists_every_route_and_each_answers() {
     let doc = get(http, "/api/v1/openapi.json").await.json();
     assert_eq!(doc["openapi"], "3.1.0");
     let paths = doc["paths"].as_object().unwrap();
-    for (method, path, _) in usv_gcs::api::ROUTES {
+    for (method, path, _) in &usv_gcs::api::routes() {
         let rel = path.trim_start_matches("/api/v1");
         assert!(
             paths[rel][method.to_lowercase()].is_object(),
@@ -419,7 +419,7 @@ async fn without_the_token_nothing_changes() {
     srv.app.store.flush().await.unwrap();
     let before = srv.app.store.counts().await.unwrap();
     let body = good.to_string();
-    for (method, path, _) in usv_gcs::api::ROUTES {
+    for (method, path, _) in &usv_gcs::api::routes() {
         let concrete = path
             .replace("{sysid}", "1")
             .replace("{id}", &id.to_string());

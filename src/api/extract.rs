@@ -96,10 +96,14 @@ impl<S: Send + Sync, T: DeserializeOwned> FromRequest<S> for JsonBody<T> {
     type Rejection = ApiError;
     async fn from_request(req: Request, s: &S) -> Result<Self, ApiError> {
         let RawBody(bytes) = RawBody::from_request(req, s).await?;
-        let v: serde_json::Value = serde_json::from_slice(&bytes)
-            .map_err(|e| ApiError::malformed(format!("not JSON: {e}")))?;
-        serde_json::from_value(v)
-            .map(JsonBody)
-            .map_err(|e| ApiError::invalid(e.to_string()))
+        parse_json(&bytes).map(JsonBody)
     }
+}
+
+/// A JSON body already read: 400 when it is not JSON, 422 when it is the
+/// wrong shape (for handlers that check other things first).
+pub fn parse_json<T: DeserializeOwned>(bytes: &Bytes) -> Result<T, ApiError> {
+    let v: serde_json::Value =
+        serde_json::from_slice(bytes).map_err(|e| ApiError::malformed(format!("not JSON: {e}")))?;
+    serde_json::from_value(v).map_err(|e| ApiError::invalid(e.to_string()))
 }

@@ -58,7 +58,7 @@ pub mod rover {
 }
 
 /// Whether the vehicle is being heard.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum LinkStatus {
     Ok,
@@ -66,7 +66,7 @@ pub enum LinkStatus {
 }
 
 /// Everything known about one vehicle.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, utoipa::ToSchema)]
 pub struct VehicleState {
     pub system_id: u8,
     /// The component that sends the vehicle's HEARTBEAT (the autopilot).
@@ -131,7 +131,7 @@ const MAX_REASONS: usize = 8;
 /// state (SYS_STATUS' MAV_SYS_STATUS_PREARM_CHECK sensor: healthy when the
 /// checks pass), the failures it reported (STATUSTEXT "PreArm: …" and
 /// "Arm: …"), and the unhealthy sensors.
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct Readiness {
     /// None until the autopilot says (no SYS_STATUS with the pre-arm bit).
     pub armable: Option<bool>,

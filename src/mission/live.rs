@@ -13,7 +13,7 @@ use crate::planner::{Coverage, Method};
 use crate::vocab::MissionState;
 
 /// One boat as the mission sees it.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, utoipa::ToSchema)]
 pub struct VesselStatus {
     pub sysid: u8,
     pub present: bool,
@@ -29,7 +29,7 @@ pub struct VesselStatus {
 }
 
 /// What a running mission publishes every tick.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, utoipa::ToSchema)]
 pub struct MissionStatus {
     pub id: i64,
     pub run_id: i64,
@@ -60,7 +60,7 @@ pub struct LiveLog {
 }
 
 /// The fixed facts of a running mission a viewer needs once.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, utoipa::ToSchema)]
 pub struct LiveMeta {
     pub id: i64,
     pub name: String,

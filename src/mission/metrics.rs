@@ -14,7 +14,7 @@ use crate::vocab::MissionState;
 pub const MILESTONES: [u32; 6] = [30, 45, 60, 75, 90, 99];
 
 /// Times (s) at which each milestone of [`MILESTONES`] was first reached.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct Milestones {
     pub t30: Option<f64>,
     pub t45: Option<f64>,
@@ -129,7 +129,7 @@ pub fn overlap(swept: usize, covered: usize) -> f64 {
 }
 
 /// Tick lateness over the last [`TICK_WINDOW`] ticks.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct TickStats {
     pub ticks: u64,
     pub late_p50_ms: f64,
@@ -200,7 +200,7 @@ impl RunMetrics {
 }
 
 /// The report of a server run, stored with it when it ends.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, utoipa::ToSchema)]
 pub struct RunReport {
     pub mission_id: i64,
     pub run_id: i64,

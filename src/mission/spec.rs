@@ -127,7 +127,7 @@ impl<'de> Deserialize<'de> for FleetSpec {
 }
 
 /// How guidance reaches the boat (MAVLINK.md).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum GuidanceStyle {
     /// SET_POSITION_TARGET_GLOBAL_INT position-only (3580): a look-ahead
@@ -530,8 +530,9 @@ fn clean_ring(coords: &[[f64; 2]]) -> Result<Vec<LatLon>, SpecError> {
 
 /// Fields an upload in a foreign format (GeoJSON, `.plan`) may not carry,
 /// given as query parameters or GeoJSON properties.
-#[derive(Clone, Debug, Default, Deserialize)]
+#[derive(Clone, Debug, Default, Deserialize, utoipa::IntoParams)]
 #[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
 pub struct UploadOptions {
     pub name: Option<String>,
     pub method: Option<Method>,

@@ -36,7 +36,7 @@ pub const FILTER_NEAREST: usize = 9;
 pub type Vec2 = nalgebra::Vector2<f64>;
 
 /// Which coverage method drives the vessels.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum Method {
     /// The paper: per-vessel maps merged within d_c, anti-flocking field,
@@ -202,7 +202,7 @@ pub struct VesselInfo {
 }
 
 /// Coverage of the union of all maps.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct Coverage {
     pub covered_cells: usize,
     pub active_cells: usize,

@@ -83,7 +83,7 @@ pub struct TrackRow {
     pub speed_mps: Option<f64>,
 }
 
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, utoipa::ToSchema)]
 pub struct EventRow {
     pub id: i64,
     pub time_ms: i64,
@@ -92,6 +92,7 @@ pub struct EventRow {
     pub mission_time: Option<f64>,
     pub sysid: Option<i64>,
     pub kind: String,
+    #[schema(value_type = Object)]
     pub detail: serde_json::Value,
 }
 
@@ -136,7 +137,7 @@ pub enum Write {
 }
 
 /// The store's health as seen by its writer.
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct StoreHealth {
     pub ok: bool,
     pub last_error: Option<String>,
