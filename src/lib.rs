@@ -12,9 +12,11 @@
 
 pub mod api;
 pub mod app;
+pub mod config;
 pub mod geo;
 pub mod link;
 pub mod load;
+pub mod logging;
 pub mod mission;
 pub mod planner;
 pub mod sim;

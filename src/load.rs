@@ -160,7 +160,7 @@ pub async fn run(cfg: LoadConfig) -> Result<serde_json::Value, String> {
         "ws_clients": cfg.clients,
         "area_m": cfg.side_m,
         "measured_s": secs,
-        "mission_state": status.as_ref().map(|s| s.state.clone()),
+        "mission_state": status.as_ref().map(|s| s.state),
         "coverage": status.as_ref().map(|s| s.coverage.of_final),
         "control_ticks": tick.ticks.saturating_sub(ticks0),
         "tick_late_p50_ms": tick.late_p50_ms,

@@ -106,7 +106,7 @@ async fn ten_sigkills_lose_no_mission_and_no_snapshot() {
         let run = store.latest_run(id).await.unwrap().expect("its run");
         let snap = store.latest_snapshot(run.id).await.unwrap();
         store.close().await;
-        if m.state == "completed" {
+        if m.state.as_str() == "completed" {
             break;
         }
         let (c, h) = start_server(&db, mav).await;
@@ -213,7 +213,7 @@ async fn sigterm_stops_cleanly() {
     }
     let store = Store::open(&db).await.unwrap();
     let m = store.mission(id).await.unwrap().unwrap();
-    assert_eq!(m.state, "interrupted");
+    assert_eq!(m.state.as_str(), "interrupted");
     let ev = store.events(Some(id), 0, 100).await.unwrap();
     assert!(ev.iter().any(|e| e.kind == "interrupted"), "{ev:?}");
     store.close().await;

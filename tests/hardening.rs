@@ -252,7 +252,7 @@ async fn heavy_reads_leave_the_control_loop_on_time() {
         "under 24 clients of heavy GETs: tick lateness p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
         s.tick.late_p50_ms, s.tick.late_p99_ms, s.tick.late_max_ms
     );
-    assert_eq!(s.state, "running");
+    assert_eq!(s.state.as_str(), "running");
     assert!(!lost, "a boat was marked lost");
     assert!(
         s.tick.late_p99_ms < 20.0,

@@ -15,6 +15,7 @@ pub mod error;
 pub mod extract;
 pub mod guard;
 pub mod heavy;
+pub mod metrics;
 pub mod missions;
 mod render;
 pub mod results;
@@ -64,6 +65,10 @@ pub struct AppState {
     pub hosts: guard::HostPolicy,
     /// The pool of CPU-heavy request work.
     pub heavy: Arc<heavy::Heavy>,
+    /// WebSocket figures for `/metrics`.
+    pub ws: Arc<metrics::WsStats>,
+    /// Cancelled when the server stops: long-lived connections end.
+    pub shutdown: tokio_util::sync::CancellationToken,
 }
 
 /// Who sent a request: the peer address and the token's fingerprint (the
@@ -150,6 +155,7 @@ struct ApiDoc;
 fn api() -> (Router<Arc<AppState>>, utoipa::openapi::OpenApi) {
     OpenApiRouter::with_openapi(ApiDoc::openapi())
         .merge(system::router())
+        .merge(metrics::router())
         .merge(vessels::router())
         .merge(missions::router())
         .merge(results::router())

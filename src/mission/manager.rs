@@ -9,6 +9,7 @@ use std::time::{Duration, Instant};
 
 use tokio::sync::{mpsc, oneshot};
 use tokio::task::JoinHandle;
+use tracing::Instrument;
 
 use super::MissionError;
 use super::control::{Cmd, Control, Deps};
@@ -274,6 +275,7 @@ impl Missions {
     /// armable (reporting progress and who holds it back), then engages
     /// them; with `opts.partial`, it goes with the boats that are ready and
     /// answer (the others are left, or put back, as they were).
+    #[tracing::instrument(name = "start", skip(self, opts), fields(mission = id))]
     pub async fn start(&self, id: i64, opts: StartOptions) -> Result<(), MissionError> {
         let row = self.row(id).await?;
         if self.is_active(id) {
@@ -382,11 +384,15 @@ impl Missions {
         };
         lock(&self.inner.active).insert(id, handle);
         let registry = self.inner.active.clone();
-        let task = self.inner.rt.spawn(async move {
-            control.run(cmd_rx).await;
-            lock(&registry).remove(&id);
-            deps.fleet.close_run_log(id);
-        });
+        let span = tracing::info_span!("mission", id, run = run_id);
+        let task = self.inner.rt.spawn(
+            async move {
+                control.run(cmd_rx).await;
+                lock(&registry).remove(&id);
+                deps.fleet.close_run_log(id);
+            }
+            .instrument(span),
+        );
         if let Some(h) = lock(&self.inner.active).get_mut(&id) {
             h.task = Some(task);
         }
@@ -502,6 +508,7 @@ impl Missions {
     }
 
     /// Resumes a paused mission, or an interrupted one from its last snapshot.
+    #[tracing::instrument(name = "resume", skip(self), fields(mission = id))]
     pub async fn resume(&self, id: i64) -> Result<(), MissionError> {
         if self.is_active(id) {
             return self.command(id, Cmd::Resume).await;

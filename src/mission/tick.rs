@@ -224,8 +224,8 @@ impl RunState {
         let frame = self.resolved.frame;
         let mut obs = Vec::with_capacity(self.sysids.len());
         let mut obstacles = Vec::new();
-        for i in 0..self.sysids.len() {
-            let v = views[i].as_ref();
+        for (i, v) in views.iter().enumerate().take(self.sysids.len()) {
+            let v = v.as_ref();
             // a boat lost, or whose position is stale, does not sense; the
             // safety filter keeps clear of where it may be by now
             let age = v.map_or(f64::INFINITY, |v| {
@@ -306,8 +306,8 @@ impl RunState {
     /// setpoints, no re-engaging on a link regain, a resume or a restart —
     /// until an operator rejoins it.
     fn notice_takeovers(&mut self, views: &[Option<VehicleView>], out: &mut TickOut) {
-        for i in 0..self.sysids.len() {
-            let Some(v) = views[i] else {
+        for (i, v) in views.iter().enumerate().take(self.sysids.len()) {
+            let Some(v) = *v else {
                 continue;
             };
             if self.released[i].is_some() || !v.link_ok() {

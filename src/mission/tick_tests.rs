@@ -224,5 +224,5 @@ fn a_run_completes_when_the_area_is_covered() {
     assert_eq!(out.end, Some(End::Completed));
     assert_eq!(out.new_cells.len(), run.planner.coverage().covered_cells);
     assert_eq!(run.metrics.milestones.t99, Some(0.0));
-    assert!(run.cover_time.iter().any(|t| *t == 0.0));
+    assert!(run.cover_time.contains(&0.0));
 }

@@ -2,6 +2,7 @@
 //! commands it sends (see the module above for the protocol).
 
 use std::collections::HashMap;
+use std::sync::atomic::Ordering::Relaxed;
 use std::sync::{Arc, RwLock};
 use std::time::Duration;
 
@@ -19,6 +20,7 @@ use super::protocol::{
     MissionBrief, MissionList, ServerMessage, Snapshot, Tick, WsAction, round,
 };
 use crate::api::extract::SysId;
+use crate::api::metrics::WsStats;
 use crate::api::missions::{lifecycle, start_options};
 use crate::api::vessels::{set_armed, set_mode};
 use crate::api::{AppState, Who, error::ApiResult};
@@ -204,10 +206,27 @@ async fn missions_list(s: &AppState) -> MissionList {
     }
 }
 
-async fn send(sock: &mut WebSocket, m: &ServerMessage, bytes: &mut u64) -> bool {
+async fn send(sock: &mut WebSocket, m: &ServerMessage, stats: &WsStats) -> bool {
     let text = serde_json::to_string(m).unwrap_or_default();
-    *bytes += text.len() as u64;
+    stats.bytes_sent.fetch_add(text.len() as u64, Relaxed);
+    stats.messages_sent.fetch_add(1, Relaxed);
     sock.send(Message::Text(text.into())).await.is_ok()
+}
+
+/// Counts a connected client while it lives.
+struct Connected(Arc<WsStats>);
+
+impl Connected {
+    fn new(stats: &Arc<WsStats>) -> Self {
+        stats.clients.fetch_add(1, Relaxed);
+        Connected(stats.clone())
+    }
+}
+
+impl Drop for Connected {
+    fn drop(&mut self) {
+        self.0.clients.fetch_sub(1, Relaxed);
+    }
 }
 
 fn fleet(s: &AppState) -> Vec<CompactVessel> {
@@ -286,12 +305,13 @@ async fn tick(
 }
 
 async fn client(mut sock: WebSocket, s: Arc<AppState>, who: Who, mut authorized: bool) {
-    let mut bytes = 0u64;
+    let _counted = Connected::new(&s.ws);
+    let stats = &*s.ws.clone();
     let (replies, mut reply_rx) = mpsc::channel::<ServerMessage>(MAX_IN_FLIGHT);
     let in_flight = Arc::new(tokio::sync::Semaphore::new(MAX_IN_FLIGHT));
     let mut offsets: HashMap<i64, (usize, usize)> = HashMap::new();
     let first = snapshot(&s, authorized, &mut offsets).await;
-    if !send(&mut sock, &first, &mut bytes).await {
+    if !send(&mut sock, &first, stats).await {
         return;
     }
     let mut link_events = s.link.subscribe();
@@ -318,6 +338,7 @@ async fn client(mut sock: WebSocket, s: Arc<AppState>, who: Who, mut authorized:
             m = sock.recv() => match m {
                 None | Some(Err(_)) | Some(Ok(Message::Close(_))) => break,
                 Some(Ok(Message::Text(t))) => {
+                    stats.commands.fetch_add(1, Relaxed);
                     on_text(t.as_str(), &s, &who, &mut authorized, &replies, &in_flight)
                 }
                 Some(Ok(Message::Binary(_))) => Some(ServerMessage::error(
@@ -328,12 +349,13 @@ async fn client(mut sock: WebSocket, s: Arc<AppState>, who: Who, mut authorized:
                 Some(Ok(_)) => None,
             },
             Some(v) = reply_rx.recv() => Some(v),
+            _ = s.shutdown.cancelled() => break,
         };
         if let Some(m) = out
-            && !send(&mut sock, &m, &mut bytes).await
+            && !send(&mut sock, &m, stats).await
         {
             break;
         }
     }
-    tracing::debug!(bytes, "WebSocket client left");
+    tracing::debug!(who = %who, "WebSocket client left");
 }

@@ -1,0 +1,270 @@
+//! `usv-gcs simulate`: the planner headless, faster than real time, with
+//! the paper's metrics; `--suite standard` runs the whole suite.
+
+use std::io::{IsTerminal, Write};
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Args;
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use usv_gcs::planner::{Method, PlannerConfig};
+use usv_gcs::simulate::{self, RunSpec};
+
+use super::{Failure, usage};
+
+#[derive(Args)]
+pub struct SimulateArgs {
+    /// Number of vessels.
+    #[arg(long, short = 'n', value_parser = clap::value_parser!(u32).range(1..=1000))]
+    vessels: Option<u32>,
+    /// Seeds: a count K (seeds 1..=K), a list (3,7,9) or a range (10..20).
+    /// (default 1; for --suite, a count K runs seeds 1..=K, default 20)
+    #[arg(long, value_parser = parse_seeds)]
+    seeds: Option<Seeds>,
+    /// Growing area INITIAL:FINAL in metres, each a side or WxH (default 30:50).
+    #[arg(long, value_parser = simulate::parse_area, conflicts_with = "static_side")]
+    area: Option<(usv_gcs::planner::Extent, usv_gcs::planner::Extent)>,
+    /// Growth of each side per second, m/s (default 1.0).
+    #[arg(long, conflicts_with = "static_side", allow_negative_numbers = true)]
+    growth: Option<f64>,
+    /// A static square area of this side, m.
+    #[arg(long = "static", value_name = "SIDE", allow_negative_numbers = true)]
+    static_side: Option<f64>,
+    /// Method(s), comma-separated: paper, shared, lawnmower, cells, central.
+    #[arg(long, default_value = "paper", value_delimiter = ',')]
+    method: Vec<Method>,
+    /// Run a whole suite instead: `standard` (every method, n ∈ {1,2,3,5,8,10},
+    /// static 50 m and growing 30→50 m at 0.5 and 1.0 m/s, 20 seeds).
+    #[arg(long, value_parser = ["standard"])]
+    suite: Option<String>,
+    /// Where the suite writes suite.md, suite.json, t99.svg and coverage.svg.
+    #[arg(long, value_name = "DIR", requires = "suite")]
+    out: Option<PathBuf>,
+    /// Set a planner parameter, e.g. --set k1=0.05 (repeatable).
+    #[arg(long = "set", value_name = "NAME=VALUE")]
+    set: Vec<String>,
+    /// A TOML file of planner parameters (applied before --set).
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// A JSON list of initial states [{"x","y","vx","vy"}, ...] to start every run from.
+    #[arg(long, value_name = "FILE")]
+    init: Option<PathBuf>,
+    /// Give up a run at this simulated time, s.
+    #[arg(long, default_value_t = 600.0, allow_negative_numbers = true)]
+    max_time: f64,
+    /// Print one JSON object per run and a summary (JSON lines) instead of the table.
+    #[arg(long)]
+    json: bool,
+    /// Write a per-tick trace: JSON lines, or CSV if FILE ends in .csv.
+    #[arg(long, value_name = "FILE")]
+    trace: Option<PathBuf>,
+}
+
+#[derive(Clone)]
+pub struct Seeds(Vec<u64>);
+
+fn parse_seeds(s: &str) -> Result<Seeds, String> {
+    simulate::parse_seeds(s).map(Seeds)
+}
+
+fn suite_cmd(a: &SimulateArgs, base: &PlannerConfig) -> Result<(), Failure> {
+    let out_dir = a.out.clone().unwrap_or_else(|| PathBuf::from("suite"));
+    std::fs::create_dir_all(&out_dir).with_context(|| format!("--out {}", out_dir.display()))?;
+    let seeds = a.seeds.as_ref().map_or(20, |s| s.0.len() as u64);
+    let bar = ProgressBar::new(0);
+    if !std::io::stderr().is_terminal() {
+        bar.set_draw_target(ProgressDrawTarget::hidden());
+    }
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} runs, {elapsed} (eta {eta})")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let r = usv_gcs::suite::run(
+        base,
+        &Method::ALL,
+        seeds,
+        || bar.inc(1),
+        |n| bar.set_length(n as u64),
+    )?;
+    bar.finish_and_clear();
+    let md = r.markdown();
+    let targets = r.targets();
+    let write = |name: &str, text: &str| -> Result<(), Failure> {
+        let p = out_dir.join(name);
+        std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))?;
+        Ok(())
+    };
+    let mut doc = md.clone();
+    doc.push('\n');
+    for l in &targets {
+        doc.push_str(&format!("- {l}\n"));
+    }
+    doc.push_str(
+        "\n![t99 against fleet size](t99.svg)\n\n![coverage against time](coverage.svg)\n",
+    );
+    write("suite.md", &doc)?;
+    write(
+        "suite.json",
+        &serde_json::to_string_pretty(&r).context("serialising the suite")?,
+    )?;
+    write("t99.svg", &r.svg_t99())?;
+    write("coverage.svg", &r.svg_coverage())?;
+    let out = std::io::stdout();
+    let mut out = out.lock();
+    writeln!(out, "{md}").context("stdout")?;
+    for l in &targets {
+        writeln!(out, "{l}").context("stdout")?;
+    }
+    writeln!(
+        out,
+        "\n{} runs in {:.0} s; wrote suite.md, suite.json, t99.svg, coverage.svg to {}",
+        r.cells.iter().map(|c| c.runs).sum::<usize>(),
+        r.wall_s,
+        out_dir.display()
+    )
+    .context("stdout")?;
+    Ok(())
+}
+
+pub fn run(a: SimulateArgs) -> Result<(), Failure> {
+    let mut cfg = match &a.config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| usage(format!("--config {}: {e}", path.display())))?;
+            PlannerConfig::from_toml(&text)
+                .map_err(|e| usage(format!("--config {}: {e}", path.display())))?
+        }
+        None => PlannerConfig::default(),
+    };
+    if let Some(side) = a.static_side {
+        if !(side.is_finite() && side > 0.0) {
+            return Err(usage(format!(
+                "--static {side}: must be a positive side length in metres"
+            )));
+        }
+        cfg.area_initial = usv_gcs::planner::Extent::square(side);
+        cfg.area_final = usv_gcs::planner::Extent::square(side);
+        cfg.growth = 0.0;
+    }
+    if let Some((i, f)) = a.area {
+        cfg.area_initial = i;
+        cfg.area_final = f;
+    }
+    if let Some(g) = a.growth {
+        cfg.growth = g;
+    }
+    cfg.validate()
+        .map_err(|e| usage(format!("scenario: {e}")))?;
+    for kv in &a.set {
+        let (k, v) = kv
+            .split_once('=')
+            .ok_or_else(|| usage(format!("--set {kv:?}: expected NAME=VALUE, e.g. k1=0.05")))?;
+        cfg.set(k.trim(), v.trim())
+            .map_err(|e| usage(format!("--set {kv}: {e}")))?;
+    }
+    if !(a.max_time.is_finite() && a.max_time > 0.0) {
+        return Err(usage(format!("--max-time {}: must be > 0 s", a.max_time)));
+    }
+    let init = match &a.init {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| usage(format!("--init {}: {e}", path.display())))?;
+            Some(simulate::parse_init(&text)?)
+        }
+        None => None,
+    };
+    let vessels = match (&init, a.vessels) {
+        (Some(v), Some(n)) if v.len() != n as usize => {
+            return Err(usage(format!(
+                "--init lists {} vessels but --vessels is {n}",
+                v.len()
+            )));
+        }
+        (Some(v), _) => v.len(),
+        (None, n) => n.unwrap_or(5) as usize,
+    };
+    if a.suite.is_some() {
+        return suite_cmd(&a, &cfg);
+    }
+    let mut methods = a.method.clone();
+    methods.dedup();
+    let seeds: Vec<u64> = a.seeds.as_ref().map_or(vec![1], |s| s.0.clone());
+    let seeds = &seeds;
+    let (max_time, trace) = (a.max_time, a.trace.is_some());
+    let specs: Vec<RunSpec> = methods
+        .iter()
+        .flat_map(|&m| {
+            let cfg = &cfg;
+            let init = &init;
+            seeds.iter().map(move |&seed| RunSpec {
+                method: m,
+                seed,
+                vessels,
+                cfg: cfg.clone(),
+                init: init.clone(),
+                max_time,
+                trace,
+            })
+        })
+        .collect();
+    let bar = ProgressBar::new(specs.len() as u64);
+    if a.json || specs.len() < 2 || !std::io::stderr().is_terminal() {
+        bar.set_draw_target(ProgressDrawTarget::hidden());
+    }
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} runs, {elapsed} (eta {eta})")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let runs = simulate::run_all(&specs, || bar.inc(1))?;
+    bar.finish_and_clear();
+    if let Some(path) = &a.trace {
+        let csv = path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("csv"));
+        let f =
+            std::fs::File::create(path).with_context(|| format!("--trace {}", path.display()))?;
+        let mut w = std::io::BufWriter::new(f);
+        simulate::write_trace(&mut w, csv, &runs)
+            .with_context(|| format!("--trace {}", path.display()))?;
+        w.flush()
+            .with_context(|| format!("--trace {}", path.display()))?;
+    }
+    let results: Vec<_> = runs.into_iter().map(|(r, _)| r).collect();
+    let summary = simulate::summarize(&results);
+    let out = std::io::stdout();
+    let mut out = out.lock();
+    if a.json {
+        for r in &results {
+            let mut v = serde_json::to_value(r).context("serialising a run")?;
+            v["kind"] = "run".into();
+            writeln!(out, "{v}").context("stdout")?;
+        }
+        let v = serde_json::json!({ "kind": "summary", "config": cfg, "methods": summary });
+        writeln!(out, "{v}").context("stdout")?;
+    } else {
+        let scenario = if cfg.growth == 0.0 {
+            format!("static {}×{} m", cfg.area_final.w, cfg.area_final.h)
+        } else {
+            format!(
+                "growing {}×{} → {}×{} m at {} m/s",
+                cfg.area_initial.w,
+                cfg.area_initial.h,
+                cfg.area_final.w,
+                cfg.area_final.h,
+                cfg.growth
+            )
+        };
+        writeln!(
+            out,
+            "usv-gcs simulate: {vessels} vessels, {} seed(s), {scenario}; cell {} m, d_s {} m, d_c {} m",
+            seeds.len(),
+            cfg.cell,
+            cfg.d_s,
+            cfg.d_c
+        )
+        .context("stdout")?;
+        writeln!(out).context("stdout")?;
+        write!(out, "{}", simulate::table(&summary)).context("stdout")?;
+    }
+    Ok(())
+}
