@@ -14,7 +14,7 @@ use usv_gcs::planner::{
     Extent, FastMaps, MapEngine, Method, NaiveMaps, Observation, Planner, PlannerConfig,
 };
 use usv_gcs::simulate::{self, RunSpec};
-use usv_gcs::vessel::{Vessel, VesselParams};
+use usv_gcs::vessel::Vessel;
 
 /// Counts live and peak heap bytes.
 struct Counting;
@@ -74,7 +74,7 @@ impl Scene {
             growth: 0.0,
             ..PlannerConfig::default()
         };
-        let params = VesselParams::from_config(&cfg);
+        let params = cfg.vessel_params();
         let boats = simulate::initial_states(&cfg, n, 42)
             .into_iter()
             .map(|s| Vessel::new(params, s.x, s.y, s.vx, s.vy))

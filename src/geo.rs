@@ -109,7 +109,7 @@ pub fn enu_to_compass(psi: f64) -> f64 {
 
 /// Compass heading (rad from north, CW) → planner heading (rad from east, CCW), in (−π, π].
 pub fn compass_to_enu(yaw: f64) -> f64 {
-    crate::planner::field::wrap_angle(std::f64::consts::FRAC_PI_2 - yaw)
+    crate::kinematics::wrap_angle(std::f64::consts::FRAC_PI_2 - yaw)
 }
 
 #[cfg(test)]
@@ -161,7 +161,7 @@ mod tests {
         for k in -20..20 {
             let psi = k as f64 * 0.3;
             let back = compass_to_enu(enu_to_compass(psi));
-            assert!(crate::planner::field::wrap_angle(back - psi).abs() < 1e-12);
+            assert!(crate::kinematics::wrap_angle(back - psi).abs() < 1e-12);
         }
     }
 

@@ -14,7 +14,7 @@ use thiserror::Error;
 pub use crate::mission::metrics::{MILESTONES, Milestones};
 use crate::mission::metrics::{lower_bound, overlap, pair_distances};
 use crate::planner::{ConfigError, FastMaps, Method, Planner, PlannerConfig};
-use crate::vessel::{Vessel, VesselParams};
+use crate::vessel::Vessel;
 
 /// A vessel's initial state, as `--init FILE` lists them.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -143,7 +143,7 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
         )));
     }
     let mut planner: Planner<FastMaps> = Planner::new(cfg.clone(), spec.method, n)?;
-    let params = VesselParams::from_config(cfg);
+    let params = cfg.vessel_params();
     let mut boats: Vec<Vessel> = init
         .iter()
         .map(|s| Vessel::new(params, s.x, s.y, s.vx, s.vy))

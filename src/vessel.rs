@@ -6,8 +6,7 @@
 //! Shared by the headless simulator and the simulated boats. A real boat has
 //! its own autopilot; this model is what the planner's guidance is tested on.
 
-use crate::planner::PlannerConfig;
-use crate::planner::field::wrap_angle;
+use crate::kinematics::{Observation, Vec2, wrap_angle};
 
 /// Integration sub-step, s.
 pub const SUBSTEP_S: f64 = 0.01;
@@ -41,18 +40,6 @@ pub struct VesselParams {
 }
 
 impl VesselParams {
-    pub fn from_config(cfg: &PlannerConfig) -> Self {
-        VesselParams {
-            u_max: cfg.u_max,
-            throttle_max: cfg.throttle_max,
-            throttle_rate: cfg.throttle_rate,
-            rudder_max: cfg.rudder_max_rad(),
-            rudder_rate: cfg.rudder_rate_rad(),
-            control_dt: cfg.dt,
-            ..VesselParams::default()
-        }
-    }
-
     /// Largest yaw rate at full speed and full rudder, rad/s.
     pub fn max_yaw_rate(&self) -> f64 {
         self.yaw_gain * self.rudder_max
@@ -126,11 +113,11 @@ impl Vessel {
 
     /// What the planner is told about this boat: position, velocity over
     /// ground and heading, from its true state.
-    pub fn observation(&self) -> crate::planner::Observation {
+    pub fn observation(&self) -> Observation {
         let (vx, vy) = self.velocity();
-        crate::planner::Observation {
-            position: crate::planner::Vec2::new(self.state.x, self.state.y),
-            velocity: crate::planner::Vec2::new(vx, vy),
+        Observation {
+            position: Vec2::new(self.state.x, self.state.y),
+            velocity: Vec2::new(vx, vy),
             heading_rad: self.state.heading,
         }
     }

@@ -212,6 +212,19 @@ fn check(field: &str, value: f64, ok: bool, range: &str) -> Result<(), ConfigErr
 }
 
 impl PlannerConfig {
+    /// The vessel model's limits from these settings.
+    pub fn vessel_params(&self) -> crate::vessel::VesselParams {
+        crate::vessel::VesselParams {
+            u_max: self.u_max,
+            throttle_max: self.throttle_max,
+            throttle_rate: self.throttle_rate,
+            rudder_max: self.rudder_max_rad(),
+            rudder_rate: self.rudder_rate_rad(),
+            control_dt: self.dt,
+            ..crate::vessel::VesselParams::default()
+        }
+    }
+
     /// The range r of a_ij.
     pub fn adjacency_range(&self) -> f64 {
         self.r.unwrap_or(self.d_a)

@@ -106,15 +106,7 @@ pub fn u_gamma(cfg: &PlannerConfig, me: Kin, target: Vec2) -> Vec2 {
     -cfg.c1_gamma * (me.p - target) - cfg.c2_gamma * me.v
 }
 
-/// Wraps an angle to (−π, π].
-pub fn wrap_angle(a: f64) -> f64 {
-    use std::f64::consts::{PI, TAU};
-    let mut w = a.rem_euclid(TAU);
-    if w > PI {
-        w -= TAU;
-    }
-    w
-}
+pub use crate::kinematics::wrap_angle;
 
 /// The output of the control law for one vessel (PLANNER.md §3).
 #[derive(Clone, Copy, Debug, PartialEq)]

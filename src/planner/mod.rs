@@ -13,106 +13,27 @@ pub mod config;
 pub mod field;
 pub mod grid;
 pub mod lawnmower;
+pub mod methods;
 pub mod mirror;
 pub mod naive;
 pub mod safety;
 pub mod target;
 
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 
 pub use config::{Action, ConfigError, Extent, PlannerConfig};
-use field::{FieldConsts, Kin};
+use field::FieldConsts;
 use grid::Area;
-use lawnmower::Sweep;
+pub use methods::Method;
+use methods::{Ctx, Slot, Strategy};
 pub use mirror::{FastMaps, MapEngine};
 pub use naive::NaiveMaps;
-use target::SelectQuery;
 
 /// The safety filter checks each vessel against at most this many of the
 /// nearest others (and every stale obstacle).
 pub const FILTER_NEAREST: usize = 9;
 
-/// A point or vector in the local frame, metres (x east, y north).
-pub type Vec2 = nalgebra::Vector2<f64>;
-
-/// Which coverage method drives the vessels.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, utoipa::ToSchema)]
-#[serde(rename_all = "lowercase")]
-pub enum Method {
-    /// The paper: per-vessel maps merged within d_c, anti-flocking field,
-    /// revenue-function targets.
-    Paper,
-    /// The paper's method with one map for all (perfect communication).
-    Shared,
-    /// Boustrophedon strips, planned centrally (baseline).
-    Lawnmower,
-    /// Distributed like the paper (own maps merged within d_c, local
-    /// Voronoi) with a sweeping cell cost re-selected every tick
-    /// (BEYOND.md §C); safety filter on.
-    Cells,
-    /// Centralised: the union map cut into north–south lanes, a balanced
-    /// partition of the remaining work, runs allocated to boats and
-    /// re-planned as the area grows and boats come and go; safety filter on.
-    Central,
-}
-
-impl Method {
-    pub const ALL: [Method; 5] = [
-        Method::Paper,
-        Method::Shared,
-        Method::Lawnmower,
-        Method::Cells,
-        Method::Central,
-    ];
-
-    /// The method new missions get.
-    pub const BEST: Method = Method::Central;
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Method::Paper => "paper",
-            Method::Shared => "shared",
-            Method::Lawnmower => "lawnmower",
-            Method::Cells => "cells",
-            Method::Central => "central",
-        }
-    }
-
-    /// Whether the safety filter is on when the configuration does not say.
-    pub fn safety_by_default(self) -> bool {
-        matches!(self, Method::Cells | Method::Central)
-    }
-}
-
-impl std::str::FromStr for Method {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        Method::ALL
-            .into_iter()
-            .find(|m| m.name() == s)
-            .ok_or_else(|| {
-                format!(
-                    "unknown method {s:?}; choose from paper, shared, lawnmower, cells, central"
-                )
-            })
-    }
-}
-
-impl std::fmt::Display for Method {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-/// What the planner is told about one vessel each tick.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Observation {
-    pub position: Vec2,
-    /// Velocity over ground, m/s (speed·(cos ψ, sin ψ) for a boat without sway).
-    pub velocity: Vec2,
-    /// Heading ψ, radians from east, counter-clockwise.
-    pub heading_rad: f64,
-}
+pub use crate::kinematics::{Observation, Vec2};
 
 /// The planner's output for one vessel (PLANNER.md §3).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
@@ -137,51 +58,6 @@ pub struct TriggerCounts {
     pub conflict: u64,
     pub merged: u64,
     pub timeout: u64,
-}
-
-/// The planner's per-vessel state.
-#[derive(Clone, Debug, Default)]
-struct Slot {
-    seen: bool,
-    present: bool,
-    /// p_i^t
-    target: Vec2,
-    target_cell: Option<usize>,
-    target_since: f64,
-    holding: bool,
-    banned: Vec<u32>,
-    reselections: u64,
-    triggers: TriggerCounts,
-    sweep: Option<Sweep>,
-    /// Heading at the previous tick (yaw-rate estimate for the filter).
-    prev_heading: Option<f64>,
-    yaw_rate: f64,
-    /// Ticks on which the safety filter changed this vessel's command.
-    interventions: u64,
-}
-
-impl Slot {
-    /// Takes the selected cell (with its centre) as the target, counting a
-    /// change as a re-selection; no cell: hold.
-    fn adopt(&mut self, chosen: Option<(usize, Vec2)>, t: f64) {
-        match chosen {
-            Some((c, at)) => {
-                if self.target_cell != Some(c) {
-                    if self.target_cell.is_some() {
-                        self.reselections += 1;
-                    }
-                    self.target_cell = Some(c);
-                    self.target = at;
-                    self.target_since = t;
-                }
-                self.holding = false;
-            }
-            None => {
-                self.holding = true;
-                self.target_cell = None;
-            }
-        }
-    }
 }
 
 /// Read-only view of one vessel's planner state.
@@ -223,15 +99,12 @@ pub struct Planner<E: MapEngine = FastMaps> {
     area: Area,
     maps: E,
     slots: Vec<Slot>,
-    lanes: Vec<f64>,
-    central: Option<central::Central>,
+    strategy: Box<dyn Strategy<E>>,
     safety: bool,
     /// Boats not in the observations that the filter must keep clear of
     /// (stale telemetry): last position and how far they may have gone.
     obstacles: Vec<safety::Track>,
     // per-tick scratch, kept to avoid allocating every tick
-    sat: Vec<u32>,
-    tasks: Vec<central::Task>,
     positions: Vec<Option<Vec2>>,
     neighbours: Vec<Vec<usize>>,
     added: Vec<usize>,
@@ -250,17 +123,8 @@ impl<E: MapEngine> Planner<E> {
 
     /// A planner over a prepared area (the configuration must be valid).
     pub fn with_area(cfg: PlannerConfig, method: Method, area: Area, vessels: usize) -> Self {
-        // `central` sweeps lanes while the fleet is small against the lanes
-        // (n ≤ m/2, BEYOND.md §M) and otherwise runs the cell cost on the
-        // union map with every boat as a neighbour
-        let central = (method == Method::Central)
-            .then(|| central::Central::new(&area, cfg.d_s, vessels))
-            .filter(|c| 2 * vessels <= c.xs.len());
-        let shared = method == Method::Shared || (method == Method::Central && central.is_none());
-
-        let maps = E::new(area.geom, vessels, shared);
-        let [x0, _, x1, _] = area.final_outline();
-        let lanes = lawnmower::lane_positions(x0, x1, 2.0 * cfg.d_s, vessels);
+        let built = methods::build::<E>(method, &cfg, &area, vessels);
+        let maps = E::new(area.geom, vessels, built.shared_map);
         Planner {
             field: FieldConsts::new(&cfg),
             safety: cfg.safety.unwrap_or(method.safety_by_default()),
@@ -269,11 +133,8 @@ impl<E: MapEngine> Planner<E> {
             area,
             maps,
             slots: vec![Slot::default(); vessels],
-            lanes,
-            central,
+            strategy: built.strategy,
             obstacles: Vec::new(),
-            sat: Vec::new(),
-            tasks: Vec::new(),
             positions: vec![None; vessels],
             neighbours: vec![Vec::new(); vessels],
             added: vec![0; vessels],
@@ -377,18 +238,8 @@ impl<E: MapEngine> Planner<E> {
 
     pub fn vessel(&self, i: usize) -> VesselInfo {
         let s = &self.slots[i];
-        let target = if self.method == Method::Lawnmower {
-            s.sweep.as_ref().map(|w| [w.waypoint().x, w.waypoint().y])
-        } else if self.method == Method::Central {
-            self.out
-                .get(i)
-                .copied()
-                .flatten()
-                .filter(|g| !g.holding)
-                .map(|g| g.target)
-        } else {
-            (s.seen && !s.holding).then_some([s.target.x, s.target.y])
-        };
+        let last = self.out.get(i).copied().flatten();
+        let target = self.strategy.target(i, s, last);
         VesselInfo {
             target,
             holding: s.holding,
@@ -453,7 +304,7 @@ impl<E: MapEngine> Planner<E> {
         }
         // merge
         self.maps.merge(&self.neighbours, &mut self.changed);
-        if self.method == Method::Shared {
+        if self.strategy.others_cells_are_news() {
             // trigger (4) with one map: another vessel added cells this tick
             let total: usize = self.added.iter().sum();
             for i in 0..n {
@@ -472,92 +323,54 @@ impl<E: MapEngine> Planner<E> {
                 None => s.prev_heading = None,
             }
         }
-        // no target is chosen inside an obstacle's keep-clear disk (a lost
-        // boat may still be there): selection sees the area without them
-        let blocked = self.blocked_area();
-        let real_area = blocked.map(|b| std::mem::replace(&mut self.area, b));
-        match self.method {
-            Method::Paper | Method::Shared => self.select_targets(t),
-            Method::Lawnmower => self.start_sweeps(),
-            Method::Cells => self.select_cells(t, false),
-            Method::Central => match self.central.as_mut() {
-                Some(c) => {
-                    let o2: Vec<Option<(Vec2, f64)>> = obs
-                        .iter()
-                        .map(|o| o.map(|o| (o.position, o.heading_rad)))
-                        .collect();
-                    c.plan(t, &self.area, &self.maps.union_bits(), &o2, &mut self.tasks);
-                }
-                None => self.select_cells(t, true),
-            },
-        }
-        if let Some(a) = real_area {
-            self.area = a;
-        }
-        self.control(obs);
+        self.plan_and_guide(t, obs);
         if self.safety {
             self.filter(obs);
         }
         &self.out
     }
 
-    /// The `cells` method's selection: every tick, every present vessel;
-    /// with `everyone`, all present vessels count as neighbours.
-    fn select_cells(&mut self, t: f64, everyone: bool) {
-        let n = self.slots.len();
-        let prev: Vec<Option<Vec2>> = self
-            .slots
-            .iter()
-            .map(|s| (s.present && !s.holding).then_some(s.target))
-            .collect();
-        let geom = self.area.geom;
-        let mut sat_done = false;
-        for i in 0..n {
-            let Some(p) = self.positions[i] else { continue };
-            let map = self.maps.map_bits(i);
-            // one map for all: one table a tick
-            if !(everyone && sat_done) {
-                cells::summed_area(&geom, self.area.active(), &map, &mut self.sat);
-                sat_done = true;
-            }
-            let all: Vec<usize>;
-            let nbs: &[usize] = if everyone {
-                all = (0..n)
-                    .filter(|&j| j != i && self.positions[j].is_some())
-                    .collect();
-                &all
-            } else {
-                &self.neighbours[i]
-            };
-            let nb: Vec<Vec2> = nbs.iter().filter_map(|&j| self.positions[j]).collect();
-            // neighbours closer to their targets keep them
-            let s = &self.slots[i];
-            let excluded: Vec<Vec2> = nbs
-                .iter()
-                .filter_map(|&j| {
-                    let (tj, pj) = (prev[j]?, self.positions[j]?);
-                    ((pj - tj).norm() <= (p - tj).norm()).then_some(tj)
-                })
-                .collect();
-            let q = cells::CellQuery {
-                p,
-                heading: s.prev_heading.unwrap_or(0.0),
-                prev_target: s.target_cell.map(|_| s.target),
-                current: s.target_cell,
-                neighbours: &nb,
-                excluded: &excluded,
-                d_s: self.cfg.d_s,
-            };
-            let chosen = cells::select(&geom, self.area.active(), &map, &self.sat, &q);
-            drop(map);
-            self.slots[i].adopt(chosen.map(|c| (c, geom.centre(c))), t);
+    /// The method's target selection (no target is chosen inside an
+    /// obstacle's keep-clear disk: a lost boat may still be there, so
+    /// selection sees the area without them), then each present boat's
+    /// guidance.
+    fn plan_and_guide(&mut self, t: f64, obs: &[Option<Observation>]) {
+        let blocked = self.blocked_area();
+        let Planner {
+            cfg,
+            field,
+            area,
+            maps,
+            slots,
+            strategy,
+            positions,
+            neighbours,
+            changed,
+            out,
+            ..
+        } = self;
+        let mut cx = Ctx {
+            t,
+            cfg,
+            field,
+            area: blocked.as_ref().unwrap_or(area),
+            maps,
+            obs,
+            positions,
+            neighbours,
+            changed,
+        };
+        strategy.plan(&cx, slots);
+        cx.area = area;
+        for (i, o) in obs.iter().enumerate() {
+            out[i] = o.map(|o| strategy.guide(&cx, i, o, &mut slots[i]));
         }
     }
 
     /// The safety filter over every present vessel's guidance, against the
     /// others' observed motion (all from this tick: synchronous).
     fn filter(&mut self, obs: &[Option<Observation>]) {
-        let params = crate::vessel::VesselParams::from_config(&self.cfg);
+        let params = self.cfg.vessel_params();
         let sp = safety::SafetyParams {
             safe_distance: self.cfg.safe_distance,
             margin: self.cfg.safety_margin,
@@ -622,178 +435,13 @@ impl<E: MapEngine> Planner<E> {
             }
         }
     }
-
-    fn start_sweeps(&mut self) {
-        let n = self.slots.len();
-        let [_, y0, _, y1] = self.area.final_outline();
-        for i in 0..n {
-            if let (Some(p), None) = (self.positions[i], &self.slots[i].sweep) {
-                let lanes = lawnmower::strip(&self.lanes, i, n);
-                self.slots[i].sweep = Some(Sweep::new(lanes, y0, y1, p));
-            }
-        }
-    }
-
-    /// Target selection with the five re-selection triggers (PLANNER.md §6, §9).
-    fn select_targets(&mut self, t: f64) {
-        let n = self.slots.len();
-        let ds = self.cfg.d_s;
-        // the targets as they were before this tick's selection (synchronous)
-        let prev: Vec<Option<Vec2>> = self
-            .slots
-            .iter()
-            .map(|s| (s.present && !s.holding).then_some(s.target))
-            .collect();
-        let mut excluded = Vec::new();
-        let mut nb_pos = Vec::new();
-        for i in 0..n {
-            let Some(p) = self.positions[i] else { continue };
-            excluded.clear();
-            let reselect;
-            if self.slots[i].holding {
-                // nothing to do unless this vessel's own map has uncovered active cells
-                reselect = self.maps.own_count(i) < self.area.active_count();
-            } else {
-                let s = &self.slots[i];
-                let di = (p - s.target).norm();
-                // (3) a neighbour, closer to its own target, aims within d_s of ours
-                for &j in &self.neighbours[i] {
-                    if let (Some(tj), Some(pj)) = (prev[j], self.positions[j]) {
-                        let dj = (pj - tj).norm();
-                        if (tj - s.target).norm() <= ds && (dj < di || (dj == di && j < i)) {
-                            excluded.push(tj);
-                        }
-                    }
-                }
-                let reached = di <= ds; // (1)
-                let covered = s.target_cell.is_some_and(|c| self.maps.covered(i, c)); // (2)
-                let conflict = !excluded.is_empty(); // (3)
-                let merged = self.changed[i]; // (4)
-                let timeout = t - s.target_since >= self.cfg.target_timeout; // (5)
-                reselect = reached || covered || conflict || merged || timeout;
-                let s = &mut self.slots[i];
-                let tc = &mut s.triggers;
-                tc.reached += reached as u64;
-                tc.covered += covered as u64;
-                tc.conflict += conflict as u64;
-                tc.merged += merged as u64;
-                if timeout {
-                    tc.timeout += 1;
-                    if let Some(c) = s.target_cell
-                        && let Err(k) = s.banned.binary_search(&(c as u32))
-                    {
-                        s.banned.insert(k, c as u32);
-                    }
-                }
-            }
-            if !reselect {
-                continue;
-            }
-            nb_pos.clear();
-            nb_pos.extend(self.neighbours[i].iter().filter_map(|&j| self.positions[j]));
-            let s = &self.slots[i];
-            let mut q = SelectQuery {
-                p,
-                q: s.target,
-                neighbours: &nb_pos,
-                excluded: &excluded,
-                banned: &s.banned,
-                d_s: ds,
-                k1: self.cfg.k1,
-                k2: self.cfg.k2,
-                voronoi: true,
-            };
-            let mut chosen = self.maps.select(&self.area, i, &q);
-            if chosen.is_none() {
-                q.voronoi = false; // fallback: drop the local-Voronoi condition
-                chosen = self.maps.select(&self.area, i, &q);
-            }
-            let at = chosen.map(|c| (c, self.area.geom.centre(c)));
-            self.slots[i].adopt(at, t);
-        }
-    }
-
-    fn control(&mut self, obs: &[Option<Observation>]) {
-        let mut nbk = Vec::new();
-        for i in 0..self.slots.len() {
-            let Some(o) = obs[i] else {
-                self.out[i] = None;
-                continue;
-            };
-            let me = Kin {
-                p: o.position,
-                v: o.velocity,
-            };
-            let s = &mut self.slots[i];
-            let g = if let Some(task) = self.tasks.get(i).filter(|_| self.method == Method::Central)
-            {
-                let u = self.cfg.u_max;
-                let (h, aim, speed) = match task {
-                    central::Task::Sweep(r) => {
-                        let c = self.central.as_ref().expect("central state");
-                        let (h, aim) = c.sweep_heading(r, o.position);
-                        (h, aim, u)
-                    }
-                    central::Task::Wait(w) => {
-                        let d = *w - o.position;
-                        let speed = if d.norm() > 2.0 { u } else { 0.0 };
-                        (d.y.atan2(d.x), *w, speed)
-                    }
-                    central::Task::Hold => (o.heading_rad, o.position, 0.0),
-                };
-                s.holding = matches!(task, central::Task::Hold);
-                Guidance {
-                    velocity: [speed * h.cos(), speed * h.sin()],
-                    heading_rad: h,
-                    speed_mps: speed,
-                    target: [aim.x, aim.y],
-                    holding: s.holding,
-                }
-            } else if let Some(sweep) = s.sweep.as_mut() {
-                let h = sweep.heading(o.position);
-                let wp = sweep.waypoint();
-                Guidance {
-                    velocity: [self.cfg.u_max * h.cos(), self.cfg.u_max * h.sin()],
-                    heading_rad: h,
-                    speed_mps: self.cfg.u_max,
-                    target: [wp.x, wp.y],
-                    holding: false,
-                }
-            } else if s.holding {
-                Guidance {
-                    velocity: [0.0, 0.0],
-                    heading_rad: o.heading_rad,
-                    speed_mps: 0.0,
-                    target: [s.target.x, s.target.y],
-                    holding: true,
-                }
-            } else {
-                nbk.clear();
-                nbk.extend(self.neighbours[i].iter().filter_map(|&j| {
-                    obs[j].map(|oj| Kin {
-                        p: oj.position,
-                        v: oj.velocity,
-                    })
-                }));
-                let c = field::control(&self.cfg, &self.field, me, o.heading_rad, &nbk, s.target);
-                Guidance {
-                    velocity: [c.velocity.x, c.velocity.y],
-                    heading_rad: c.heading_rad,
-                    speed_mps: c.speed_mps,
-                    target: [s.target.x, s.target.y],
-                    holding: false,
-                }
-            };
-            self.out[i] = Some(g);
-        }
-    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::simulate::initial_states;
-    use crate::vessel::{Vessel, VesselParams};
+    use crate::vessel::Vessel;
 
     fn observe(boats: &[Vessel]) -> Vec<Option<Observation>> {
         boats.iter().map(|b| Some(b.observation())).collect()
@@ -811,7 +459,7 @@ mod tests {
     ) {
         let mut fast: Planner<FastMaps> = Planner::new(cfg.clone(), method, n).unwrap();
         let mut naive: Planner<NaiveMaps> = Planner::new(cfg.clone(), method, n).unwrap();
-        let params = VesselParams::from_config(&cfg);
+        let params = cfg.vessel_params();
         let mut boats: Vec<Vessel> = initial_states(&cfg, n, seed)
             .iter()
             .map(|s| Vessel::new(params, s.x, s.y, s.vx, s.vy))

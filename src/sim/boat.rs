@@ -401,7 +401,7 @@ impl Boat {
         let (dx, dy) = (e - x, n - y);
         let d = dx.hypot(dy);
         let bearing = dy.atan2(dx);
-        let off = crate::planner::field::wrap_angle(bearing - self.vessel.state.heading).abs();
+        let off = crate::kinematics::wrap_angle(bearing - self.vessel.state.heading).abs();
         if self.arrived {
             if d > 3.0 {
                 self.arrived = false;
@@ -536,7 +536,7 @@ impl Boat {
             }
             30 => MavMessage::ATTITUDE(ATTITUDE_DATA {
                 time_boot_ms: self.time_boot_ms(),
-                yaw: crate::planner::field::wrap_angle(compass) as f32,
+                yaw: crate::kinematics::wrap_angle(compass) as f32,
                 yawspeed: -s.yaw_rate as f32,
                 ..Default::default()
             }),

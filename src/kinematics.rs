@@ -1,0 +1,25 @@
+//! The planar words the planner and the vessel model share, with no
+//! dependency on either: a leaf both import.
+
+/// A point or vector in the local frame, metres (x east, y north).
+pub type Vec2 = nalgebra::Vector2<f64>;
+
+/// What the planner is told about one vessel each tick.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Observation {
+    pub position: Vec2,
+    /// Velocity over ground, m/s (speed·(cos ψ, sin ψ) for a boat without sway).
+    pub velocity: Vec2,
+    /// Heading ψ, radians from east, counter-clockwise.
+    pub heading_rad: f64,
+}
+
+/// An angle wrapped to (−π, π].
+pub fn wrap_angle(a: f64) -> f64 {
+    use std::f64::consts::{PI, TAU};
+    let mut w = a.rem_euclid(TAU);
+    if w > PI {
+        w -= TAU;
+    }
+    w
+}

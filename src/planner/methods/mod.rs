@@ -1,0 +1,238 @@
+//! The coverage methods behind one trait. The pipeline in
+//! [`super::Planner::step`] (growth → sense → neighbours → merge) is shared;
+//! a [`Strategy`] chooses each boat's target ([`Strategy::plan`]) and turns
+//! it into guidance ([`Strategy::guide`]), keeping whatever per-boat state
+//! it needs itself. Adding a method: a file here, its variant in [`Method`]
+//! with its arms below.
+
+mod cells;
+mod central;
+mod lawnmower;
+mod paper;
+
+use serde::{Deserialize, Serialize};
+
+use super::field::{self, FieldConsts, Kin};
+use super::grid::Area;
+use super::mirror::MapEngine;
+use super::{Guidance, Observation, PlannerConfig, TriggerCounts, Vec2};
+
+/// Which coverage method drives the vessels.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// The paper: per-vessel maps merged within d_c, anti-flocking field,
+    /// revenue-function targets.
+    Paper,
+    /// The paper's method with one map for all (perfect communication).
+    Shared,
+    /// Boustrophedon strips, planned centrally (baseline).
+    Lawnmower,
+    /// Distributed like the paper (own maps merged within d_c, local
+    /// Voronoi) with a sweeping cell cost re-selected every tick
+    /// (BEYOND.md §C); safety filter on.
+    Cells,
+    /// Centralised: the union map cut into north–south lanes, a balanced
+    /// partition of the remaining work, runs allocated to boats and
+    /// re-planned as the area grows and boats come and go; safety filter on.
+    Central,
+}
+
+impl Method {
+    pub const ALL: [Method; 5] = [
+        Method::Paper,
+        Method::Shared,
+        Method::Lawnmower,
+        Method::Cells,
+        Method::Central,
+    ];
+
+    /// The method new missions get.
+    pub const BEST: Method = Method::Central;
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Paper => "paper",
+            Method::Shared => "shared",
+            Method::Lawnmower => "lawnmower",
+            Method::Cells => "cells",
+            Method::Central => "central",
+        }
+    }
+
+    /// Whether the safety filter runs unless the configuration says.
+    pub fn safety_by_default(self) -> bool {
+        matches!(self, Method::Cells | Method::Central)
+    }
+}
+
+impl std::str::FromStr for Method {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Method::ALL
+            .into_iter()
+            .find(|m| m.name() == s)
+            .ok_or_else(|| {
+                let names: Vec<&str> = Method::ALL.iter().map(|m| m.name()).collect();
+                format!(
+                    "unknown method {s:?} (expected one of {})",
+                    names.join(", ")
+                )
+            })
+    }
+}
+
+impl std::fmt::Display for Method {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// A method's strategy and whether it keeps one map for all boats.
+pub(crate) struct Built<E> {
+    pub strategy: Box<dyn Strategy<E>>,
+    pub shared_map: bool,
+}
+
+/// The strategy of `method` for `vessels` boats over `area`.
+pub(crate) fn build<E: MapEngine>(
+    method: Method,
+    cfg: &PlannerConfig,
+    area: &Area,
+    vessels: usize,
+) -> Built<E> {
+    match method {
+        Method::Paper => paper::build(false),
+        Method::Shared => paper::build(true),
+        Method::Lawnmower => lawnmower::build(cfg, area, vessels),
+        Method::Cells => cells::build(false),
+        Method::Central => central::build(cfg, area, vessels),
+    }
+}
+
+/// What a strategy sees of this tick.
+pub(crate) struct Ctx<'a, E> {
+    pub t: f64,
+    pub cfg: &'a PlannerConfig,
+    pub field: &'a FieldConsts,
+    /// While planning: the area with obstacles' keep-clear disks taken out.
+    pub area: &'a Area,
+    pub maps: &'a E,
+    pub obs: &'a [Option<Observation>],
+    pub positions: &'a [Option<Vec2>],
+    /// Neighbour lists (within d_c), symmetric and sorted.
+    pub neighbours: &'a [Vec<usize>],
+    /// Whether each boat's map gained cells from a merge this tick.
+    pub changed: &'a [bool],
+}
+
+/// A coverage method.
+pub(crate) trait Strategy<E: MapEngine>: Send + Sync {
+    /// Chooses the targets of this tick.
+    fn plan(&mut self, cx: &Ctx<'_, E>, slots: &mut [Slot]);
+
+    /// Present boat `i`'s guidance; by default the field control law
+    /// towards its target, or holding.
+    fn guide(&mut self, cx: &Ctx<'_, E>, i: usize, o: Observation, slot: &mut Slot) -> Guidance {
+        steer(cx, i, o, slot)
+    }
+
+    /// Boat `i`'s target as viewers see it (`last`: its last guidance).
+    fn target(&self, i: usize, slot: &Slot, last: Option<Guidance>) -> Option<[f64; 2]> {
+        let _ = (i, last);
+        (slot.seen && !slot.holding).then_some([slot.target.x, slot.target.y])
+    }
+
+    /// With one map for all: another boat's new cells count as a merge
+    /// (trigger 4).
+    fn others_cells_are_news(&self) -> bool {
+        false
+    }
+}
+
+/// The planner's state of one boat, shared by every method.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct Slot {
+    pub seen: bool,
+    pub present: bool,
+    /// p_i^t
+    pub target: Vec2,
+    pub target_cell: Option<usize>,
+    pub target_since: f64,
+    pub holding: bool,
+    pub banned: Vec<u32>,
+    pub reselections: u64,
+    pub triggers: TriggerCounts,
+    /// Heading at the previous tick (yaw-rate estimate for the filter).
+    pub prev_heading: Option<f64>,
+    pub yaw_rate: f64,
+    /// Ticks on which the safety filter changed this vessel's command.
+    pub interventions: u64,
+}
+
+impl Slot {
+    /// Takes the selected cell (with its centre) as the target, counting a
+    /// change as a re-selection; no cell: hold.
+    pub fn adopt(&mut self, chosen: Option<(usize, Vec2)>, t: f64) {
+        match chosen {
+            Some((c, at)) => {
+                if self.target_cell != Some(c) {
+                    if self.target_cell.is_some() {
+                        self.reselections += 1;
+                    }
+                    self.target_cell = Some(c);
+                    self.target = at;
+                    self.target_since = t;
+                }
+                self.holding = false;
+            }
+            None => {
+                self.holding = true;
+                self.target_cell = None;
+            }
+        }
+    }
+}
+
+/// The targets before this tick's selection (selection is synchronous).
+pub(crate) fn previous_targets(slots: &[Slot]) -> Vec<Option<Vec2>> {
+    slots
+        .iter()
+        .map(|s| (s.present && !s.holding).then_some(s.target))
+        .collect()
+}
+
+/// Holding in place, or the field control law (eqs 14–17) towards the
+/// boat's target with its neighbours.
+pub(crate) fn steer<E>(cx: &Ctx<'_, E>, i: usize, o: Observation, s: &Slot) -> Guidance {
+    if s.holding {
+        return Guidance {
+            velocity: [0.0, 0.0],
+            heading_rad: o.heading_rad,
+            speed_mps: 0.0,
+            target: [s.target.x, s.target.y],
+            holding: true,
+        };
+    }
+    let me = Kin {
+        p: o.position,
+        v: o.velocity,
+    };
+    let nbk: Vec<Kin> = cx.neighbours[i]
+        .iter()
+        .filter_map(|&j| {
+            cx.obs[j].map(|oj| Kin {
+                p: oj.position,
+                v: oj.velocity,
+            })
+        })
+        .collect();
+    let c = field::control(cx.cfg, cx.field, me, o.heading_rad, &nbk, s.target);
+    Guidance {
+        velocity: [c.velocity.x, c.velocity.y],
+        heading_rad: c.heading_rad,
+        speed_mps: c.speed_mps,
+        target: [s.target.x, s.target.y],
+        holding: false,
+    }
+}
