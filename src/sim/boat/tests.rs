@@ -1,0 +1,344 @@
+#![allow(deprecated)]
+
+use super::*;
+
+const GCS: (u8, u8) = (255, 190);
+
+fn boat() -> Boat {
+    Boat::new(BoatConfig::new(1, LatLon::new(22.5, 113.9)))
+}
+
+fn run(b: &mut Boat, secs: f64) {
+    for _ in 0..(secs / b.cfg.vessel.control_dt).round() as usize {
+        b.step();
+    }
+}
+
+fn long(cmd: MavCmd, p1: f32, p2: f32) -> MavMessage {
+    MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        command: cmd,
+        param1: p1,
+        param2: p2,
+        target_system: 1,
+        target_component: 1,
+        ..Default::default()
+    })
+}
+
+fn last_ack(b: &mut Boat) -> Option<MavResult> {
+    b.drain().into_iter().rev().find_map(|m| match m {
+        MavMessage::COMMAND_ACK(a) => Some(a.result),
+        _ => None,
+    })
+}
+
+fn guided_armed(b: &mut Boat) {
+    run(b, 2.5);
+    b.handle(
+        GCS,
+        &long(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, rover::GUIDED as f32),
+    );
+    b.handle(GCS, &long(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0));
+    assert!(b.armed && b.mode == rover::GUIDED);
+    b.drain();
+}
+
+fn velocity(vn: f32, ve: f32, yaw: Option<f32>) -> MavMessage {
+    let mask = if yaw.is_some() { 2535 } else { 3527 };
+    MavMessage::SET_POSITION_TARGET_GLOBAL_INT(SET_POSITION_TARGET_GLOBAL_INT_DATA {
+        target_system: 1,
+        target_component: 1,
+        coordinate_frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        type_mask: PositionTargetTypemask::from_bits_truncate(mask),
+        vx: vn,
+        vy: ve,
+        yaw: yaw.unwrap_or(0.0),
+        ..Default::default()
+    })
+}
+
+/// ArduRover: a velocity+yaw target (type_mask 2535) with a negative
+/// north velocity is reverse thrust; without the yaw (3527) the boat
+/// turns and goes that way.
+#[test]
+fn velocity_with_yaw_southwards_reverses() {
+    let mut b = boat();
+    b.vessel.state.heading = std::f64::consts::FRAC_PI_2; // facing north
+    guided_armed(&mut b);
+    let (_, y0) = b.local();
+    for _ in 0..50 {
+        b.handle(GCS, &velocity(-1.5, 0.0, Some(std::f32::consts::PI)));
+        b.step();
+    }
+    let (_, y1) = b.local();
+    assert!(b.reverse_mps > 1.0, "reversing");
+    assert!(y1 < y0 - 3.0, "it went south, backwards: {y0} -> {y1}");
+    // it points where the yaw says (south) but drives backwards: north of the hull's bow
+    let mut c = boat();
+    c.vessel.state.heading = std::f64::consts::FRAC_PI_2;
+    guided_armed(&mut c);
+    for _ in 0..200 {
+        c.handle(GCS, &velocity(-1.5, 0.0, None));
+        c.step();
+    }
+    let h = enu_to_compass(c.vessel.state.heading)
+        .to_degrees()
+        .rem_euclid(360.0);
+    assert!((h - 180.0).abs() < 10.0, "turned to the south: {h}");
+    assert_eq!(c.reverse_mps, 0.0);
+    assert!(c.vessel.state.speed > 1.0, "forward, south");
+}
+
+/// ArduPilot's pre-arm checks fail for the first tens of seconds, several
+/// at once, each reported; SYS_STATUS says the checks fail until then.
+#[test]
+fn prearm_checks_fail_with_several_reasons_until_the_estimator_settles() {
+    let mut cfg = BoatConfig::new(1, LatLon::new(22.5, 113.9));
+    cfg.prearm_s = 40.0;
+    let mut b = Boat::new(cfg);
+    run(&mut b, 5.0);
+    b.drain();
+    b.handle(GCS, &long(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0));
+    let msgs = b.drain();
+    let reasons: Vec<String> = msgs
+        .iter()
+        .filter_map(|m| match m {
+            MavMessage::STATUSTEXT(t) => t.text.to_str().ok().map(str::to_string),
+            _ => None,
+        })
+        .collect();
+    assert!(reasons.len() >= 3, "{reasons:?}");
+    assert!(
+        reasons.iter().all(|r| r.starts_with("PreArm: ")),
+        "{reasons:?}"
+    );
+    assert!(reasons.iter().any(|r| r.contains("Gyros inconsistent")));
+    assert!(!b.armed);
+    let health = |b: &mut Boat| match b.message(1) {
+        Some(MavMessage::SYS_STATUS(s)) => s
+            .onboard_control_sensors_health
+            .contains(MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK),
+        _ => panic!("no SYS_STATUS"),
+    };
+    assert!(!health(&mut b));
+    run(&mut b, 36.0);
+    assert!(health(&mut b));
+    b.handle(GCS, &long(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0));
+    assert_eq!(last_ack(&mut b), Some(MavResult::MAV_RESULT_ACCEPTED));
+}
+
+/// FS_GCS_ENABLE: when the ground station's HEARTBEAT stops for
+/// FS_GCS_TIMEOUT, an armed boat in GUIDED does FS_ACTION (2: HOLD).
+#[test]
+fn gcs_failsafe_holds_when_our_heartbeat_stops() {
+    let mut b = boat();
+    assert!(b.set_param("FS_GCS_ENABLE", 1.0));
+    guided_armed(&mut b);
+    let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        mavtype: MavType::MAV_TYPE_GCS,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+        ..Default::default()
+    });
+    for _ in 0..10 {
+        b.handle(GCS, &hb);
+        run(&mut b, 1.0);
+    }
+    assert_eq!(b.mode, rover::GUIDED, "heartbeats keep it");
+    run(&mut b, 5.5);
+    assert_eq!(b.mode, rover::HOLD);
+    assert!(b.gcs_failsafe);
+    // a heartbeat clears the failsafe; the mode stays what it became
+    b.handle(GCS, &hb);
+    assert!(!b.gcs_failsafe);
+    assert_eq!(b.mode, rover::HOLD);
+}
+
+/// DO_REPOSITION with a speed from a boat not in GUIDED: ArduRover
+/// enters GUIDED, FAILS and holds; without the speed it goes, and
+/// DO_CHANGE_SPEED then sets the speed.
+#[test]
+fn reposition_with_a_speed_from_loiter_fails_and_holds() {
+    let mut b = boat();
+    run(&mut b, 2.5);
+    b.handle(
+        GCS,
+        &long(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, rover::LOITER as f32),
+    );
+    b.handle(GCS, &long(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0));
+    b.drain();
+    let to = b.frame.to_global(30.0, 0.0).to_e7();
+    let repo = |speed: f32| {
+        MavMessage::COMMAND_INT(COMMAND_INT_DATA {
+            command: MavCmd::MAV_CMD_DO_REPOSITION,
+            param1: speed,
+            param2: 1.0,
+            x: to.0,
+            y: to.1,
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        })
+    };
+    b.handle(GCS, &repo(1.0));
+    assert_eq!(last_ack(&mut b), Some(MavResult::MAV_RESULT_FAILED));
+    assert_eq!(b.mode, rover::GUIDED);
+    assert_eq!(b.guided, Guided::None, "holding");
+    b.handle(
+        GCS,
+        &long(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, rover::LOITER as f32),
+    );
+    b.handle(GCS, &repo(-1.0));
+    assert_eq!(last_ack(&mut b), Some(MavResult::MAV_RESULT_ACCEPTED));
+    b.handle(GCS, &long(MavCmd::MAV_CMD_DO_CHANGE_SPEED, 1.0, 1.0));
+    assert_eq!(last_ack(&mut b), Some(MavResult::MAV_RESULT_ACCEPTED));
+    assert!(matches!(b.guided, Guided::Position { speed, .. } if speed == 1.0));
+}
+
+/// A current carries a boat that holds still, and its reported velocity
+/// says so.
+#[test]
+fn current_drifts_the_boat() {
+    let mut cfg = BoatConfig::new(1, LatLon::new(22.5, 113.9));
+    cfg.current = (0.3, 0.0);
+    let mut b = Boat::new(cfg);
+    run(&mut b, 10.0);
+    let (x, _) = b.local();
+    assert!((x - 3.0).abs() < 0.1, "{x}");
+    match b.message(33) {
+        Some(MavMessage::GLOBAL_POSITION_INT(p)) => assert_eq!(p.vy, 30),
+        _ => panic!(),
+    }
+}
+
+#[test]
+fn boots_then_arms_after_gps_fix() {
+    let mut b = boat();
+    assert_eq!(b.mode, rover::INITIALISING);
+    b.handle(GCS, &long(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0));
+    assert_eq!(last_ack(&mut b), Some(MavResult::MAV_RESULT_FAILED));
+    run(&mut b, 1.2);
+    assert_eq!(b.mode, rover::MANUAL);
+    // no position before the fix
+    let msgs = b.drain();
+    assert!(
+        msgs.iter()
+            .any(|m| matches!(m, MavMessage::GLOBAL_POSITION_INT(p) if p.lat == 0 && p.lon == 0))
+    );
+    run(&mut b, 1.0);
+    b.handle(GCS, &long(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0));
+    assert_eq!(last_ack(&mut b), Some(MavResult::MAV_RESULT_ACCEPTED));
+    assert!(b.armed);
+}
+
+#[test]
+fn guided_position_target_is_reached_and_held() {
+    let mut b = boat();
+    run(&mut b, 2.5);
+    b.handle(
+        GCS,
+        &long(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, rover::GUIDED as f32),
+    );
+    assert_eq!(last_ack(&mut b), Some(MavResult::MAV_RESULT_ACCEPTED));
+    b.handle(GCS, &long(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0));
+    let target = LocalFrame::new(b.cfg.origin).to_global(30.0, 20.0);
+    let (lat, lon) = target.to_e7();
+    b.handle(
+        GCS,
+        &MavMessage::SET_POSITION_TARGET_GLOBAL_INT(SET_POSITION_TARGET_GLOBAL_INT_DATA {
+            lat_int: lat,
+            lon_int: lon,
+            type_mask: PositionTargetTypemask::from_bits_truncate(3580),
+            target_system: 1,
+            ..Default::default()
+        }),
+    );
+    run(&mut b, 40.0);
+    let (x, y) = b.local();
+    assert!((x - 30.0).hypot(y - 20.0) < 4.0, "at {x},{y}");
+    assert!(b.vessel.state.speed < 0.3);
+}
+
+#[test]
+fn velocity_target_expires_and_setpoints_outside_guided_are_dropped() {
+    let mut b = boat();
+    run(&mut b, 2.5);
+    let vel = MavMessage::SET_POSITION_TARGET_GLOBAL_INT(SET_POSITION_TARGET_GLOBAL_INT_DATA {
+        vx: 1.0,
+        vy: 1.0,
+        type_mask: PositionTargetTypemask::from_bits_truncate(2535),
+        target_system: 1,
+        ..Default::default()
+    });
+    b.handle(GCS, &vel);
+    assert_eq!(b.setpoints_dropped, 1);
+    b.handle(
+        GCS,
+        &long(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, rover::GUIDED as f32),
+    );
+    b.handle(GCS, &long(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 1.0, 0.0));
+    b.handle(GCS, &vel);
+    run(&mut b, 2.0);
+    assert!(b.vessel.state.speed > 0.5);
+    run(&mut b, 4.0);
+    let texts: Vec<_> = b
+        .drain()
+        .into_iter()
+        .filter_map(|m| match m {
+            MavMessage::STATUSTEXT(t) => Some(t.text.to_str().unwrap_or("").to_string()),
+            _ => None,
+        })
+        .collect();
+    assert!(
+        texts.iter().any(|t| t.contains("target not received")),
+        "{texts:?}"
+    );
+    assert!(b.vessel.state.speed < 0.5);
+}
+
+#[test]
+fn unsupported_commands_and_modes() {
+    let mut b = boat();
+    run(&mut b, 2.5);
+    b.handle(GCS, &long(MavCmd::MAV_CMD_NAV_TAKEOFF, 0.0, 0.0));
+    assert_eq!(last_ack(&mut b), Some(MavResult::MAV_RESULT_UNSUPPORTED));
+    // AUTO without a mission: accepted, but the mode stays (as ArduPilot does)
+    b.handle(
+        GCS,
+        &long(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, rover::AUTO as f32),
+    );
+    assert_eq!(last_ack(&mut b), Some(MavResult::MAV_RESULT_ACCEPTED));
+    assert_eq!(b.mode, rover::MANUAL);
+    b.handle(GCS, &long(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, 99.0));
+    assert_eq!(last_ack(&mut b), Some(MavResult::MAV_RESULT_FAILED));
+    // a command for another system is not ours
+    let mut other = long(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, rover::HOLD as f32);
+    if let MavMessage::COMMAND_LONG(c) = &mut other {
+        c.target_system = 9;
+    }
+    b.handle(GCS, &other);
+    assert_eq!(last_ack(&mut b), None);
+}
+
+#[test]
+fn message_intervals_follow_requests() {
+    let mut b = boat();
+    b.handle(
+        GCS,
+        &long(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, 33.0, 100_000.0),
+    );
+    assert_eq!(last_ack(&mut b), Some(MavResult::MAV_RESULT_ACCEPTED));
+    run(&mut b, 2.0);
+    let n = b
+        .drain()
+        .iter()
+        .filter(|m| matches!(m, MavMessage::GLOBAL_POSITION_INT(_)))
+        .count();
+    assert!((19..=21).contains(&n), "{n} positions in 2 s at 10 Hz");
+    b.handle(GCS, &long(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, 33.0, -1.0));
+    run(&mut b, 1.0);
+    assert!(
+        !b.drain()
+            .iter()
+            .any(|m| matches!(m, MavMessage::GLOBAL_POSITION_INT(_)))
+    );
+}
