@@ -1,0 +1,418 @@
+//! What an operator uploads: a mission's name, area (the growing rectangle
+//! of PLANNER.md or a polygon), fleet, planner parameters, method and
+//! guidance style — from our JSON, a GeoJSON Polygon Feature, or a
+//! QGroundControl `.plan` file — and its validation, with errors that name
+//! the field.
+
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+use thiserror::Error;
+
+mod area;
+mod upload;
+
+use crate::geo::{LatLon, LocalFrame};
+use crate::planner::grid::Area;
+use crate::planner::{Extent, Method, PlannerConfig, Vec2};
+use area::{bounding_extent, check_growth, check_latlon, polygon_frame};
+pub use upload::{UploadOptions, parse_upload};
+
+/// Largest polygon extent accepted (the local tangent plane is good to a few km).
+pub const MAX_EXTENT_M: f64 = 20_000.0;
+/// Highest latitude of an origin or a vertex, degrees: nearer the poles a
+/// local east–north frame of a few km degenerates (a degree of longitude
+/// shrinks to nothing).
+pub const MAX_LAT_DEG: f64 = 85.0;
+/// Fastest polygon growth accepted, scale per second (full size from a
+/// point in one second is already a flood, not a spill).
+pub const MAX_GROWTH_RATE: f64 = 1.0;
+/// Share of the tick the planner's estimated work may take.
+pub const TICK_SHARE: f64 = 0.8;
+
+/// A bad upload: `syntax` errors are malformed documents (HTTP 400); the
+/// others are valid documents with a bad value (HTTP 422). `field` names
+/// the offending field.
+#[derive(Debug, Clone, PartialEq, Error, Serialize)]
+#[error("{field}: {message}")]
+pub struct SpecError {
+    pub field: String,
+    pub message: String,
+    #[serde(skip)]
+    pub syntax: bool,
+}
+
+impl SpecError {
+    pub fn new(field: impl Into<String>, message: impl Into<String>) -> Self {
+        SpecError {
+            field: field.into(),
+            message: message.into(),
+            syntax: false,
+        }
+    }
+
+    fn syntax(message: impl Into<String>) -> Self {
+        SpecError {
+            field: "body".into(),
+            message: message.into(),
+            syntax: true,
+        }
+    }
+}
+
+/// The mission area.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "lowercase", deny_unknown_fields)]
+pub enum AreaSpec {
+    /// PLANNER.md's rectangle centred on the origin, growing from `initial`
+    /// to `final` side lengths at `growth` m/s per side (0 = static).
+    Rectangle {
+        #[serde(default = "default_initial")]
+        initial: Extent,
+        #[serde(rename = "final", default = "default_final")]
+        final_: Extent,
+        #[serde(default = "default_growth")]
+        growth: f64,
+    },
+    /// A polygon, GeoJSON order `[lon, lat]` (closed or open ring), growing
+    /// about its centroid from `initial_scale` at `growth_rate` per second
+    /// (0 = static at full size).
+    Polygon {
+        coordinates: Vec<[f64; 2]>,
+        #[serde(default = "one")]
+        initial_scale: f64,
+        #[serde(default)]
+        growth_rate: f64,
+    },
+}
+
+fn default_initial() -> Extent {
+    PlannerConfig::default().area_initial
+}
+fn default_final() -> Extent {
+    PlannerConfig::default().area_final
+}
+fn default_growth() -> f64 {
+    PlannerConfig::default().growth
+}
+fn one() -> f64 {
+    1.0
+}
+
+/// Which boats fly the mission: `"all"` (every boat connected when the
+/// mission starts) or a list of system ids.
+#[derive(Clone, Debug, PartialEq, Default)]
+pub enum FleetSpec {
+    #[default]
+    All,
+    Ids(Vec<u8>),
+}
+
+impl Serialize for FleetSpec {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            FleetSpec::All => s.serialize_str("all"),
+            FleetSpec::Ids(ids) => ids.serialize(s),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for FleetSpec {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<FleetSpec, D::Error> {
+        let v = Value::deserialize(d)?;
+        match &v {
+            Value::String(s) if s == "all" => Ok(FleetSpec::All),
+            Value::Array(_) => serde_json::from_value::<Vec<u8>>(v)
+                .map(FleetSpec::Ids)
+                .map_err(|e| serde::de::Error::custom(format!("system ids 1..=255: {e}"))),
+            _ => Err(serde::de::Error::custom(
+                "expected \"all\" or a list of system ids",
+            )),
+        }
+    }
+}
+
+/// How guidance reaches the boat (MAVLINK.md).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default, utoipa::ToSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum GuidanceStyle {
+    /// SET_POSITION_TARGET_GLOBAL_INT position-only (3580): a look-ahead
+    /// point along the desired velocity; persists on the boat.
+    #[default]
+    Position,
+    /// Velocity without yaw (3527): the autopilot steers along it; expires
+    /// on the boat after 3 s.
+    Velocity,
+}
+
+/// A mission as uploaded (and stored).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MissionSpec {
+    pub name: String,
+    /// Local frame origin; for a rectangle its centre (required), for a
+    /// polygon the centroid by default.
+    #[serde(default)]
+    pub origin: Option<LatLon>,
+    pub area: AreaSpec,
+    #[serde(default)]
+    pub fleet: FleetSpec,
+    /// Planner parameters (PLANNER.md §1), each optional.
+    #[serde(default)]
+    pub planner: serde_json::Map<String, Value>,
+    #[serde(default = "default_method")]
+    pub method: Method,
+    /// Completion threshold (fraction of the final area); default 0.99.
+    #[serde(default)]
+    pub completion: Option<f64>,
+    #[serde(default)]
+    pub guidance: GuidanceStyle,
+    /// Mission time without new coverage (while boats are engaged) after
+    /// which the mission reports a stall, s; default 60.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stall_s: Option<f64>,
+}
+
+fn default_method() -> Method {
+    Method::BEST
+}
+
+/// A validated mission, ready to build a planner.
+#[derive(Clone, Debug)]
+pub struct Resolved {
+    pub spec: MissionSpec,
+    pub cfg: PlannerConfig,
+    pub frame: LocalFrame,
+    /// The polygon in local metres (None for the rectangle).
+    pub ring: Option<Vec<Vec2>>,
+    pub initial_scale: f64,
+    pub growth_rate: f64,
+}
+
+impl Resolved {
+    /// The area on its grid, at t = 0.
+    pub fn area(&self) -> Area {
+        match &self.ring {
+            Some(r) => Area::polygon(self.cfg.cell, r, self.initial_scale, self.growth_rate),
+            None => Area::from_config(&self.cfg),
+        }
+    }
+
+    /// Outline of the final area in lat/lon (a closed ring, GeoJSON order).
+    pub fn outline(&self) -> Vec<[f64; 2]> {
+        let pts: Vec<Vec2> = match &self.ring {
+            Some(r) => r.clone(),
+            None => {
+                let (w, h) = (self.cfg.area_final.w / 2.0, self.cfg.area_final.h / 2.0);
+                vec![
+                    Vec2::new(-w, -h),
+                    Vec2::new(w, -h),
+                    Vec2::new(w, h),
+                    Vec2::new(-w, h),
+                ]
+            }
+        };
+        let mut out: Vec<[f64; 2]> = pts
+            .iter()
+            .map(|p| {
+                let g = self.frame.to_global(p.x, p.y);
+                [g.lon, g.lat]
+            })
+            .collect();
+        if let Some(first) = out.first().copied() {
+            out.push(first);
+        }
+        out
+    }
+}
+
+impl Resolved {
+    /// The planner's estimated work per control tick for `boats` boats, in
+    /// seconds of one core (release build). A cost model measured with
+    /// `cargo bench --bench planner`: sensing and merging scale with the
+    /// sensor footprint, `cells`/`central` scan the whole grid per boat, and
+    /// the safety filter rolls 48 candidates out over the horizon against
+    /// up to 9 neighbours.
+    pub fn tick_work_s(&self, boats: usize) -> f64 {
+        let cfg = &self.cfg;
+        let n = boats.max(1) as f64;
+        let cells = (cfg.area_final.w / cfg.cell).ceil() * (cfg.area_final.h / cfg.cell).ceil();
+        let footprint = std::f64::consts::PI * (cfg.d_s / cfg.cell).powi(2);
+        let mut ns = n * footprint * 20.0 + cells / 64.0 * 2.0;
+        if matches!(self.spec.method, Method::Cells | Method::Central) {
+            ns += n * cells * 8.0;
+        }
+        if cfg.safety.unwrap_or(true) && boats > 1 {
+            let steps = (cfg.safety_horizon / cfg.dt).round();
+            ns += n * 48.0 * steps * (n - 1.0).min(9.0) * 4.0;
+        }
+        ns * 1e-9
+    }
+
+    /// Refuses a mission whose planning cannot fit its tick: with `boats`
+    /// boats and the server's `speedup`, a tick is `dt / speedup` of wall
+    /// time and the planner may use [`TICK_SHARE`] of it.
+    pub fn check_tick(&self, boats: usize, speedup: f64) -> Result<(), SpecError> {
+        let budget = self.cfg.dt / speedup.max(1e-3);
+        let work = self.tick_work_s(boats);
+        if work > TICK_SHARE * budget {
+            return Err(SpecError::new(
+                "planner",
+                format!(
+                    "about {:.1} ms of planning per tick for {boats} boat(s) with method {}, but a tick is {:.1} ms (dt {} s at speed-up {speedup}); use fewer boats, a coarser cell, a smaller area, a longer dt or the paper method",
+                    work * 1e3,
+                    self.spec.method,
+                    budget * 1e3,
+                    self.cfg.dt
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+impl MissionSpec {
+    /// A static polygon mission with every other field at its default
+    /// (what a foreign file gives before its properties or query options).
+    pub fn static_polygon(name: &str, coordinates: Vec<[f64; 2]>) -> Self {
+        MissionSpec {
+            name: name.into(),
+            origin: None,
+            area: AreaSpec::Polygon {
+                coordinates,
+                initial_scale: 1.0,
+                growth_rate: 0.0,
+            },
+            fleet: FleetSpec::All,
+            planner: Default::default(),
+            method: Method::BEST,
+            completion: None,
+            guidance: GuidanceStyle::Position,
+            stall_s: None,
+        }
+    }
+
+    /// Validates everything and resolves the planner configuration.
+    pub fn resolve(&self) -> Result<Resolved, SpecError> {
+        if self.name.trim().is_empty() || self.name.len() > 200 {
+            return Err(SpecError::new("name", "must be 1 to 200 characters"));
+        }
+        let mut cfg = self.planner_config()?;
+        self.check_fleet()?;
+        let (frame, ring, s0, rate) = match &self.area {
+            AreaSpec::Rectangle {
+                initial,
+                final_,
+                growth,
+            } => {
+                let origin = self.origin.ok_or_else(|| {
+                    SpecError::new(
+                        "origin",
+                        "a rectangle needs its centre: {\"lat\": …, \"lon\": …}",
+                    )
+                })?;
+                check_latlon("origin", origin)?;
+                cfg.area_initial = *initial;
+                cfg.area_final = *final_;
+                cfg.growth = *growth;
+                (LocalFrame::new(origin), None, 1.0, 0.0)
+            }
+            AreaSpec::Polygon {
+                coordinates,
+                initial_scale,
+                growth_rate,
+            } => {
+                check_growth(*initial_scale, *growth_rate)?;
+                let (frame, ring) = polygon_frame(self.origin, coordinates, &cfg)?;
+                // the planner's rectangle fields describe the bounding box
+                cfg.area_final = bounding_extent(&ring)?;
+                cfg.area_initial = cfg.area_final;
+                cfg.growth = 0.0;
+                (frame, Some(ring), *initial_scale, *growth_rate)
+            }
+        };
+        cfg.validate().map_err(|e| {
+            let field = match e.field.as_str() {
+                "area_initial" | "area_final" | "growth" => format!("area ({})", e.field),
+                f => format!("planner.{f}"),
+            };
+            SpecError::new(field, e.message)
+        })?;
+        Ok(Resolved {
+            spec: self.clone(),
+            cfg,
+            frame,
+            ring,
+            initial_scale: s0,
+            growth_rate: rate,
+        })
+    }
+
+    /// The planner settings: defaults with the mission's `planner` fields
+    /// over them (an unknown name is refused), its completion and stall time.
+    fn planner_config(&self) -> Result<PlannerConfig, SpecError> {
+        let mut obj = match serde_json::to_value(PlannerConfig::default()) {
+            Ok(Value::Object(m)) => m,
+            _ => return Err(SpecError::new("planner", "internal: default config")),
+        };
+        for (k, v) in &self.planner {
+            if !obj.contains_key(k) {
+                return Err(SpecError::new(
+                    format!("planner.{k}"),
+                    format!(
+                        "unknown parameter; known: {}",
+                        PlannerConfig::field_names().join(", ")
+                    ),
+                ));
+            }
+            obj.insert(k.clone(), v.clone());
+        }
+        let mut cfg: PlannerConfig = serde_json::from_value(Value::Object(obj))
+            .map_err(|e| SpecError::new("planner", e.to_string()))?;
+        // real boats: the safety filter is on unless the mission says otherwise
+        if cfg.safety.is_none() {
+            cfg.safety = Some(true);
+        }
+        if let Some(c) = self.completion {
+            cfg.completion = c;
+        }
+        if let Some(st) = self.stall_s
+            && !(st.is_finite() && (10.0..=3600.0).contains(&st))
+        {
+            return Err(SpecError::new(
+                "stall_s",
+                format!("{st} must be in [10, 3600] s"),
+            ));
+        }
+        Ok(cfg)
+    }
+
+    /// A listed fleet: not empty, vehicle ids only, none twice.
+    fn check_fleet(&self) -> Result<(), SpecError> {
+        let FleetSpec::Ids(ids) = &self.fleet else {
+            return Ok(());
+        };
+        if ids.is_empty() {
+            return Err(SpecError::new(
+                "fleet",
+                "an empty list; use \"all\" or list system ids",
+            ));
+        }
+        if let Some(bad) = ids.iter().find(|&&i| i == 0 || i == 255) {
+            return Err(SpecError::new(
+                "fleet",
+                format!("{bad} is not a vehicle system id (1..=254)"),
+            ));
+        }
+        let mut s = ids.clone();
+        s.sort_unstable();
+        s.dedup();
+        if s.len() != ids.len() {
+            return Err(SpecError::new("fleet", "a system id is listed twice"));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+#[path = "tests.rs"]
+mod tests;

@@ -1,0 +1,121 @@
+
+use super::*;
+
+fn square(lon: f64, lat: f64, d: f64) -> Vec<[f64; 2]> {
+    vec![
+        [lon, lat],
+        [lon + d, lat],
+        [lon + d, lat + d],
+        [lon, lat + d],
+        [lon, lat],
+    ]
+}
+
+#[test]
+fn our_json_rectangle() {
+    let body = br#"{"name":"north bay","origin":{"lat":22.5,"lon":113.9},
+            "area":{"type":"rectangle","initial":30,"final":50,"growth":1.0},
+            "fleet":[1,2,3],"planner":{"k1":0.05},"method":"shared","guidance":"velocity"}"#;
+    let s = parse_upload(body, &UploadOptions::default()).unwrap();
+    let r = s.resolve().unwrap();
+    assert_eq!(r.cfg.k1, 0.05);
+    assert_eq!(r.cfg.area_final, Extent::square(50.0));
+    assert_eq!(s.fleet, FleetSpec::Ids(vec![1, 2, 3]));
+    assert_eq!(s.method, Method::Shared);
+    assert_eq!(r.area().active_count(), 3600);
+}
+
+#[test]
+fn geojson_feature_and_plan_agree() {
+    let ring = square(113.9, 22.5, 0.0004);
+    let gj = serde_json::json!({"type":"Feature","properties":{"name":"spill","fleet":"all","growth_rate":0.02,"initial_scale":0.5},
+            "geometry":{"type":"Polygon","coordinates":[ring]}});
+    let s = parse_upload(gj.to_string().as_bytes(), &UploadOptions::default()).unwrap();
+    assert_eq!(s.name, "spill");
+    let r = s.resolve().unwrap();
+    assert!(r.area().active_count() < r.area().final_count());
+    // the same square in a QGC plan: [lat, lon], open ring
+    let plan_ring: Vec<[f64; 2]> = ring[..4].iter().map(|p| [p[1], p[0]]).collect();
+    let plan = serde_json::json!({"fileType":"Plan","version":1,"groundStation":"QGroundControl",
+            "geoFence":{"polygons":[{"inclusion":true,"polygon":plan_ring,"version":1}],"circles":[],"version":2},
+            "mission":{"items":[]},"rallyPoints":{"points":[]}});
+    let p = parse_upload(
+        plan.to_string().as_bytes(),
+        &UploadOptions {
+            name: Some("plan".into()),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(p.name, "plan");
+    let rp = p.resolve().unwrap();
+    assert_eq!(rp.area().final_count(), r.area().final_count());
+    // a survey polygon when there is no fence
+    let survey = serde_json::json!({"fileType":"Plan","mission":{"items":[{"type":"ComplexItem","complexItemType":"survey","polygon":plan_ring}]}});
+    assert!(
+        parse_upload(survey.to_string().as_bytes(), &UploadOptions::default())
+            .unwrap()
+            .resolve()
+            .is_ok()
+    );
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(1000))]
+    /// Fuzz: arbitrary bytes and arbitrary JSON values in every format
+    /// the upload accepts never panic; they parse or give an error.
+    #[test]
+    fn uploads_never_panic(bytes in proptest::collection::vec(proptest::prelude::any::<u8>(), 0..400),
+                           x in -1e3f64..1e3, y in -1e3f64..1e3, n in 0usize..8, k in 0u8..6) {
+        let _ = parse_upload(&bytes, &UploadOptions::default()).map(|s| s.resolve().map(|_| ()));
+        let ring: Vec<[f64; 2]> = (0..n).map(|i| [x + i as f64 * 1e-4, y - (i * i) as f64 * 1e-4]).collect();
+        let doc = match k {
+            0 => serde_json::json!({"type": "Polygon", "coordinates": [ring]}),
+            1 => serde_json::json!({"type": "Feature", "properties": {"name": x, "fleet": y}, "geometry": {"type": "Polygon", "coordinates": [ring]}}),
+            2 => serde_json::json!({"fileType": "Plan", "geoFence": {"polygons": [{"polygon": ring}]}}),
+            3 => serde_json::json!({"name": "f", "origin": {"lat": x, "lon": y}, "area": {"type": "rectangle", "initial": x, "final": y, "growth": x}}),
+            4 => serde_json::json!({"name": "f", "area": {"type": "polygon", "coordinates": ring, "initial_scale": x, "growth_rate": y}, "planner": {"cell": x / 1e3}}),
+            _ => serde_json::json!({"type": "FeatureCollection", "features": [{"geometry": {"type": "Polygon", "coordinates": [ring, ring]}}]}),
+        };
+        let _ = parse_upload(doc.to_string().as_bytes(), &UploadOptions::default()).map(|s| s.resolve().map(|r| r.area().final_count()));
+    }
+}
+
+#[test]
+fn errors_name_the_field() {
+    let bad = |body: Value| {
+        parse_upload(body.to_string().as_bytes(), &UploadOptions::default())
+            .and_then(|s| s.resolve().map(|_| ()))
+    };
+    assert!(
+        parse_upload(b"{not json", &UploadOptions::default())
+            .unwrap_err()
+            .syntax
+    );
+    let bow = vec![
+        [113.9, 22.5],
+        [113.9004, 22.5004],
+        [113.9004, 22.5],
+        [113.9, 22.5004],
+    ];
+    let e = bad(serde_json::json!({"type":"Polygon","coordinates":[bow]})).unwrap_err();
+    assert_eq!(e.field, "area.coordinates");
+    assert!(e.message.contains("intersects itself"), "{e}");
+    let line = vec![[113.9, 22.5], [113.9004, 22.5], [113.9008, 22.5]];
+    let e = bad(serde_json::json!({"type":"Polygon","coordinates":[line]})).unwrap_err();
+    assert!(e.message.contains("degenerate"), "{e}");
+    let e = bad(serde_json::json!({"name":"x","origin":{"lat":22.5,"lon":113.9},"area":{"type":"rectangle"},"planner":{"h_a":2}})).unwrap_err();
+    assert_eq!(e.field, "planner.h_a");
+    let e = bad(serde_json::json!({"name":"x","origin":{"lat":22.5,"lon":113.9},"area":{"type":"rectangle"},"planner":{"nope":2}})).unwrap_err();
+    assert_eq!(e.field, "planner.nope");
+    let e = bad(serde_json::json!({"name":"x","area":{"type":"rectangle"},"bogus":1})).unwrap_err();
+    assert!(e.message.contains("bogus"), "{e}");
+    let e = bad(serde_json::json!({"name":"x","area":{"type":"rectangle"}})).unwrap_err();
+    assert_eq!(e.field, "origin");
+    let e = bad(serde_json::json!({"name":"x","origin":{"lat":22.5,"lon":113.9},"area":{"type":"rectangle","final":5000},"planner":{"cell":0.5}})).unwrap_err();
+    assert!(e.field.contains("cell"), "{e}");
+    let e = bad(serde_json::json!({"name":"x","origin":{"lat":22.5,"lon":113.9},"area":{"type":"rectangle"},"fleet":[0]})).unwrap_err();
+    assert_eq!(e.field, "fleet");
+    let hole = serde_json::json!({"type":"Polygon","coordinates":[square(113.9, 22.5, 0.001), square(113.9002, 22.5002, 0.0001)]});
+    assert!(bad(hole).unwrap_err().message.contains("holes"));
+}
