@@ -1,4 +1,3 @@
-
 use super::*;
 
 fn square(lon: f64, lat: f64, d: f64) -> Vec<[f64; 2]> {
