@@ -18,6 +18,7 @@ pub mod fleet;
 pub mod live;
 pub mod manager;
 pub mod metrics;
+pub mod recovery;
 pub mod snapshot;
 pub mod spec;
 pub mod tick;

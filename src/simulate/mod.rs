@@ -2,7 +2,6 @@
 //! as fast as the CPU goes. Produces the metrics of PLANNER.md §7 for one run
 //! and the median/IQR summary of many, and optionally a per-tick trace.
 
-use std::collections::BTreeMap;
 use std::io::Write;
 
 use rand_chacha::ChaCha8Rng;
@@ -11,10 +10,13 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+mod summary;
+
 pub use crate::mission::metrics::{MILESTONES, Milestones};
 use crate::mission::metrics::{lower_bound, overlap, pair_distances};
 use crate::planner::{ConfigError, FastMaps, Method, Planner, PlannerConfig};
 use crate::vessel::Vessel;
+pub use summary::{MethodSummary, Stat, summarize, table};
 
 /// A vessel's initial state, as `--init FILE` lists them.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -274,187 +276,6 @@ pub fn run_all(
         .collect()
 }
 
-/// Median and interquartile range of a sample.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
-pub struct Stat {
-    pub median: f64,
-    pub q1: f64,
-    pub q3: f64,
-    pub n: usize,
-}
-
-impl Stat {
-    /// Quantiles by linear interpolation between order statistics; `None`
-    /// for an empty sample. Non-finite values are left out.
-    pub fn of(values: impl IntoIterator<Item = f64>) -> Option<Stat> {
-        let mut v: Vec<f64> = values.into_iter().filter(|x| x.is_finite()).collect();
-        if v.is_empty() {
-            return None;
-        }
-        v.sort_by(f64::total_cmp);
-        let q = |p: f64| {
-            let h = (v.len() - 1) as f64 * p;
-            let (lo, hi) = (h.floor() as usize, h.ceil() as usize);
-            v[lo] + (v[hi] - v[lo]) * (h - lo as f64)
-        };
-        Some(Stat {
-            median: q(0.5),
-            q1: q(0.25),
-            q3: q(0.75),
-            n: v.len(),
-        })
-    }
-}
-
-/// Summary of one method's runs.
-#[derive(Clone, Debug, Serialize)]
-pub struct MethodSummary {
-    pub method: Method,
-    pub runs: usize,
-    pub completed: usize,
-    /// Medians/IQR over the runs that reached each milestone.
-    pub milestones: BTreeMap<String, Option<Stat>>,
-    pub t99_over_lower_bound: Option<Stat>,
-    pub path_length_total: Option<Stat>,
-    pub overlap: Option<Stat>,
-    pub min_separation: Option<Stat>,
-    pub min_separation_after_5s: Option<Stat>,
-    pub reselections: Option<Stat>,
-    pub rudder_saturation_share: Option<Stat>,
-    pub lower_bound: Option<Stat>,
-}
-
-/// Summarises results per method, in the order the methods first appear.
-pub fn summarize(results: &[RunResult]) -> Vec<MethodSummary> {
-    let mut methods: Vec<Method> = Vec::new();
-    for r in results {
-        if !methods.contains(&r.method) {
-            methods.push(r.method);
-        }
-    }
-    methods
-        .into_iter()
-        .map(|m| {
-            let rs: Vec<&RunResult> = results.iter().filter(|r| r.method == m).collect();
-            let stat = |f: &dyn Fn(&RunResult) -> f64| Stat::of(rs.iter().map(|r| f(r)));
-            let milestones = MILESTONES
-                .iter()
-                .enumerate()
-                .map(|(k, pct)| {
-                    (
-                        format!("t{pct}"),
-                        Stat::of(rs.iter().filter_map(|r| r.milestones.get(k))),
-                    )
-                })
-                .collect();
-            MethodSummary {
-                method: m,
-                runs: rs.len(),
-                completed: rs.iter().filter(|r| r.completed).count(),
-                milestones,
-                t99_over_lower_bound: Stat::of(
-                    rs.iter()
-                        .filter_map(|r| r.t99.map(|t| t / r.lower_bound.max(1e-9))),
-                ),
-                path_length_total: stat(&|r| r.path_length_total),
-                overlap: stat(&|r| r.overlap),
-                min_separation: stat(&|r| r.min_separation),
-                min_separation_after_5s: stat(&|r| r.min_separation_after_5s),
-                reselections: stat(&|r| r.reselections as f64),
-                rudder_saturation_share: stat(&|r| r.rudder_saturation_share),
-                lower_bound: stat(&|r| r.lower_bound),
-            }
-        })
-        .collect()
-}
-
-fn fmt_stat(s: &Option<Stat>, scale: f64, prec: usize) -> String {
-    match s {
-        None => "–".to_string(),
-        Some(s) => format!(
-            "{:.p$} [{:.p$}–{:.p$}]",
-            s.median * scale,
-            s.q1 * scale,
-            s.q3 * scale,
-            p = prec
-        ),
-    }
-}
-
-/// The readable table: one column per method, median [IQR] per metric.
-pub fn table(summaries: &[MethodSummary]) -> String {
-    let mut rows: Vec<(String, Vec<String>)> = Vec::new();
-    rows.push((
-        "completed".into(),
-        summaries
-            .iter()
-            .map(|s| format!("{}/{}", s.completed, s.runs))
-            .collect(),
-    ));
-    for pct in MILESTONES {
-        let key = format!("t{pct}");
-        let label = if pct == 99 {
-            "time to 99 % [s]".to_string()
-        } else {
-            format!("time to {pct} % [s]")
-        };
-        rows.push((
-            label,
-            summaries
-                .iter()
-                .map(|s| fmt_stat(s.milestones.get(&key).unwrap_or(&None), 1.0, 1))
-                .collect(),
-        ));
-    }
-    let mut add = |label: &str, f: &dyn Fn(&MethodSummary) -> String| {
-        rows.push((label.to_string(), summaries.iter().map(f).collect()));
-    };
-    add("t99 / lower bound", &|s| {
-        fmt_stat(&s.t99_over_lower_bound, 1.0, 2)
-    });
-    add("lower bound [s]", &|s| fmt_stat(&s.lower_bound, 1.0, 1));
-    add("path length, total [m]", &|s| {
-        fmt_stat(&s.path_length_total, 1.0, 0)
-    });
-    add("overlap", &|s| fmt_stat(&s.overlap, 1.0, 2));
-    add("min separation [m]", &|s| {
-        fmt_stat(&s.min_separation, 1.0, 2)
-    });
-    add("min separation after 5 s [m]", &|s| {
-        fmt_stat(&s.min_separation_after_5s, 1.0, 2)
-    });
-    add("target re-selections", &|s| {
-        fmt_stat(&s.reselections, 1.0, 0)
-    });
-    add("rudder saturated [%]", &|s| {
-        fmt_stat(&s.rudder_saturation_share, 100.0, 1)
-    });
-    let w0 = rows.iter().map(|r| r.0.chars().count()).max().unwrap_or(0);
-    let mut widths: Vec<usize> = summaries.iter().map(|s| s.method.name().len()).collect();
-    for (_, cells) in &rows {
-        for (k, c) in cells.iter().enumerate() {
-            widths[k] = widths[k].max(c.chars().count());
-        }
-    }
-    let mut out = String::new();
-    let pad = |s: &str, w: usize| format!("{s}{}", " ".repeat(w.saturating_sub(s.chars().count())));
-    out.push_str(&pad("median [IQR]", w0));
-    for (k, s) in summaries.iter().enumerate() {
-        out.push_str("  ");
-        out.push_str(&pad(s.method.name(), widths[k]));
-    }
-    out.push('\n');
-    for (label, cells) in &rows {
-        out.push_str(&pad(label, w0));
-        for (k, c) in cells.iter().enumerate() {
-            out.push_str("  ");
-            out.push_str(&pad(c, widths[k]));
-        }
-        out.push('\n');
-    }
-    out
-}
-
 /// Writes traces as JSON lines (one tick a line) or, for a `.csv` path, CSV
 /// (one vessel-tick a row).
 pub fn write_trace(
@@ -563,78 +384,5 @@ pub fn parse_init(text: &str) -> Result<Vec<InitialState>, SimulateError> {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn seeds_and_areas_parse() {
-        assert_eq!(parse_seeds("3").unwrap(), vec![1, 2, 3]);
-        assert_eq!(parse_seeds("4,9").unwrap(), vec![4, 9]);
-        assert_eq!(parse_seeds("10..13").unwrap(), vec![10, 11, 12]);
-        assert_eq!(parse_seeds("10..=11").unwrap(), vec![10, 11]);
-        assert!(parse_seeds("x").is_err());
-        assert!(parse_seeds("5..5").is_err());
-        let (a, b) = parse_area("30x20:50").unwrap();
-        assert_eq!((a.w, a.h, b.w, b.h), (30.0, 20.0, 50.0, 50.0));
-        assert!(parse_area("30").is_err());
-        assert!(parse_area("-1:5").is_err());
-    }
-
-    #[test]
-    fn stat_quantiles() {
-        let s = Stat::of([1.0, 2.0, 3.0, 4.0, 5.0]).unwrap();
-        assert_eq!((s.q1, s.median, s.q3, s.n), (2.0, 3.0, 4.0, 5));
-        let s = Stat::of([4.0, 1.0]).unwrap();
-        assert_eq!(s.median, 2.5);
-        assert!(Stat::of([f64::INFINITY]).is_none());
-    }
-
-    #[test]
-    fn init_file_is_checked() {
-        assert_eq!(
-            parse_init(r#"[{"x":1,"y":2,"vx":0,"vy":0.5}]"#)
-                .unwrap()
-                .len(),
-            1
-        );
-        assert!(parse_init("[]").is_err());
-        assert!(parse_init(r#"[{"x":1,"y":2}]"#).is_err());
-        assert!(parse_init("{").is_err());
-    }
-
-    #[test]
-    fn initial_states_are_deterministic_and_inside() {
-        let cfg = PlannerConfig::default();
-        let a = initial_states(&cfg, 5, 7);
-        assert_eq!(a, initial_states(&cfg, 5, 7));
-        assert_ne!(a, initial_states(&cfg, 5, 8));
-        for s in a {
-            assert!(s.x.abs() <= 15.0 && s.y.abs() <= 15.0);
-            assert!(s.vx.abs() <= 1.0 && s.vy.abs() <= 1.0);
-        }
-    }
-
-    #[test]
-    fn a_run_is_deterministic_and_completes() {
-        let spec = RunSpec {
-            method: Method::Paper,
-            seed: 3,
-            vessels: 5,
-            cfg: PlannerConfig::default(),
-            init: None,
-            max_time: 400.0,
-            trace: false,
-        };
-        let (a, _) = run(&spec).unwrap();
-        let (b, _) = run(&spec).unwrap();
-        assert!(a.completed, "{a:?}");
-        assert_eq!(a.t99, b.t99);
-        assert_eq!(a.path_length_total, b.path_length_total);
-        // completion never before the area is full (20 s with the defaults)
-        assert!(a.t99.unwrap() >= 20.0);
-        assert!(a.overlap >= 1.0);
-        assert!(a.lower_bound > 0.0 && a.lower_bound < a.t99.unwrap());
-        let m = &a.milestones;
-        assert!(m.t30.unwrap() <= m.t45.unwrap() && m.t90.unwrap() <= m.t99.unwrap());
-    }
-}
+#[path = "tests.rs"]
+mod tests;

@@ -1,0 +1,74 @@
+
+use super::*;
+
+#[test]
+fn seeds_and_areas_parse() {
+    assert_eq!(parse_seeds("3").unwrap(), vec![1, 2, 3]);
+    assert_eq!(parse_seeds("4,9").unwrap(), vec![4, 9]);
+    assert_eq!(parse_seeds("10..13").unwrap(), vec![10, 11, 12]);
+    assert_eq!(parse_seeds("10..=11").unwrap(), vec![10, 11]);
+    assert!(parse_seeds("x").is_err());
+    assert!(parse_seeds("5..5").is_err());
+    let (a, b) = parse_area("30x20:50").unwrap();
+    assert_eq!((a.w, a.h, b.w, b.h), (30.0, 20.0, 50.0, 50.0));
+    assert!(parse_area("30").is_err());
+    assert!(parse_area("-1:5").is_err());
+}
+
+#[test]
+fn stat_quantiles() {
+    let s = Stat::of([1.0, 2.0, 3.0, 4.0, 5.0]).unwrap();
+    assert_eq!((s.q1, s.median, s.q3, s.n), (2.0, 3.0, 4.0, 5));
+    let s = Stat::of([4.0, 1.0]).unwrap();
+    assert_eq!(s.median, 2.5);
+    assert!(Stat::of([f64::INFINITY]).is_none());
+}
+
+#[test]
+fn init_file_is_checked() {
+    assert_eq!(
+        parse_init(r#"[{"x":1,"y":2,"vx":0,"vy":0.5}]"#)
+            .unwrap()
+            .len(),
+        1
+    );
+    assert!(parse_init("[]").is_err());
+    assert!(parse_init(r#"[{"x":1,"y":2}]"#).is_err());
+    assert!(parse_init("{").is_err());
+}
+
+#[test]
+fn initial_states_are_deterministic_and_inside() {
+    let cfg = PlannerConfig::default();
+    let a = initial_states(&cfg, 5, 7);
+    assert_eq!(a, initial_states(&cfg, 5, 7));
+    assert_ne!(a, initial_states(&cfg, 5, 8));
+    for s in a {
+        assert!(s.x.abs() <= 15.0 && s.y.abs() <= 15.0);
+        assert!(s.vx.abs() <= 1.0 && s.vy.abs() <= 1.0);
+    }
+}
+
+#[test]
+fn a_run_is_deterministic_and_completes() {
+    let spec = RunSpec {
+        method: Method::Paper,
+        seed: 3,
+        vessels: 5,
+        cfg: PlannerConfig::default(),
+        init: None,
+        max_time: 400.0,
+        trace: false,
+    };
+    let (a, _) = run(&spec).unwrap();
+    let (b, _) = run(&spec).unwrap();
+    assert!(a.completed, "{a:?}");
+    assert_eq!(a.t99, b.t99);
+    assert_eq!(a.path_length_total, b.path_length_total);
+    // completion never before the area is full (20 s with the defaults)
+    assert!(a.t99.unwrap() >= 20.0);
+    assert!(a.overlap >= 1.0);
+    assert!(a.lower_bound > 0.0 && a.lower_bound < a.t99.unwrap());
+    let m = &a.milestones;
+    assert!(m.t30.unwrap() <= m.t45.unwrap() && m.t90.unwrap() <= m.t99.unwrap());
+}
