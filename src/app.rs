@@ -14,7 +14,7 @@ use crate::api::{AppState, router};
 use crate::geo::LatLon;
 use crate::link::{EndpointConfig, EndpointSpec, Link, LinkConfig, LinkError, LinkEvent};
 use crate::mission::Missions;
-use crate::mission::events::{MissionEvent, Published};
+use crate::mission::events::{EventBus, MissionEvent, Published};
 use crate::mission::spec::{AreaSpec, FleetSpec, GuidanceStyle, MissionSpec};
 use crate::planner::Method;
 use crate::sim::{SimConfig, SimFleet};
@@ -221,25 +221,7 @@ impl App {
                 cfg.speedup
             )));
         }
-        let (token, new_token) = match &cfg.token {
-            Some(t) if t.len() >= 16 => (t.clone(), None),
-            Some(_) => {
-                return Err(AppError::Config(
-                    "the API token must be at least 16 characters".into(),
-                ));
-            }
-            None => {
-                let path = cfg
-                    .db
-                    .parent()
-                    .unwrap_or(std::path::Path::new("."))
-                    .join("api-token");
-                let (t, new) = crate::api::auth::load_or_create_token(&path).map_err(|e| {
-                    AppError::Config(format!("API token file {}: {e}", path.display()))
-                })?;
-                (t.clone(), new.then_some(t))
-            }
-        };
+        let (token, new_token) = api_token(&cfg)?;
         let mavlink = endpoints_with_signing(&cfg)?;
         for e in &mavlink {
             if e.signing.is_none() && e.endpoint.beyond_loopback() {
@@ -247,24 +229,10 @@ impl App {
             }
         }
         let store = Store::open(&cfg.db).await?;
-        let tlog = cfg
-            .tlog_dir
-            .as_ref()
-            .map(|d| d.join(format!("usv-gcs-{}.tlog", crate::store::now_ms())));
-        let (endpoints, signing) = EndpointSpec::split(&mavlink);
         // the link's receive path and the control loops run on a runtime of
         // their own: no request, however heavy, waits in front of a tick
         let control = Control::new()?;
-        let link = control
-            .handle()
-            .spawn(Link::start(LinkConfig {
-                endpoints,
-                signing,
-                tlog,
-                ..Default::default()
-            }))
-            .await
-            .map_err(|e| AppError::Config(format!("link task: {e}")))??;
+        let link = start_link(&cfg, &mavlink, &control).await?;
         // the first UDP endpoint: where built-in boats talk (with its key)
         let sim_endpoint = link.local_addrs().iter().position(|a| a.is_some());
         let mavlink_addr = sim_endpoint.and_then(|i| link.local_addrs()[i]);
@@ -275,77 +243,21 @@ impl App {
             control.handle().clone(),
             cfg.tlog_dir.clone(),
         );
-        let interrupted = missions
-            .recover()
-            .await
-            .map_err(|e| AppError::Config(e.to_string()))?;
-        if !interrupted.is_empty() {
-            tracing::warn!(
-                ?interrupted,
-                "missions interrupted by the last stop; resume them to continue"
-            );
-        }
-        if cfg.default_mission && store.missions().await?.is_empty() {
-            let spec = default_mission(cfg.origin);
-            store
-                .insert_mission(
-                    &spec.name,
-                    &serde_json::to_string(&spec).unwrap_or_default(),
-                )
-                .await?;
-        }
+        recover_and_seed(&missions, &store, &cfg).await?;
         let tasks = TaskTracker::new();
         let stop = CancellationToken::new();
-        // keep the tables bounded: now, then every ten minutes
-        {
-            let (store, retention) = (store.clone(), cfg.retention);
-            let stop = stop.clone();
-            tasks.spawn(async move {
-                let mut every = tokio::time::interval(std::time::Duration::from_secs(600));
-                loop {
-                    tokio::select! {
-                        _ = every.tick() => {}
-                        _ = stop.cancelled() => break,
-                    }
-                    match store.prune(retention).await {
-                        Ok(0) => {}
-                        Ok(n) => tracing::info!(rows = n, "pruned old rows"),
-                        Err(e) => tracing::warn!(error = %e, "pruning old rows failed"),
-                    }
-                }
-            });
-        }
-        // remember every vessel heard
-        {
-            let (store, link, bus) = (store.clone(), link.clone(), missions.bus().clone());
-            let mut ev = link.subscribe();
-            let stop = stop.clone();
-            tasks.spawn(async move {
-                loop {
-                    let e = tokio::select! {
-                        e = ev.recv() => match e {
-                            Ok(e) => e,
-                            Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => continue,
-                            Err(_) => break,
-                        },
-                        _ = stop.cancelled() => break,
-                    };
-                    if let LinkEvent::Appeared { system_id, .. } | LinkEvent::Regained { system_id } = &e
-                        && let Some(v) = link.vehicle(*system_id)
-                    {
-                        store.queue(Write::VesselSeen {
-                            sysid: v.system_id as i64,
-                            vehicle_type: v.vehicle_type as i64,
-                            autopilot: v.autopilot as i64,
-                            address: v.address.clone(),
-                        });
-                    }
-                    if matches!(e, LinkEvent::Lost { .. } | LinkEvent::Regained { .. } | LinkEvent::SysidConflict { .. } | LinkEvent::Rejected { .. } | LinkEvent::RouteMoved { .. } | LinkEvent::Suppressed { .. }) {
-                        bus.publish(Published::global(None, MissionEvent::Link(e)));
-                    }
-                }
-            });
-        }
+        tasks.spawn(prune_every_ten_minutes(
+            store.clone(),
+            cfg.retention,
+            stop.clone(),
+        ));
+        let bus = missions.bus().clone();
+        tasks.spawn(record_link_events(
+            link.clone(),
+            store.clone(),
+            bus,
+            stop.clone(),
+        ));
         let state = AppState {
             link: link.clone(),
             store: store.clone(),
@@ -357,57 +269,11 @@ impl App {
             ws: Default::default(),
             shutdown: stop.clone(),
         };
-        let listener =
-            tokio::net::TcpListener::bind(cfg.http)
-                .await
-                .map_err(|e| AppError::Http {
-                    addr: cfg.http,
-                    source: e,
-                })?;
-        let http_addr = listener.local_addr().map_err(|e| AppError::Http {
-            addr: cfg.http,
-            source: e,
-        })?;
-        let app = router(state);
-        {
-            let stop = stop.clone();
-            tasks.spawn(async move {
-                let serve = axum::serve(
-                    listener,
-                    app.into_make_service_with_connect_info::<SocketAddr>(),
-                )
-                .with_graceful_shutdown(stop.cancelled_owned());
-                if let Err(e) = serve.await {
-                    tracing::error!(error = %e, "HTTP server stopped");
-                }
-            });
-        }
-        let sim = if cfg.sim > 0 {
-            let target = mavlink_addr
-                .map(|a| {
-                    if a.ip().is_unspecified() {
-                        SocketAddr::new([127, 0, 0, 1].into(), a.port())
-                    } else {
-                        a
-                    }
-                })
-                .ok_or_else(|| AppError::Config("--sim needs a UDP MAVLink endpoint".into()))?;
-            let mut sc = SimConfig::new(cfg.sim, target);
-            sc.speedup = cfg.speedup;
-            sc.origin = cfg.origin;
-            sc.seed = cfg.sim_seed;
-            sc.prearm_s = cfg.sim_prearm_s;
-            sc.current_mps = cfg.sim_current_mps;
-            sc.current_to_deg = 90.0;
-            sc.gust_mps = cfg.sim_gust_mps;
-            sc.validate().map_err(AppError::Config)?;
-            sc.signing = sim_endpoint
-                .and_then(|i| mavlink[i].signing.as_ref())
-                .map(|s| s.key.clone());
-            Some(SimFleet::spawn(sc).await.map_err(AppError::Sim)?)
-        } else {
-            None
-        };
+        let http_addr = serve_http(cfg.http, state, &tasks, stop.clone()).await?;
+        let signing_key = sim_endpoint
+            .and_then(|i| mavlink[i].signing.as_ref())
+            .map(|s| s.key.clone());
+        let sim = built_in_boats(&cfg, mavlink_addr, signing_key).await?;
         Ok(App {
             http_addr,
             mavlink_addr,
@@ -452,4 +318,187 @@ impl App {
         drop(self.sim);
         self.control.stop();
     }
+}
+
+/// The API token: configured (at least 16 characters), or the `api-token`
+/// file beside the database, made with a random token on first start (then
+/// also returned, to be printed once).
+fn api_token(cfg: &ServeConfig) -> Result<(String, Option<String>), AppError> {
+    match &cfg.token {
+        Some(t) if t.len() >= 16 => Ok((t.clone(), None)),
+        Some(_) => Err(AppError::Config(
+            "the API token must be at least 16 characters".into(),
+        )),
+        None => {
+            let path = cfg
+                .db
+                .parent()
+                .unwrap_or(std::path::Path::new("."))
+                .join("api-token");
+            let (t, new) = crate::api::auth::load_or_create_token(&path)
+                .map_err(|e| AppError::Config(format!("API token file {}: {e}", path.display())))?;
+            Ok((t.clone(), new.then_some(t)))
+        }
+    }
+}
+
+/// The link on the control runtime, with the server's rotating tlog.
+async fn start_link(
+    cfg: &ServeConfig,
+    mavlink: &[EndpointSpec],
+    control: &Control,
+) -> Result<Link, AppError> {
+    let tlog = cfg
+        .tlog_dir
+        .as_ref()
+        .map(|d| d.join(format!("usv-gcs-{}.tlog", crate::store::now_ms())));
+    let (endpoints, signing) = EndpointSpec::split(mavlink);
+    control
+        .handle()
+        .spawn(Link::start(LinkConfig {
+            endpoints,
+            signing,
+            tlog,
+            ..Default::default()
+        }))
+        .await
+        .map_err(|e| AppError::Config(format!("link task: {e}")))?
+        .map_err(Into::into)
+}
+
+/// Missions the last stop interrupted are marked so (and their boats told
+/// to LOITER when heard); an empty database gets the default mission.
+async fn recover_and_seed(
+    missions: &Missions,
+    store: &Store,
+    cfg: &ServeConfig,
+) -> Result<(), AppError> {
+    let interrupted = missions
+        .recover()
+        .await
+        .map_err(|e| AppError::Config(e.to_string()))?;
+    if !interrupted.is_empty() {
+        tracing::warn!(
+            ?interrupted,
+            "missions interrupted by the last stop; resume them to continue"
+        );
+    }
+    if cfg.default_mission && store.missions().await?.is_empty() {
+        let spec = default_mission(cfg.origin);
+        let text = serde_json::to_string(&spec).unwrap_or_default();
+        store.insert_mission(&spec.name, &text).await?;
+    }
+    Ok(())
+}
+
+/// Keeps the tables bounded: now, then every ten minutes, until `stop`.
+async fn prune_every_ten_minutes(
+    store: Store,
+    retention: Option<std::time::Duration>,
+    stop: CancellationToken,
+) {
+    let mut every = tokio::time::interval(std::time::Duration::from_secs(600));
+    loop {
+        tokio::select! {
+            _ = every.tick() => {}
+            _ = stop.cancelled() => break,
+        }
+        match store.prune(retention).await {
+            Ok(0) => {}
+            Ok(n) => tracing::info!(rows = n, "pruned old rows"),
+            Err(e) => tracing::warn!(error = %e, "pruning old rows failed"),
+        }
+    }
+}
+
+/// Remembers every vessel heard, and records the link events of note
+/// (loss, conflicts, refusals, moves) outside any mission, until `stop`.
+async fn record_link_events(link: Link, store: Store, bus: EventBus, stop: CancellationToken) {
+    let mut ev = link.subscribe();
+    loop {
+        let e = tokio::select! {
+            e = ev.recv() => match e {
+                Ok(e) => e,
+                Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => continue,
+                Err(_) => break,
+            },
+            _ = stop.cancelled() => break,
+        };
+        if let LinkEvent::Appeared { system_id, .. } | LinkEvent::Regained { system_id } = &e
+            && let Some(v) = link.vehicle(*system_id)
+        {
+            store.queue(Write::VesselSeen {
+                sysid: v.system_id as i64,
+                vehicle_type: v.vehicle_type as i64,
+                autopilot: v.autopilot as i64,
+                address: v.address.clone(),
+            });
+        }
+        if matches!(
+            e,
+            LinkEvent::Lost { .. }
+                | LinkEvent::Regained { .. }
+                | LinkEvent::SysidConflict { .. }
+                | LinkEvent::Rejected { .. }
+                | LinkEvent::RouteMoved { .. }
+                | LinkEvent::Suppressed { .. }
+        ) {
+            bus.publish(Published::global(None, MissionEvent::Link(e)));
+        }
+    }
+}
+
+/// The API and dashboard on `addr`, stopping gracefully at `stop`; the
+/// address bound.
+async fn serve_http(
+    addr: SocketAddr,
+    state: AppState,
+    tasks: &TaskTracker,
+    stop: CancellationToken,
+) -> Result<SocketAddr, AppError> {
+    let http_err = |source| AppError::Http { addr, source };
+    let listener = tokio::net::TcpListener::bind(addr)
+        .await
+        .map_err(http_err)?;
+    let bound = listener.local_addr().map_err(http_err)?;
+    let app = router(state).into_make_service_with_connect_info::<SocketAddr>();
+    tasks.spawn(async move {
+        let serve = axum::serve(listener, app).with_graceful_shutdown(stop.cancelled_owned());
+        if let Err(e) = serve.await {
+            tracing::error!(error = %e, "HTTP server stopped");
+        }
+    });
+    Ok(bound)
+}
+
+/// `--sim N` boats talking to the first UDP endpoint over loopback (signed
+/// with its key, if it has one).
+async fn built_in_boats(
+    cfg: &ServeConfig,
+    mavlink_addr: Option<SocketAddr>,
+    signing: Option<crate::link::SigningKey>,
+) -> Result<Option<SimFleet>, AppError> {
+    if cfg.sim == 0 {
+        return Ok(None);
+    }
+    let target = mavlink_addr
+        .map(|a| {
+            if a.ip().is_unspecified() {
+                SocketAddr::new([127, 0, 0, 1].into(), a.port())
+            } else {
+                a
+            }
+        })
+        .ok_or_else(|| AppError::Config("--sim needs a UDP MAVLink endpoint".into()))?;
+    let mut sc = SimConfig::new(cfg.sim, target);
+    sc.speedup = cfg.speedup;
+    sc.origin = cfg.origin;
+    sc.seed = cfg.sim_seed;
+    sc.prearm_s = cfg.sim_prearm_s;
+    sc.current_mps = cfg.sim_current_mps;
+    sc.current_to_deg = 90.0;
+    sc.gust_mps = cfg.sim_gust_mps;
+    sc.validate().map_err(AppError::Config)?;
+    sc.signing = signing;
+    Ok(Some(SimFleet::spawn(sc).await.map_err(AppError::Sim)?))
 }

@@ -127,6 +127,53 @@ fn suite_cmd(a: &SimulateArgs, base: &PlannerConfig) -> Result<(), Failure> {
 }
 
 pub fn run(a: SimulateArgs) -> Result<(), Failure> {
+    let cfg = scenario(&a)?;
+    if !(a.max_time.is_finite() && a.max_time > 0.0) {
+        return Err(usage(format!("--max-time {}: must be > 0 s", a.max_time)));
+    }
+    let (init, vessels) = initial(&a)?;
+    if a.suite.is_some() {
+        return suite_cmd(&a, &cfg);
+    }
+    let mut methods = a.method.clone();
+    methods.dedup();
+    let seeds: Vec<u64> = a.seeds.as_ref().map_or(vec![1], |s| s.0.clone());
+    let (max_time, trace) = (a.max_time, a.trace.is_some());
+    let specs: Vec<RunSpec> = methods
+        .iter()
+        .flat_map(|&m| {
+            let (cfg, init) = (&cfg, &init);
+            seeds.iter().map(move |&seed| RunSpec {
+                method: m,
+                seed,
+                vessels,
+                cfg: cfg.clone(),
+                init: init.clone(),
+                max_time,
+                trace,
+            })
+        })
+        .collect();
+    let bar = ProgressBar::new(specs.len() as u64);
+    if a.json || specs.len() < 2 || !std::io::stderr().is_terminal() {
+        bar.set_draw_target(ProgressDrawTarget::hidden());
+    }
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} runs, {elapsed} (eta {eta})")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let runs = simulate::run_all(&specs, || bar.inc(1))?;
+    bar.finish_and_clear();
+    if let Some(path) = &a.trace {
+        write_trace(path, &runs)?;
+    }
+    let results: Vec<_> = runs.into_iter().map(|(r, _)| r).collect();
+    report(&a, &cfg, vessels, seeds.len(), &results)
+}
+
+/// The planner settings and scenario: defaults < --config < --static /
+/// --area / --growth < --set.
+fn scenario(a: &SimulateArgs) -> Result<PlannerConfig, Failure> {
     let mut cfg = match &a.config {
         Some(path) => {
             let text = std::fs::read_to_string(path)
@@ -162,9 +209,11 @@ pub fn run(a: SimulateArgs) -> Result<(), Failure> {
         cfg.set(k.trim(), v.trim())
             .map_err(|e| usage(format!("--set {kv}: {e}")))?;
     }
-    if !(a.max_time.is_finite() && a.max_time > 0.0) {
-        return Err(usage(format!("--max-time {}: must be > 0 s", a.max_time)));
-    }
+    Ok(cfg)
+}
+
+/// The initial states from --init (if given) and the number of vessels.
+fn initial(a: &SimulateArgs) -> Result<(Option<Vec<simulate::InitialState>>, usize), Failure> {
     let init = match &a.init {
         Some(path) => {
             let text = std::fs::read_to_string(path)
@@ -183,88 +232,61 @@ pub fn run(a: SimulateArgs) -> Result<(), Failure> {
         (Some(v), _) => v.len(),
         (None, n) => n.unwrap_or(5) as usize,
     };
-    if a.suite.is_some() {
-        return suite_cmd(&a, &cfg);
-    }
-    let mut methods = a.method.clone();
-    methods.dedup();
-    let seeds: Vec<u64> = a.seeds.as_ref().map_or(vec![1], |s| s.0.clone());
-    let seeds = &seeds;
-    let (max_time, trace) = (a.max_time, a.trace.is_some());
-    let specs: Vec<RunSpec> = methods
-        .iter()
-        .flat_map(|&m| {
-            let cfg = &cfg;
-            let init = &init;
-            seeds.iter().map(move |&seed| RunSpec {
-                method: m,
-                seed,
-                vessels,
-                cfg: cfg.clone(),
-                init: init.clone(),
-                max_time,
-                trace,
-            })
-        })
-        .collect();
-    let bar = ProgressBar::new(specs.len() as u64);
-    if a.json || specs.len() < 2 || !std::io::stderr().is_terminal() {
-        bar.set_draw_target(ProgressDrawTarget::hidden());
-    }
-    bar.set_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} runs, {elapsed} (eta {eta})")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
-    let runs = simulate::run_all(&specs, || bar.inc(1))?;
-    bar.finish_and_clear();
-    if let Some(path) = &a.trace {
-        let csv = path
-            .extension()
-            .is_some_and(|e| e.eq_ignore_ascii_case("csv"));
-        let f =
-            std::fs::File::create(path).with_context(|| format!("--trace {}", path.display()))?;
-        let mut w = std::io::BufWriter::new(f);
-        simulate::write_trace(&mut w, csv, &runs)
-            .with_context(|| format!("--trace {}", path.display()))?;
-        w.flush()
-            .with_context(|| format!("--trace {}", path.display()))?;
-    }
-    let results: Vec<_> = runs.into_iter().map(|(r, _)| r).collect();
-    let summary = simulate::summarize(&results);
+    Ok((init, vessels))
+}
+
+fn write_trace(
+    path: &std::path::Path,
+    runs: &[(simulate::RunResult, Vec<simulate::TraceTick>)],
+) -> Result<(), Failure> {
+    let csv = path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("csv"));
+    let f = std::fs::File::create(path).with_context(|| format!("--trace {}", path.display()))?;
+    let mut w = std::io::BufWriter::new(f);
+    simulate::write_trace(&mut w, csv, runs)
+        .with_context(|| format!("--trace {}", path.display()))?;
+    w.flush()
+        .with_context(|| format!("--trace {}", path.display()))?;
+    Ok(())
+}
+
+/// The runs and their summary: JSON lines, or the table.
+fn report(
+    a: &SimulateArgs,
+    cfg: &PlannerConfig,
+    vessels: usize,
+    seeds: usize,
+    results: &[simulate::RunResult],
+) -> Result<(), Failure> {
+    let summary = simulate::summarize(results);
     let out = std::io::stdout();
     let mut out = out.lock();
     if a.json {
-        for r in &results {
+        for r in results {
             let mut v = serde_json::to_value(r).context("serialising a run")?;
             v["kind"] = "run".into();
             writeln!(out, "{v}").context("stdout")?;
         }
         let v = serde_json::json!({ "kind": "summary", "config": cfg, "methods": summary });
         writeln!(out, "{v}").context("stdout")?;
-    } else {
-        let scenario = if cfg.growth == 0.0 {
-            format!("static {}×{} m", cfg.area_final.w, cfg.area_final.h)
-        } else {
-            format!(
-                "growing {}×{} → {}×{} m at {} m/s",
-                cfg.area_initial.w,
-                cfg.area_initial.h,
-                cfg.area_final.w,
-                cfg.area_final.h,
-                cfg.growth
-            )
-        };
-        writeln!(
-            out,
-            "usv-gcs simulate: {vessels} vessels, {} seed(s), {scenario}; cell {} m, d_s {} m, d_c {} m",
-            seeds.len(),
-            cfg.cell,
-            cfg.d_s,
-            cfg.d_c
-        )
-        .context("stdout")?;
-        writeln!(out).context("stdout")?;
-        write!(out, "{}", simulate::table(&summary)).context("stdout")?;
+        return Ok(());
     }
+    let scenario = if cfg.growth == 0.0 {
+        format!("static {}×{} m", cfg.area_final.w, cfg.area_final.h)
+    } else {
+        format!(
+            "growing {}×{} → {}×{} m at {} m/s",
+            cfg.area_initial.w, cfg.area_initial.h, cfg.area_final.w, cfg.area_final.h, cfg.growth
+        )
+    };
+    writeln!(
+        out,
+        "usv-gcs simulate: {vessels} vessels, {seeds} seed(s), {scenario}; cell {} m, d_s {} m, d_c {} m",
+        cfg.cell, cfg.d_s, cfg.d_c
+    )
+    .context("stdout")?;
+    writeln!(out).context("stdout")?;
+    write!(out, "{}", simulate::table(&summary)).context("stdout")?;
     Ok(())
 }

@@ -1,4 +1,3 @@
-
 use super::*;
 use crate::link::frame::{RxCounters, encode_v2, for_each_raw};
 use mavlink::MavHeader;

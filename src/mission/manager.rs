@@ -474,30 +474,8 @@ impl Missions {
         let sysids: Vec<u8> = serde_json::from_str(&run.vessels)
             .map_err(|e| MissionError::Internal(e.to_string()))?;
         resolved.check_tick(sysids.len(), self.inner.speedup)?;
-        let mut planner: Planner<FastMaps> = Planner::with_area(
-            resolved.cfg.clone(),
-            spec.method,
-            resolved.area(),
-            sysids.len(),
-        );
-        let mut from = match store.latest_snapshot(run.id).await? {
-            Some(s) => {
-                let (maps, swept, cover) = decode_maps(&s.maps, planner.area().geom.cells())?;
-                planner
-                    .maps_mut()
-                    .load(maps, swept)
-                    .map_err(MissionError::Internal)?;
-                planner.advance_area(s.mission_time);
-                let metrics: RunMetrics = serde_json::from_str(&s.state).unwrap_or_default();
-                Restored {
-                    t: s.mission_time,
-                    metrics,
-                    cover_time: Some(cover),
-                    released: Vec::new(),
-                }
-            }
-            None => Restored::start(),
-        };
+        let snapshot = store.latest_snapshot(run.id).await?;
+        let (planner, mut from) = restored(&resolved, sysids.len(), snapshot)?;
         let (present, released) = self.found_on_resume(&sysids);
         if present.is_empty() {
             return Err(MissionError::Conflict(
@@ -559,6 +537,35 @@ impl Missions {
         }
         (present, released)
     }
+}
+
+/// A run's planner as its last snapshot left it (maps, area, metrics), or
+/// new when it has none.
+fn restored(
+    resolved: &Resolved,
+    boats: usize,
+    snapshot: Option<crate::store::SnapshotRow>,
+) -> Result<(Planner<FastMaps>, Restored), MissionError> {
+    let cfg = resolved.cfg.clone();
+    let mut planner: Planner<FastMaps> =
+        Planner::with_area(cfg, resolved.spec.method, resolved.area(), boats);
+    let Some(s) = snapshot else {
+        return Ok((planner, Restored::start()));
+    };
+    let (maps, swept, cover) = decode_maps(&s.maps, planner.area().geom.cells())?;
+    planner
+        .maps_mut()
+        .load(maps, swept)
+        .map_err(MissionError::Internal)?;
+    planner.advance_area(s.mission_time);
+    let metrics: RunMetrics = serde_json::from_str(&s.state).unwrap_or_default();
+    let from = Restored {
+        t: s.mission_time,
+        metrics,
+        cover_time: Some(cover),
+        released: Vec::new(),
+    };
+    Ok((planner, from))
 }
 
 #[cfg(test)]
