@@ -50,6 +50,7 @@ fn memory_mib() -> (Option<f64>, Option<f64>) {
     (kb("VmRSS:"), kb("VmHWM:"))
 }
 
+// Long on purpose: a measurement script: set-up, warm-up, measure, report, in order.
 pub async fn run(cfg: LoadConfig) -> Result<serde_json::Value, String> {
     let dir = std::env::temp_dir().join(format!("usv-gcs-load-{}", std::process::id()));
     std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;

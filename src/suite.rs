@@ -102,6 +102,7 @@ pub struct SuiteResult {
 }
 
 /// Runs the suite: every scenario × fleet size × method × seed.
+// Long on purpose: the suite's grid of scenarios, runs and lower bounds, in order.
 pub fn run(
     base: &PlannerConfig,
     methods: &[Method],
@@ -420,6 +421,7 @@ const COLOURS: [&str; 7] = [
 ];
 
 /// Side-by-side line-chart panels as one SVG document.
+// Long on purpose: an SVG drawn element by element.
 fn svg_panels(title: &str, xlabel: &str, ylabel: &str, panels: &[Panel]) -> String {
     let (pw, ph, ml, mt, mb) = (330.0, 260.0, 50.0, 40.0, 45.0);
     let width = ml + panels.len() as f64 * pw + 130.0;

@@ -107,6 +107,9 @@ fn link_figures(r: &mut Registry, s: &AppState) {
         "frames refused by MAVLink 2 signing",
         rejected,
     );
+}
+
+fn fleet_figures(r: &mut Registry, s: &AppState) {
     let vehicles = s.link.vehicles();
     let n = |f: &dyn Fn(&crate::link::VehicleState) -> bool| {
         vehicles.iter().filter(|v| f(v)).count() as f64
@@ -265,6 +268,7 @@ fn store_and_ws_figures(r: &mut Registry, s: &AppState) {
 pub fn render(s: &AppState) -> Result<String, std::fmt::Error> {
     let mut r = Registry::default();
     link_figures(&mut r, s);
+    fleet_figures(&mut r, s);
     mission_figures(&mut r, s);
     store_and_ws_figures(&mut r, s);
     let mut out = String::new();

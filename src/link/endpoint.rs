@@ -178,6 +178,7 @@ async fn serve_stream<S: AsyncRead + AsyncWrite + Unpin>(
     }
 }
 
+// Long on purpose: one arm per transport (UDP, TCP client, TCP server, serial), each its receive loop.
 pub(crate) async fn run(inner: Weak<Inner>, idx: usize, rx: Rx) {
     match rx {
         Rx::Udp { sock, peer } => {

@@ -385,6 +385,7 @@ impl Fleet {
     }
 
     /// Applies one message; returns the events it causes.
+    // Long on purpose: one arm per telemetry message folded into the vehicle table: the table reads best whole.
     pub fn apply(
         &mut self,
         sysid: u8,

@@ -97,6 +97,7 @@ pub fn for_each_raw_stream<'a>(
     scan(buf, c, true, f)
 }
 
+// Long on purpose: the frame scanner's state machine over one buffer (start byte, header, CRC, resync), kept in one place.
 fn scan<'a>(
     buf: &'a [u8],
     c: &mut RxCounters,

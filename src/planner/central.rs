@@ -242,6 +242,7 @@ impl Central {
     }
 
     /// One tick of allocation; returns each present boat's task.
+    // Long on purpose: the allocation's numbered steps share the lane counts and runs of one tick; the tests and the standard suite pin its results.
     pub fn plan(
         &mut self,
         t: f64,

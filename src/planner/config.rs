@@ -250,6 +250,7 @@ impl PlannerConfig {
     /// can have; the error names the first bad one. These bounds also cap
     /// everything the planner allocates from a parameter (grids by
     /// [`MAX_CELLS`], the safety filter's rollouts by [`MAX_ROLLOUT_STEPS`]).
+    // Long on purpose: one physical range check per parameter, in the order of the struct.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let within = |f: &str, v: f64, lo: f64, hi: f64, unit: &str| {
             check(f, v, v >= lo && v <= hi, &format!("in [{lo}, {hi}]{unit}"))

@@ -181,6 +181,7 @@ impl MapEngine for FastMaps {
         }
     }
 
+    // Long on purpose: the hot loop of sensing (every boat's footprint, word by word), kept whole for the compiler; the naive oracle pins it.
     fn sense(&mut self, area: &Area, positions: &[Option<Vec2>], d_s: f64, added: &mut [usize]) {
         let g = self.geom;
         let b = area.bounds();

@@ -153,6 +153,7 @@ fn worst_margin(
 
 /// Filters one command. `others` are the boats (and obstacles) near enough
 /// to matter.
+// Long on purpose: the candidate search of BEYOND.md §S over one rollout state; splitting it would pass that state around for nothing.
 pub fn filter(
     params: &VesselParams,
     sp: &SafetyParams,

@@ -146,6 +146,7 @@ pub fn select_fast(area: &Area, map: &[u64], q: &SelectQuery) -> Option<usize> {
     (best.1 != usize::MAX).then_some(best.1)
 }
 
+// Long on purpose: the hot loop of target selection (eq 11 over one grid column), kept whole for the compiler; the naive oracle pins it.
 fn scan_column(
     area: &Area,
     active: &[u64],

@@ -288,6 +288,7 @@ fn sign_lock(s: &Mutex<Signer>) -> std::sync::MutexGuard<'_, Signer> {
 
 /// A boat's I/O loop: socket in, simulated time by the wall clock × speed-up,
 /// socket out, with the configured faults.
+// Long on purpose: one boat's I/O loop: socket, signing, loss, latency and clock in one select.
 async fn run_boat(
     sock: UdpSocket,
     state: Arc<Mutex<Boat>>,

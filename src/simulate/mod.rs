@@ -131,6 +131,7 @@ pub struct TraceVessel {
 }
 
 /// Runs one headless simulation.
+// Long on purpose: the headless loop, whose order of operations the standard suite pins bit for bit.
 pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError> {
     let cfg = &spec.cfg;
     let n = spec.vessels;

@@ -41,6 +41,7 @@ pub enum Write {
     Flush(oneshot::Sender<()>),
 }
 
+// Long on purpose: one arm per kind of queued row, each its SQL: the table reads best whole.
 async fn apply(tx: &mut Transaction<'_, Sqlite>, w: &Write) -> Result<(), sqlx::Error> {
     match w {
         Write::Event {

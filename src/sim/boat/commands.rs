@@ -142,6 +142,7 @@ impl Boat {
         }));
     }
 
+    // Long on purpose: one arm per MAV_CMD with ArduPilot's answer: the table reads best whole.
     pub(super) fn command(
         &mut self,
         cmd: MavCmd,

@@ -9,6 +9,7 @@ use super::*;
 
 impl Boat {
     /// Handles one message from (system, component).
+    // Long on purpose: one arm per MAVLink message the boat answers, each a few lines: the table reads best whole.
     pub fn handle(&mut self, from: (u8, u8), msg: &MavMessage) {
         if let Some(ts) = msg.target_system_id()
             && ts != 0

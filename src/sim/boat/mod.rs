@@ -152,6 +152,7 @@ pub struct Boat {
 }
 
 impl Boat {
+    // Long on purpose: the autopilot's initial state and ArduPilot's parameter table, field by field.
     pub fn new(cfg: BoatConfig) -> Self {
         let vessel = {
             let mut v = Vessel::new(cfg.vessel, cfg.east, cfg.north, 0.0, 0.0);

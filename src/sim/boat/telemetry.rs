@@ -73,6 +73,7 @@ impl Boat {
     }
 
     /// Builds one telemetry message by id (None for ids we do not produce).
+    // Long on purpose: one arm per message the boat can send (a stream or MAV_CMD_REQUEST_MESSAGE): the table reads best whole.
     pub(super) fn message(&mut self, id: u32) -> Option<MavMessage> {
         let s = self.vessel.state;
         let compass = enu_to_compass(s.heading);
