@@ -115,6 +115,12 @@ async fn logs_honour_rust_log_and_name_who_commanded() {
         "{who}"
     );
     assert!(!line.contains(TOKEN), "the token itself is never logged");
+    // the request's span rides along
+    assert_eq!(v["span"]["method"], "POST", "{v}");
+    assert!(
+        v["span"]["uri"].as_str().unwrap().ends_with("/pause"),
+        "{v}"
+    );
     let created = wait_lines(&log, "for the upload", |l| l.contains("mission created")).await;
     assert!(serde_json::from_str::<Value>(&created).is_ok());
     // the default is info: a debug line of the request trace means RUST_LOG was read

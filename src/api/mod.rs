@@ -39,7 +39,7 @@ use serde_json::Value;
 use tower_http::compression::CompressionLayer;
 use tower_http::limit::RequestBodyLimitLayer;
 use tower_http::timeout::TimeoutLayer;
-use tower_http::trace::TraceLayer;
+use tower_http::trace::{DefaultMakeSpan, TraceLayer};
 use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
 use utoipa::{Modify, OpenApi};
 use utoipa_axum::router::OpenApiRouter;
@@ -236,7 +236,12 @@ pub fn router(state: AppState) -> Router {
             guard::check,
         ))
         .layer(axum::middleware::from_fn(guard::headers))
-        .layer(TraceLayer::new_for_http())
+        // a span per request (method, path) at info: the lines a handler
+        // logs carry it, and JSON logs name the request
+        .layer(
+            TraceLayer::new_for_http()
+                .make_span_with(DefaultMakeSpan::new().level(tracing::Level::INFO)),
+        )
         .with_state(state)
 }
 
