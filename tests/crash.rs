@@ -11,7 +11,6 @@ use std::time::{Duration, Instant};
 
 use common::*;
 use serde_json::json;
-use tokio::io::{AsyncBufReadExt, BufReader};
 use tokio::process::{Child, Command};
 use usv_gcs::sim::{SimConfig, SimFleet};
 use usv_gcs::store::Store;
@@ -37,19 +36,7 @@ async fn start_server(db: &std::path::Path, mav: u16) -> (Child, std::net::Socke
         .kill_on_drop(true)
         .spawn()
         .unwrap();
-    let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
-    let addr = tokio::time::timeout(Duration::from_secs(30), async {
-        loop {
-            // the UDP port of the killed process may take a moment to free
-            let l = lines.next_line().await.unwrap()?;
-            if let Some(rest) = l.strip_prefix("usv-gcs dashboard: http://") {
-                return rest.split('/').next().and_then(|a| a.parse().ok());
-            }
-        }
-    })
-    .await
-    .expect("the server starts");
-    tokio::spawn(async move { while let Ok(Some(_)) = lines.next_line().await {} });
+    let addr = printed_address(child.stdout.take().unwrap()).await;
     (child, addr.expect("the server printed its address"))
 }
 

@@ -6,26 +6,8 @@
 
 mod common;
 
-use std::path::PathBuf;
-
 use common::*;
 use serde_json::{Value, json};
-
-fn python() -> Option<PathBuf> {
-    let p = std::env::var_os("USV_GCS_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target/pyenv/bin/python")
-        });
-    if p.exists() {
-        return Some(p);
-    }
-    if std::env::var_os("USV_GCS_REQUIRE_PEERS").is_some() {
-        panic!("the Python venv is missing at {}", p.display());
-    }
-    eprintln!("skipped: no Python venv at {} (run tests/run)", p.display());
-    None
-}
 
 /// The end of a long message (the validator repeats the whole document).
 fn tail(s: &str) -> &str {

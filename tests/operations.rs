@@ -53,19 +53,9 @@ async fn serve(
             sink.lock().unwrap().push(l);
         }
     });
-    let mut lines = BufReader::new(child.stdout.take().unwrap()).lines();
-    let addr = tokio::time::timeout(Duration::from_secs(30), async {
-        loop {
-            let l = lines.next_line().await.unwrap()?;
-            if let Some(rest) = l.strip_prefix("usv-gcs dashboard: http://") {
-                return rest.split('/').next().and_then(|a| a.parse().ok());
-            }
-        }
-    })
-    .await
-    .expect("the server starts")
-    .expect("it printed its address");
-    tokio::spawn(async move { while let Ok(Some(_)) = lines.next_line().await {} });
+    let addr = printed_address(child.stdout.take().unwrap())
+        .await
+        .expect("the server starts and prints its address");
     (child, addr, err)
 }
 
@@ -147,22 +137,6 @@ async fn logs_honour_rust_log_and_name_who_commanded() {
         "warn level: no info lines: {lines:?}"
     );
     child.kill().await.unwrap();
-}
-
-fn python() -> Option<PathBuf> {
-    let p = std::env::var_os("USV_GCS_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target/pyenv/bin/python")
-        });
-    if p.exists() {
-        return Some(p);
-    }
-    if std::env::var_os("USV_GCS_REQUIRE_PEERS").is_some() {
-        panic!("the Python venv is missing at {}", p.display());
-    }
-    eprintln!("skipped: no Python venv at {} (run tests/run)", p.display());
-    None
 }
 
 /// `/metrics` with boats and a running mission: the figures a dashboard

@@ -249,3 +249,43 @@ pub fn boat_heartbeat(mode: u32) -> mavlink::dialects::ardupilotmega::MavMessage
         mavlink_version: 3,
     })
 }
+
+/// The venv's Python (`tests/run` makes it; `USV_GCS_PYTHON` names it).
+/// Without it the caller skips, unless `USV_GCS_REQUIRE_PEERS` says the
+/// venv must be there.
+pub fn python() -> Option<PathBuf> {
+    let p = std::env::var_os("USV_GCS_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| {
+            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target/pyenv/bin/python")
+        });
+    if p.exists() {
+        return Some(p);
+    }
+    if std::env::var_os("USV_GCS_REQUIRE_PEERS").is_some() {
+        panic!("the Python venv is missing at {}", p.display());
+    }
+    eprintln!("skipped: no Python venv at {} (run tests/run)", p.display());
+    None
+}
+
+/// The HTTP address a `usv-gcs serve` process prints on its stdout (30 s
+/// at most); the rest of its output is drained.
+pub async fn printed_address(stdout: tokio::process::ChildStdout) -> Option<std::net::SocketAddr> {
+    use tokio::io::AsyncBufReadExt;
+    let mut lines = tokio::io::BufReader::new(stdout).lines();
+    let addr = tokio::time::timeout(Duration::from_secs(30), async {
+        loop {
+            // the UDP port of a killed process may take a moment to free
+            let l = lines.next_line().await.ok()??;
+            if let Some(rest) = l.strip_prefix("usv-gcs dashboard: http://") {
+                return rest.split('/').next().and_then(|a| a.parse().ok());
+            }
+        }
+    })
+    .await
+    .ok()
+    .flatten();
+    tokio::spawn(async move { while let Ok(Some(_)) = lines.next_line().await {} });
+    addr
+}
