@@ -210,6 +210,7 @@ pub fn default_mission(origin: LatLon) -> MissionSpec {
         completion: None,
         guidance: GuidanceStyle::Position,
         stall_s: None,
+        max_distance_m: None,
     }
 }
 

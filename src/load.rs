@@ -100,6 +100,7 @@ pub async fn run(cfg: LoadConfig) -> Result<serde_json::Value, String> {
         completion: None,
         guidance: GuidanceStyle::Position,
         stall_s: None,
+        max_distance_m: None,
     };
     let id = app
         .store

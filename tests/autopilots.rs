@@ -342,3 +342,52 @@ async fn a_goto_with_a_speed_works_from_loiter() {
     .await;
     srv.app.stop().await;
 }
+
+/// Sanity before boats move (issue 14 §4): a go-to 3 km away is refused
+/// with the distance, the boat not touched; a start of a mission 4 km from
+/// the boats is refused naming them, unless the mission allows that far.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn far_targets_are_refused_before_any_boat_moves() {
+    let srv = server(K).await;
+    let http = srv.app.http_addr;
+    let _sim = boats(&srv.app, 2, K).await;
+    ready(&srv.app, 2).await;
+    let mode0 = srv.app.link.vehicle(1).unwrap().mode;
+    let r = post(
+        http,
+        "/api/v1/vessels/1/goto",
+        &json!({"lat": 22.527, "lon": 113.9}),
+    )
+    .await;
+    assert_eq!(r.status, 422, "{}", String::from_utf8_lossy(&r.body));
+    assert!(
+        r.error_message().contains("km from vessel 1"),
+        "{}",
+        r.error_message()
+    );
+    assert_eq!(srv.app.link.vehicle(1).unwrap().mode, mode0, "not touched");
+    // a lake 4 km north of the boats
+    let far = json!({"name": "far", "origin": {"lat": 22.54, "lon": 113.9},
+                     "area": {"type": "rectangle", "initial": 50, "final": 50, "growth": 0}});
+    let id = create_mission(http, &far).await;
+    let r = post(http, &format!("/api/v1/missions/{id}/start"), &json!({})).await;
+    assert_eq!(r.status, 409, "{}", String::from_utf8_lossy(&r.body));
+    let msg = r.error_message();
+    assert!(
+        msg.contains("vessel 1 is 4.4 km away") && msg.contains("vessel 2 is 4.4 km away"),
+        "{msg}"
+    );
+    let m = get(http, &format!("/api/v1/missions/{id}")).await.json();
+    assert_eq!(m["state"], "draft");
+    for s in [1, 2] {
+        let v = srv.app.link.vehicle(s).unwrap();
+        assert!(!v.armed && v.mode == mode0, "vessel {s} was touched");
+    }
+    // the mission may allow it
+    let mut allowed = far.clone();
+    allowed["max_distance_m"] = json!(10_000);
+    allowed["name"] = json!("far but allowed");
+    let id = create_mission(http, &allowed).await;
+    assert_eq!(start_mission(http, id).await.status, 200);
+    srv.app.stop().await;
+}

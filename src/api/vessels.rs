@@ -21,6 +21,9 @@ use crate::mission::events::{MissionEvent, Published};
 
 type S = State<Arc<AppState>>;
 
+/// The farthest a go-to may send a boat from where it is, m.
+pub const MAX_GOTO_M: f64 = 2_000.0;
+
 pub fn router() -> OpenApiRouter<Arc<AppState>> {
     OpenApiRouter::new()
         .routes(routes!(vessels))
@@ -178,6 +181,19 @@ async fn vessel_goto(
             "({}, {}) is not a position",
             g.lat, g.lon
         )));
+    }
+    if let Some(here) = known(&s, id)?.position {
+        let (e, n) = crate::geo::LocalFrame::new(here).to_local(p);
+        let d = e.hypot(n);
+        if d > MAX_GOTO_M {
+            return Err(ApiError::invalid(format!(
+                "({}, {}) is {:.1} km from vessel {id}; a go-to goes at most {:.1} km",
+                g.lat,
+                g.lon,
+                d / 1000.0,
+                MAX_GOTO_M / 1000.0
+            )));
+        }
     }
     let speed = g.speed_mps.unwrap_or(0.0);
     if !(speed.is_finite() && (0.0..=20.0).contains(&speed)) {

@@ -212,6 +212,44 @@ impl Missions {
         Ok(sysids)
     }
 
+    /// The boats within the mission's distance of its area. One farther
+    /// (a wrong origin, a lake on another continent, a boat on its trailer)
+    /// refuses the start naming every such boat and how far it is; with
+    /// `partial` the near ones go on.
+    fn near_enough(
+        &self,
+        resolved: &Resolved,
+        sysids: Vec<u8>,
+        partial: bool,
+    ) -> Result<Vec<u8>, MissionError> {
+        let limit = resolved.max_distance_m();
+        let mut near = Vec::new();
+        let mut far = Vec::new();
+        for s in sysids {
+            let d = self
+                .fleet()
+                .view(s)
+                .and_then(|v| v.position)
+                .map_or(0.0, |p| resolved.distance_to_area(p));
+            if d > limit {
+                far.push(format!("vessel {s} is {:.1} km away", d / 1000.0));
+            } else {
+                near.push(s);
+            }
+        }
+        if far.is_empty() || (partial && !near.is_empty()) {
+            if !far.is_empty() {
+                tracing::warn!(far = %far.join("; "), "starting without the boats far from the area");
+            }
+            return Ok(near);
+        }
+        Err(MissionError::Conflict(format!(
+            "too far from the mission area (at most {:.1} km, the mission's max_distance_m): {}; nothing was changed",
+            limit / 1000.0,
+            far.join("; ")
+        )))
+    }
+
     /// Starts a draft mission: waits up to `opts.wait_s` for its boats to be
     /// armable (reporting progress and who holds it back), then engages
     /// them; with `opts.partial`, it goes with the boats that are ready and
@@ -230,6 +268,7 @@ impl Missions {
         let spec = spec_of(&row.spec)?;
         let resolved = spec.resolve()?;
         let sysids = self.fleet_for(&spec)?;
+        let sysids = self.near_enough(&resolved, sysids, opts.partial)?;
         resolved.check_tick(sysids.len(), self.inner.speedup)?;
         let fleet = self.fleet();
         let sysids = engage::wait_ready(fleet, self.bus(), id, &sysids, opts).await?;

@@ -5,7 +5,7 @@
 
 use super::events::MissionEvent;
 use super::metrics::RunMetrics;
-use super::spec::{GuidanceStyle, Resolved};
+use super::spec::{GuidanceStyle, Resolved, nearest_on_ring};
 use crate::geo::{LatLon, compass_to_enu, enu_to_compass};
 use crate::link::{Setpoint, VehicleView, rover};
 use crate::planner::{Coverage, FastMaps, Guidance, Observation, Planner, Vec2};
@@ -452,17 +452,8 @@ pub fn setpoint(resolved: &Resolved, g: &Guidance, o: Observation) -> Setpoint {
 /// leads out of the area. (Keeping the hull itself off the edge, against
 /// its momentum, is the planner's job: a margin for its targets and lanes.)
 fn inside_area(resolved: &Resolved, from: Vec2, to: Vec2) -> Vec2 {
-    let (w, h) = (
-        resolved.cfg.area_final.w / 2.0,
-        resolved.cfg.area_final.h / 2.0,
-    );
-    let rect = [
-        Vec2::new(-w, -h),
-        Vec2::new(w, -h),
-        Vec2::new(w, h),
-        Vec2::new(-w, h),
-    ];
-    let ring: &[Vec2] = resolved.ring.as_deref().unwrap_or(&rect);
+    let ring = resolved.final_ring();
+    let ring: &[Vec2] = &ring;
     let inside = |p: Vec2| crate::planner::grid::point_in_polygon(p, ring);
     if inside(to) {
         return to;
@@ -481,26 +472,6 @@ fn inside_area(resolved: &Resolved, from: Vec2, to: Vec2) -> Vec2 {
         }
     }
     from + (to - from) * a
-}
-
-/// The point of a closed ring's edges nearest to `p`.
-fn nearest_on_ring(ring: &[Vec2], p: Vec2) -> Vec2 {
-    let mut best = (f64::INFINITY, p);
-    for k in 0..ring.len() {
-        let (a, b) = (ring[k], ring[(k + 1) % ring.len()]);
-        let ab = b - a;
-        let t = if ab.norm_squared() > 0.0 {
-            ((p - a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0)
-        } else {
-            0.0
-        };
-        let q = a + ab * t;
-        let d = (q - p).norm();
-        if d < best.0 {
-            best = (d, q);
-        }
-    }
-    best.1
 }
 
 #[cfg(test)]

@@ -18,6 +18,7 @@ fn mission(side: f64, guidance: GuidanceStyle, stall_s: Option<f64>) -> Resolved
         completion: None,
         guidance,
         stall_s,
+        max_distance_m: None,
     }
     .resolve()
     .unwrap()

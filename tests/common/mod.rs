@@ -86,6 +86,13 @@ impl Resp {
             .unwrap_or("")
             .to_string()
     }
+
+    pub fn error_message(&self) -> String {
+        self.json()["error"]["message"]
+            .as_str()
+            .unwrap_or("")
+            .to_string()
+    }
 }
 
 /// A plain HTTP/1.1 request (Connection: close) with the test token.

@@ -170,7 +170,14 @@ pub struct MissionSpec {
     /// which the mission reports a stall, s; default 60.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub stall_s: Option<f64>,
+    /// A start refuses boats farther than this from the area, m; default
+    /// [`DEFAULT_MAX_DISTANCE_M`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_distance_m: Option<f64>,
 }
+
+/// How far from the area a boat may be when a mission starts, m.
+pub const DEFAULT_MAX_DISTANCE_M: f64 = 2_000.0;
 
 fn default_method() -> Method {
     Method::BEST
@@ -223,6 +230,59 @@ impl Resolved {
         }
         out
     }
+}
+
+impl Resolved {
+    /// How far `p` is from the final area (0 inside), m.
+    pub fn distance_to_area(&self, p: LatLon) -> f64 {
+        let (e, n) = self.frame.to_local(p);
+        let q = Vec2::new(e, n);
+        let ring = self.final_ring();
+        if crate::planner::grid::point_in_polygon(q, &ring) {
+            return 0.0;
+        }
+        (q - nearest_on_ring(&ring, q)).norm()
+    }
+
+    /// The final area's outline in the local frame (the polygon, or the
+    /// final rectangle about the origin).
+    pub fn final_ring(&self) -> std::borrow::Cow<'_, [Vec2]> {
+        if let Some(r) = &self.ring {
+            return std::borrow::Cow::Borrowed(r);
+        }
+        let (w, h) = (self.cfg.area_final.w / 2.0, self.cfg.area_final.h / 2.0);
+        std::borrow::Cow::Owned(vec![
+            Vec2::new(-w, -h),
+            Vec2::new(w, -h),
+            Vec2::new(w, h),
+            Vec2::new(-w, h),
+        ])
+    }
+
+    /// The farthest a boat may be from the area at a start, m.
+    pub fn max_distance_m(&self) -> f64 {
+        self.spec.max_distance_m.unwrap_or(DEFAULT_MAX_DISTANCE_M)
+    }
+}
+
+/// The point of a closed ring's edges nearest to `p`.
+pub fn nearest_on_ring(ring: &[Vec2], p: Vec2) -> Vec2 {
+    let mut best = (f64::INFINITY, p);
+    for k in 0..ring.len() {
+        let (a, b) = (ring[k], ring[(k + 1) % ring.len()]);
+        let ab = b - a;
+        let t = if ab.norm_squared() > 0.0 {
+            ((p - a).dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        let q = a + ab * t;
+        let d = (q - p).norm();
+        if d < best.0 {
+            best = (d, q);
+        }
+    }
+    best.1
 }
 
 impl Resolved {
@@ -288,6 +348,7 @@ impl MissionSpec {
             completion: None,
             guidance: GuidanceStyle::Position,
             stall_s: None,
+            max_distance_m: None,
         }
     }
 
@@ -381,6 +442,14 @@ impl MissionSpec {
             return Err(SpecError::new(
                 "stall_s",
                 format!("{st} must be in [10, 3600] s"),
+            ));
+        }
+        if let Some(d) = self.max_distance_m
+            && !(d.is_finite() && (10.0..=100_000.0).contains(&d))
+        {
+            return Err(SpecError::new(
+                "max_distance_m",
+                format!("{d} must be in [10, 100000] m"),
             ));
         }
         Ok(cfg)
