@@ -9,6 +9,7 @@ use serde_json::Value;
 use thiserror::Error;
 
 mod area;
+mod foreign;
 mod upload;
 
 use crate::geo::{LatLon, LocalFrame};

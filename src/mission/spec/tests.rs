@@ -118,3 +118,131 @@ fn errors_name_the_field() {
     let hole = serde_json::json!({"type":"Polygon","coordinates":[square(113.9, 22.5, 0.001), square(113.9002, 22.5002, 0.0001)]});
     assert!(bad(hole).unwrap_err().message.contains("holes"));
 }
+
+/// As QGIS / ogr2ogr export a lake: a FeatureCollection of MultiPolygons
+/// with a CRS member and foreign properties. One part: accepted. Several
+/// parts or features: refused, naming them, unless one is chosen. A hole:
+/// refused as a hole, never dropped. Nothing polygonal: the types found.
+#[test]
+fn real_exports_are_taken_or_refused_by_name() {
+    let lake = square(8.54, 47.37, 0.002);
+    let island = square(8.5405, 47.3705, 0.0003);
+    let other = square(8.56, 47.37, 0.001);
+    let fc = |features: Vec<Value>| {
+        serde_json::json!({"type": "FeatureCollection", "name": "lakes",
+            "crs": {"type": "name", "properties": {"name": "urn:ogc:def:crs:OGC:1.3:CRS84"}},
+            "features": features})
+    };
+    let mp = |parts: Vec<Vec<Vec<[f64; 2]>>>| {
+        serde_json::json!({"type": "Feature", "properties": {"osm_id": 4242, "natural": "water"},
+            "geometry": {"type": "MultiPolygon", "coordinates": parts}})
+    };
+    let up = |v: &Value, o: &UploadOptions| parse_upload(v.to_string().as_bytes(), o);
+    let none = UploadOptions::default();
+    // one part, one feature: the lake
+    let one = fc(vec![mp(vec![vec![lake.clone()]])]);
+    let s = up(&one, &none).unwrap();
+    assert!(s.resolve().is_ok());
+    // two parts: refused naming them; chosen: accepted
+    let two = fc(vec![mp(vec![vec![lake.clone()], vec![other.clone()]])]);
+    let e = up(&two, &none).unwrap_err().to_string();
+    assert!(
+        e.contains("2 polygons") && e.contains("feature 0 part 1") && e.contains("?part="),
+        "{e}"
+    );
+    let pick = UploadOptions {
+        part: Some(1),
+        ..Default::default()
+    };
+    assert!(up(&two, &pick).unwrap().resolve().is_ok());
+    // two features, the second chosen
+    let pair = fc(vec![
+        mp(vec![vec![lake.clone()]]),
+        mp(vec![vec![other.clone()]]),
+    ]);
+    assert!(
+        up(&pair, &none)
+            .unwrap_err()
+            .to_string()
+            .contains("?feature=")
+    );
+    let pick = UploadOptions {
+        feature: Some(1),
+        ..Default::default()
+    };
+    assert!(up(&pair, &pick).is_ok());
+    let e = up(
+        &pair,
+        &UploadOptions {
+            feature: Some(5),
+            ..Default::default()
+        },
+    )
+    .unwrap_err();
+    assert!(e.to_string().contains("feature 1 part 0"), "{e}");
+    // an island: refused as a hole, with what it would mean
+    let holed = fc(vec![mp(vec![vec![lake.clone(), island]])]);
+    let e = up(&holed, &none).unwrap_err().to_string();
+    assert!(
+        e.contains("1 hole(s)") && e.contains("nothing was stored"),
+        "{e}"
+    );
+    // nothing polygonal: what was found
+    let lines = fc(vec![
+        serde_json::json!({"type": "Feature", "geometry": {"type": "LineString", "coordinates": [[8.5, 47.3], [8.6, 47.4]]}}),
+        serde_json::json!({"type": "Feature", "geometry": {"type": "LineString", "coordinates": [[8.5, 47.3], [8.6, 47.4]]}}),
+        serde_json::json!({"type": "Feature", "geometry": {"type": "Point", "coordinates": [8.5, 47.3]}}),
+    ]);
+    let e = up(&lines, &none).unwrap_err().to_string();
+    assert!(e.contains("LineString ×2, Point"), "{e}");
+}
+
+/// A QGroundControl plan with keep-out zones is refused, never run without
+/// them; several inclusions need a choice.
+#[test]
+fn plan_keep_outs_are_never_dropped() {
+    let ring: Vec<[f64; 2]> = square(113.9, 22.5, 0.001)
+        .iter()
+        .map(|p| [p[1], p[0]])
+        .collect();
+    let hole: Vec<[f64; 2]> = square(113.9003, 22.5003, 0.0002)
+        .iter()
+        .map(|p| [p[1], p[0]])
+        .collect();
+    let plan = |polygons: Value, circles: Value| {
+        serde_json::json!({"fileType": "Plan", "version": 1, "groundStation": "QGroundControl",
+            "geoFence": {"version": 2, "polygons": polygons, "circles": circles},
+            "mission": {"items": []}, "rallyPoints": {"points": []}})
+    };
+    let up = |v: &Value, o: &UploadOptions| parse_upload(v.to_string().as_bytes(), o);
+    let none = UploadOptions::default();
+    let ok = plan(
+        serde_json::json!([{"inclusion": true, "polygon": ring, "version": 1}]),
+        serde_json::json!([]),
+    );
+    assert!(up(&ok, &none).unwrap().resolve().is_ok());
+    let excl = plan(
+        serde_json::json!([{"inclusion": true, "polygon": ring}, {"inclusion": false, "polygon": hole}]),
+        serde_json::json!([{"inclusion": false, "circle": {"center": [22.5004, 113.9004], "radius": 10}}]),
+    );
+    let e = up(&excl, &none).unwrap_err().to_string();
+    assert!(
+        e.contains("1 exclusion polygon(s) and 1 exclusion circle(s)"),
+        "{e}"
+    );
+    let two = plan(
+        serde_json::json!([{"inclusion": true, "polygon": ring}, {"inclusion": true, "polygon": hole}]),
+        serde_json::json!([]),
+    );
+    assert!(
+        up(&two, &none)
+            .unwrap_err()
+            .to_string()
+            .contains("?feature=")
+    );
+    let pick = UploadOptions {
+        feature: Some(0),
+        ..Default::default()
+    };
+    assert!(up(&two, &pick).unwrap().resolve().is_ok());
+}

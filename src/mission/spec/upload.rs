@@ -4,6 +4,7 @@
 use serde::Deserialize;
 use serde_json::Value;
 
+use super::foreign::{choose_geojson, choose_plan};
 use super::{AreaSpec, FleetSpec, GuidanceStyle, MissionSpec, SpecError};
 use crate::planner::Method;
 
@@ -20,6 +21,11 @@ pub struct UploadOptions {
     pub fleet: Option<String>,
     pub initial_scale: Option<f64>,
     pub growth_rate: Option<f64>,
+    /// Which feature of a FeatureCollection (or inclusion polygon of a
+    /// `.plan`) is the area, from 0, when there are several.
+    pub feature: Option<usize>,
+    /// Which part of a MultiPolygon, from 0, when there are several.
+    pub part: Option<usize>,
 }
 
 fn fleet_from_str(s: &str) -> Result<FleetSpec, SpecError> {
@@ -46,12 +52,12 @@ pub fn parse_upload(body: &[u8], opts: &UploadOptions) -> Result<MissionSpec, Sp
     };
     let kind = obj.get("type").and_then(Value::as_str);
     let mut spec = if obj.get("fileType").and_then(Value::as_str) == Some("Plan") {
-        from_plan(&v)?
+        from_plan(&v, opts.feature)?
     } else if matches!(
         kind,
-        Some("Feature" | "FeatureCollection" | "Polygon" | "MultiPolygon")
+        Some("Feature" | "FeatureCollection" | "Polygon" | "MultiPolygon" | "GeometryCollection")
     ) {
-        from_geojson(&v)?
+        from_geojson(&v, opts)?
     } else {
         serde_json::from_value::<MissionSpec>(v.clone())
             .map_err(|e| SpecError::new("body", e.to_string()))?
@@ -106,48 +112,10 @@ fn ring_of(coords: &Value, field: &str, lat_first: bool) -> Result<Vec<[f64; 2]>
         .collect()
 }
 
-fn from_geojson(v: &Value) -> Result<MissionSpec, SpecError> {
-    let (geometry, props) = match v.get("type").and_then(Value::as_str) {
-        Some("FeatureCollection") => {
-            let f = v
-                .get("features")
-                .and_then(Value::as_array)
-                .and_then(|fs| {
-                    fs.iter().find(|f| {
-                        f.pointer("/geometry/type").and_then(Value::as_str) == Some("Polygon")
-                    })
-                })
-                .ok_or_else(|| {
-                    SpecError::new("features", "no Polygon feature in the collection")
-                })?;
-            (
-                f.get("geometry").cloned().unwrap_or(Value::Null),
-                f.get("properties").cloned(),
-            )
-        }
-        Some("Feature") => (
-            v.get("geometry").cloned().unwrap_or(Value::Null),
-            v.get("properties").cloned(),
-        ),
-        _ => (v.clone(), None),
-    };
-    if geometry.get("type").and_then(Value::as_str) != Some("Polygon") {
-        return Err(SpecError::new("geometry", "expected a GeoJSON Polygon"));
-    }
-    let rings = geometry
-        .get("coordinates")
-        .and_then(Value::as_array)
-        .ok_or_else(|| SpecError::new("geometry.coordinates", "missing"))?;
-    if rings.len() != 1 {
-        return Err(SpecError::new(
-            "geometry.coordinates",
-            format!(
-                "{} rings: holes are not supported, give the outer ring only",
-                rings.len()
-            ),
-        ));
-    }
-    let coordinates = ring_of(&rings[0], "geometry.coordinates", false)?;
+fn from_geojson(v: &Value, opts: &UploadOptions) -> Result<MissionSpec, SpecError> {
+    let found = choose_geojson(v, opts.feature, opts.part)?;
+    let props = found.properties;
+    let coordinates = ring_of(&found.rings[0], "geometry.coordinates", false)?;
     let mut spec = MissionSpec::static_polygon("Uploaded area", coordinates);
     if let Some(Value::Object(p)) = props {
         // properties may carry the mission's other fields
@@ -171,37 +139,9 @@ fn from_geojson(v: &Value) -> Result<MissionSpec, SpecError> {
     Ok(spec)
 }
 
-fn from_plan(v: &Value) -> Result<MissionSpec, SpecError> {
-    let fence = v
-        .pointer("/geoFence/polygons")
-        .and_then(Value::as_array)
-        .and_then(|ps| {
-            ps.iter()
-                .find(|p| p.get("inclusion").and_then(Value::as_bool).unwrap_or(true))
-        })
-        .and_then(|p| p.get("polygon"));
-    let survey = || {
-        v.pointer("/mission/items")
-            .and_then(Value::as_array)
-            .and_then(|items| {
-                items
-                    .iter()
-                    .find(|i| i.get("complexItemType").and_then(Value::as_str) == Some("survey"))
-                    .and_then(|i| i.get("polygon"))
-            })
-    };
-    let (poly, field) = match fence {
-        Some(p) => (p, "geoFence.polygons[].polygon"),
-        None => (
-            survey().ok_or_else(|| {
-                SpecError::new(
-                    "geoFence",
-                    "no inclusion geofence polygon and no survey polygon in the plan",
-                )
-            })?,
-            "mission.items[].polygon",
-        ),
-    };
+fn from_plan(v: &Value, feature: Option<usize>) -> Result<MissionSpec, SpecError> {
+    let (poly, field) = choose_plan(v, feature)?;
+    let poly = &poly;
     // QGC writes [lat, lon] and leaves rings open
     let coordinates = ring_of(poly, field, true)?;
     Ok(MissionSpec::static_polygon(
