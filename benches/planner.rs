@@ -205,6 +205,7 @@ fn whole_run(reps: usize) {
         init: None,
         max_time: 600.0,
         trace: false,
+        water: None,
     };
     let mut times = Vec::new();
     let mut t99 = None;

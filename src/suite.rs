@@ -118,15 +118,7 @@ pub fn run(
         for &n in &FLEETS {
             for &m in methods {
                 for seed in 1..=seeds {
-                    specs.push(RunSpec {
-                        method: m,
-                        seed,
-                        vessels: n,
-                        cfg: s.cfg.clone(),
-                        init: None,
-                        max_time: 600.0,
-                        trace: false,
-                    });
+                    specs.push(RunSpec::new(m, seed, n, s.cfg.clone()));
                     keys.push(si);
                 }
             }
@@ -567,16 +559,11 @@ mod tests {
     #[test]
     fn lb_star_takes_the_last_ring_in_a_growing_area() {
         let cfg = scenarios(&PlannerConfig::default())[2].cfg.clone();
-        let (r, _) = crate::simulate::run(&RunSpec {
-            method: Method::Central,
-            seed: 1,
-            vessels: 5,
-            cfg: cfg.clone(),
-            init: None,
+        let spec = RunSpec {
             max_time: 200.0,
-            trace: false,
-        })
-        .unwrap();
+            ..RunSpec::new(Method::Central, 1, 5, cfg.clone())
+        };
+        let (r, _) = crate::simulate::run(&spec).unwrap();
         let lb = lb_star(&r, &cfg, 10_000);
         // growth ends at 20 s; 396 ring cells arrive then; 100 may stay
         // uncovered; 5 boats sense 100 at once, then 20 a second

@@ -219,3 +219,51 @@ fn the_standard_suite_writes_its_table_and_plots() {
     let bad = simulate(&["--out", dir.path().to_str().unwrap()]);
     assert_eq!(bad.status.code(), Some(2));
 }
+
+/// `--area-file` (issue 14 §5): a concave area from a GeoJSON file, planned
+/// as the server plans it, boats starting in the water; every run reports
+/// its time outside the outline and how far out, and the table shows them.
+/// (The figures are what the planner does today; boats staying in by
+/// construction is the rest of issue 14.)
+#[test]
+fn an_area_file_is_run_and_time_outside_the_water_reported() {
+    let file = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/concave-bay.geojson"
+    );
+    let args = [
+        "--area-file",
+        file,
+        "-n",
+        "3",
+        "--method",
+        "central,paper",
+        "--seeds",
+        "2",
+    ];
+    let out = simulate(&[&args[..], &["--json", "--max-time", "400"]].concat());
+    let lines = json_lines(&out);
+    let rs = runs(&lines);
+    assert_eq!(rs.len(), 4);
+    for r in &rs {
+        let o = &r["outside_water"];
+        let share = o["share"].as_f64().expect("the share outside");
+        assert!((0.0..=1.0).contains(&share), "{o}");
+        assert!(o["max_m"].as_f64().unwrap() >= 0.0);
+    }
+    let table = simulate(&[&args[..], &["--max-time", "400"]].concat());
+    assert!(table.status.success());
+    let text = String::from_utf8_lossy(&table.stdout);
+    assert!(text.contains("time outside the water [%]"), "{text}");
+    assert!(text.contains("concave-bay.geojson"), "{text}");
+    // a rectangle run has neither
+    let plain = simulate(&["-n", "2", "--seeds", "1"]);
+    assert!(!String::from_utf8_lossy(&plain.stdout).contains("outside the water"));
+    // a file that is not an area is refused with the reason
+    let bad = simulate(&[
+        "--area-file",
+        concat!(env!("CARGO_MANIFEST_DIR"), "/Cargo.toml"),
+    ]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--area-file"));
+}

@@ -21,6 +21,12 @@ pub struct SimulateArgs {
     /// (default 1; for --suite, a count K runs seeds 1..=K, default 20)
     #[arg(long, value_parser = parse_seeds)]
     seeds: Option<Seeds>,
+    /// Real water: the area from a file in any format the API takes (our
+    /// JSON, GeoJSON, a QGroundControl .plan), planned as the server would
+    /// (its planner settings, then --set); the table adds the time boats
+    /// spent outside the outline and how far out they went.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["static_side", "area", "growth", "config"])]
+    area_file: Option<PathBuf>,
     /// Growing area INITIAL:FINAL in metres, each a side or WxH (default 30:50).
     #[arg(long, value_parser = simulate::parse_area, conflicts_with = "static_side")]
     area: Option<(usv_gcs::planner::Extent, usv_gcs::planner::Extent)>,
@@ -127,7 +133,13 @@ fn suite_cmd(a: &SimulateArgs, base: &PlannerConfig) -> Result<(), Failure> {
 }
 
 pub fn run(a: SimulateArgs) -> Result<(), Failure> {
-    let cfg = scenario(&a)?;
+    let (cfg, water) = match &a.area_file {
+        Some(path) => {
+            let (cfg, w) = water(path, &a.set)?;
+            (cfg, Some(std::sync::Arc::new(w)))
+        }
+        None => (scenario(&a)?, None),
+    };
     if !(a.max_time.is_finite() && a.max_time > 0.0) {
         return Err(usage(format!("--max-time {}: must be > 0 s", a.max_time)));
     }
@@ -142,7 +154,7 @@ pub fn run(a: SimulateArgs) -> Result<(), Failure> {
     let specs: Vec<RunSpec> = methods
         .iter()
         .flat_map(|&m| {
-            let (cfg, init) = (&cfg, &init);
+            let (cfg, init, water) = (&cfg, &init, &water);
             seeds.iter().map(move |&seed| RunSpec {
                 method: m,
                 seed,
@@ -151,6 +163,7 @@ pub fn run(a: SimulateArgs) -> Result<(), Failure> {
                 init: init.clone(),
                 max_time,
                 trace,
+                water: water.clone(),
             })
         })
         .collect();
@@ -169,6 +182,36 @@ pub fn run(a: SimulateArgs) -> Result<(), Failure> {
     }
     let results: Vec<_> = runs.into_iter().map(|(r, _)| r).collect();
     report(&a, &cfg, vessels, seeds.len(), &results)
+}
+
+/// A mission area from a file, as the server resolves it, with `--set` over
+/// its planner settings.
+fn water(
+    path: &std::path::Path,
+    set: &[String],
+) -> Result<(PlannerConfig, simulate::Water), Failure> {
+    let bytes =
+        std::fs::read(path).map_err(|e| usage(format!("--area-file {}: {e}", path.display())))?;
+    let spec = usv_gcs::mission::spec::parse_upload(&bytes, &Default::default())
+        .map_err(|e| usage(format!("--area-file {}: {e}", path.display())))?;
+    let mut resolved = spec
+        .resolve()
+        .map_err(|e| usage(format!("--area-file {}: {e}", path.display())))?;
+    apply_set(&mut resolved.cfg, set)?;
+    let area = resolved.area();
+    let ring = resolved.final_ring().into_owned();
+    Ok((resolved.cfg.clone(), simulate::Water { area, ring }))
+}
+
+fn apply_set(cfg: &mut PlannerConfig, set: &[String]) -> Result<(), Failure> {
+    for kv in set {
+        let (k, v) = kv
+            .split_once('=')
+            .ok_or_else(|| usage(format!("--set {kv:?}: expected NAME=VALUE, e.g. k1=0.05")))?;
+        cfg.set(k.trim(), v.trim())
+            .map_err(|e| usage(format!("--set {kv}: {e}")))?;
+    }
+    Ok(())
 }
 
 /// The planner settings and scenario: defaults < --config < --static /
@@ -202,13 +245,7 @@ fn scenario(a: &SimulateArgs) -> Result<PlannerConfig, Failure> {
     }
     cfg.validate()
         .map_err(|e| usage(format!("scenario: {e}")))?;
-    for kv in &a.set {
-        let (k, v) = kv
-            .split_once('=')
-            .ok_or_else(|| usage(format!("--set {kv:?}: expected NAME=VALUE, e.g. k1=0.05")))?;
-        cfg.set(k.trim(), v.trim())
-            .map_err(|e| usage(format!("--set {kv}: {e}")))?;
-    }
+    apply_set(&mut cfg, &a.set)?;
     Ok(cfg)
 }
 
@@ -272,7 +309,14 @@ fn report(
         writeln!(out, "{v}").context("stdout")?;
         return Ok(());
     }
-    let scenario = if cfg.growth == 0.0 {
+    let scenario = if let Some(f) = &a.area_file {
+        format!(
+            "the area of {} ({:.0}×{:.0} m across)",
+            f.display(),
+            cfg.area_final.w,
+            cfg.area_final.h
+        )
+    } else if cfg.growth == 0.0 {
         format!("static {}×{} m", cfg.area_final.w, cfg.area_final.h)
     } else {
         format!(

@@ -9,6 +9,8 @@ use std::time::{Duration, Instant};
 use super::MissionError;
 use super::events::{EventBus, MissionEvent, Published, Waiting};
 use super::fleet::{Fleet, Reply};
+use super::spec::{FleetSpec, MissionSpec, Resolved};
+use crate::link::VehicleView;
 use crate::link::{CommandError, rover};
 
 /// Rounds of retries for each of GUIDED and arming when boats are engaged.
@@ -252,5 +254,82 @@ fn at_deadline(
         "not ready after {:.0} s: {}{hint}; nothing was changed",
         opts.wait_s,
         list.join("; ")
+    )))
+}
+
+/// The boats a start takes: the listed ones (each connected, with a
+/// position, in no other mission), or every such boat.
+pub fn fleet_for(
+    fleet: &Fleet,
+    claimed: &[u8],
+    spec: &MissionSpec,
+) -> Result<Vec<u8>, MissionError> {
+    let views = fleet.all_views();
+    let ready = |v: &VehicleView| v.link_ok() && v.position.is_some();
+    let sysids: Vec<u8> = match &spec.fleet {
+        FleetSpec::All => views
+            .iter()
+            .filter(|v| ready(v) && !claimed.contains(&v.system_id))
+            .map(|v| v.system_id)
+            .collect(),
+        FleetSpec::Ids(ids) => {
+            for s in ids {
+                let conflict = match views.iter().find(|v| v.system_id == *s) {
+                    None => format!("vessel {s} is not connected"),
+                    Some(v) if !ready(v) => {
+                        format!("vessel {s} is not ready (link lost or no position)")
+                    }
+                    _ if claimed.contains(s) => {
+                        format!("vessel {s} is in another running mission")
+                    }
+                    _ => continue,
+                };
+                return Err(MissionError::Conflict(conflict));
+            }
+            ids.clone()
+        }
+    };
+    if sysids.is_empty() {
+        return Err(MissionError::Conflict(
+            "no boat is connected and ready".into(),
+        ));
+    }
+    Ok(sysids)
+}
+
+/// The boats within the mission's distance of its area. One farther
+/// (a wrong origin, a lake on another continent, a boat on its trailer)
+/// refuses the start naming every such boat and how far it is; with
+/// `partial` the near ones go on.
+pub fn near_enough(
+    fleet: &Fleet,
+    resolved: &Resolved,
+    sysids: Vec<u8>,
+    partial: bool,
+) -> Result<Vec<u8>, MissionError> {
+    let limit = resolved.max_distance_m();
+    let mut near = Vec::new();
+    let mut far = Vec::new();
+    for s in sysids {
+        let d = fleet
+            .view(s)
+            .and_then(|v| v.position)
+            .map_or(0.0, |p| resolved.distance_to_area(p));
+        if d > limit {
+            far.push(format!("vessel {s} is {:.1} km away", d / 1000.0));
+        } else {
+            near.push(s);
+        }
+    }
+    if far.is_empty() || (partial && !near.is_empty()) {
+        if !far.is_empty() {
+            tracing::warn!(far = %far.join("; "), "starting without the boats far from the area");
+        }
+        return Ok(near);
+    }
+    Err(MissionError::Conflict(format!(
+        "too far from the mission area (at most {:.1} km, the mission's max_distance_m): {}; nothing was changed",
+        limit / 1000.0,
+        far.join("; ")
     )))
 }

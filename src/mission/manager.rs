@@ -18,9 +18,9 @@ use super::fleet::Fleet;
 use super::live::{Live, LiveLog, LiveMeta, MissionStatus};
 use super::metrics::RunMetrics;
 use super::snapshot::decode_maps;
-use super::spec::{FleetSpec, MissionSpec, Resolved};
+use super::spec::{MissionSpec, Resolved};
 use super::tick::{Restored, RunState};
-use crate::link::{VehicleView, rover};
+use crate::link::rover;
 use crate::planner::{FastMaps, Planner};
 use crate::store::{MissionRow, Store, now_ms};
 use crate::vocab::{Lifecycle, MissionState};
@@ -175,81 +175,6 @@ impl Missions {
         }
     }
 
-    /// The boats a start takes: the listed ones (each connected, with a
-    /// position, in no other mission), or every such boat.
-    fn fleet_for(&self, spec: &MissionSpec) -> Result<Vec<u8>, MissionError> {
-        let views = self.fleet().all_views();
-        let ready = |v: &VehicleView| v.link_ok() && v.position.is_some();
-        let claimed = self.claimed();
-        let sysids: Vec<u8> = match &spec.fleet {
-            FleetSpec::All => views
-                .iter()
-                .filter(|v| ready(v) && !claimed.contains(&v.system_id))
-                .map(|v| v.system_id)
-                .collect(),
-            FleetSpec::Ids(ids) => {
-                for s in ids {
-                    let conflict = match views.iter().find(|v| v.system_id == *s) {
-                        None => format!("vessel {s} is not connected"),
-                        Some(v) if !ready(v) => {
-                            format!("vessel {s} is not ready (link lost or no position)")
-                        }
-                        _ if claimed.contains(s) => {
-                            format!("vessel {s} is in another running mission")
-                        }
-                        _ => continue,
-                    };
-                    return Err(MissionError::Conflict(conflict));
-                }
-                ids.clone()
-            }
-        };
-        if sysids.is_empty() {
-            return Err(MissionError::Conflict(
-                "no boat is connected and ready".into(),
-            ));
-        }
-        Ok(sysids)
-    }
-
-    /// The boats within the mission's distance of its area. One farther
-    /// (a wrong origin, a lake on another continent, a boat on its trailer)
-    /// refuses the start naming every such boat and how far it is; with
-    /// `partial` the near ones go on.
-    fn near_enough(
-        &self,
-        resolved: &Resolved,
-        sysids: Vec<u8>,
-        partial: bool,
-    ) -> Result<Vec<u8>, MissionError> {
-        let limit = resolved.max_distance_m();
-        let mut near = Vec::new();
-        let mut far = Vec::new();
-        for s in sysids {
-            let d = self
-                .fleet()
-                .view(s)
-                .and_then(|v| v.position)
-                .map_or(0.0, |p| resolved.distance_to_area(p));
-            if d > limit {
-                far.push(format!("vessel {s} is {:.1} km away", d / 1000.0));
-            } else {
-                near.push(s);
-            }
-        }
-        if far.is_empty() || (partial && !near.is_empty()) {
-            if !far.is_empty() {
-                tracing::warn!(far = %far.join("; "), "starting without the boats far from the area");
-            }
-            return Ok(near);
-        }
-        Err(MissionError::Conflict(format!(
-            "too far from the mission area (at most {:.1} km, the mission's max_distance_m): {}; nothing was changed",
-            limit / 1000.0,
-            far.join("; ")
-        )))
-    }
-
     /// Starts a draft mission: waits up to `opts.wait_s` for its boats to be
     /// armable (reporting progress and who holds it back), then engages
     /// them; with `opts.partial`, it goes with the boats that are ready and
@@ -267,8 +192,8 @@ impl Missions {
             .map_err(|c| MissionError::Conflict(c.message(id)))?;
         let spec = spec_of(&row.spec)?;
         let resolved = spec.resolve()?;
-        let sysids = self.fleet_for(&spec)?;
-        let sysids = self.near_enough(&resolved, sysids, opts.partial)?;
+        let sysids = engage::fleet_for(self.fleet(), &self.claimed(), &spec)?;
+        let sysids = engage::near_enough(self.fleet(), &resolved, sysids, opts.partial)?;
         resolved.check_tick(sysids.len(), self.inner.speedup)?;
         let fleet = self.fleet();
         let sysids = engage::wait_ready(fleet, self.bus(), id, &sysids, opts).await?;

@@ -52,6 +52,67 @@ pub struct RunSpec {
     pub max_time: f64,
     /// Record a per-tick trace.
     pub trace: bool,
+    /// Real water (`--area-file`): the area as the server would plan it, and
+    /// its outline to count what is outside. None: the configuration's
+    /// rectangle.
+    pub water: Option<std::sync::Arc<Water>>,
+}
+
+impl RunSpec {
+    /// A run from seeded initial states, 600 s at most, no trace, in the
+    /// configuration's rectangle.
+    pub fn new(method: Method, seed: u64, vessels: usize, cfg: PlannerConfig) -> Self {
+        RunSpec {
+            method,
+            seed,
+            vessels,
+            cfg,
+            init: None,
+            max_time: 600.0,
+            trace: false,
+            water: None,
+        }
+    }
+}
+
+/// A polygonal mission area for headless runs.
+#[derive(Clone, Debug)]
+pub struct Water {
+    pub area: crate::planner::grid::Area,
+    /// The outline, local m.
+    pub ring: Vec<crate::planner::Vec2>,
+}
+
+impl Water {
+    /// How far `(x, y)` is outside the outline (0 inside), m.
+    pub fn outside_by(&self, x: f64, y: f64) -> f64 {
+        let p = crate::planner::Vec2::new(x, y);
+        if crate::planner::grid::point_in_polygon(p, &self.ring) {
+            return 0.0;
+        }
+        (p - crate::mission::spec::nearest_on_ring(&self.ring, p)).norm()
+    }
+
+    /// Uniform positions inside the outline (and velocities in [−1, 1]²), from the seed.
+    pub fn initial_states(&self, vessels: usize, seed: u64) -> Vec<InitialState> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut uni =
+            |a: f64, b: f64| a + (b - a) * ((rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64);
+        let [x0, y0, x1, y1] = self.area.final_outline();
+        let mut out = Vec::with_capacity(vessels);
+        while out.len() < vessels {
+            let (x, y) = (uni(x0, x1), uni(y0, y1));
+            if self.outside_by(x, y) == 0.0 {
+                out.push(InitialState {
+                    x,
+                    y,
+                    vx: uni(-1.0, 1.0),
+                    vy: uni(-1.0, 1.0),
+                });
+            }
+        }
+        out
+    }
 }
 
 /// The initial states of a run: uniform positions in the initial area and
@@ -110,6 +171,18 @@ pub struct RunResult {
     /// and when they arrive, s: for the last-ring bound of BEYOND.md.
     #[serde(skip)]
     pub last_ring: (usize, f64),
+    /// Real water: how much of the fleet's time was outside the outline.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub outside_water: Option<OutsideWater>,
+}
+
+/// Vessel positions outside the water, over a run.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct OutsideWater {
+    /// Share of vessel-ticks outside the outline.
+    pub share: f64,
+    /// The farthest outside, m.
+    pub max_m: f64,
 }
 
 /// One tick of a trace.
@@ -135,9 +208,11 @@ pub struct TraceVessel {
 pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError> {
     let cfg = &spec.cfg;
     let n = spec.vessels;
-    let init = match &spec.init {
-        Some(v) => v.clone(),
-        None => initial_states(cfg, n, spec.seed),
+    let water = spec.water.as_deref();
+    let init = match (&spec.init, water) {
+        (Some(v), _) => v.clone(),
+        (None, Some(w)) => w.initial_states(n, spec.seed),
+        (None, None) => initial_states(cfg, n, spec.seed),
     };
     if init.len() != n {
         return Err(SimulateError::Init(format!(
@@ -145,7 +220,14 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
             init.len()
         )));
     }
-    let mut planner: Planner<FastMaps> = Planner::new(cfg.clone(), spec.method, n)?;
+    let mut planner: Planner<FastMaps> = match water {
+        Some(w) => {
+            cfg.validate()?;
+            Planner::with_area(cfg.clone(), spec.method, w.area.clone(), n)
+        }
+        None => Planner::new(cfg.clone(), spec.method, n)?,
+    };
+    let (mut outside_ticks, mut vessel_ticks, mut outside_max) = (0u64, 0u64, 0.0f64);
     let params = cfg.vessel_params();
     let mut boats: Vec<Vessel> = init
         .iter()
@@ -169,6 +251,14 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
         t = k as f64 * cfg.dt;
         for (o, b) in obs.iter_mut().zip(&boats) {
             *o = Some(b.observation());
+        }
+        if let Some(w) = water {
+            for b in &boats {
+                let d = w.outside_by(b.state.x, b.state.y);
+                vessel_ticks += 1;
+                outside_ticks += (d > 0.0) as u64;
+                outside_max = outside_max.max(d);
+            }
         }
         let guidance = planner.step(t, &obs).to_vec();
         let cov = planner.coverage();
@@ -244,6 +334,10 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
         init,
         coverage_curve: curve,
         last_ring: last_ring(planner.area()),
+        outside_water: water.map(|_| OutsideWater {
+            share: outside_ticks as f64 / vessel_ticks.max(1) as f64,
+            max_m: outside_max,
+        }),
     };
     Ok((result, trace))
 }

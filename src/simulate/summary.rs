@@ -56,6 +56,12 @@ pub struct MethodSummary {
     pub reselections: Option<Stat>,
     pub rudder_saturation_share: Option<Stat>,
     pub lower_bound: Option<Stat>,
+    /// Real water: share of vessel-ticks outside the outline, and the
+    /// farthest outside (m); absent for the rectangle.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub outside_share: Option<Stat>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub outside_max_m: Option<Stat>,
 }
 
 /// Summarises results per method, in the order the methods first appear.
@@ -97,6 +103,8 @@ pub fn summarize(results: &[RunResult]) -> Vec<MethodSummary> {
                 reselections: stat(&|r| r.reselections as f64),
                 rudder_saturation_share: stat(&|r| r.rudder_saturation_share),
                 lower_bound: stat(&|r| r.lower_bound),
+                outside_share: Stat::of(rs.iter().filter_map(|r| r.outside_water.map(|o| o.share))),
+                outside_max_m: Stat::of(rs.iter().filter_map(|r| r.outside_water.map(|o| o.max_m))),
             }
         })
         .collect()
@@ -163,6 +171,14 @@ pub fn table(summaries: &[MethodSummary]) -> String {
     add("rudder saturated [%]", &|s| {
         fmt_stat(&s.rudder_saturation_share, 100.0, 1)
     });
+    if summaries.iter().any(|s| s.outside_share.is_some()) {
+        add("time outside the water [%]", &|s| {
+            fmt_stat(&s.outside_share, 100.0, 1)
+        });
+        add("farthest outside the water [m]", &|s| {
+            fmt_stat(&s.outside_max_m, 1.0, 1)
+        });
+    }
     let w0 = rows.iter().map(|r| r.0.chars().count()).max().unwrap_or(0);
     let mut widths: Vec<usize> = summaries.iter().map(|s| s.method.name().len()).collect();
     for (_, cells) in &rows {

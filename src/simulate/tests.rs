@@ -58,6 +58,7 @@ fn a_run_is_deterministic_and_completes() {
         init: None,
         max_time: 400.0,
         trace: false,
+        water: None,
     };
     let (a, _) = run(&spec).unwrap();
     let (b, _) = run(&spec).unwrap();
@@ -70,4 +71,45 @@ fn a_run_is_deterministic_and_completes() {
     assert!(a.lower_bound > 0.0 && a.lower_bound < a.t99.unwrap());
     let m = &a.milestones;
     assert!(m.t30.unwrap() <= m.t45.unwrap() && m.t90.unwrap() <= m.t99.unwrap());
+}
+
+/// Boats of an area-file run start in the water, even in a concave area
+/// whose bounding box is a quarter land.
+#[test]
+fn water_initial_states_are_inside_the_outline() {
+    let m = 1.0 / 111_320.0;
+    let (lat, lon): (f64, f64) = (22.5, 113.9);
+    let k = 1.0 / (111_320.0 * lat.to_radians().cos());
+    let ring: Vec<[f64; 2]> = [
+        (0.0, 0.0),
+        (120.0, 0.0),
+        (120.0, 60.0),
+        (60.0, 60.0),
+        (60.0, 120.0),
+        (0.0, 120.0),
+    ]
+    .iter()
+    .map(|(e, n)| [lon + e * k, lat + n * m])
+    .collect();
+    let r = crate::mission::spec::MissionSpec::static_polygon("L", ring)
+        .resolve()
+        .unwrap();
+    let w = Water {
+        area: r.area(),
+        ring: r.final_ring().into_owned(),
+    };
+    let init = w.initial_states(200, 7);
+    assert_eq!(init.len(), 200);
+    assert!(init.iter().all(|s| w.outside_by(s.x, s.y) == 0.0));
+    // the notch is land: its middle is 30 m outside (from the nearest edge)
+    let (e, n) = r
+        .frame
+        .to_local(crate::geo::LatLon::new(lat + 90.0 * m, lon + 90.0 * k));
+    let d = w.outside_by(e, n);
+    assert!((d - 30.0).abs() < 0.5, "{d}");
+    assert_eq!(
+        w.initial_states(5, 7),
+        w.initial_states(5, 7),
+        "deterministic"
+    );
 }
