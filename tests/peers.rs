@@ -4,6 +4,8 @@
 //! `cargo test` without it they are skipped with a message, and under
 //! `tests/run` (USV_GCS_REQUIRE_PEERS=1) a missing venv is a failure.
 
+mod common;
+
 use std::path::PathBuf;
 use std::process::Stdio;
 use std::time::{Duration, Instant};
@@ -16,24 +18,7 @@ use usv_gcs::link::{
 };
 use usv_gcs::sim::{SimConfig, SimFleet};
 
-fn python() -> Option<PathBuf> {
-    let p = std::env::var_os("USV_GCS_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("target/pyenv/bin/python")
-        });
-    if p.exists() {
-        return Some(p);
-    }
-    if std::env::var_os("USV_GCS_REQUIRE_PEERS").is_some() {
-        panic!(
-            "the Python venv with pymavlink/MAVProxy is missing at {}",
-            p.display()
-        );
-    }
-    eprintln!("skipped: no Python venv at {} (run tests/run)", p.display());
-    None
-}
+use common::python;
 
 fn script(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
