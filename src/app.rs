@@ -15,8 +15,7 @@ use crate::geo::LatLon;
 use crate::link::{EndpointConfig, EndpointSpec, Link, LinkConfig, LinkError, LinkEvent};
 use crate::mission::Missions;
 use crate::mission::events::{EventBus, MissionEvent, Published};
-use crate::mission::spec::{AreaSpec, FleetSpec, GuidanceStyle, MissionSpec};
-use crate::planner::Method;
+use crate::mission::spec::{AreaSpec, MissionSpec};
 use crate::sim::{SimConfig, SimFleet};
 use crate::store::{Store, StoreError, Write};
 
@@ -196,22 +195,12 @@ impl Drop for Control {
 
 /// The paper's scenario: 30×30 → 50×50 m at 1 m/s, centred on `origin`.
 pub fn default_mission(origin: LatLon) -> MissionSpec {
-    MissionSpec {
-        name: "Growing spill 30→50 m".into(),
-        origin: Some(origin),
-        area: AreaSpec::Rectangle {
-            initial: crate::planner::Extent::square(30.0),
-            final_: crate::planner::Extent::square(50.0),
-            growth: 1.0,
-        },
-        fleet: FleetSpec::All,
-        planner: Default::default(),
-        method: Method::BEST,
-        completion: None,
-        guidance: GuidanceStyle::Position,
-        stall_s: None,
-        max_distance_m: None,
-    }
+    let area = AreaSpec::Rectangle {
+        initial: crate::planner::Extent::square(30.0),
+        final_: crate::planner::Extent::square(50.0),
+        growth: 1.0,
+    };
+    MissionSpec::new("Growing spill 30→50 m", Some(origin), area)
 }
 
 impl App {

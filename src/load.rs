@@ -16,7 +16,7 @@ use tokio_tungstenite::tungstenite::client::IntoClientRequest;
 use crate::app::{App, ServeConfig};
 use crate::geo::LatLon;
 use crate::link::{EndpointConfig, EndpointSpec, LinkStatus};
-use crate::mission::spec::{AreaSpec, FleetSpec, GuidanceStyle, MissionSpec};
+use crate::mission::spec::{AreaSpec, MissionSpec};
 use crate::planner::{Extent, Method};
 
 #[derive(Clone, Debug)]
@@ -81,15 +81,12 @@ pub async fn run(cfg: LoadConfig) -> Result<serde_json::Value, String> {
         }
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
+    let area = AreaSpec::Rectangle {
+        initial: Extent::square(cfg.side_m),
+        final_: Extent::square(cfg.side_m),
+        growth: 0.0,
+    };
     let spec = MissionSpec {
-        name: "load".into(),
-        origin: Some(LatLon::new(22.5, 113.9)),
-        area: AreaSpec::Rectangle {
-            initial: Extent::square(cfg.side_m),
-            final_: Extent::square(cfg.side_m),
-            growth: 0.0,
-        },
-        fleet: FleetSpec::All,
         // the link, store and WebSocket load, not the safety filter's: a
         // hundred boats bunched in 30 m make every boat's filter roll out all
         // its candidates every tick (see the README)
@@ -97,10 +94,7 @@ pub async fn run(cfg: LoadConfig) -> Result<serde_json::Value, String> {
             .into_iter()
             .collect(),
         method: Method::Paper,
-        completion: None,
-        guidance: GuidanceStyle::Position,
-        stall_s: None,
-        max_distance_m: None,
+        ..MissionSpec::new("load", Some(LatLon::new(22.5, 113.9)), area)
     };
     let id = app
         .store

@@ -173,7 +173,7 @@ async fn vessel_goto(
     SysId(id): SysId,
     RawBody(b): RawBody,
 ) -> ApiResult<Json<VehicleState>> {
-    known(&s, id)?;
+    let here = known(&s, id)?.position;
     let g: GotoBody = parse_json(&b)?;
     let p = LatLon::new(g.lat, g.lon);
     if !p.is_valid() {
@@ -182,7 +182,7 @@ async fn vessel_goto(
             g.lat, g.lon
         )));
     }
-    if let Some(here) = known(&s, id)?.position {
+    if let Some(here) = here {
         let (e, n) = crate::geo::LocalFrame::new(here).to_local(p);
         let d = e.hypot(n);
         if d > MAX_GOTO_M {

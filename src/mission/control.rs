@@ -16,7 +16,7 @@ use super::engage;
 use super::events::{EventBus, MissionEvent, Outcome, Published};
 use super::fleet::Fleet;
 use super::live::{LiveLog, MissionStatus, VesselStatus};
-use super::metrics::{RunReport, TickStats, lower_bound, overlap};
+use super::metrics::{RunReport, TICK_WINDOW, TickStats, lower_bound, overlap};
 use super::snapshot::encode_maps;
 use super::tick::{End, RunState, TickOut};
 use crate::link::{LinkStatus, VehicleView, rover};
@@ -100,6 +100,10 @@ impl Control {
             tokio::select! {
                 scheduled = tick.tick() => {
                     let late = tokio::time::Instant::now().saturating_duration_since(scheduled);
+                    // only the summary window is ever read: keep no more
+                    if self.lateness.len() >= TICK_WINDOW {
+                        self.lateness.remove(0);
+                    }
                     self.lateness.push(late.as_secs_f64() * 1000.0);
                     self.deps.fleet.views(&self.run.sysids, &mut self.views);
                     let out = self.run.tick(&self.views);
@@ -418,7 +422,7 @@ fn status_of(
         } else {
             MissionState::Running
         },
-        method: run.resolved.spec.method.to_string(),
+        method: run.resolved.spec.method,
         safety: run.planner.safety(),
         mission_time: run.t,
         coverage: run.planner.coverage(),

@@ -34,7 +34,7 @@ pub struct MissionStatus {
     pub id: i64,
     pub run_id: i64,
     pub state: MissionState,
-    pub method: String,
+    pub method: Method,
     /// Whether the safety filter runs on the guidance.
     pub safety: bool,
     pub mission_time: f64,

@@ -1,24 +1,19 @@
 use super::*;
 use crate::link::LinkStatus;
-use crate::mission::spec::{AreaSpec, FleetSpec, MissionSpec};
+use crate::mission::spec::{AreaSpec, MissionSpec};
 use crate::planner::{Extent, Method};
 
 fn mission(side: f64, guidance: GuidanceStyle, stall_s: Option<f64>) -> Resolved {
+    let area = AreaSpec::Rectangle {
+        initial: Extent::square(side),
+        final_: Extent::square(side),
+        growth: 0.0,
+    };
     MissionSpec {
-        name: "t".into(),
-        origin: Some(LatLon::new(22.5, 113.9)),
-        area: AreaSpec::Rectangle {
-            initial: Extent::square(side),
-            final_: Extent::square(side),
-            growth: 0.0,
-        },
-        fleet: FleetSpec::All,
-        planner: Default::default(),
         method: Method::Central,
-        completion: None,
         guidance,
         stall_s,
-        max_distance_m: None,
+        ..MissionSpec::new("t", Some(LatLon::new(22.5, 113.9)), area)
     }
     .resolve()
     .unwrap()

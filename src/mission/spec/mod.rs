@@ -332,17 +332,13 @@ impl Resolved {
 }
 
 impl MissionSpec {
-    /// A static polygon mission with every other field at its default
-    /// (what a foreign file gives before its properties or query options).
-    pub fn static_polygon(name: &str, coordinates: Vec<[f64; 2]>) -> Self {
+    /// A mission over `area` with every other field at its default (all
+    /// boats, the best method, position guidance).
+    pub fn new(name: &str, origin: Option<LatLon>, area: AreaSpec) -> Self {
         MissionSpec {
             name: name.into(),
-            origin: None,
-            area: AreaSpec::Polygon {
-                coordinates,
-                initial_scale: 1.0,
-                growth_rate: 0.0,
-            },
+            origin,
+            area,
             fleet: FleetSpec::All,
             planner: Default::default(),
             method: Method::BEST,
@@ -351,6 +347,17 @@ impl MissionSpec {
             stall_s: None,
             max_distance_m: None,
         }
+    }
+
+    /// A static polygon mission with every other field at its default
+    /// (what a foreign file gives before its properties or query options).
+    pub fn static_polygon(name: &str, coordinates: Vec<[f64; 2]>) -> Self {
+        let area = AreaSpec::Polygon {
+            coordinates,
+            initial_scale: 1.0,
+            growth_rate: 0.0,
+        };
+        MissionSpec::new(name, None, area)
     }
 
     /// Validates everything and resolves the planner configuration.
