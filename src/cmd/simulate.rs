@@ -198,9 +198,13 @@ fn water(
         .resolve()
         .map_err(|e| usage(format!("--area-file {}: {e}", path.display())))?;
     apply_set(&mut resolved.cfg, set)?;
-    let area = resolved.area();
-    let ring = resolved.final_ring().into_owned();
-    Ok((resolved.cfg.clone(), simulate::Water { area, ring }))
+    let water = simulate::Water::of(&resolved).ok_or_else(|| {
+        usage(format!(
+            "--area-file {}: not a polygon area",
+            path.display()
+        ))
+    })?;
+    Ok((resolved.cfg.clone(), water))
 }
 
 fn apply_set(cfg: &mut PlannerConfig, set: &[String]) -> Result<(), Failure> {

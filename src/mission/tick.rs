@@ -5,7 +5,7 @@
 
 use super::events::MissionEvent;
 use super::metrics::RunMetrics;
-use super::spec::{GuidanceStyle, Resolved, nearest_on_ring};
+use super::spec::{GuidanceStyle, Resolved};
 use crate::geo::{LatLon, compass_to_enu, enu_to_compass};
 use crate::link::{Setpoint, VehicleView, rover};
 use crate::planner::{Coverage, FastMaps, Guidance, Observation, Planner, Vec2};
@@ -446,20 +446,18 @@ pub fn setpoint(resolved: &Resolved, g: &Guidance, o: Observation) -> Setpoint {
     }
 }
 
-/// `to` if it is inside the final area; else the farthest point inside on
+/// `to` if it is on the final area's water; else the farthest point on it on
 /// the way from `from`, or — for a boat already outside (a turn carried it
 /// past the edge) — the nearest point of the area's edge, so no setpoint
 /// leads out of the area. (Keeping the hull itself off the edge, against
 /// its momentum, is the planner's job: a margin for its targets and lanes.)
 fn inside_area(resolved: &Resolved, from: Vec2, to: Vec2) -> Vec2 {
-    let ring = resolved.final_ring();
-    let ring: &[Vec2] = &ring;
-    let inside = |p: Vec2| crate::planner::grid::point_in_polygon(p, ring);
+    let inside = |p: Vec2| resolved.on_water(p);
     if inside(to) {
         return to;
     }
     if !inside(from) {
-        return nearest_on_ring(ring, to);
+        return resolved.nearest_edge(to);
     }
     // bisection: 20 halvings of a few metres is well under a centimetre
     let (mut a, mut b) = (0.0, 1.0);

@@ -33,10 +33,13 @@ pub fn lane_positions(x0: f64, x1: f64, spacing: f64, min_lanes: usize) -> Vec<f
 }
 
 /// The lanes of strip `k` of `n`: a contiguous, balanced share.
-pub fn strip(lanes: &[f64], k: usize, n: usize) -> &[f64] {
+pub fn strip<T>(lanes: &[T], k: usize, n: usize) -> &[T] {
     let l = lanes.len();
     &lanes[k * l / n..(k + 1) * l / n]
 }
+
+/// A lane: its x, and its runs of water `(y_from, y_to)`, south to north.
+pub type Lane = (f64, Vec<(f64, f64)>);
 
 /// One vessel's sweep.
 #[derive(Clone, Debug)]
@@ -93,6 +96,56 @@ impl Sweep {
             leg: 0,
             forward: true,
         }
+    }
+
+    /// The sweep of lanes cut by land: each lane `(x, runs)` is swept over
+    /// its runs of water (`(y_from, y_to)`, south to north), starting at
+    /// the end nearest to `start`; lanes without water are skipped.
+    pub fn through(lanes: &[Lane], start: Vec2) -> Option<Self> {
+        let lanes: Vec<&Lane> = lanes.iter().filter(|(_, r)| !r.is_empty()).collect();
+        let (first, last) = (lanes.first()?, lanes.last()?);
+        let south = |l: &Lane| Vec2::new(l.0, l.1[0].0);
+        let north = |l: &Lane| Vec2::new(l.0, l.1[l.1.len() - 1].1);
+        let corners = [
+            (south(first), false, false),
+            (north(first), false, true),
+            (south(last), true, false),
+            (north(last), true, true),
+        ];
+        let mut best = corners[0];
+        for c in corners {
+            if (c.0 - start).norm() < (best.0 - start).norm() {
+                best = c;
+            }
+        }
+        let (_, from_east, mut to_south) = best;
+        let order: Vec<&Lane> = if from_east {
+            lanes.iter().rev().copied().collect()
+        } else {
+            lanes
+        };
+        let mut path = Vec::new();
+        for (x, runs) in order {
+            if to_south {
+                for &(a, b) in runs.iter().rev() {
+                    path.push(Vec2::new(*x, b));
+                    path.push(Vec2::new(*x, a));
+                }
+            } else {
+                for &(a, b) in runs {
+                    path.push(Vec2::new(*x, a));
+                    path.push(Vec2::new(*x, b));
+                }
+            }
+            to_south = !to_south;
+        }
+        Some(Sweep {
+            legs: path.clone(),
+            path,
+            from: start,
+            leg: 0,
+            forward: true,
+        })
     }
 
     /// The end of the current leg.

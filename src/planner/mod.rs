@@ -16,6 +16,7 @@ pub mod lawnmower;
 pub mod methods;
 pub mod mirror;
 pub mod naive;
+pub mod route;
 pub mod safety;
 pub mod target;
 
@@ -32,6 +33,11 @@ pub use naive::NaiveMaps;
 /// The safety filter checks each vessel against at most this many of the
 /// nearest others (and every stale obstacle).
 pub const FILTER_NEAREST: usize = 9;
+
+/// The safety filter keeps boats this far from the shore, m (the shore
+/// margin keeps their targets and paths farther out; the band between is
+/// room to turn).
+pub const SHORE_KEEP: f64 = 0.5;
 
 pub use crate::kinematics::{Observation, Vec2};
 
@@ -104,6 +110,8 @@ pub struct Planner<E: MapEngine = FastMaps> {
     /// Boats not in the observations that the filter must keep clear of
     /// (stale telemetry): last position and how far they may have gone.
     obstacles: Vec<safety::Track>,
+    /// Each boat's path through water (areas with a shore).
+    routes: Vec<route::Route>,
     // per-tick scratch, kept to avoid allocating every tick
     positions: Vec<Option<Vec2>>,
     neighbours: Vec<Vec<usize>>,
@@ -135,6 +143,7 @@ impl<E: MapEngine> Planner<E> {
             slots: vec![Slot::default(); vessels],
             strategy: built.strategy,
             obstacles: Vec::new(),
+            routes: vec![route::Route::default(); vessels],
             positions: vec![None; vessels],
             neighbours: vec![Vec::new(); vessels],
             added: vec![0; vessels],
@@ -324,7 +333,8 @@ impl<E: MapEngine> Planner<E> {
             }
         }
         self.plan_and_guide(t, obs);
-        if self.safety {
+        // on water with a shore the filter always runs: for the shore
+        if self.safety || self.area.water_map().is_some() {
             self.filter(obs);
         }
         &self.out
@@ -347,6 +357,7 @@ impl<E: MapEngine> Planner<E> {
             neighbours,
             changed,
             out,
+            routes,
             ..
         } = self;
         let mut cx = Ctx {
@@ -365,10 +376,18 @@ impl<E: MapEngine> Planner<E> {
         for (i, o) in obs.iter().enumerate() {
             out[i] = o.map(|o| strategy.guide(&cx, i, o, &mut slots[i]));
         }
+        if let Some(w) = area.water_map() {
+            for (i, o) in obs.iter().enumerate() {
+                if let (Some(o), Some(g)) = (o, out[i]) {
+                    out[i] = Some(route::through_water(w, &mut routes[i], o, g));
+                }
+            }
+        }
     }
 
     /// The safety filter over every present vessel's guidance, against the
-    /// others' observed motion (all from this tick: synchronous).
+    /// others' observed motion (all from this tick: synchronous) when it is
+    /// on, and against the shore of an area that has one.
     fn filter(&mut self, obs: &[Option<Observation>]) {
         let params = self.cfg.vessel_params();
         let sp = safety::SafetyParams {
@@ -387,6 +406,7 @@ impl<E: MapEngine> Planner<E> {
             others.clear();
             for (j, oj) in obs.iter().enumerate() {
                 if let Some(oj) = oj
+                    && self.safety
                     && j != i
                     && (oj.position - o.position).norm() < reach
                 {
@@ -413,7 +433,7 @@ impl<E: MapEngine> Planner<E> {
             others.extend(
                 self.obstacles
                     .iter()
-                    .filter(|t| (t.p - o.position).norm() < reach + t.radius),
+                    .filter(|t| self.safety && (t.p - o.position).norm() < reach + t.radius),
             );
             let me = safety::own_state(
                 &params,
@@ -422,7 +442,20 @@ impl<E: MapEngine> Planner<E> {
                 o.velocity.norm(),
                 self.slots[i].yaw_rate,
             );
-            let f = safety::filter(&params, &sp, &me, (g.heading_rad, g.speed_mps), &others);
+            let nominal = (g.heading_rad, g.speed_mps);
+            let f = match self.area.water_map() {
+                Some(w) => {
+                    let distance = |p: Vec2| w.shore_distance(p);
+                    let aim = Vec2::new(g.target[0], g.target[1]);
+                    let shore = safety::Shore {
+                        distance: &distance,
+                        keep: SHORE_KEEP.min(w.margin()),
+                        reach: (aim - o.position).norm() + 1.0,
+                    };
+                    safety::filter_near_shore(&params, &sp, &me, nominal, &others, Some(&shore))
+                }
+                None => safety::filter(&params, &sp, &me, nominal, &others),
+            };
             if f.changed {
                 self.slots[i].interventions += 1;
                 let (sin, cos) = f.heading.sin_cos();

@@ -124,7 +124,36 @@ fn predict_stopping(t: &Track, dt: f64, steps: usize, out: &mut Vec<Vec2>) {
 /// lag of the vessel model), s.
 const STOP_S: f64 = 3.0;
 
-/// The worst margin (distance − requirement) of a rollout of `cmd`.
+/// The shore as the filter sees it: the distance from a point to the
+/// nearest land, island or keep-out zone (negative off the map), how much
+/// of it to keep, and how far along a rollout it matters — the way to the
+/// command's aim: a boat that stops or turns there (its method's doing)
+/// does not sail on into the shore, as a rollout of a held command would.
+#[derive(Clone, Copy)]
+pub struct Shore<'a> {
+    pub distance: &'a dyn Fn(Vec2) -> f64,
+    pub keep: f64,
+    pub reach: f64,
+}
+
+/// How far the boat runs on before it stops, m.
+fn stop_distance(params: &VesselParams, me: &VesselState) -> f64 {
+    let mut v = Vessel {
+        params: *params,
+        state: *me,
+    };
+    let mut d = 0.0;
+    for _ in 0..200 {
+        d += v.step(me.heading, 0.0);
+        if v.state.speed < 0.05 {
+            break;
+        }
+    }
+    d
+}
+
+/// The worst margin (distance − requirement) of a rollout of `cmd`, to the
+/// other boats and to the shore (`(shore, distance to keep)`).
 fn worst_margin(
     params: &VesselParams,
     me: &VesselState,
@@ -132,28 +161,54 @@ fn worst_margin(
     preds: &[Vec<Vec2>],
     req: &[f64],
     steps: usize,
-) -> f64 {
+    shore: Option<(&Shore<'_>, f64)>,
+) -> Margins {
     let mut v = Vessel {
         params: *params,
         state: *me,
     };
     let mut worst = f64::INFINITY;
+    let mut shore_worst = f64::INFINITY;
+    let mut prev = Vec2::new(me.x, me.y);
+    let mut travelled = 0.0;
     for k in 0..steps {
         v.step(cmd.0, cmd.1);
         let p = Vec2::new(v.state.x, v.state.y);
+        travelled += (p - prev).norm();
+        prev = p;
         for (j, pj) in preds.iter().enumerate() {
             let m = (pj[k] - p).norm() - req[j];
             if m < worst {
                 worst = m;
             }
         }
+        if let Some((s, keep)) = shore
+            && travelled <= s.reach
+        {
+            shore_worst = shore_worst.min((s.distance)(p) - keep);
+        }
     }
-    worst
+    Margins {
+        boats: worst,
+        shore: shore_worst,
+    }
+}
+
+/// The worst margins of a rollout: to the other boats, and to the shore.
+#[derive(Clone, Copy, Debug)]
+struct Margins {
+    boats: f64,
+    shore: f64,
+}
+
+impl Margins {
+    fn min(self) -> f64 {
+        self.boats.min(self.shore)
+    }
 }
 
 /// Filters one command. `others` are the boats (and obstacles) near enough
 /// to matter.
-// Long on purpose: the candidate search of BEYOND.md §S over one rollout state; splitting it would pass that state around for nothing.
 pub fn filter(
     params: &VesselParams,
     sp: &SafetyParams,
@@ -161,12 +216,26 @@ pub fn filter(
     nominal: (f64, f64),
     others: &[Track],
 ) -> Filtered {
+    filter_near_shore(params, sp, me, nominal, others, None)
+}
+
+/// [`filter`] with the shore as an obstacle too: a rollout keeps
+/// `shore.keep` from it (or, already nearer, no nearer than now).
+// Long on purpose: the candidate search of BEYOND.md §S over one rollout state; splitting it would pass that state around for nothing.
+pub fn filter_near_shore(
+    params: &VesselParams,
+    sp: &SafetyParams,
+    me: &VesselState,
+    nominal: (f64, f64),
+    others: &[Track],
+    shore: Option<&Shore<'_>>,
+) -> Filtered {
     let pass = Filtered {
         heading: nominal.0,
         speed: nominal.1,
         changed: false,
     };
-    if others.is_empty() {
+    if others.is_empty() && shore.is_none() {
         return pass;
     }
     let dt = params.control_dt;
@@ -174,6 +243,24 @@ pub fn filter(
         ((sp.horizon / dt).round() as usize).clamp(1, crate::planner::config::MAX_ROLLOUT_STEPS);
     let here = Vec2::new(me.x, me.y);
     let want = sp.safe_distance + sp.margin;
+    // the shore within the boat's stopping distance always matters, however
+    // near its aim: a new aim every tick must not carry it ashore
+    let stopping = stop_distance(params, me);
+    let reach_shore;
+    let shore = match shore {
+        Some(s) => {
+            let now = (s.distance)(here);
+            reach_shore = Shore {
+                reach: s.reach.max(stopping + 1.0),
+                ..*s
+            };
+            Some((
+                &reach_shore,
+                if now >= s.keep { s.keep } else { now - 0.05 },
+            ))
+        }
+        None => None,
+    };
     // per predicted path: the distance to keep (`req`), and the part of it
     // that must hold when nothing keeps it all (`hard`)
     let (mut preds, mut req, mut hard) = (Vec::new(), Vec::new(), Vec::new());
@@ -207,7 +294,7 @@ pub fn filter(
             hard.push(h);
         }
     }
-    let m0 = worst_margin(params, me, nominal, &preds, &req, steps);
+    let m0 = worst_margin(params, me, nominal, &preds, &req, steps, shore).min();
     if m0 >= 0.0 {
         return pass;
     }
@@ -217,14 +304,12 @@ pub fn filter(
     // of the cheapest keeping `hard`; else the largest worst hard margin
     let mut best: Option<(f64, f64, f64)> = None;
     let mut best_hard: Option<(f64, f64, f64)> = None;
-    // (margin, cost, heading, speed); margins within a centimetre are a tie
-    // that the preference (turn, starboard) decides
-    let mut fallback = (
-        worst_margin(params, me, nominal, &preds, &hard, steps),
-        0.0,
-        nominal.0,
-        nominal.1,
-    );
+    // (keeps the shore, margin, cost, heading, speed): the shore first — a
+    // boat may pass nearer another than it should, never aground; margins
+    // within a centimetre are a tie that the preference (turn, starboard)
+    // decides
+    let m = worst_margin(params, me, nominal, &preds, &hard, steps, shore);
+    let mut fallback = (m.shore >= 0.0, m.min(), 0.0, nominal.0, nominal.1);
     for (si, &u) in speeds.iter().enumerate() {
         if si > 0 && speeds[..si].iter().any(|&x| (x - u).abs() < 1e-9) {
             continue;
@@ -241,24 +326,28 @@ pub fn filter(
             if best.is_some_and(|b| b.0 <= cost) {
                 continue; // cannot beat what already passes
             }
-            if worst_margin(params, me, (h, u), &preds, &req, steps) >= 0.0 {
+            if worst_margin(params, me, (h, u), &preds, &req, steps, shore).min() >= 0.0 {
                 best = Some((cost, h, u));
                 continue;
             }
             if best_hard.is_some_and(|b| b.0 <= cost) {
                 continue;
             }
-            let m = worst_margin(params, me, (h, u), &preds, &hard, steps);
+            let ms = worst_margin(params, me, (h, u), &preds, &hard, steps, shore);
+            let (ok, m) = (ms.shore >= 0.0, ms.min());
             if m >= 0.0 {
                 best_hard = Some((cost, h, u));
-            } else if m > fallback.0 + 0.01 || (m > fallback.0 - 0.01 && cost < fallback.1) {
-                fallback = (m, cost, h, u);
+            } else if (ok && !fallback.0)
+                || (ok == fallback.0
+                    && (m > fallback.1 + 0.01 || (m > fallback.1 - 0.01 && cost < fallback.2)))
+            {
+                fallback = (ok, m, cost, h, u);
             }
         }
     }
     let (h, u) = match best.or(best_hard) {
         Some((_, h, u)) => (h, u),
-        None => (fallback.2, fallback.3),
+        None => (fallback.3, fallback.4),
     };
     Filtered {
         heading: h,

@@ -79,21 +79,32 @@ impl RunSpec {
 #[derive(Clone, Debug)]
 pub struct Water {
     pub area: crate::planner::grid::Area,
-    /// The outline, local m.
-    pub ring: Vec<crate::planner::Vec2>,
+    /// The water (outline less islands and keep-out zones), local m.
+    pub shape: crate::mission::spec::WaterShape,
 }
 
 impl Water {
-    /// How far `(x, y)` is outside the outline (0 inside), m.
-    pub fn outside_by(&self, x: f64, y: f64) -> f64 {
-        let p = crate::planner::Vec2::new(x, y);
-        if crate::planner::grid::point_in_polygon(p, &self.ring) {
-            return 0.0;
-        }
-        (p - crate::mission::spec::nearest_on_ring(&self.ring, p)).norm()
+    /// The water of a resolved polygon mission, planned as the server would.
+    pub fn of(resolved: &crate::mission::spec::Resolved) -> Option<Water> {
+        Some(Water {
+            area: resolved.area(),
+            shape: resolved.water.clone()?,
+        })
     }
 
-    /// Uniform positions inside the outline (and velocities in [−1, 1]²), from the seed.
+    /// How far `(x, y)` is off the water — on land, an island or in a
+    /// keep-out zone (0 on it), m.
+    pub fn outside_by(&self, x: f64, y: f64) -> f64 {
+        self.shape.distance(crate::planner::Vec2::new(x, y))
+    }
+
+    /// How far `(x, y)` is from the water's edge, m.
+    pub fn to_edge(&self, x: f64, y: f64) -> f64 {
+        let p = crate::planner::Vec2::new(x, y);
+        (self.shape.nearest_edge(p) - p).norm()
+    }
+
+    /// Uniform positions in navigable water (and velocities in [−1, 1]²), from the seed.
     pub fn initial_states(&self, vessels: usize, seed: u64) -> Vec<InitialState> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut uni =
@@ -102,7 +113,11 @@ impl Water {
         let mut out = Vec::with_capacity(vessels);
         while out.len() < vessels {
             let (x, y) = (uni(x0, x1), uni(y0, y1));
-            if self.outside_by(x, y) == 0.0 {
+            let navigable = match self.area.water_map() {
+                Some(w) => w.navigable_at(crate::planner::Vec2::new(x, y)),
+                None => self.outside_by(x, y) == 0.0,
+            };
+            if navigable {
                 out.push(InitialState {
                     x,
                     y,
@@ -179,10 +194,12 @@ pub struct RunResult {
 /// Vessel positions outside the water, over a run.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct OutsideWater {
-    /// Share of vessel-ticks outside the outline.
+    /// Share of vessel-ticks off the water (land, islands, keep-out zones).
     pub share: f64,
-    /// The farthest outside, m.
+    /// The farthest off the water, m.
     pub max_m: f64,
+    /// The closest any boat on the water came to its edge, m.
+    pub closest_m: f64,
 }
 
 /// One tick of a trace.
@@ -228,6 +245,7 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
         None => Planner::new(cfg.clone(), spec.method, n)?,
     };
     let (mut outside_ticks, mut vessel_ticks, mut outside_max) = (0u64, 0u64, 0.0f64);
+    let mut closest = f64::INFINITY;
     let params = cfg.vessel_params();
     let mut boats: Vec<Vessel> = init
         .iter()
@@ -258,6 +276,9 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
                 vessel_ticks += 1;
                 outside_ticks += (d > 0.0) as u64;
                 outside_max = outside_max.max(d);
+                if d == 0.0 {
+                    closest = closest.min(w.to_edge(b.state.x, b.state.y));
+                }
             }
         }
         let guidance = planner.step(t, &obs).to_vec();
@@ -337,6 +358,7 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
         outside_water: water.map(|_| OutsideWater {
             share: outside_ticks as f64 / vessel_ticks.max(1) as f64,
             max_m: outside_max,
+            closest_m: closest,
         }),
     };
     Ok((result, trace))

@@ -62,6 +62,9 @@ pub struct MethodSummary {
     pub outside_share: Option<Stat>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub outside_max_m: Option<Stat>,
+    /// Real water: the closest approach to the water's edge (m).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub closest_to_shore_m: Option<Stat>,
 }
 
 /// Summarises results per method, in the order the methods first appear.
@@ -105,6 +108,11 @@ pub fn summarize(results: &[RunResult]) -> Vec<MethodSummary> {
                 lower_bound: stat(&|r| r.lower_bound),
                 outside_share: Stat::of(rs.iter().filter_map(|r| r.outside_water.map(|o| o.share))),
                 outside_max_m: Stat::of(rs.iter().filter_map(|r| r.outside_water.map(|o| o.max_m))),
+                closest_to_shore_m: Stat::of(
+                    rs.iter()
+                        .filter_map(|r| r.outside_water.map(|o| o.closest_m))
+                        .filter(|d| d.is_finite()),
+                ),
             }
         })
         .collect()
@@ -177,6 +185,9 @@ pub fn table(summaries: &[MethodSummary]) -> String {
         });
         add("farthest outside the water [m]", &|s| {
             fmt_stat(&s.outside_max_m, 1.0, 1)
+        });
+        add("closest to the shore [m]", &|s| {
+            fmt_stat(&s.closest_to_shore_m, 1.0, 1)
         });
     }
     let w0 = rows.iter().map(|r| r.0.chars().count()).max().unwrap_or(0);

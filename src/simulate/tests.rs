@@ -94,10 +94,7 @@ fn water_initial_states_are_inside_the_outline() {
     let r = crate::mission::spec::MissionSpec::static_polygon("L", ring)
         .resolve()
         .unwrap();
-    let w = Water {
-        area: r.area(),
-        ring: r.final_ring().into_owned(),
-    };
+    let w = Water::of(&r).unwrap();
     let init = w.initial_states(200, 7);
     assert_eq!(init.len(), 200);
     assert!(init.iter().all(|s| w.outside_by(s.x, s.y) == 0.0));

@@ -1,6 +1,7 @@
 //! The checks of a mission's area: positions, a polygon's ring (clean,
 //! simple, not degenerate, within reach of its origin) and its frame.
 
+use super::water::{KeepOut, WaterShape, Zone};
 use super::{MAX_EXTENT_M, MAX_GROWTH_RATE, MAX_LAT_DEG, SpecError};
 use crate::geo::{LatLon, LocalFrame};
 use crate::planner::grid::{polygon_area, self_intersection};
@@ -26,13 +27,13 @@ pub(super) fn check_latlon(field: &str, p: LatLon) -> Result<(), SpecError> {
 }
 
 /// `[lon, lat]` pairs → positions, without the closing vertex or repeats.
-fn clean_ring(coords: &[[f64; 2]]) -> Result<Vec<LatLon>, SpecError> {
+fn clean_ring(field: &str, coords: &[[f64; 2]]) -> Result<Vec<LatLon>, SpecError> {
     let mut pts: Vec<LatLon> = Vec::with_capacity(coords.len());
     for (k, c) in coords.iter().enumerate() {
         let p = LatLon::new(c[1], c[0]);
         if !p.is_valid() || p.lat.abs() > MAX_LAT_DEG {
             return Err(SpecError::new(
-                "area.coordinates",
+                field,
                 format!(
                     "vertex {k} [{}, {}] is not a [lon, lat] position within ±{MAX_LAT_DEG}° latitude",
                     c[0], c[1]
@@ -48,15 +49,12 @@ fn clean_ring(coords: &[[f64; 2]]) -> Result<Vec<LatLon>, SpecError> {
     }
     if pts.len() < 3 {
         return Err(SpecError::new(
-            "area.coordinates",
+            field,
             "a polygon needs at least 3 distinct vertices",
         ));
     }
     if pts.len() > 10_000 {
-        return Err(SpecError::new(
-            "area.coordinates",
-            "more than 10000 vertices",
-        ));
+        return Err(SpecError::new(field, "more than 10000 vertices"));
     }
     Ok(pts)
 }
@@ -85,7 +83,7 @@ pub(super) fn polygon_frame(
     coordinates: &[[f64; 2]],
     cfg: &PlannerConfig,
 ) -> Result<(LocalFrame, Vec<Vec2>), SpecError> {
-    let pts = clean_ring(coordinates)?;
+    let pts = clean_ring("area.coordinates", coordinates)?;
     let origin = match origin {
         Some(o) => {
             check_latlon("origin", o)?;
@@ -159,4 +157,110 @@ pub(super) fn bounding_extent(ring: &[Vec2]) -> Result<Extent, SpecError> {
         w: x1 - x0,
         h: y1 - y0,
     })
+}
+
+/// A ring of `[lon, lat]` positions in `frame`, checked as the outline is
+/// (clean, simple, within reach); `field` names it in errors.
+pub(super) fn local_ring(
+    frame: &LocalFrame,
+    field: &str,
+    coordinates: &[[f64; 2]],
+) -> Result<Vec<Vec2>, SpecError> {
+    let ring: Vec<Vec2> = clean_ring(field, coordinates)?
+        .iter()
+        .map(|p| {
+            let (e, n) = frame.to_local(*p);
+            Vec2::new(e, n)
+        })
+        .collect();
+    if let Some((i, j)) = self_intersection(&ring) {
+        return Err(SpecError::new(
+            field,
+            format!("the ring intersects itself (edges {i} and {j} cross)"),
+        ));
+    }
+    within_reach(field, &ring)?;
+    Ok(ring)
+}
+
+fn within_reach(field: &str, ring: &[Vec2]) -> Result<(), SpecError> {
+    if let Some(far) = ring
+        .iter()
+        .find(|p| p.x.abs() > MAX_EXTENT_M || p.y.abs() > MAX_EXTENT_M)
+    {
+        return Err(SpecError::new(
+            field,
+            format!(
+                "the ring reaches {:.0} m from the origin; it must be within {MAX_EXTENT_M} m",
+                far.x.abs().max(far.y.abs())
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// The water of a polygon area: the outline less its islands and keep-out
+/// zones, in `frame`, with the margin boats keep from every shore.
+pub(super) fn water_shape(
+    frame: &LocalFrame,
+    outer: Vec<Vec2>,
+    holes: &[Vec<[f64; 2]>],
+    keep_out: &[KeepOut],
+    cfg: &PlannerConfig,
+    margin: f64,
+) -> Result<WaterShape, SpecError> {
+    if holes.len() + keep_out.len() > 1_000 {
+        return Err(SpecError::new(
+            "area.keep_out",
+            "more than 1000 islands and keep-out zones",
+        ));
+    }
+    let holes = holes
+        .iter()
+        .enumerate()
+        .map(|(k, h)| local_ring(frame, &format!("area.holes[{k}]"), h))
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut zones = Vec::with_capacity(keep_out.len());
+    for (k, z) in keep_out.iter().enumerate() {
+        let field = format!("area.keep_out[{k}]");
+        zones.push(match z {
+            KeepOut::Polygon { coordinates } => {
+                Zone::Polygon(local_ring(frame, &field, coordinates)?)
+            }
+            KeepOut::Circle { center, radius_m } => {
+                let c = LatLon::new(center[1], center[0]);
+                check_latlon(&field, c)?;
+                if !(radius_m.is_finite() && *radius_m > 0.0 && *radius_m <= MAX_EXTENT_M) {
+                    return Err(SpecError::new(
+                        field,
+                        format!("radius {radius_m} m must be in (0, {MAX_EXTENT_M}]"),
+                    ));
+                }
+                let (e, n) = frame.to_local(c);
+                within_reach(&field, &[Vec2::new(e, n)])?;
+                Zone::Circle {
+                    centre: Vec2::new(e, n),
+                    radius: *radius_m,
+                }
+            }
+        });
+    }
+    let water = WaterShape::new(outer, holes, zones)?;
+    let a = water.area_m2();
+    if a < cfg.cell * cfg.cell * 4.0 {
+        return Err(SpecError::new(
+            "area",
+            format!("no water is left outside the islands and keep-out zones ({a:.2} m²)"),
+        ));
+    }
+    if !(margin.is_finite() && margin >= 0.0 && margin < cfg.d_s) {
+        return Err(SpecError::new(
+            "shore_margin",
+            format!(
+                "{margin} m must be at least 0 and less than the sensing range d_s = {} m, so the water along the shore can still be seen",
+                cfg.d_s
+            ),
+        ));
+    }
+    Ok(water)
 }

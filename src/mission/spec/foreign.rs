@@ -2,9 +2,9 @@
 //! FeatureCollection, GeometryCollection, as QGIS, ogr2ogr and OSM tools
 //! export them) and QGroundControl `.plan` geofences and surveys. What can
 //! be a mission area is found and listed; when there is more than one, the
-//! operator chooses (`?feature=K`, `?part=K`); what the mission cannot honour
-//! yet (holes, keep-out zones, circles) is refused with what was found —
-//! nothing that changes where boats may go is dropped silently.
+//! operator chooses (`?feature=K`, `?part=K`). Holes are islands; a plan's
+//! exclusion polygons and circles are keep-out zones; an inclusion circle is
+//! circular water — nothing that changes where boats may go is dropped.
 
 use serde_json::Value;
 
@@ -106,9 +106,10 @@ fn tally(kinds: &[String]) -> String {
 
 const ACCEPTED: &str = "a mission area is a GeoJSON Polygon or MultiPolygon (bare, in a Feature or a FeatureCollection), a QGroundControl .plan, or our mission JSON";
 
-/// The one polygon of a GeoJSON upload a mission can take: the only one,
-/// or the one `feature` / `part` choose. Refused, naming what was found:
-/// none, several without a choice, a choice that is not there, holes.
+/// The one polygon of a GeoJSON upload a mission can take (its holes are
+/// islands): the only one, or the one `feature` / `part` choose. Refused,
+/// naming what was found: none, several without a choice, a choice that is
+/// not there.
 pub fn choose_geojson(
     v: &Value,
     feature: Option<usize>,
@@ -160,22 +161,47 @@ pub fn choose_geojson(
             ));
         }
     };
-    if one.rings.len() > 1 {
-        return Err(SpecError::new(
-            "geometry.coordinates",
-            format!(
-                "the polygon has {} hole(s) (islands or keep-out zones): holes are not supported yet, and dropping them would send boats across them; nothing was stored",
-                one.rings.len() - 1
-            ),
-        ));
-    }
     Ok(one)
 }
 
-/// The area of a `.plan`: its one inclusion geofence polygon, else its one
-/// survey polygon (`[lat, lon]` as QGC writes them). Keep-out zones
-/// (exclusion polygons, circles) and several inclusions are refused.
-pub fn choose_plan(v: &Value, feature: Option<usize>) -> Result<(Value, &'static str), SpecError> {
+/// What a `.plan` says of the water: the area's ring (`[lat, lon]` as QGC
+/// writes them) and where it came from, and its keep-out zones.
+#[derive(Clone, Debug)]
+pub struct PlanArea {
+    pub ring: PlanRing,
+    pub field: &'static str,
+    /// Exclusion polygons (`[lat, lon]` rings).
+    pub exclusion_polygons: Vec<Value>,
+    /// Exclusion circles: (`[lat, lon]` centre, radius m).
+    pub exclusion_circles: Vec<([f64; 2], f64)>,
+}
+
+/// The area of a plan: a polygon, or an inclusion circle.
+#[derive(Clone, Debug)]
+pub enum PlanRing {
+    Polygon(Value),
+    Circle([f64; 2], f64),
+}
+
+fn circle_of(c: &Value, field: &str) -> Result<([f64; 2], f64), SpecError> {
+    let centre = c.pointer("/circle/center").and_then(Value::as_array);
+    let radius = c.pointer("/circle/radius").and_then(Value::as_f64);
+    match (centre, radius) {
+        (Some(a), Some(r)) if a.len() >= 2 => match (a[0].as_f64(), a[1].as_f64()) {
+            (Some(lat), Some(lon)) => Ok(([lat, lon], r)),
+            _ => Err(SpecError::new(field, "circle centre is not [lat, lon]")),
+        },
+        _ => Err(SpecError::new(
+            field,
+            "a circle needs {\"circle\": {\"center\": [lat, lon], \"radius\": m}}",
+        )),
+    }
+}
+
+/// The area of a `.plan`: its one inclusion geofence polygon or circle
+/// (`feature` chooses among several), else its one survey polygon, with
+/// every exclusion polygon and circle as a keep-out zone.
+pub fn choose_plan(v: &Value, feature: Option<usize>) -> Result<PlanArea, SpecError> {
     let polys: &[Value] = v
         .pointer("/geoFence/polygons")
         .and_then(Value::as_array)
@@ -185,62 +211,72 @@ pub fn choose_plan(v: &Value, feature: Option<usize>) -> Result<(Value, &'static
         .and_then(Value::as_array)
         .map_or(&[], |a| a);
     let inclusion = |x: &Value| x.get("inclusion").and_then(Value::as_bool).unwrap_or(true);
-    let exclusions = polys.iter().filter(|p| !inclusion(p)).count();
-    let exclusion_circles = circles.iter().filter(|c| !inclusion(c)).count();
-    if exclusions + exclusion_circles > 0 {
-        return Err(SpecError::new(
-            "geoFence",
-            format!(
-                "the plan's geofence has {exclusions} exclusion polygon(s) and {exclusion_circles} exclusion circle(s): keep-out zones are not supported yet and are never dropped silently; remove them from the plan to run without them; nothing was stored"
-            ),
-        ));
+    let mut exclusion_polygons = Vec::new();
+    for p in polys.iter().filter(|p| !inclusion(p)) {
+        let ring = p.get("polygon").cloned().ok_or_else(|| {
+            SpecError::new("geoFence.polygons", "an exclusion without its \"polygon\"")
+        })?;
+        exclusion_polygons.push(ring);
     }
-    if circles.iter().any(inclusion) {
-        return Err(SpecError::new(
-            "geoFence.circles",
-            "inclusion circles are not supported as a mission area yet; draw the water as a polygon",
-        ));
+    let exclusion_circles = circles
+        .iter()
+        .filter(|c| !inclusion(c))
+        .map(|c| circle_of(c, "geoFence.circles"))
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut inclusions: Vec<(PlanRing, &'static str)> = Vec::new();
+    for p in polys.iter().filter(|p| inclusion(p)) {
+        if let Some(r) = p.get("polygon") {
+            inclusions.push((PlanRing::Polygon(r.clone()), "geoFence.polygons[].polygon"));
+        }
     }
-    let inclusions: Vec<&Value> = polys.iter().filter(|p| inclusion(p)).collect();
-    let fence = match (inclusions.as_slice(), feature) {
-        ([], _) => None,
-        ([one], None | Some(0)) => Some(*one),
-        (many, Some(k)) => Some(*many.get(k).ok_or_else(|| {
-            SpecError::new(
+    for c in circles.iter().filter(|c| inclusion(c)) {
+        let (centre, r) = circle_of(c, "geoFence.circles")?;
+        inclusions.push((PlanRing::Circle(centre, r), "geoFence.circles[]"));
+    }
+    let (ring, field) = match (inclusions.len(), feature) {
+        (0, _) => {
+            let survey = v
+                .pointer("/mission/items")
+                .and_then(Value::as_array)
+                .and_then(|items| {
+                    items
+                        .iter()
+                        .find(|i| {
+                            i.get("complexItemType").and_then(Value::as_str) == Some("survey")
+                        })
+                        .and_then(|i| i.get("polygon"))
+                })
+                .ok_or_else(|| {
+                    SpecError::new(
+                        "geoFence",
+                        "no inclusion geofence polygon or circle and no survey polygon in the plan",
+                    )
+                })?;
+            (PlanRing::Polygon(survey.clone()), "mission.items[].polygon")
+        }
+        (1, None | Some(0)) => inclusions.swap_remove(0),
+        (n, Some(k)) if k < n => inclusions.swap_remove(k),
+        (n, Some(k)) => {
+            return Err(SpecError::new(
                 "feature",
                 format!(
-                    "the plan has {} inclusion polygon(s); ?feature={k} is not one",
-                    many.len()
+                    "the plan has {n} inclusion polygon(s) and circle(s); ?feature={k} is not one (polygons first, then circles)"
                 ),
-            )
-        })?),
-        (many, None) => {
+            ));
+        }
+        (n, None) => {
             return Err(SpecError::new(
-                "geoFence.polygons",
+                "geoFence",
                 format!(
-                    "{} inclusion polygons: several water bodies in one mission are not supported yet; choose one with ?feature=K",
-                    many.len()
+                    "{n} inclusion polygons and circles: several water bodies in one mission are not supported yet; choose one with ?feature=K (polygons first, then circles)"
                 ),
             ));
         }
     };
-    if let Some(p) = fence.and_then(|p| p.get("polygon")) {
-        return Ok((p.clone(), "geoFence.polygons[].polygon"));
-    }
-    let survey = v
-        .pointer("/mission/items")
-        .and_then(Value::as_array)
-        .and_then(|items| {
-            items
-                .iter()
-                .find(|i| i.get("complexItemType").and_then(Value::as_str) == Some("survey"))
-                .and_then(|i| i.get("polygon"))
-        })
-        .ok_or_else(|| {
-            SpecError::new(
-                "geoFence",
-                "no inclusion geofence polygon and no survey polygon in the plan",
-            )
-        })?;
-    Ok((survey.clone(), "mission.items[].polygon"))
+    Ok(PlanArea {
+        ring,
+        field,
+        exclusion_polygons,
+        exclusion_circles,
+    })
 }

@@ -11,12 +11,14 @@ use thiserror::Error;
 mod area;
 mod foreign;
 mod upload;
+pub mod water;
 
 use crate::geo::{LatLon, LocalFrame};
-use crate::planner::grid::Area;
+use crate::planner::grid::{Area, WaterMap};
 use crate::planner::{Extent, Method, PlannerConfig, Vec2};
-use area::{bounding_extent, check_growth, check_latlon, polygon_frame};
+use area::{bounding_extent, check_growth, check_latlon, polygon_frame, water_shape};
 pub use upload::{UploadOptions, parse_upload};
+pub use water::{DEFAULT_SHORE_MARGIN_M, KeepOut, WaterShape};
 
 /// Largest polygon extent accepted (the local tangent plane is good to a few km).
 pub const MAX_EXTENT_M: f64 = 20_000.0;
@@ -74,11 +76,16 @@ pub enum AreaSpec {
         #[serde(default = "default_growth")]
         growth: f64,
     },
-    /// A polygon, GeoJSON order `[lon, lat]` (closed or open ring), growing
-    /// about its centroid from `initial_scale` at `growth_rate` per second
-    /// (0 = static at full size).
+    /// A polygon of water, GeoJSON order `[lon, lat]` (closed or open
+    /// ring), less its `holes` (islands) and `keep_out` zones, growing about
+    /// its centroid from `initial_scale` at `growth_rate` per second (0 =
+    /// static at full size) — within the water.
     Polygon {
         coordinates: Vec<[f64; 2]>,
+        #[serde(default, skip_serializing_if = "Vec::is_empty")]
+        holes: Vec<Vec<[f64; 2]>>,
+        #[serde(default, skip_serializing_if = "Vec::is_empty")]
+        keep_out: Vec<KeepOut>,
         #[serde(default = "one")]
         initial_scale: f64,
         #[serde(default)]
@@ -175,6 +182,11 @@ pub struct MissionSpec {
     /// [`DEFAULT_MAX_DISTANCE_M`].
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_distance_m: Option<f64>,
+    /// How far boats keep from the shore, islands and keep-out zones of a
+    /// polygon area, m; default [`DEFAULT_SHORE_MARGIN_M`]. Water nearer the
+    /// shore is covered by sensing from farther out.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shore_margin: Option<f64>,
 }
 
 /// How far from the area a boat may be when a mission starts, m.
@@ -190,8 +202,10 @@ pub struct Resolved {
     pub spec: MissionSpec,
     pub cfg: PlannerConfig,
     pub frame: LocalFrame,
-    /// The polygon in local metres (None for the rectangle).
+    /// The polygon's outline in local metres (None for the rectangle).
     pub ring: Option<Vec<Vec2>>,
+    /// The polygon's water: the outline less islands and keep-out zones.
+    pub water: Option<WaterShape>,
     pub initial_scale: f64,
     pub growth_rate: f64,
 }
@@ -199,9 +213,21 @@ pub struct Resolved {
 impl Resolved {
     /// The area on its grid, at t = 0.
     pub fn area(&self) -> Area {
-        match &self.ring {
-            Some(r) => Area::polygon(self.cfg.cell, r, self.initial_scale, self.growth_rate),
-            None => Area::from_config(&self.cfg),
+        match (&self.ring, &self.water) {
+            (Some(r), Some(w)) => {
+                let geom = crate::planner::grid::ring_grid(r, self.cfg.cell);
+                let map = WaterMap::new(geom, &w.rings(), self.shore_margin(), self.cfg.d_s);
+                Area::water(
+                    std::sync::Arc::new(map),
+                    r,
+                    self.initial_scale,
+                    self.growth_rate,
+                )
+            }
+            (Some(r), None) => {
+                Area::polygon(self.cfg.cell, r, self.initial_scale, self.growth_rate)
+            }
+            _ => Area::from_config(&self.cfg),
         }
     }
 
@@ -238,6 +264,9 @@ impl Resolved {
     pub fn distance_to_area(&self, p: LatLon) -> f64 {
         let (e, n) = self.frame.to_local(p);
         let q = Vec2::new(e, n);
+        if let Some(w) = &self.water {
+            return w.distance(q);
+        }
         let ring = self.final_ring();
         if crate::planner::grid::point_in_polygon(q, &ring) {
             return 0.0;
@@ -258,6 +287,29 @@ impl Resolved {
             Vec2::new(w, h),
             Vec2::new(-w, h),
         ])
+    }
+
+    /// Whether local point `p` is on the mission's water (inside the
+    /// rectangle; inside the polygon and outside its islands and keep-outs).
+    pub fn on_water(&self, p: Vec2) -> bool {
+        match &self.water {
+            Some(w) => w.contains(p),
+            None => crate::planner::grid::point_in_polygon(p, &self.final_ring()),
+        }
+    }
+
+    /// The point of the area's edge (shore, island, keep-out, rectangle
+    /// side) nearest local point `p`.
+    pub fn nearest_edge(&self, p: Vec2) -> Vec2 {
+        match &self.water {
+            Some(w) => w.nearest_edge(p),
+            None => nearest_on_ring(&self.final_ring(), p),
+        }
+    }
+
+    /// How far boats keep from the shore of a polygon area, m.
+    pub fn shore_margin(&self) -> f64 {
+        self.spec.shore_margin.unwrap_or(DEFAULT_SHORE_MARGIN_M)
     }
 
     /// The farthest a boat may be from the area at a start, m.
@@ -346,6 +398,7 @@ impl MissionSpec {
             guidance: GuidanceStyle::Position,
             stall_s: None,
             max_distance_m: None,
+            shore_margin: None,
         }
     }
 
@@ -354,6 +407,8 @@ impl MissionSpec {
     pub fn static_polygon(name: &str, coordinates: Vec<[f64; 2]>) -> Self {
         let area = AreaSpec::Polygon {
             coordinates,
+            holes: Vec::new(),
+            keep_out: Vec::new(),
             initial_scale: 1.0,
             growth_rate: 0.0,
         };
@@ -367,7 +422,7 @@ impl MissionSpec {
         }
         let mut cfg = self.planner_config()?;
         self.check_fleet()?;
-        let (frame, ring, s0, rate) = match &self.area {
+        let (frame, ring, water, s0, rate) = match &self.area {
             AreaSpec::Rectangle {
                 initial,
                 final_,
@@ -383,10 +438,12 @@ impl MissionSpec {
                 cfg.area_initial = *initial;
                 cfg.area_final = *final_;
                 cfg.growth = *growth;
-                (LocalFrame::new(origin), None, 1.0, 0.0)
+                (LocalFrame::new(origin), None, None, 1.0, 0.0)
             }
             AreaSpec::Polygon {
                 coordinates,
+                holes,
+                keep_out,
                 initial_scale,
                 growth_rate,
             } => {
@@ -396,7 +453,9 @@ impl MissionSpec {
                 cfg.area_final = bounding_extent(&ring)?;
                 cfg.area_initial = cfg.area_final;
                 cfg.growth = 0.0;
-                (frame, Some(ring), *initial_scale, *growth_rate)
+                let margin = self.shore_margin.unwrap_or(DEFAULT_SHORE_MARGIN_M);
+                let water = water_shape(&frame, ring.clone(), holes, keep_out, &cfg, margin)?;
+                (frame, Some(ring), Some(water), *initial_scale, *growth_rate)
             }
         };
         cfg.validate().map_err(|e| {
@@ -411,6 +470,7 @@ impl MissionSpec {
             cfg,
             frame,
             ring,
+            water,
             initial_scale: s0,
             growth_rate: rate,
         })

@@ -116,13 +116,21 @@ fn errors_name_the_field() {
     let e = bad(serde_json::json!({"name":"x","origin":{"lat":22.5,"lon":113.9},"area":{"type":"rectangle"},"fleet":[0]})).unwrap_err();
     assert_eq!(e.field, "fleet");
     let hole = serde_json::json!({"type":"Polygon","coordinates":[square(113.9, 22.5, 0.001), square(113.9002, 22.5002, 0.0001)]});
-    assert!(bad(hole).unwrap_err().message.contains("holes"));
+    assert!(bad(hole).is_ok(), "a hole is an island");
+    let e = bad(serde_json::json!({"name":"x","area":{"type":"polygon","coordinates":square(113.9, 22.5, 0.001)},"shore_margin":7})).unwrap_err();
+    assert_eq!(e.field, "shore_margin");
+    let e = bad(serde_json::json!({"name":"x","area":{"type":"polygon","coordinates":square(113.9, 22.5, 0.001),
+        "keep_out":[{"type":"circle","center":[113.9005, 22.5005],"radius_m":-1}]}})).unwrap_err();
+    assert_eq!(e.field, "area.keep_out[0]");
+    let e = bad(serde_json::json!({"name":"x","area":{"type":"polygon","coordinates":square(113.9, 22.5, 0.001),
+        "keep_out":[{"type":"circle","center":[113.9005, 22.5005],"radius_m":500}]}})).unwrap_err();
+    assert!(e.message.contains("no water is left"), "{e}");
 }
 
 /// As QGIS / ogr2ogr export a lake: a FeatureCollection of MultiPolygons
 /// with a CRS member and foreign properties. One part: accepted. Several
 /// parts or features: refused, naming them, unless one is chosen. A hole:
-/// refused as a hole, never dropped. Nothing polygonal: the types found.
+/// an island, never dropped. Nothing polygonal: the types found.
 #[test]
 fn real_exports_are_taken_or_refused_by_name() {
     let lake = square(8.54, 47.37, 0.002);
@@ -180,11 +188,23 @@ fn real_exports_are_taken_or_refused_by_name() {
     )
     .unwrap_err();
     assert!(e.to_string().contains("feature 1 part 0"), "{e}");
-    // an island: refused as a hole, with what it would mean
-    let holed = fc(vec![mp(vec![vec![lake.clone(), island]])]);
-    let e = up(&holed, &none).unwrap_err().to_string();
+    // an island: taken as a hole, and the boats' water goes around it
+    let holed = fc(vec![mp(vec![vec![lake.clone(), island.clone()]])]);
+    let s = up(&holed, &none).unwrap();
+    let r = s.resolve().unwrap();
+    let w = r.water.as_ref().unwrap();
+    assert_eq!(w.holes.len(), 1);
+    let (e, n) = r.frame.to_local(crate::geo::LatLon::new(47.37065, 8.54065));
+    assert!(!r.on_water(Vec2::new(e, n)), "the island's middle is land");
+    assert!(r.distance_to_area(crate::geo::LatLon::new(47.37065, 8.54065)) > 5.0);
+    // an island reaching out of the lake: refused, naming the ring
+    let out = fc(vec![mp(vec![vec![
+        lake.clone(),
+        square(8.5415, 47.3715, 0.001),
+    ]])]);
+    let e = up(&out, &none).unwrap().resolve().unwrap_err().to_string();
     assert!(
-        e.contains("1 hole(s)") && e.contains("nothing was stored"),
+        e.contains("area.holes") && e.contains("not a valid polygon"),
         "{e}"
     );
     // nothing polygonal: what was found
@@ -197,8 +217,9 @@ fn real_exports_are_taken_or_refused_by_name() {
     assert!(e.contains("LineString ×2, Point"), "{e}");
 }
 
-/// A QGroundControl plan with keep-out zones is refused, never run without
-/// them; several inclusions need a choice.
+/// A QGroundControl plan's keep-out zones (exclusion polygons and circles)
+/// are all kept; an inclusion circle is circular water; several inclusions
+/// need a choice.
 #[test]
 fn plan_keep_outs_are_never_dropped() {
     let ring: Vec<[f64; 2]> = square(113.9, 22.5, 0.001)
@@ -225,11 +246,36 @@ fn plan_keep_outs_are_never_dropped() {
         serde_json::json!([{"inclusion": true, "polygon": ring}, {"inclusion": false, "polygon": hole}]),
         serde_json::json!([{"inclusion": false, "circle": {"center": [22.5004, 113.9004], "radius": 10}}]),
     );
-    let e = up(&excl, &none).unwrap_err().to_string();
+    let s = up(&excl, &none).unwrap();
+    let AreaSpec::Polygon { keep_out, .. } = &s.area else {
+        panic!("{:?}", s.area)
+    };
+    assert_eq!(keep_out.len(), 2, "{keep_out:?}");
+    assert!(matches!(&keep_out[1], KeepOut::Circle { center, radius_m }
+        if (center[0] - 113.9004).abs() < 1e-9 && (center[1] - 22.5004).abs() < 1e-9 && *radius_m == 10.0));
+    let r = s.resolve().unwrap();
+    let local = |lat: f64, lon: f64| {
+        let (e, n) = r.frame.to_local(crate::geo::LatLon::new(lat, lon));
+        Vec2::new(e, n)
+    };
     assert!(
-        e.contains("1 exclusion polygon(s) and 1 exclusion circle(s)"),
-        "{e}"
+        !r.on_water(local(22.5004, 113.9004)),
+        "in the exclusion circle"
     );
+    assert!(
+        !r.on_water(local(22.50032, 113.90032)),
+        "in the exclusion polygon"
+    );
+    assert!(r.on_water(local(22.5008, 113.9008)));
+    // the circle fence alone: circular water of that radius
+    let round = plan(
+        serde_json::json!([]),
+        serde_json::json!([{"inclusion": true, "circle": {"center": [22.5, 113.9], "radius": 40}}]),
+    );
+    let r = up(&round, &none).unwrap().resolve().unwrap();
+    let a = r.water.as_ref().unwrap().area_m2();
+    let disk = std::f64::consts::PI * 40.0 * 40.0;
+    assert!(a < disk && a > 0.99 * disk, "{a} vs {disk}");
     let two = plan(
         serde_json::json!([{"inclusion": true, "polygon": ring}, {"inclusion": true, "polygon": hole}]),
         serde_json::json!([]),

@@ -4,8 +4,8 @@
 use serde::Deserialize;
 use serde_json::Value;
 
-use super::foreign::{choose_geojson, choose_plan};
-use super::{AreaSpec, FleetSpec, GuidanceStyle, MissionSpec, SpecError};
+use super::foreign::{PlanRing, choose_geojson, choose_plan};
+use super::{AreaSpec, FleetSpec, GuidanceStyle, KeepOut, MissionSpec, SpecError};
 use crate::planner::Method;
 
 /// Fields an upload in a foreign format (GeoJSON, `.plan`) may not carry,
@@ -116,7 +116,14 @@ fn from_geojson(v: &Value, opts: &UploadOptions) -> Result<MissionSpec, SpecErro
     let found = choose_geojson(v, opts.feature, opts.part)?;
     let props = found.properties;
     let coordinates = ring_of(&found.rings[0], "geometry.coordinates", false)?;
+    let holes = found.rings[1..]
+        .iter()
+        .map(|h| ring_of(h, "geometry.coordinates (hole)", false))
+        .collect::<Result<Vec<_>, _>>()?;
     let mut spec = MissionSpec::static_polygon("Uploaded area", coordinates);
+    if let AreaSpec::Polygon { holes: h, .. } = &mut spec.area {
+        *h = holes;
+    }
     if let Some(Value::Object(p)) = props {
         // properties may carry the mission's other fields
         let mut m =
@@ -140,12 +147,51 @@ fn from_geojson(v: &Value, opts: &UploadOptions) -> Result<MissionSpec, SpecErro
 }
 
 fn from_plan(v: &Value, feature: Option<usize>) -> Result<MissionSpec, SpecError> {
-    let (poly, field) = choose_plan(v, feature)?;
-    let poly = &poly;
+    let plan = choose_plan(v, feature)?;
     // QGC writes [lat, lon] and leaves rings open
-    let coordinates = ring_of(poly, field, true)?;
-    Ok(MissionSpec::static_polygon(
-        "QGroundControl plan",
-        coordinates,
-    ))
+    let coordinates = match &plan.ring {
+        PlanRing::Polygon(poly) => ring_of(poly, plan.field, true)?,
+        PlanRing::Circle(centre, r) => circle_ring(*centre, *r, plan.field)?,
+    };
+    let mut keep_out = Vec::new();
+    for p in &plan.exclusion_polygons {
+        keep_out.push(KeepOut::Polygon {
+            coordinates: ring_of(p, "geoFence.polygons[] (exclusion)", true)?,
+        });
+    }
+    for &([lat, lon], radius_m) in &plan.exclusion_circles {
+        keep_out.push(KeepOut::Circle {
+            center: [lon, lat],
+            radius_m,
+        });
+    }
+    let mut spec = MissionSpec::static_polygon("QGroundControl plan", coordinates);
+    if let AreaSpec::Polygon { keep_out: k, .. } = &mut spec.area {
+        *k = keep_out;
+    }
+    Ok(spec)
+}
+
+/// An inclusion circle (`[lat, lon]` centre, radius m) as a 64-gon of
+/// `[lon, lat]` vertices on the circle: inscribed, so the water never
+/// exceeds the fence.
+fn circle_ring(centre: [f64; 2], r: f64, field: &str) -> Result<Vec<[f64; 2]>, SpecError> {
+    let c = crate::geo::LatLon::new(centre[0], centre[1]);
+    if !(c.is_valid() && r.is_finite() && r > 0.0 && r <= super::MAX_EXTENT_M) {
+        return Err(SpecError::new(
+            field,
+            format!(
+                "a circle of radius {r} m about ({}, {}) is not an area",
+                centre[0], centre[1]
+            ),
+        ));
+    }
+    let frame = crate::geo::LocalFrame::new(c);
+    Ok((0..64)
+        .map(|k| {
+            let a = k as f64 * std::f64::consts::TAU / 64.0;
+            let g = frame.to_global(r * a.cos(), r * a.sin());
+            [g.lon, g.lat]
+        })
+        .collect())
 }

@@ -2,8 +2,10 @@
 //! and its growth (the centred expansion, or a polygon scaled about its
 //! centroid).
 
+use std::sync::Arc;
+
 use super::polygon::{point_in_polygon, polygon_centroid, ray_exit};
-use super::{Bitset, GridGeom};
+use super::{Bitset, GridGeom, WaterMap};
 use crate::planner::Vec2;
 use crate::planner::config::PlannerConfig;
 
@@ -37,6 +39,8 @@ struct MaskGrowth {
 #[derive(Clone, Debug)]
 pub struct Area {
     mask: Option<MaskGrowth>,
+    /// The water (shore, islands, keep-out zones) of a polygon area.
+    water: Option<Arc<WaterMap>>,
     pub geom: GridGeom,
     active: Bitset,
     active_count: usize,
@@ -76,6 +80,7 @@ impl Area {
         let layer_rate = cfg.growth / (2.0 * cfg.cell);
         let mut area = Area {
             mask: None,
+            water: None,
             geom,
             active: Bitset::new(geom.cells()),
             active_count: 0,
@@ -117,19 +122,26 @@ impl Area {
     /// polygon scaled about its centroid by `initial_scale + rate·t` (capped
     /// at 1); `rate == 0` means static at full size.
     pub fn polygon(cell: f64, ring: &[Vec2], initial_scale: f64, rate: f64) -> Area {
-        let (mut x0, mut y0, mut x1, mut y1) = (
-            f64::INFINITY,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::NEG_INFINITY,
-        );
-        for p in ring {
-            x0 = x0.min(p.x);
-            y0 = y0.min(p.y);
-            x1 = x1.max(p.x);
-            y1 = y1.max(p.y);
-        }
-        let geom = GridGeom::covering(x0, y0, x1 - x0, y1 - y0, cell);
+        let geom = ring_grid(ring, cell);
+        Area::masked(geom, ring, initial_scale, rate, None)
+    }
+
+    /// A polygon area over its water: the cells of `water` that a boat in
+    /// navigable water can see, growing as [`Area::polygon`] does with
+    /// `ring` (the outline) — within the water, never onto land or into a
+    /// keep-out zone. The grid is the water's.
+    pub fn water(water: Arc<WaterMap>, ring: &[Vec2], initial_scale: f64, rate: f64) -> Area {
+        let geom = water.geom;
+        Area::masked(geom, ring, initial_scale, rate, Some(water))
+    }
+
+    fn masked(
+        geom: GridGeom,
+        ring: &[Vec2],
+        initial_scale: f64,
+        rate: f64,
+        water: Option<Arc<WaterMap>>,
+    ) -> Area {
         let c = polygon_centroid(ring);
         let s0 = if rate > 0.0 {
             initial_scale.clamp(0.0, 1.0)
@@ -139,7 +151,11 @@ impl Area {
         let mut order = Vec::new();
         for idx in 0..geom.cells() {
             let x = geom.centre(idx);
-            if !point_in_polygon(x, ring) {
+            let inside = match &water {
+                Some(w) => w.is_seeable(idx),
+                None => point_in_polygon(x, ring),
+            };
+            if !inside {
                 continue;
             }
             // the scale at which the scaled polygon first reaches x: along the
@@ -163,6 +179,7 @@ impl Area {
         };
         let mut area = Area {
             mask: Some(MaskGrowth { order, next: 0 }),
+            water,
             geom,
             active: Bitset::new(geom.cells()),
             active_count: 0,
@@ -263,6 +280,7 @@ impl Area {
     pub fn without_disks(&self, disks: &[(Vec2, f64)]) -> Area {
         let mut a = Area {
             mask: None,
+            water: self.water.clone(),
             geom: self.geom,
             active: self.active.clone(),
             active_count: self.active_count,
@@ -357,6 +375,11 @@ impl Area {
         ]
     }
 
+    /// The water of the area (a polygon area built from its water).
+    pub fn water_map(&self) -> Option<&WaterMap> {
+        self.water.as_deref()
+    }
+
     /// True for a polygon (masked) area.
     pub fn is_polygon(&self) -> bool {
         self.mask.is_some()
@@ -372,4 +395,21 @@ impl Area {
             g.y0 + g.ny as f64 * g.cell,
         ]
     }
+}
+
+/// The grid over a ring's bounding box.
+pub fn ring_grid(ring: &[Vec2], cell: f64) -> GridGeom {
+    let (mut x0, mut y0, mut x1, mut y1) = (
+        f64::INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::NEG_INFINITY,
+    );
+    for p in ring {
+        x0 = x0.min(p.x);
+        y0 = y0.min(p.y);
+        x1 = x1.max(p.x);
+        y1 = y1.max(p.y);
+    }
+    GridGeom::covering(x0, y0, x1 - x0, y1 - y0, cell)
 }

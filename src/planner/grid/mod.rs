@@ -7,8 +7,10 @@
 mod area;
 mod bitset;
 mod polygon;
+mod water;
 
-pub use area::{Area, CellRect};
+pub use area::{Area, CellRect, ring_grid};
+pub use water::{WaterMap, rasterise};
 
 use super::Vec2;
 pub use bitset::{Bitset, for_range_words, next_candidate, prev_candidate};

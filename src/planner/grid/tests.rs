@@ -144,3 +144,124 @@ fn geometry_round_trip() {
     assert_eq!(g.cell_at(Vec2::new(-25.1, 0.0)), None);
     assert_eq!(g.cell_at(Vec2::new(0.0, 25.0)), None);
 }
+
+fn square(x0: f64, y0: f64, x1: f64, y1: f64) -> Vec<Vec2> {
+    vec![
+        Vec2::new(x0, y0),
+        Vec2::new(x1, y0),
+        Vec2::new(x1, y1),
+        Vec2::new(x0, y1),
+    ]
+}
+
+/// A 60 m square lake with a 20 m square island in its middle.
+fn island_lake() -> (Vec<Vec<Vec2>>, GridGeom) {
+    let rings = vec![
+        square(-30.0, -30.0, 30.0, 30.0),
+        square(-10.0, -10.0, 10.0, 10.0),
+    ];
+    let geom = ring_grid(&rings[0], 0.5);
+    (rings, geom)
+}
+
+#[test]
+fn water_distances_match_brute_force() {
+    let (rings, geom) = island_lake();
+    let w = WaterMap::new(geom, &rings, 3.0, 5.0);
+    let water = rasterise(&geom, &rings);
+    for idx in (0..geom.cells()).step_by(37) {
+        let p = geom.centre(idx);
+        let inside = point_in_polygon(p, &rings[0]) && !point_in_polygon(p, &rings[1]);
+        assert_eq!(water.get(idx), inside, "cell {idx} at {p:?}");
+        if !inside {
+            continue;
+        }
+        // the exact distance to the nearest shore (outline or island)
+        let d_out = 30.0 - p.x.abs().max(p.y.abs());
+        let (dx, dy) = ((p.x.abs() - 10.0).max(0.0), (p.y.abs() - 10.0).max(0.0));
+        let d_in = (dx * dx + dy * dy).sqrt();
+        let exact = d_out.min(d_in);
+        let got = w.shore_distance(p) + 0.5 * std::f64::consts::FRAC_1_SQRT_2;
+        assert!((got - exact).abs() <= 0.5, "{p:?}: {got} vs {exact}");
+        assert_eq!(w.is_navigable(idx), got >= 3.0 - 1e-6);
+    }
+    // every water cell is within d_s − 0.5 m of navigable water here
+    assert_eq!(w.unreachable_cells(), 0);
+    assert!(w.navigable_cells() < w.water_cells());
+}
+
+#[test]
+fn paths_go_around_the_island() {
+    let (rings, geom) = island_lake();
+    let w = WaterMap::new(geom, &rings, 3.0, 5.0);
+    let (a, b) = (Vec2::new(-20.0, 0.0), Vec2::new(20.0, 0.0));
+    assert!(!w.clear_line(a, b), "the straight line crosses the island");
+    assert!(w.clear_line(Vec2::new(-20.0, -20.0), Vec2::new(20.0, -20.0)));
+    let goal = w.nearest_navigable(b).unwrap();
+    let path = w.path(a, goal).expect("a path around");
+    let mut len = 0.0;
+    for pair in path.windows(2) {
+        let (p, q) = (geom.centre(pair[0]), geom.centre(pair[1]));
+        assert!(w.is_navigable(pair[1]));
+        assert!((q - p).norm() < 0.75, "8-connected steps");
+        len += (q - p).norm();
+    }
+    // around the island's corner band: longer than 40 m, shorter than 60
+    assert!(len > 42.0 && len < 60.0, "path length {len}");
+}
+
+#[test]
+fn a_channel_narrower_than_the_margin_cuts_off_the_far_pond() {
+    // two 30 m ponds joined by a 4 m channel: with a 3 m margin only the
+    // larger pond is navigable; the smaller is unreachable but near its shore
+    let ring = vec![
+        Vec2::new(0.0, 0.0),
+        Vec2::new(40.0, 0.0),
+        Vec2::new(40.0, 18.0),
+        Vec2::new(60.0, 18.0),
+        Vec2::new(60.0, 0.0),
+        Vec2::new(85.0, 0.0),
+        Vec2::new(85.0, 40.0),
+        Vec2::new(60.0, 40.0),
+        Vec2::new(60.0, 22.0),
+        Vec2::new(40.0, 22.0),
+        Vec2::new(40.0, 40.0),
+        Vec2::new(0.0, 40.0),
+    ];
+    let geom = ring_grid(&ring, 0.5);
+    let w = WaterMap::new(geom, std::slice::from_ref(&ring), 3.0, 5.0);
+    assert!(w.navigable_at(Vec2::new(20.0, 20.0)));
+    assert!(!w.navigable_at(Vec2::new(72.0, 20.0)), "the smaller pond");
+    assert!(!w.navigable_at(Vec2::new(50.0, 20.0)), "the channel");
+    assert!(w.unreachable_cells() > 0);
+    let area = Area::water(std::sync::Arc::new(w.clone()), &ring, 1.0, 0.0);
+    assert_eq!(area.final_count(), w.water_cells() - w.unreachable_cells());
+    assert!(
+        w.path(
+            Vec2::new(20.0, 20.0),
+            geom.cell_at(Vec2::new(72.0, 20.0)).unwrap()
+        )
+        .is_none()
+    );
+}
+
+#[test]
+fn water_growth_never_reaches_the_island() {
+    let (rings, geom) = island_lake();
+    let w = std::sync::Arc::new(WaterMap::new(geom, &rings, 3.0, 5.0));
+    let mut a = Area::water(w.clone(), &rings[0], 0.4, 0.05);
+    let mut prev = a.active_count();
+    for k in 0..=200 {
+        a.update(k as f64 * 0.1);
+        assert!(a.active_count() >= prev);
+        prev = a.active_count();
+        for idx in 0..geom.cells() {
+            if a.is_active(idx) {
+                assert!(w.is_water(idx), "active cell {idx} is not water");
+            }
+        }
+    }
+    a.update(1e6);
+    assert!(a.is_final());
+    assert_eq!(a.final_count(), w.water_cells());
+}

@@ -18,7 +18,10 @@ pub(super) enum Central {
 
 pub(super) fn build<E: MapEngine>(cfg: &PlannerConfig, area: &Area, vessels: usize) -> Built<E> {
     let lanes = Lanes::new(area, cfg.d_s, vessels);
-    let (strategy, shared_map) = if 2 * vessels <= lanes.xs.len() {
+    // lanes need open water: a run ends when its boat has passed it, which
+    // a shore or an island can forbid; there the cells of the union map
+    // (routed through water) do the work
+    let (strategy, shared_map) = if area.water_map().is_none() && 2 * vessels <= lanes.xs.len() {
         let tasks = Vec::new();
         (Central::Lanes { lanes, tasks }, false)
     } else {

@@ -1,0 +1,185 @@
+//! The water of a polygon mission in its local frame: the outline, its
+//! islands (holes) and keep-out zones (polygons and circles), checked and
+//! combined with the `geo` crate — validity (holes inside the outline and
+//! apart, rings simple), the boolean difference that takes the keep-out
+//! zones out, containment and distances.
+
+use ::geo::{
+    BooleanOps, Buffer, Contains, Coord, Distance, Euclidean, LineString, MultiPolygon, Point,
+    Polygon, Validation,
+};
+use serde::{Deserialize, Serialize};
+
+use super::SpecError;
+use crate::geo::LocalFrame;
+use crate::planner::Vec2;
+
+/// The default distance boats keep from the shore and keep-out zones, m.
+pub const DEFAULT_SHORE_MARGIN_M: f64 = 3.0;
+
+/// A zone boats must keep out of, as uploaded (GeoJSON order `[lon, lat]`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(tag = "type", rename_all = "lowercase", deny_unknown_fields)]
+pub enum KeepOut {
+    /// A polygon (closed or open ring).
+    Polygon { coordinates: Vec<[f64; 2]> },
+    /// A circle about `center` (`[lon, lat]`).
+    Circle { center: [f64; 2], radius_m: f64 },
+}
+
+/// A keep-out zone in the local frame.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Zone {
+    Polygon(Vec<Vec2>),
+    Circle { centre: Vec2, radius: f64 },
+}
+
+/// The mission's water, local metres.
+#[derive(Clone, Debug)]
+pub struct WaterShape {
+    pub outer: Vec<Vec2>,
+    pub holes: Vec<Vec<Vec2>>,
+    pub zones: Vec<Zone>,
+    /// The outline less its holes and the keep-out zones.
+    shape: MultiPolygon<f64>,
+}
+
+fn ring_of(pts: &[Vec2]) -> LineString<f64> {
+    let mut cs: Vec<Coord<f64>> = pts.iter().map(|p| Coord { x: p.x, y: p.y }).collect();
+    if let Some(&first) = cs.first() {
+        cs.push(first);
+    }
+    LineString::new(cs)
+}
+
+fn pts_of(ls: &LineString<f64>) -> Vec<Vec2> {
+    let mut v: Vec<Vec2> = ls.coords().map(|c| Vec2::new(c.x, c.y)).collect();
+    if v.len() > 1 && v.first() == v.last() {
+        v.pop();
+    }
+    v
+}
+
+impl WaterShape {
+    /// The water of `outer` less `holes` and `zones`, refused when a ring
+    /// is not simple, a hole is not inside the outline or holes overlap, or
+    /// nothing is left. `field` names the rings' place in the upload.
+    pub fn new(
+        outer: Vec<Vec2>,
+        holes: Vec<Vec<Vec2>>,
+        zones: Vec<Zone>,
+    ) -> Result<WaterShape, SpecError> {
+        let poly = Polygon::new(ring_of(&outer), holes.iter().map(|h| ring_of(h)).collect());
+        if let Some(e) = poly.validation_errors().into_iter().next() {
+            return Err(SpecError::new(
+                "area.holes",
+                format!("the outline and its islands are not a valid polygon: {e}"),
+            ));
+        }
+        let mut keep_out: Vec<Polygon<f64>> = Vec::new();
+        for (k, z) in zones.iter().enumerate() {
+            match z {
+                Zone::Polygon(r) => {
+                    let p = Polygon::new(ring_of(r), vec![]);
+                    if let Some(e) = p.validation_errors().into_iter().next() {
+                        return Err(SpecError::new(
+                            format!("area.keep_out[{k}]"),
+                            format!("not a valid polygon: {e}"),
+                        ));
+                    }
+                    keep_out.push(p);
+                }
+                Zone::Circle { centre, radius } => {
+                    let c: MultiPolygon<f64> = Point::new(centre.x, centre.y).buffer(*radius);
+                    keep_out.extend(c.0);
+                }
+            }
+        }
+        let mut shape = MultiPolygon::new(vec![poly]);
+        for k in &keep_out {
+            shape = shape.difference(k);
+        }
+        Ok(WaterShape {
+            outer,
+            holes,
+            zones,
+            shape,
+        })
+    }
+
+    /// The water's area, m².
+    pub fn area_m2(&self) -> f64 {
+        use ::geo::Area as _;
+        self.shape.unsigned_area()
+    }
+
+    /// Whether `p` is on the water (not on land, an island or in a keep-out zone).
+    pub fn contains(&self, p: Vec2) -> bool {
+        self.shape.contains(&Point::new(p.x, p.y))
+    }
+
+    /// How far `p` is from the water (0 on it), m.
+    pub fn distance(&self, p: Vec2) -> f64 {
+        if self.contains(p) {
+            return 0.0;
+        }
+        Euclidean.distance(&self.shape, &Point::new(p.x, p.y))
+    }
+
+    /// The point of the water's edge (shore, island or keep-out) nearest `p`.
+    pub fn nearest_edge(&self, p: Vec2) -> Vec2 {
+        let mut best = (f64::INFINITY, p);
+        for ring in self.rings() {
+            let q = super::nearest_on_ring(&ring, p);
+            let d = (q - p).norm();
+            if d < best.0 {
+                best = (d, q);
+            }
+        }
+        best.1
+    }
+
+    /// Every ring of the water (outlines and holes, even-odd), for the grid.
+    pub fn rings(&self) -> Vec<Vec<Vec2>> {
+        self.shape
+            .0
+            .iter()
+            .flat_map(|p| std::iter::once(p.exterior()).chain(p.interiors()))
+            .map(pts_of)
+            .filter(|r| r.len() >= 3)
+            .collect()
+    }
+
+    /// The islands and keep-out polygons and circles as `[lon, lat]` rings
+    /// (closed), for viewers: what the boats must stay out of.
+    pub fn keep_out_outlines(&self, frame: &LocalFrame) -> Vec<Vec<[f64; 2]>> {
+        let to = |p: &Vec2| {
+            let g = frame.to_global(p.x, p.y);
+            [g.lon, g.lat]
+        };
+        let close = |mut r: Vec<[f64; 2]>| {
+            if let Some(&f) = r.first() {
+                r.push(f);
+            }
+            r
+        };
+        let mut out: Vec<Vec<[f64; 2]>> = self
+            .holes
+            .iter()
+            .map(|h| close(h.iter().map(to).collect()))
+            .collect();
+        for z in &self.zones {
+            let pts: Vec<Vec2> = match z {
+                Zone::Polygon(r) => r.clone(),
+                Zone::Circle { centre, radius } => (0..48)
+                    .map(|k| {
+                        let a = k as f64 * std::f64::consts::TAU / 48.0;
+                        centre + Vec2::new(a.cos(), a.sin()) * *radius
+                    })
+                    .collect(),
+            };
+            out.push(close(pts.iter().map(to).collect()));
+        }
+        out
+    }
+}
