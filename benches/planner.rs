@@ -196,6 +196,73 @@ fn with_filter(label: &str, n: usize, side: f64, ticks: usize, others: bool) {
     }
 }
 
+/// A 400 × 300 m lake at 0.5 m cells (a wavy 240-vertex shore, two
+/// islands, a keep-out circle), resolved as an upload is, with 10 boats in
+/// its water: median and p99 tick of `method` (the shore filter runs every
+/// tick, as on any water), and the tick budget at the default dt.
+fn real_water(method: Method, ticks: usize) {
+    use usv_gcs::geo::{LatLon, LocalFrame};
+    let frame = LocalFrame::new(LatLon::new(47.0, 8.0));
+    let lonlat = |e: f64, n: f64| {
+        let g = frame.to_global(e, n);
+        [g.lon, g.lat]
+    };
+    let shore: Vec<[f64; 2]> = (0..240)
+        .map(|k| {
+            let a = k as f64 * std::f64::consts::TAU / 240.0;
+            let r = 1.0 + 0.06 * (5.0 * a).sin() + 0.03 * (13.0 * a).cos();
+            lonlat(200.0 * r * a.cos(), 150.0 * r * a.sin())
+        })
+        .collect();
+    let island = |cx: f64, cy: f64, r: f64| -> Vec<[f64; 2]> {
+        (0..40)
+            .map(|k| {
+                let a = k as f64 * std::f64::consts::TAU / 40.0;
+                lonlat(cx + r * a.cos(), cy + 0.7 * r * a.sin())
+            })
+            .collect()
+    };
+    let body = serde_json::json!({
+        "name": "bench lake",
+        "method": method,
+        "area": {
+            "type": "polygon",
+            "coordinates": shore,
+            "holes": [island(-80.0, 20.0, 25.0), island(90.0, -30.0, 18.0)],
+            "keep_out": [{"type": "circle", "center": lonlat(20.0, 70.0), "radius_m": 12.0}],
+        },
+    });
+    let spec: usv_gcs::mission::spec::MissionSpec = serde_json::from_value(body).unwrap();
+    let resolved = spec.resolve().unwrap();
+    let n = 10;
+    let water = simulate::Water::of(&resolved).unwrap();
+    let params = resolved.cfg.vessel_params();
+    let boats = water
+        .initial_states(n, 42)
+        .into_iter()
+        .map(|s| Vessel::new(params, s.x, s.y, s.vx, s.vy))
+        .collect();
+    let mut scene = Scene {
+        cfg: resolved.cfg.clone(),
+        boats,
+    };
+    let built = Instant::now();
+    let mut p: Planner<FastMaps> =
+        Planner::with_area(resolved.cfg.clone(), method, resolved.area(), n);
+    let setup = built.elapsed();
+    let mut t = run_ticks(&mut scene, &mut p, 0, ticks);
+    t.remove(0);
+    t.sort();
+    let p99 = t[(t.len() * 99 / 100).min(t.len() - 1)];
+    let cells = p.area().geom.cells();
+    println!(
+        "400 m lake, 0.5 m cells ({cells} cells), 10 boats, {method}: median {:>9.1?}  p99 {:>9.1?} over {ticks} ticks (tick {:.0} ms; planner built in {setup:.1?})",
+        median(t.clone()),
+        p99,
+        resolved.cfg.dt * 1e3,
+    );
+}
+
 fn whole_run(reps: usize) {
     let spec = RunSpec {
         method: Method::Paper,
@@ -233,5 +300,9 @@ fn main() {
     with_filter("(a)", 5, 50.0, s(600, 100), true);
     with_filter("(b)", 20, 200.0, s(600, 100), true);
     with_filter("(c)", 100, 1000.0, s(300, 50), false);
+    println!();
+    for m in [Method::Paper, Method::Central] {
+        real_water(m, s(600, 60));
+    }
     whole_run(s(20, 3));
 }

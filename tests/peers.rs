@@ -57,6 +57,76 @@ async fn output_of(child: Child, secs: u64) -> (bool, String, String) {
     )
 }
 
+/// MAVProxy, headless, listening on a free UDP port, with its console on
+/// a pipe and its output collected.
+struct MavProxy {
+    _child: Child,
+    stdin: tokio::process::ChildStdin,
+    log: std::sync::Arc<std::sync::Mutex<String>>,
+    port: u16,
+    dir: tempfile::TempDir,
+}
+
+impl MavProxy {
+    fn start(py: &std::path::Path) -> MavProxy {
+        let mavproxy = py.parent().unwrap().join("mavproxy.py");
+        assert!(mavproxy.exists(), "MAVProxy missing in the venv");
+        let dir = tempfile::tempdir().unwrap();
+        // MAVProxy cannot report a port it chose: take a free one from the OS
+        let port = std::net::UdpSocket::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let mut child = Command::new(py)
+            .arg(&mavproxy)
+            .arg(format!("--master=udpin:127.0.0.1:{port}"))
+            .arg(format!("--state-basedir={}", dir.path().display()))
+            .current_dir(dir.path())
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .kill_on_drop(true)
+            .spawn()
+            .unwrap();
+        let stdin = child.stdin.take().unwrap();
+        let out = child.stdout.take().unwrap();
+        let log = std::sync::Arc::new(std::sync::Mutex::new(String::new()));
+        let log2 = log.clone();
+        tokio::spawn(async move {
+            let mut r = BufReader::new(out);
+            let mut line = String::new();
+            while r.read_line(&mut line).await.unwrap_or(0) > 0 {
+                log2.lock().unwrap().push_str(&line);
+                line.clear();
+            }
+        });
+        MavProxy {
+            _child: child,
+            stdin,
+            log,
+            port,
+            dir,
+        }
+    }
+
+    fn seen(&self, s: &str) -> bool {
+        self.log.lock().unwrap().contains(s)
+    }
+
+    fn log(&self) -> String {
+        self.log.lock().unwrap().clone()
+    }
+
+    /// One console command.
+    async fn say(&mut self, line: &str) {
+        self.stdin
+            .write_all(format!("{line}\n").as_bytes())
+            .await
+            .unwrap();
+    }
+}
+
 async fn link() -> Link {
     Link::start(LinkConfig {
         endpoints: vec![EndpointConfig::UdpIn("127.0.0.1:0".parse().unwrap())],
@@ -246,68 +316,32 @@ async fn pymavlink_gcs_drives_the_simulated_boats() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn mavproxy_drives_a_simulated_boat() {
     let Some(py) = python() else { return };
-    let mavproxy = py.parent().unwrap().join("mavproxy.py");
-    assert!(mavproxy.exists(), "MAVProxy missing in the venv");
-    let dir = tempfile::tempdir().unwrap();
-    // MAVProxy cannot report a port it chose: take a free one from the OS
-    let port = std::net::UdpSocket::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
-    let mut child = Command::new(&py)
-        .arg(&mavproxy)
-        .arg(format!("--master=udpin:127.0.0.1:{port}"))
-        .arg(format!("--state-basedir={}", dir.path().display()))
-        .current_dir(dir.path())
-        .stdin(Stdio::piped())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .kill_on_drop(true)
-        .spawn()
-        .unwrap();
-    let mut stdin = child.stdin.take().unwrap();
-    let out = child.stdout.take().unwrap();
-    let log = std::sync::Arc::new(std::sync::Mutex::new(String::new()));
-    let log2 = log.clone();
-    tokio::spawn(async move {
-        let mut r = BufReader::new(out);
-        let mut line = String::new();
-        while r.read_line(&mut line).await.unwrap_or(0) > 0 {
-            log2.lock().unwrap().push_str(&line);
-            line.clear();
-        }
-    });
+    let mut mp = MavProxy::start(&py);
+    let port = mp.port;
     let mut cfg = SimConfig::new(1, format!("127.0.0.1:{port}").parse().unwrap());
     cfg.speedup = 2.0;
     cfg.signing = Some(SigningKey::from_passphrase("harbour-master"));
     let sim = SimFleet::spawn(cfg).await.unwrap();
     let boat = &sim.boats[0];
-    let seen = |s: &str| log.lock().unwrap().contains(s);
     wait_for("MAVProxy to see the boat", 30.0, || {
-        seen("online system 1") && boat.with(|b| b.mode == rover::MANUAL && b.t > 2.5)
+        mp.seen("online system 1") && boat.with(|b| b.mode == rover::MANUAL && b.t > 2.5)
     })
     .await;
-    stdin
-        .write_all(b"signing key harbour-master\n")
-        .await
-        .unwrap();
+    mp.say("signing key harbour-master").await;
     wait_for("MAVProxy's signing set up", 15.0, || {
-        seen("Setup signing key")
+        mp.seen("Setup signing key")
     })
     .await;
-    stdin.write_all(b"mode GUIDED\n").await.unwrap();
+    mp.say("mode GUIDED").await;
     wait_for("GUIDED", 15.0, || boat.mode() == rover::GUIDED).await;
-    stdin.write_all(b"arm throttle\n").await.unwrap();
+    mp.say("arm throttle").await;
     wait_for("armed", 15.0, || boat.armed()).await;
     let (x, y) = boat.local();
     let goal = (x + 20.0, y - 15.0);
     let target = LocalFrame::new(LatLon::new(22.5, 113.9)).to_global(goal.0, goal.1);
-    stdin
-        .write_all(format!("guided {:.7} {:.7} 0\n", target.lat, target.lon).as_bytes())
-        .await
-        .unwrap();
-    let log_now = || log.lock().unwrap().clone();
+    mp.say(&format!("guided {:.7} {:.7} 0", target.lat, target.lon))
+        .await;
+    let log_now = || mp.log();
     wait_for("the boat at MAVProxy's guided point", 40.0, || {
         let (bx, by) = boat.local();
         (bx - goal.0).hypot(by - goal.1) < 4.0
@@ -343,7 +377,6 @@ async fn mavproxy_drives_a_simulated_boat() {
     })
     .await;
     assert_eq!(boat.mode(), rover::GUIDED, "an unsigned command was obeyed");
-    let _ = child.kill().await;
 }
 
 /// A .tlog written by the link is read by pymavlink, message for message.
@@ -383,4 +416,94 @@ async fn pymavlink_reads_our_tlog() {
     assert_eq!(v["bad"], 0);
     assert_eq!(v["ordered"], true);
     assert!(v["types"]["HEARTBEAT"].as_u64().unwrap() > 2);
+}
+
+/// The fence we upload to a simulated boat (an inclusion polygon, an
+/// island, a keep-out circle) is what MAVProxy's `fence save` downloads
+/// from it, item for item; enabled, it turns a boat driven onto the island
+/// back (FENCE_ACTION RTL), as ArduPilot Rover does.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn mavproxy_reads_back_the_fence_we_upload() {
+    use usv_gcs::link::fence::{self, FenceItem};
+    let Some(py) = python() else { return };
+    let mut mp = MavProxy::start(&py);
+    let origin = LatLon::new(22.5, 113.9);
+    let mut cfg = SimConfig::new(1, format!("127.0.0.1:{}", mp.port).parse().unwrap());
+    cfg.speedup = 2.0;
+    cfg.origin = origin;
+    let sim = SimFleet::spawn(cfg).await.unwrap();
+    let boat = &sim.boats[0];
+    wait_for("MAVProxy to see the boat", 30.0, || {
+        mp.seen("online system 1")
+    })
+    .await;
+    // our link reaches the same boat as a second ground station (its own
+    // system id: the boat's replies to it are not MAVProxy's)
+    let link = Link::start(LinkConfig {
+        endpoints: vec![EndpointConfig::UdpOut(boat.local_addr.into())],
+        system_id: 200,
+        ..Default::default()
+    })
+    .await
+    .unwrap();
+    wait_for("the boat on our link", 20.0, || {
+        link.vehicle(1).is_some_and(|v| v.mode == rover::MANUAL)
+    })
+    .await;
+    let f = LocalFrame::new(origin);
+    let ring = |pts: &[(f64, f64)]| pts.iter().map(|&(e, n)| f.to_global(e, n)).collect();
+    let fence = vec![
+        FenceItem::Inclusion {
+            vertices: ring(&[
+                (-60.0, -40.0),
+                (70.0, -45.0),
+                (80.0, 50.0),
+                (10.0, 65.0),
+                (-55.0, 45.0),
+            ]),
+        },
+        FenceItem::Exclusion {
+            vertices: ring(&[(20.0, -5.0), (32.0, -4.0), (30.0, 8.0), (19.0, 6.0)]),
+        },
+        FenceItem::ExclusionCircle {
+            center: f.to_global(-30.0, 20.0),
+            radius_m: 7.5,
+        },
+    ];
+    link.set_fence(1, &fence).await.unwrap();
+    assert!(boat.with(|b| b.param("FENCE_ENABLE")) == Some(1.0));
+    // MAVProxy downloads it and saves it as a QGC WPL file
+    let path = mp.dir.path().join("fence.txt");
+    mp.say(&format!("fence save {}", path.display())).await;
+    wait_for("MAVProxy's fence save", 30.0, || mp.seen("Saved 10 ")).await;
+    let text = std::fs::read_to_string(&path).unwrap();
+    let mut lines = text.lines();
+    assert!(lines.next().unwrap().starts_with("QGC WPL 110"), "{text}");
+    let sent = fence::encode(&fence, (1, 1));
+    let rows: Vec<Vec<f64>> = lines
+        .map(|l| l.split_whitespace().map(|x| x.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), sent.len(), "{text}");
+    for (row, it) in rows.iter().zip(&sent) {
+        // seq current frame command p1 p2 p3 p4 x y z autocontinue
+        assert_eq!(row[0] as u16, it.seq, "{text}");
+        assert_eq!(row[3] as u32, it.command as u32, "{text}");
+        assert_eq!(row[4] as f32, it.param1, "{text}");
+        // the file has 6 decimals: within half of 1e-6°
+        assert!((row[8] * 1e7 - it.x as f64).abs() <= 5.0 + 1e-6, "{text}");
+        assert!((row[9] * 1e7 - it.y as f64).abs() <= 5.0 + 1e-6, "{text}");
+    }
+    // enforced: driven onto the island, the boat breaches and returns
+    link.set_mode(1, rover::GUIDED).await.unwrap();
+    link.arm(1, true).await.unwrap();
+    link.reposition(1, f.to_global(25.0, 1.0), 0.0)
+        .await
+        .unwrap();
+    wait_for("the breach and RTL", 60.0, || {
+        boat.mode() == rover::RTL && mp.seen("Fence Breached")
+    })
+    .await;
+    // and cleared, the boat has no fence
+    link.clear_fence(1).await.unwrap();
+    assert!(link.download_fence(1).await.unwrap().is_empty());
 }

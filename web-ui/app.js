@@ -326,7 +326,7 @@ $('#newmission').addEventListener('submit', async (e) => {
 
 async function upload(file) {
   const text = await file.text();
-  const name = encodeURIComponent(file.name.replace(/\.(geo)?json$|\.plan$/i, ''));
+  const name = encodeURIComponent(file.name.replace(/\.(geo)?json$|\.plan$|\.kml$/i, ''));
   try { const m = await call('POST', `/missions?name=${name}`, text, true); toast(`mission ${m.id} created from ${file.name}`, true); } catch { /* toast shown */ }
 }
 const drop = $('#drop');
@@ -423,6 +423,14 @@ function draw() {
       ctx.imageSmoothingEnabled = false;
       ctx.drawImage(m.image, px, py, meta.nx * meta.cell_m * S.view.scale, meta.ny * meta.cell_m * S.view.scale);
     }
+    // islands and keep-out zones: land, drawn over the coverage; the
+    // navigable boundary (the shore margin) dashed
+    const ring = (r) => { ctx.beginPath(); r.forEach(([lon, lat], i) => { const [px, py] = toPx(...F.toLocal(lat, lon)); i ? ctx.lineTo(px, py) : ctx.moveTo(px, py); }); ctx.closePath(); };
+    ctx.fillStyle = '#d8cfa8'; ctx.strokeStyle = '#6b5428'; ctx.lineWidth = 1.5;
+    for (const r of meta.keep_out || []) { ring(r); ctx.fill(); ctx.stroke(); }
+    ctx.setLineDash([3, 3]); ctx.strokeStyle = '#2e6da4'; ctx.lineWidth = 1;
+    for (const r of meta.navigable || []) { ring(r); ctx.stroke(); }
+    ctx.setLineDash([]);
     // current area
     const a = m.status.area_now_m;
     const [ax, ay] = toPx(a[0], a[3]);

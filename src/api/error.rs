@@ -127,6 +127,7 @@ impl From<CommandError> for ApiError {
             }
             CommandError::TimedOut { .. } => (StatusCode::GATEWAY_TIMEOUT, "vessel_timeout"),
             CommandError::Send(_) => (StatusCode::BAD_GATEWAY, "send_failed"),
+            CommandError::Fence { .. } => (StatusCode::CONFLICT, "vessel_refused"),
         };
         ApiError::new(status, code, e.to_string())
     }

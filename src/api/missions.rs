@@ -69,6 +69,9 @@ pub struct MissionView {
     /// The final area's outline, `[lon, lat]`.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub outline: Option<Vec<[f64; 2]>>,
+    /// Its islands and keep-out zones, closed `[lon, lat]` rings.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub keep_out: Option<Vec<Vec<[f64; 2]>>>,
     /// The planner settings it runs with.
     #[serde(skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<Object>)]
@@ -105,6 +108,7 @@ pub(crate) async fn mission_view(
         status: live,
         spec: None,
         outline: None,
+        keep_out: None,
         planner: None,
         run: None,
     };
@@ -126,12 +130,20 @@ pub(crate) async fn mission_view(
             Ok(spec_of(&text)
                 .ok()
                 .and_then(|ms| ms.resolve().ok())
-                .map(|r| (r.outline(), json!(r.cfg))))
+                .map(|r| {
+                    let keep_out = r
+                        .water
+                        .as_ref()
+                        .map(|w| w.keep_out_outlines(&r.frame))
+                        .unwrap_or_default();
+                    (r.outline(), json!(r.cfg), keep_out)
+                }))
         })
         .await?;
-    if let Some((outline, planner)) = resolved.as_ref() {
+    if let Some((outline, planner, keep_out)) = resolved.as_ref() {
         v.outline = Some(outline.clone());
         v.planner = Some(planner.clone());
+        v.keep_out = Some(keep_out.clone());
     }
     let run = s.store.latest_run(row.id).await?.map(|r| RunView {
         id: r.id,
@@ -198,7 +210,7 @@ fn stored_text(spec: &MissionSpec) -> ApiResult<String> {
 
 /// Create a draft from our JSON, GeoJSON or a QGroundControl .plan.
 #[utoipa::path(post, path = "/missions", tag = "missions", params(UploadOptions),
-    request_body(content = Object, description = "our mission JSON, a GeoJSON Feature/FeatureCollection/Polygon, or a QGroundControl .plan", content_type = "application/json"),
+    request_body(content = Object, description = "our mission JSON, a GeoJSON Feature/FeatureCollection/Polygon/MultiPolygon, a KML document (its Polygon placemarks), or a QGroundControl .plan", content_type = "application/json"),
     responses((status = 201, body = MissionView), (status = 400, body = ErrorBody),
         (status = 413, body = ErrorBody), (status = 422, body = ErrorBody)))]
 async fn create_mission(

@@ -195,6 +195,9 @@ async fn vessel_goto(
             )));
         }
     }
+    if let Some(why) = s.missions.water_refusal(id, p) {
+        return Err(ApiError::invalid(why));
+    }
     let speed = g.speed_mps.unwrap_or(0.0);
     if !(speed.is_finite() && (0.0..=20.0).contains(&speed)) {
         return Err(ApiError::invalid("speed_mps must be in [0, 20]"));

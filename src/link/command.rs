@@ -61,6 +61,13 @@ pub enum CommandError {
     },
     #[error("send failed: {0}")]
     Send(String),
+    /// A mission-protocol transfer (the fence) that did not complete.
+    #[error("fence {action} with vehicle {sysid}: {why}")]
+    Fence {
+        sysid: u8,
+        action: String,
+        why: String,
+    },
 }
 
 /// A guidance setpoint for SET_POSITION_TARGET_GLOBAL_INT.

@@ -11,6 +11,7 @@ pub mod ardupilot;
 pub mod command;
 pub mod config;
 mod endpoint;
+pub mod fence;
 pub mod fleet;
 pub mod frame;
 pub mod reports;
@@ -96,6 +97,8 @@ struct State {
     routes: HashMap<u8, Route>,
     tx_seq: HashMap<u8, u8>,
     pending: Vec<Pending>,
+    /// Mission-protocol transfers under way: the vehicle's replies go to them.
+    transfers: Vec<fence::Transfer>,
     stats: LinkStats,
     reports: Option<reports::Reports>,
 }

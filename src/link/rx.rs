@@ -9,6 +9,7 @@ use std::time::Instant;
 
 use mavlink::dialects::ardupilotmega::MavMessage;
 
+use super::fence;
 use super::frame::{self, RawFrame, RxCounters, decode};
 use super::routes::{Heard, hear};
 use super::signing::Signer;
@@ -151,6 +152,7 @@ impl Rx<'_> {
                 }
             }
         }
+        fence::route_reply(&mut self.st.transfers, own, sys, msg);
     }
 }
 

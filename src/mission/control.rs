@@ -352,6 +352,9 @@ impl Control {
     /// state stored, a last status.
     async fn finish(&mut self, end: &End) {
         self.loiter_ours().await;
+        if self.run.resolved.fence().is_some() {
+            engage::clear_fence(&self.deps.fleet, &self.ours()).await;
+        }
         self.snapshot(self.run.t);
         let (st, error) = match end {
             End::Completed => (MissionState::Completed, None),

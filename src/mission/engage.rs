@@ -107,6 +107,72 @@ pub async fn engage(fleet: &Fleet, sysids: &[u8], partial: bool) -> Result<Vec<u
     Err(MissionError::Vessel(format!("{}{hint}", failed.join("; "))))
 }
 
+/// The boats' own geofence at a start, all at once: uploaded, read back
+/// and enabled for each boat inside it (enabled outside, ArduPilot would
+/// take the breach action at once; a boat still coming to the water gets
+/// it uploaded but not enabled). Returns the boats that have it enabled
+/// and, for the others, why not.
+pub async fn fence(
+    fleet: &Fleet,
+    resolved: &Resolved,
+    sysids: &[u8],
+) -> (Vec<u8>, usize, Vec<(u8, String)>) {
+    let Some(items) = resolved.fence() else {
+        return (Vec::new(), 0, Vec::new());
+    };
+    let count = items.len();
+    let inside = |s: u8| {
+        fleet.view(s).and_then(|v| v.position).is_some_and(|p| {
+            let (e, n) = resolved.frame.to_local(p);
+            resolved.on_water(crate::planner::Vec2::new(e, n))
+        })
+    };
+    let results = futures_util::future::join_all(sysids.iter().map(|&s| {
+        let items = items.clone();
+        async move {
+            if !inside(s) {
+                return (s, Err("outside the water: not enabled".to_string()));
+            }
+            (
+                s,
+                fleet.set_fence(s, items).await.map_err(|e| e.to_string()),
+            )
+        }
+    }))
+    .await;
+    let (mut ok, mut refused) = (Vec::new(), Vec::new());
+    for (s, r) in results {
+        match r {
+            Ok(()) => ok.push(s),
+            Err(e) => refused.push((s, e)),
+        }
+    }
+    (ok, count, refused)
+}
+
+/// Why boats did not take the fence, for a refused start.
+pub fn fence_refusals(refused: &[(u8, String)]) -> String {
+    let each: Vec<String> = refused
+        .iter()
+        .map(|(s, e)| format!("vessel {s}: {e}"))
+        .collect();
+    format!(
+        "the fence was not set ({}); every boat was put back as it was (or start a mission without \"fence\": true)",
+        each.join("; ")
+    )
+}
+
+/// Disables and clears the fence of `sysids` (one try each; a boat that
+/// had none, or keeps none, is no matter).
+pub async fn clear_fence(fleet: &Fleet, sysids: &[u8]) {
+    futures_util::future::join_all(sysids.iter().map(|&s| async move {
+        if let Err(e) = fleet.clear_fence(s).await {
+            tracing::debug!(sysid = s, error = %e, "fence not cleared");
+        }
+    }))
+    .await;
+}
+
 /// LOITER for `sysids`, all at once (a fleet of 100 must not take 100
 /// confirmations in a row), one round each: a stop must not wait on a
 /// silent boat, and a restart's recovery asks again as boats are heard.

@@ -78,6 +78,14 @@ pub enum MissionEvent {
         lost: Vec<u8>,
         released: Vec<u8>,
     },
+    /// The boats' own geofence at a start: who has it (uploaded, read
+    /// back, enabled), its elements, and who does not and why.
+    Fence {
+        vessels: Vec<u8>,
+        items: usize,
+        #[serde(skip_serializing_if = "Vec::is_empty")]
+        refused: Vec<String>,
+    },
     /// A command to a boat failed.
     Error {
         action: String,

@@ -8,6 +8,7 @@ use std::sync::Arc;
 use futures_util::future::BoxFuture;
 use tokio::sync::broadcast;
 
+use crate::link::fence::FenceItem;
 use crate::link::{CommandError, Link, LinkEvent, Setpoint, VehicleState, VehicleView};
 
 /// A command's answer, to be awaited (owned: it can be spawned).
@@ -32,11 +33,28 @@ pub trait FleetPort: Send + Sync + 'static {
     /// A run's own telemetry log of `sysids`' frames, until closed.
     fn open_run_log(&self, key: i64, path: &Path, sysids: &[u8]) -> std::io::Result<()>;
     fn close_run_log(&self, key: i64);
+    /// Uploads a geofence, checks its read-back and enables it.
+    fn set_fence(&self, sysid: u8, fence: Vec<FenceItem>) -> Reply {
+        let _ = fence;
+        Box::pin(async move { Err(no_fence(sysid)) })
+    }
+    /// Disables and clears the geofence.
+    fn clear_fence(&self, sysid: u8) -> Reply {
+        Box::pin(async move { Err(no_fence(sysid)) })
+    }
 
     fn view(&self, sysid: u8) -> Option<VehicleView> {
         let mut out = Vec::with_capacity(1);
         self.views(&[sysid], &mut out);
         out.pop().flatten()
+    }
+}
+
+fn no_fence(sysid: u8) -> CommandError {
+    CommandError::Fence {
+        sysid,
+        action: "upload".to_string(),
+        why: "this fleet keeps no fence".to_string(),
     }
 }
 
@@ -72,5 +90,16 @@ impl FleetPort for Link {
     }
     fn close_run_log(&self, key: i64) {
         Link::close_run_log(self, key)
+    }
+    fn set_fence(&self, sysid: u8, fence: Vec<FenceItem>) -> Reply {
+        let link = self.clone();
+        Box::pin(async move { link.set_fence(sysid, &fence).await })
+    }
+    fn clear_fence(&self, sysid: u8) -> Reply {
+        let link = self.clone();
+        Box::pin(async move {
+            link.enable_fence(sysid, false).await?;
+            link.clear_fence(sysid).await
+        })
     }
 }

@@ -78,6 +78,11 @@ pub struct LiveMeta {
     /// The safety filter runs on this mission's guidance.
     pub safety: bool,
     pub completion: f64,
+    /// Islands and keep-out zones, closed `[lon, lat]` rings.
+    pub keep_out: Vec<Vec<[f64; 2]>>,
+    /// The boundary of navigable water (the water less the shore margin),
+    /// closed `[lon, lat]` rings.
+    pub navigable: Vec<Vec<[f64; 2]>>,
 }
 
 /// One active mission as a viewer sees it.

@@ -29,6 +29,8 @@ struct Handle {
     live: Live,
     cmd: mpsc::Sender<Cmd>,
     sysids: Vec<u8>,
+    /// Where its boats may go.
+    resolved: Arc<Resolved>,
     task: Option<JoinHandle<()>>,
     run_id: i64,
 }
@@ -132,6 +134,34 @@ impl Missions {
             .map(|h| (h.live.status.borrow().mission_time, h.live.log.clone()))
     }
 
+    /// Why boat `sysid` may not be sent to `p`: it is in an active mission
+    /// whose water `p` is not on (land, an island, a keep-out zone, or
+    /// nearer their edge than the mission's shore margin). `None`: no
+    /// mission of its says so.
+    pub fn water_refusal(&self, sysid: u8, p: crate::geo::LatLon) -> Option<String> {
+        let active = lock(&self.inner.active);
+        let (id, h) = active.iter().find(|(_, h)| h.sysids.contains(&sysid))?;
+        let w = h.resolved.water.as_ref()?;
+        let (e, n) = h.resolved.frame.to_local(p);
+        let q = crate::planner::Vec2::new(e, n);
+        let margin = h.resolved.shore_margin();
+        if !w.contains(q) {
+            return Some(format!(
+                "({}, {}) is not on the water of mission {id} (land, an island or a keep-out zone, {:.1} m off it)",
+                p.lat,
+                p.lon,
+                w.distance(q)
+            ));
+        }
+        let edge = (w.nearest_edge(q) - q).norm();
+        (edge < margin).then(|| {
+            format!(
+                "({}, {}) is {edge:.1} m from the shore or a keep-out zone of mission {id}; its boats keep {margin:.1} m",
+                p.lat, p.lon
+            )
+        })
+    }
+
     /// Boats in any active mission.
     fn claimed(&self) -> Vec<u8> {
         lock(&self.inner.active)
@@ -199,12 +229,19 @@ impl Missions {
         let sysids = engage::wait_ready(fleet, self.bus(), id, &sysids, opts).await?;
         let before = engage::states(fleet, &sysids);
         let sysids = engage::engage(fleet, &sysids, opts.partial).await?;
+        let (fenced, items, refused) = engage::fence(fleet, &resolved, &sysids).await;
+        if spec.fence == Some(true) && !refused.is_empty() {
+            engage::clear_fence(fleet, &fenced).await;
+            engage::restore(fleet, &before).await;
+            return Err(MissionError::Vessel(engage::fence_refusals(&refused)));
+        }
         // the boats are engaged: if the start cannot be recorded (a full
         // disk, a concurrent change), they are put back as they were
         let vessels = serde_json::to_string(&sysids).unwrap_or_default();
         let run_id = match self.store().start_run(id, &vessels).await {
             Ok(Some(run)) => run,
             failed => {
+                engage::clear_fence(fleet, &fenced).await;
                 engage::restore(fleet, &before).await;
                 return Err(match failed {
                     Err(e) => e.into(),
@@ -218,6 +255,18 @@ impl Missions {
         };
         self.bus()
             .publish(Published::mission(id, started).in_run(run_id, None));
+        if items > 0 {
+            let fence = MissionEvent::Fence {
+                vessels: fenced,
+                items,
+                refused: refused
+                    .iter()
+                    .map(|(s, e)| format!("vessel {s}: {e}"))
+                    .collect(),
+            };
+            self.bus()
+                .publish(Published::mission(id, fence).in_run(run_id, None));
+        }
         let planner = Planner::with_area(
             resolved.cfg.clone(),
             spec.method,
@@ -254,7 +303,18 @@ impl Missions {
             method: resolved.spec.method,
             safety: planner.safety(),
             completion: resolved.cfg.completion,
+            keep_out: resolved
+                .water
+                .as_ref()
+                .map(|w| w.keep_out_outlines(&resolved.frame))
+                .unwrap_or_default(),
+            navigable: resolved
+                .water
+                .as_ref()
+                .map(|w| w.navigable_outlines(resolved.shore_margin(), &resolved.frame))
+                .unwrap_or_default(),
         };
+        let shared = Arc::new(resolved.clone());
         let log = match &from.cover_time {
             Some(ct) => LiveLog::from_cover_times(ct),
             None => LiveLog::default(),
@@ -284,6 +344,7 @@ impl Missions {
             live,
             cmd: cmd_tx,
             sysids,
+            resolved: shared,
             task: None,
             run_id,
         };

@@ -38,6 +38,11 @@ pub const FILTER_NEAREST: usize = 9;
 /// margin keeps their targets and paths farther out; the band between is
 /// room to turn).
 pub const SHORE_KEEP: f64 = 0.5;
+/// How long the shore may hold a boat stopped against its method's wish
+/// before it may use the whole margin band to turn out, s.
+pub const TRAPPED_S: f64 = 3.0;
+/// What a trapped boat keeps from the shore while it turns out, m.
+pub const TRAPPED_KEEP: f64 = 0.25;
 
 pub use crate::kinematics::{Observation, Vec2};
 
@@ -335,7 +340,7 @@ impl<E: MapEngine> Planner<E> {
         self.plan_and_guide(t, obs);
         // on water with a shore the filter always runs: for the shore
         if self.safety || self.area.water_map().is_some() {
-            self.filter(obs);
+            self.filter(t, obs);
         }
         &self.out
     }
@@ -388,7 +393,7 @@ impl<E: MapEngine> Planner<E> {
     /// The safety filter over every present vessel's guidance, against the
     /// others' observed motion (all from this tick: synchronous) when it is
     /// on, and against the shore of an area that has one.
-    fn filter(&mut self, obs: &[Option<Observation>]) {
+    fn filter(&mut self, t: f64, obs: &[Option<Observation>]) {
         let params = self.cfg.vessel_params();
         let sp = safety::SafetyParams {
             safe_distance: self.cfg.safe_distance,
@@ -447,12 +452,37 @@ impl<E: MapEngine> Planner<E> {
                 Some(w) => {
                     let distance = |p: Vec2| w.shore_distance(p);
                     let aim = Vec2::new(g.target[0], g.target[1]);
+                    // a boat the shore has held stopped for a while (at its
+                    // aim facing the shore, in a corner: it has no reverse)
+                    // may turn out using the whole margin band
+                    let trapped = self.slots[i]
+                        .ashore_stop_since
+                        .is_some_and(|s| t - s >= TRAPPED_S);
                     let shore = safety::Shore {
                         distance: &distance,
-                        keep: SHORE_KEEP.min(w.margin()),
+                        keep: if trapped {
+                            TRAPPED_KEEP
+                        } else {
+                            SHORE_KEEP.min(w.margin())
+                        },
                         reach: (aim - o.position).norm() + 1.0,
                     };
-                    safety::filter_near_shore(&params, &sp, &me, nominal, &others, Some(&shore))
+                    let f = safety::filter_near_shore(
+                        &params,
+                        &sp,
+                        &me,
+                        nominal,
+                        &others,
+                        Some(&shore),
+                    );
+                    let held = f.changed && f.speed < 0.05 && nominal.1 > 0.3;
+                    let slot = &mut self.slots[i];
+                    slot.ashore_stop_since = match (held, slot.ashore_stop_since) {
+                        (true, Some(s)) => Some(s),
+                        (true, None) => Some(t),
+                        (false, _) => None,
+                    };
+                    f
                 }
                 None => safety::filter(&params, &sp, &me, nominal, &others),
             };

@@ -120,6 +120,11 @@ fn predict_stopping(t: &Track, dt: f64, steps: usize, out: &mut Vec<Vec2>) {
     }
 }
 
+/// The least distance to the shore a rollout may come to, m, whatever
+/// the boat's state (nearer already, only commands that open it pass, or
+/// the one that opens it most).
+pub const SHORE_FLOOR: f64 = 0.15;
+
 /// How long a boat takes to stop from full speed (throttle rate and surge
 /// lag of the vessel model), s.
 const STOP_S: f64 = 3.0;
@@ -256,7 +261,13 @@ pub fn filter_near_shore(
             };
             Some((
                 &reach_shore,
-                if now >= s.keep { s.keep } else { now - 0.05 },
+                // never below the floor: land reads 0, so a boat let to
+                // creep closer tick by tick would end up driving over it
+                if now >= s.keep {
+                    s.keep
+                } else {
+                    (now - 0.05).max(SHORE_FLOOR)
+                },
             ))
         }
         None => None,

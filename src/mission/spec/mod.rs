@@ -10,6 +10,7 @@ use thiserror::Error;
 
 mod area;
 mod foreign;
+mod kml;
 mod upload;
 pub mod water;
 
@@ -187,6 +188,14 @@ pub struct MissionSpec {
     /// shore is covered by sensing from farther out.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub shore_margin: Option<f64>,
+    /// The boats' own geofence for the run: uploaded at start (the water's
+    /// outline to stay in, its islands and keep-out zones to stay out of),
+    /// read back, enabled, and cleared at the end. Default: on for polygon
+    /// water, where boats that support it get it (a boat that refuses is
+    /// reported, the mission goes on); off for the rectangle. `true`: a
+    /// boat that does not take it fails the start.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fence: Option<bool>,
 }
 
 /// How far from the area a boat may be when a mission starts, m.
@@ -308,6 +317,24 @@ impl Resolved {
     }
 
     /// How far boats keep from the shore of a polygon area, m.
+    /// The autopilot fence for this mission's boats (None: none is set),
+    /// see [`MissionSpec::fence`].
+    pub fn fence(&self) -> Option<Vec<crate::link::fence::FenceItem>> {
+        use crate::link::fence::FenceItem;
+        match (self.spec.fence, &self.water) {
+            (Some(false), _) | (None, None) => None,
+            (_, Some(w)) => Some(w.fence(&self.frame)),
+            (Some(true), None) => Some(vec![FenceItem::Inclusion {
+                vertices: self
+                    .outline()
+                    .iter()
+                    .take(4)
+                    .map(|c| crate::geo::LatLon::new(c[1], c[0]))
+                    .collect(),
+            }]),
+        }
+    }
+
     pub fn shore_margin(&self) -> f64 {
         self.spec.shore_margin.unwrap_or(DEFAULT_SHORE_MARGIN_M)
     }
@@ -399,6 +426,7 @@ impl MissionSpec {
             stall_s: None,
             max_distance_m: None,
             shore_margin: None,
+            fence: None,
         }
     }
 

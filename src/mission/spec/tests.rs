@@ -292,3 +292,65 @@ fn plan_keep_outs_are_never_dropped() {
     };
     assert!(up(&two, &pick).unwrap().resolve().is_ok());
 }
+
+/// KML as Google Earth, QGIS and QGroundControl write it: the polygon
+/// placemark (its hole an island) is the area, beside a point placemark;
+/// what is not KML, or has no polygon, is refused saying what was found.
+#[test]
+fn kml_polygons_are_taken_with_their_islands() {
+    let file = format!(
+        "{}/tests/fixtures/island-lake.kml",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let kml = std::fs::read(file).unwrap();
+    let s = parse_upload(&kml, &UploadOptions::default()).unwrap();
+    assert_eq!(s.name, "Island lake");
+    let r = s.resolve().unwrap();
+    assert_eq!(r.water.as_ref().unwrap().holes.len(), 1, "the island");
+    // the same lake as the GeoJSON it was written from
+    let gj = format!(
+        "{}/tests/fixtures/island-lake.geojson",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let g = parse_upload(&std::fs::read(gj).unwrap(), &UploadOptions::default())
+        .unwrap()
+        .resolve()
+        .unwrap();
+    let (a, b) = (r.water.unwrap().area_m2(), g.water.unwrap().area_m2());
+    assert!((a - b).abs() < 1e-6 * b, "{a} vs {b}");
+    // two polygon placemarks: a choice, as for GeoJSON
+    let two = br#"<kml xmlns="http://www.opengis.net/kml/2.2"><Document>
+      <Placemark><name>A</name><Polygon><outerBoundaryIs><LinearRing><coordinates>8.54,47.37,0 8.542,47.37,0 8.542,47.372,0 8.54,47.372,0 8.54,47.37,0</coordinates></LinearRing></outerBoundaryIs></Polygon></Placemark>
+      <Placemark><name>B</name><MultiGeometry><Polygon><outerBoundaryIs><LinearRing><coordinates>8.56,47.37 8.561,47.37 8.561,47.371 8.56,47.37</coordinates></LinearRing></outerBoundaryIs></Polygon></MultiGeometry></Placemark>
+    </Document></kml>"#;
+    let e = parse_upload(two, &UploadOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("?feature="), "{e}");
+    let pick = UploadOptions {
+        feature: Some(1),
+        ..Default::default()
+    };
+    assert_eq!(parse_upload(two, &pick).unwrap().name, "B");
+    // refusals say what was found
+    let points = br#"<kml><Document><Placemark><Point><coordinates>8.5,47.3</coordinates></Point></Placemark></Document></kml>"#;
+    let e = parse_upload(points, &UploadOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("no Polygon placemark") && e.contains("1 point/line"),
+        "{e}"
+    );
+    let gpx = br#"<?xml version="1.0"?><gpx version="1.1"><trk/></gpx>"#;
+    let e = parse_upload(gpx, &UploadOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("must be KML") && e.contains("<gpx>"), "{e}");
+    let bad = br#"<kml><Document><Placemark><Polygon><outerBoundaryIs><LinearRing><coordinates>8.5,47.3 x,y 8.6,47.4</coordinates></LinearRing></outerBoundaryIs></Polygon></Placemark></Document></kml>"#;
+    let e = parse_upload(bad, &UploadOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("coordinate 1") && e.contains("\"x,y\""), "{e}");
+    let broken = b"<kml><Document><Placemark></Document></kml>";
+    assert!(parse_upload(broken, &UploadOptions::default()).is_err());
+}

@@ -45,8 +45,11 @@ fn fleet_from_str(s: &str) -> Result<FleetSpec, SpecError> {
 /// Parses an upload: our JSON, GeoJSON (Feature, FeatureCollection or bare
 /// Polygon), or a QGroundControl `.plan`.
 pub fn parse_upload(body: &[u8], opts: &UploadOptions) -> Result<MissionSpec, SpecError> {
-    let v: Value =
-        serde_json::from_slice(body).map_err(|e| SpecError::syntax(format!("not JSON: {e}")))?;
+    let v: Value = if super::kml::looks_like_xml(body) {
+        super::kml::to_geojson(body)?
+    } else {
+        serde_json::from_slice(body).map_err(|e| SpecError::syntax(format!("not JSON: {e}")))?
+    };
     let Value::Object(obj) = &v else {
         return Err(SpecError::syntax("expected a JSON object"));
     };

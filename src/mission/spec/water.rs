@@ -150,6 +150,53 @@ impl WaterShape {
             .collect()
     }
 
+    /// The edge of navigable water — the water shrunk by `margin` — as
+    /// closed `[lon, lat]` rings (outlines and holes).
+    pub fn navigable_outlines(&self, margin: f64, frame: &LocalFrame) -> Vec<Vec<[f64; 2]>> {
+        let inner: MultiPolygon<f64> = if margin > 0.0 {
+            self.shape.buffer(-margin)
+        } else {
+            self.shape.clone()
+        };
+        inner
+            .0
+            .iter()
+            .flat_map(|p| std::iter::once(p.exterior()).chain(p.interiors()))
+            .map(|ls| {
+                ls.coords()
+                    .map(|c| {
+                        let g = frame.to_global(c.x, c.y);
+                        [g.lon, g.lat]
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
+    /// The water as an autopilot fence: the outline to stay in, each
+    /// island and keep-out polygon to stay out of, keep-out circles as
+    /// exclusion circles.
+    pub fn fence(&self, frame: &LocalFrame) -> Vec<crate::link::fence::FenceItem> {
+        use crate::link::fence::FenceItem;
+        let ring = |r: &[Vec2]| r.iter().map(|p| frame.to_global(p.x, p.y)).collect();
+        let mut out = vec![FenceItem::Inclusion {
+            vertices: ring(&self.outer),
+        }];
+        out.extend(
+            self.holes
+                .iter()
+                .map(|h| FenceItem::Exclusion { vertices: ring(h) }),
+        );
+        out.extend(self.zones.iter().map(|z| match z {
+            Zone::Polygon(r) => FenceItem::Exclusion { vertices: ring(r) },
+            Zone::Circle { centre, radius } => FenceItem::ExclusionCircle {
+                center: frame.to_global(centre.x, centre.y),
+                radius_m: *radius,
+            },
+        }));
+        out
+    }
+
     /// The islands and keep-out polygons and circles as `[lon, lat]` rings
     /// (closed), for viewers: what the boats must stay out of.
     pub fn keep_out_outlines(&self, frame: &LocalFrame) -> Vec<Vec<[f64; 2]>> {

@@ -265,3 +265,88 @@ fn water_growth_never_reaches_the_island() {
     assert!(a.is_final());
     assert_eq!(a.final_count(), w.water_cells());
 }
+
+/// A* on a large lake (400 × 300 m at 0.5 m, islands) ends with a
+/// shortest path for every pair tried: the same length as a plain
+/// Dijkstra search. (With its costs kept in f32, the search re-expanded
+/// cells without end on such grids, its heap growing until memory ran out.)
+#[test]
+fn water_paths_are_shortest_on_a_large_lake() {
+    let mut rings = vec![square(-200.0, -150.0, 200.0, 150.0)];
+    for k in 0..6 {
+        let x = -150.0 + 55.0 * k as f64;
+        let y = if k % 2 == 0 { -40.0 } else { 30.0 };
+        rings.push(square(x, y, x + 23.7, y + 61.3));
+    }
+    let geom = ring_grid(&rings[0], 0.5);
+    let w = WaterMap::new(geom, &rings, 3.0, 5.0);
+    let len = |path: &[usize]| -> f64 {
+        path.windows(2)
+            .map(|p| (geom.centre(p[1]) - geom.centre(p[0])).norm())
+            .sum()
+    };
+    let dijkstra = |from: usize, to: usize| -> f64 {
+        use std::cmp::Reverse;
+        let mut cost = vec![f64::INFINITY; geom.cells()];
+        let mut heap = std::collections::BinaryHeap::new();
+        cost[from] = 0.0;
+        heap.push(Reverse((0u64, from)));
+        while let Some(Reverse((c, cur))) = heap.pop() {
+            let c = c as f64 / 1e6;
+            if c > cost[cur] + 1e-9 {
+                continue;
+            }
+            if cur == to {
+                return c;
+            }
+            let (cx, cy) = geom.split(cur);
+            for dx in -1isize..=1 {
+                for dy in -1isize..=1 {
+                    let (nx, ny) = (cx as isize + dx, cy as isize + dy);
+                    if (dx, dy) == (0, 0)
+                        || nx < 0
+                        || ny < 0
+                        || nx >= geom.nx as isize
+                        || ny >= geom.ny as isize
+                    {
+                        continue;
+                    }
+                    let n = geom.index(nx as usize, ny as usize);
+                    if !w.is_navigable(n) {
+                        continue;
+                    }
+                    let step = if dx != 0 && dy != 0 {
+                        std::f64::consts::SQRT_2
+                    } else {
+                        1.0
+                    };
+                    let nc = c + step;
+                    if nc < cost[n] - 1e-9 {
+                        cost[n] = nc;
+                        heap.push(Reverse(((nc * 1e6) as u64, n)));
+                    }
+                }
+            }
+        }
+        f64::INFINITY
+    };
+    let pts = [
+        (-190.0, -140.0, 190.0, 140.0),
+        (-120.0, 0.0, 130.0, -10.0),
+        (0.0, 140.0, 10.0, -140.0),
+        (-137.3, -45.1, 60.2, 99.9),
+        (185.0, -5.0, -185.0, 5.0),
+    ];
+    for (x0, y0, x1, y1) in pts {
+        let from = w.nearest_navigable(Vec2::new(x0, y0)).unwrap();
+        let to = w.nearest_navigable(Vec2::new(x1, y1)).unwrap();
+        let path = w.path(geom.centre(from), to).expect("a path");
+        assert_eq!((path[0], *path.last().unwrap()), (from, to));
+        let best = dijkstra(from, to) * 0.5;
+        assert!(
+            (len(&path) - best).abs() < 1e-3,
+            "({x0}, {y0}) → ({x1}, {y1}): {} m, the shortest is {best} m",
+            len(&path)
+        );
+    }
+}

@@ -194,12 +194,20 @@ impl WaterMap {
             let (dx, dy) = (x.abs_diff(gx) as f64, y.abs_diff(gy) as f64);
             dx.max(dy) + (std::f64::consts::SQRT_2 - 1.0) * dx.min(dy)
         };
-        let mut cost = vec![f32::INFINITY; g.cells()];
+        // f64 costs and a closed set: with f32 costs rounded on storing, a
+        // re-expanded cell could relax its neighbours again and again (an
+        // endless search, its heap growing without bound)
+        let mut cost = vec![f64::INFINITY; g.cells()];
         let mut came = vec![u32::MAX; g.cells()];
+        let mut closed = Bitset::new(g.cells());
         let mut open = BinaryHeap::new();
         cost[start] = 0.0;
         open.push(Reverse((ordered(h(start)), start)));
         while let Some(Reverse((_, cur))) = open.pop() {
+            if closed.get(cur) {
+                continue;
+            }
+            closed.set(cur);
             if cur == goal {
                 let mut out = vec![goal];
                 let mut c = goal;
@@ -211,14 +219,14 @@ impl WaterMap {
                 return Some(out);
             }
             let (cx, cy) = g.split(cur);
-            let here = cost[cur] as f64;
+            let here = cost[cur];
             for (dx, dy) in NEIGHBOURS {
                 let (nx, ny) = (cx as isize + dx, cy as isize + dy);
                 if nx < 0 || ny < 0 || nx >= g.nx as isize || ny >= g.ny as isize {
                     continue;
                 }
                 let next = g.index(nx as usize, ny as usize);
-                if !self.navigable.get(next) {
+                if !self.navigable.get(next) || closed.get(next) {
                     continue;
                 }
                 let step = if dx != 0 && dy != 0 {
@@ -227,8 +235,8 @@ impl WaterMap {
                     1.0
                 };
                 let c = here + step;
-                if c < cost[next] as f64 - 1e-6 {
-                    cost[next] = c as f32;
+                if c < cost[next] {
+                    cost[next] = c;
                     came[next] = cur as u32;
                     open.push(Reverse((ordered(c + h(next)), next)));
                 }

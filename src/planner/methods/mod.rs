@@ -168,6 +168,9 @@ pub(crate) struct Slot {
     pub yaw_rate: f64,
     /// Ticks on which the safety filter changed this vessel's command.
     pub interventions: u64,
+    /// Since when the shore has held the boat stopped while its method
+    /// wants it moving (None: it is not).
+    pub ashore_stop_since: Option<f64>,
 }
 
 impl Slot {

@@ -22,7 +22,7 @@ impl Boat {
         }
     }
 
-    pub(super) fn param(&self, name: &str) -> Option<f32> {
+    pub fn param(&self, name: &str) -> Option<f32> {
         self.params.iter().find(|(n, _)| n == name).map(|(_, v)| *v)
     }
 
@@ -240,6 +240,15 @@ impl Boat {
                     _ => MavResult::MAV_RESULT_FAILED,
                 }
             }
+            MAV_CMD_DO_FENCE_ENABLE => match p[0] as i32 {
+                // 0 off, 1 on, 2 the floor only off (a boat has no floor)
+                0 | 1 => {
+                    self.set_param("FENCE_ENABLE", p[0]);
+                    MavResult::MAV_RESULT_ACCEPTED
+                }
+                2 => MavResult::MAV_RESULT_ACCEPTED,
+                _ => MavResult::MAV_RESULT_DENIED,
+            },
             _ => MavResult::MAV_RESULT_UNSUPPORTED,
         }
     }

@@ -7,6 +7,8 @@ use mavlink::dialects::ardupilotmega::*;
 
 use super::*;
 
+const FENCE: MavMissionType = MavMissionType::MAV_MISSION_TYPE_FENCE;
+
 impl Boat {
     /// Handles one message from (system, component).
     // Long on purpose: one arm per MAVLink message the boat answers, each a few lines: the table reads best whole.
@@ -108,6 +110,9 @@ impl Boat {
                 );
                 self.take_setpoint(asked);
             }
+            MavMessage::MISSION_ITEM_INT(m) if m.mission_type == FENCE => {
+                self.fence_item(from, m);
+            }
             MavMessage::MISSION_ITEM_INT(m) => {
                 let p = LatLon::from_e7(m.x, m.y);
                 self.guided_item(m.current, p, from);
@@ -115,6 +120,21 @@ impl Boat {
             MavMessage::MISSION_ITEM(m) => {
                 let p = LatLon::new(m.x as f64, m.y as f64);
                 self.guided_item(m.current, p, from);
+            }
+            MavMessage::MISSION_COUNT(m) if m.mission_type == FENCE => {
+                self.fence_count(from, m.count);
+            }
+            MavMessage::MISSION_REQUEST_INT(m) if m.mission_type == FENCE => {
+                self.fence_request(from, m.seq);
+            }
+            MavMessage::MISSION_REQUEST(m) if m.mission_type == FENCE => {
+                self.fence_request(from, m.seq);
+            }
+            MavMessage::MISSION_CLEAR_ALL(m) if m.mission_type == FENCE => {
+                self.fence_clear(from);
+            }
+            MavMessage::MISSION_REQUEST_LIST(m) if m.mission_type == FENCE => {
+                self.fence_list(from);
             }
             MavMessage::MISSION_REQUEST_LIST(m) => {
                 self.outbox

@@ -11,6 +11,7 @@
 #![allow(deprecated)]
 
 mod commands;
+mod fence;
 mod inbox;
 mod telemetry;
 
@@ -149,6 +150,8 @@ pub struct Boat {
     /// The GCS failsafe has fired and not yet been cleared by a HEARTBEAT.
     pub gcs_failsafe: bool,
     next_prearm_report: f64,
+    /// The geofence it keeps and enforces.
+    fence: fence::Fence,
 }
 
 impl Boat {
@@ -210,6 +213,12 @@ impl Boat {
             ("FS_GCS_TIMEOUT".to_string(), 5.0),
             ("FS_ACTION".to_string(), 2.0),
             ("GUID_TIMEOUT".to_string(), VELOCITY_TARGET_TIMEOUT_S as f32),
+            // the fence: off until enabled; Rover's defaults (circle about
+            // home and polygons, RTL on a breach)
+            ("FENCE_ENABLE".to_string(), 0.0),
+            ("FENCE_TYPE".to_string(), 6.0),
+            ("FENCE_ACTION".to_string(), 1.0),
+            ("FENCE_RADIUS".to_string(), 300.0),
         ];
         Boat {
             frame: LocalFrame::new(cfg.origin),
@@ -234,6 +243,7 @@ impl Boat {
             gcs_failsafe: false,
             // the first report comes soon after boot, then every 30 s
             next_prearm_report: cfg.boot_s + 1.0,
+            fence: fence::Fence::default(),
             cfg,
         }
     }
@@ -343,6 +353,7 @@ impl Boat {
             ));
         }
         self.gcs_failsafe_check();
+        self.fence_check();
         if self.cfg.prearm_s > 0.0 && !self.armed && self.t >= self.next_prearm_report {
             // ArduPilot repeats its pre-arm failures every 30 s while disarmed
             self.next_prearm_report = self.t + 30.0;

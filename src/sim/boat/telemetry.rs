@@ -40,6 +40,12 @@ impl Boat {
             if let Some(m) = self.message(id) {
                 self.outbox.push(m);
             }
+            // ArduPilot sends FENCE_STATUS with the extended status
+            if id == 1
+                && let Some(m) = self.fence_status()
+            {
+                self.outbox.push(m);
+            }
         }
     }
 

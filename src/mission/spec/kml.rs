@@ -1,0 +1,158 @@
+//! KML polygons, as QGroundControl and Mission Planner import them and as
+//! Google Earth and QGIS export them: every `<Polygon>` of every
+//! `<Placemark>` (in `<MultiGeometry>` too), its `<outerBoundaryIs>` and
+//! `<innerBoundaryIs>` rings (islands), turned into the GeoJSON
+//! FeatureCollection the GeoJSON path takes — one feature per placemark,
+//! named by its `<name>` — so feature choice, holes and refusals are one.
+
+use quick_xml::Reader;
+use quick_xml::events::Event;
+use serde_json::{Value, json};
+
+use super::SpecError;
+
+/// The most vertices a KML upload may carry (the body limit bounds it
+/// too; this keeps a hostile file from building a huge geometry).
+const MAX_VERTICES: usize = 200_000;
+
+/// Whether `body` looks like XML (KML): its first non-blank byte is `<`.
+pub fn looks_like_xml(body: &[u8]) -> bool {
+    let body = body.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(body);
+    body.iter()
+        .find(|b| !b.is_ascii_whitespace())
+        .is_some_and(|&b| b == b'<')
+}
+
+/// One placemark being read.
+#[derive(Default)]
+struct Placemark {
+    name: Option<String>,
+    /// Polygons: outer ring first, then holes; `[lon, lat]`.
+    polygons: Vec<Vec<Vec<[f64; 2]>>>,
+}
+
+/// A KML document as a GeoJSON FeatureCollection of its polygon placemarks.
+pub fn to_geojson(body: &[u8]) -> Result<Value, SpecError> {
+    let text =
+        std::str::from_utf8(body).map_err(|e| SpecError::syntax(format!("KML: not UTF-8: {e}")))?;
+    let mut reader = Reader::from_str(text);
+    reader.config_mut().trim_text(true);
+    let mut path: Vec<String> = Vec::new();
+    let mut features = Vec::new();
+    let mut current: Option<Placemark> = None;
+    let (mut other, mut vertices, mut root) = (0usize, 0usize, None::<String>);
+    loop {
+        let event = reader.read_event().map_err(|e| {
+            SpecError::syntax(format!(
+                "KML: not well-formed XML at byte {}: {e}",
+                reader.buffer_position()
+            ))
+        })?;
+        match event {
+            Event::Start(s) => {
+                let tag = String::from_utf8_lossy(s.local_name().as_ref()).to_string();
+                root.get_or_insert_with(|| tag.clone());
+                match tag.as_str() {
+                    "Placemark" => current = Some(Placemark::default()),
+                    "Polygon" => {
+                        if let Some(p) = current.as_mut() {
+                            p.polygons.push(Vec::new());
+                        }
+                    }
+                    "Point" | "LineString" | "Model" | "Track" => other += 1,
+                    _ => {}
+                }
+                path.push(tag);
+            }
+            Event::End(_) => {
+                if path.pop().as_deref() == Some("Placemark")
+                    && let Some(p) = current.take()
+                {
+                    push_feature(&mut features, p);
+                }
+            }
+            Event::Text(t) => {
+                let leaf = path.last().map(String::as_str);
+                let Some(p) = current.as_mut() else { continue };
+                let s = t
+                    .decode()
+                    .map_err(|e| SpecError::syntax(format!("KML: {e}")))?;
+                if leaf == Some("name")
+                    && path.iter().rev().nth(1).map(String::as_str) == Some("Placemark")
+                {
+                    p.name = Some(s.trim().chars().take(200).collect());
+                } else if leaf == Some("coordinates")
+                    && path.iter().any(|t| t == "Polygon")
+                    && let Some(poly) = p.polygons.last_mut()
+                {
+                    let ring = coordinates(&s, features.len())?;
+                    vertices += ring.len();
+                    if vertices > MAX_VERTICES {
+                        return Err(SpecError::new(
+                            "area",
+                            format!("KML: more than {MAX_VERTICES} vertices"),
+                        ));
+                    }
+                    let outer = path.iter().any(|t| t == "outerBoundaryIs");
+                    if outer {
+                        poly.insert(0, ring);
+                    } else {
+                        poly.push(ring);
+                    }
+                }
+            }
+            Event::Eof => break,
+            _ => {}
+        }
+    }
+    if root.as_deref() != Some("kml") {
+        return Err(SpecError::syntax(format!(
+            "an XML upload must be KML (<kml> root), found <{}>; also accepted: our mission JSON, GeoJSON, a QGroundControl .plan",
+            root.unwrap_or_default()
+        )));
+    }
+    if features.is_empty() {
+        return Err(SpecError::new(
+            "area",
+            format!(
+                "no Polygon placemark in the KML (found {other} point/line placemark(s)); the area must be a Polygon, with holes for islands"
+            ),
+        ));
+    }
+    Ok(json!({"type": "FeatureCollection", "features": features}))
+}
+
+fn push_feature(features: &mut Vec<Value>, p: Placemark) {
+    let polys: Vec<Vec<Vec<[f64; 2]>>> = p.polygons.into_iter().filter(|r| !r.is_empty()).collect();
+    let geometry = match polys.len() {
+        0 => return,
+        1 => json!({"type": "Polygon", "coordinates": polys[0]}),
+        _ => json!({"type": "MultiPolygon", "coordinates": polys}),
+    };
+    let mut props = serde_json::Map::new();
+    if let Some(n) = p.name {
+        props.insert("name".into(), Value::String(n));
+    }
+    features.push(json!({"type": "Feature", "properties": props, "geometry": geometry}));
+}
+
+/// `lon,lat[,alt]` tuples separated by white space.
+fn coordinates(s: &str, feature: usize) -> Result<Vec<[f64; 2]>, SpecError> {
+    s.split_whitespace()
+        .enumerate()
+        .map(|(k, t)| {
+            let mut it = t.split(',').map(str::parse::<f64>);
+            match (it.next(), it.next()) {
+                (Some(Ok(lon)), Some(Ok(lat))) if lon.is_finite() && lat.is_finite() => {
+                    Ok([lon, lat])
+                }
+                _ => Err(SpecError::new(
+                    "area",
+                    format!(
+                        "KML placemark {feature}: coordinate {k} is {t:?}, expected lon,lat[,alt]"
+                    ),
+                )),
+            }
+        })
+        .collect()
+}

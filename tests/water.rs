@@ -1,0 +1,169 @@
+//! Real water end to end: a lake with an island, uploaded as exported,
+//! flown by the built-in boats over real UDP to 99 % — and no track point
+//! on land or on the island; go-to refused onto land.
+
+mod common;
+
+use std::time::Duration;
+
+use common::*;
+use serde_json::{Value, json};
+use usv_gcs::geo::LatLon;
+use usv_gcs::link::rover;
+use usv_gcs::mission::spec::{UploadOptions, parse_upload};
+use usv_gcs::planner::Vec2;
+use usv_gcs::sim::SimConfig;
+
+const K: f64 = 10.0;
+
+fn fixture(name: &str) -> Vec<u8> {
+    std::fs::read(format!(
+        "{}/tests/fixtures/{name}",
+        env!("CARGO_MANIFEST_DIR")
+    ))
+    .unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_lake_with_an_island_is_covered_without_a_boat_ashore() {
+    let bytes = fixture("island-lake.geojson");
+    let resolved = parse_upload(&bytes, &UploadOptions::default())
+        .unwrap()
+        .resolve()
+        .unwrap();
+    let srv = server(K).await;
+    let http = srv.app.http_addr;
+    // the boats start in the lake's western part, clear of the island
+    let mut cfg = SimConfig::new(4, srv.app.mavlink_addr.unwrap());
+    cfg.speedup = K;
+    cfg.origin = resolved.frame.to_global(-45.0, 8.0);
+    cfg.spread_m = 12.0;
+    let sim = usv_gcs::sim::SimFleet::spawn(cfg).await.unwrap();
+    let link = srv.app.link.clone();
+    wait_for("boats with a position", 20.0, || {
+        let v = link.vehicles();
+        v.len() == 4
+            && v.iter()
+                .all(|v| v.position.is_some() && v.mode == rover::MANUAL)
+    })
+    .await;
+    let body: Value = serde_json::from_slice(&bytes).unwrap();
+    let r = post(http, "/api/v1/missions?name=island%20lake", &body).await;
+    assert_eq!(r.status, 201, "{}", String::from_utf8_lossy(&r.body));
+    let id = r.json()["id"].as_i64().unwrap();
+    let view = get(http, &format!("/api/v1/missions/{id}")).await.json();
+    assert_eq!(
+        view["keep_out"].as_array().unwrap().len(),
+        1,
+        "the island: {view}"
+    );
+    let r = post(http, &format!("/api/v1/missions/{id}/start"), &json!({})).await;
+    assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
+    // the boats' own fence: the lake and its island, uploaded, read back, on
+    wait_for("every boat's fence enabled", 20.0, || {
+        sim.boats
+            .iter()
+            .all(|b| b.with(|b| b.param("FENCE_ENABLE")) == Some(1.0))
+    })
+    .await;
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    let fence = loop {
+        let events = get(http, &format!("/api/v1/missions/{id}/events"))
+            .await
+            .json();
+        if let Some(e) = events
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|e| e["kind"] == "fence")
+        {
+            break e.clone();
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "no fence event: {events}"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    assert_eq!(
+        fence["detail"]["vessels"].as_array().unwrap().len(),
+        4,
+        "{fence}"
+    );
+    assert_eq!(fence["detail"]["items"], 2, "{fence}");
+    // a go-to onto the island is refused while the mission runs
+    let island = resolved.frame.to_global(12.0, -4.0);
+    let r = post(
+        http,
+        "/api/v1/vessels/1/goto",
+        &json!({"lat": island.lat, "lon": island.lon}),
+    )
+    .await;
+    assert_eq!(r.status, 422, "{}", String::from_utf8_lossy(&r.body));
+    assert!(
+        r.error_message().contains("not on the water"),
+        "{}",
+        r.error_message()
+    );
+    // run to completion
+    let deadline = std::time::Instant::now() + Duration::from_secs(150);
+    loop {
+        let m = get(http, &format!("/api/v1/missions/{id}")).await.json();
+        if m["state"] == "completed" {
+            break;
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "never completed: {}",
+            m["status"]["coverage"]
+        );
+        tokio::time::sleep(Duration::from_millis(250)).await;
+    }
+    let report = get(http, &format!("/api/v1/missions/{id}/report"))
+        .await
+        .json();
+    assert!(
+        report["coverage_final"].as_f64().unwrap() >= 0.99,
+        "{report}"
+    );
+    // every track point on the water
+    let tracks = get(http, &format!("/api/v1/missions/{id}/tracks"))
+        .await
+        .json();
+    let mut points = 0;
+    let mut closest = f64::INFINITY;
+    for f in tracks["features"].as_array().unwrap() {
+        for c in f["geometry"]["coordinates"].as_array().unwrap() {
+            let p = LatLon::new(c[1].as_f64().unwrap(), c[0].as_f64().unwrap());
+            let (e, n) = resolved.frame.to_local(p);
+            let q = Vec2::new(e, n);
+            assert!(
+                resolved.on_water(q),
+                "track point {p:?} ({e:.1}, {n:.1}) is ashore"
+            );
+            closest = closest.min((resolved.nearest_edge(q) - q).norm());
+            points += 1;
+        }
+    }
+    assert!(points > 100, "{points} track points");
+    // no boat breached its fence, and at the end the fences are off again
+    wait_for("the fences cleared", 20.0, || {
+        sim.boats
+            .iter()
+            .all(|b| b.with(|b| b.param("FENCE_ENABLE")) == Some(0.0))
+    })
+    .await;
+    for b in &sim.boats {
+        assert_eq!(
+            b.with(|b| b.fence_breaches()),
+            0,
+            "boat {} breached",
+            b.sysid
+        );
+    }
+    eprintln!(
+        "{points} track points, closest to the shore {closest:.2} m, t99 {}",
+        report["t99"]
+    );
+    drop(sim);
+}
