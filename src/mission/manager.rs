@@ -303,16 +303,8 @@ impl Missions {
             method: resolved.spec.method,
             safety: planner.safety(),
             completion: resolved.cfg.completion,
-            keep_out: resolved
-                .water
-                .as_ref()
-                .map(|w| w.keep_out_outlines(&resolved.frame))
-                .unwrap_or_default(),
-            navigable: resolved
-                .water
-                .as_ref()
-                .map(|w| w.navigable_outlines(resolved.shore_margin(), &resolved.frame))
-                .unwrap_or_default(),
+            keep_out: resolved.keep_out_outlines(),
+            navigable: resolved.navigable_outlines(),
         };
         let shared = Arc::new(resolved.clone());
         let log = match &from.cover_time {

@@ -24,7 +24,7 @@ use serde::Serialize;
 
 pub use config::{Action, ConfigError, Extent, PlannerConfig};
 use field::FieldConsts;
-use grid::Area;
+use grid::{Area, WaterMap};
 pub use methods::Method;
 use methods::{Ctx, Slot, Strategy};
 pub use mirror::{FastMaps, MapEngine};
@@ -38,11 +38,72 @@ pub const FILTER_NEAREST: usize = 9;
 /// margin keeps their targets and paths farther out; the band between is
 /// room to turn).
 pub const SHORE_KEEP: f64 = 0.5;
+/// How far along its rollout the shore matters for a boat at `o` steering
+/// at `aim`: the way there — straight, plus the turn to face it (an aim
+/// behind the boat takes a half circle of the turning radius first, which
+/// may swing it through land however near the aim is) — and a metre.
+fn reach_to(params: &crate::vessel::VesselParams, o: &Observation, aim: Vec2) -> f64 {
+    let d = aim - o.position;
+    let turn = field::wrap_angle(d.y.atan2(d.x) - o.heading_rad).abs();
+    d.norm() + 1.0 + params.u_max / params.max_yaw_rate() * turn
+}
+
+/// What the shore filter of one boat needs besides its slot.
+struct ShoreCx<'a> {
+    w: &'a WaterMap,
+    params: &'a crate::vessel::VesselParams,
+    sp: &'a safety::SafetyParams,
+    me: &'a crate::vessel::VesselState,
+    others: &'a [safety::Track],
+}
+
+impl ShoreCx<'_> {
+    /// The safety filter with the shore as an obstacle; a boat the shore
+    /// has held stopped for a while (at its aim facing the shore, in a
+    /// corner: it has no reverse) may turn out using the margin band.
+    fn filter(
+        &self,
+        slot: &mut methods::Slot,
+        t: f64,
+        o: &Observation,
+        nominal: (f64, f64),
+        aim: Vec2,
+    ) -> safety::Filtered {
+        let w = self.w;
+        let distance = |p: Vec2| w.shore_distance(p);
+        let trapped = slot.ashore_stop_since.is_some_and(|s| t - s >= TRAPPED_S);
+        let shore = safety::Shore {
+            distance: &distance,
+            keep: if trapped {
+                TRAPPED_KEEP
+            } else {
+                SHORE_KEEP.min(w.margin())
+            },
+            reach: reach_to(self.params, o, aim),
+        };
+        let f = safety::filter_near_shore(
+            self.params,
+            self.sp,
+            self.me,
+            nominal,
+            self.others,
+            Some(&shore),
+        );
+        let held = f.changed && f.speed < 0.05 && nominal.1 > 0.3;
+        slot.ashore_stop_since = match (held, slot.ashore_stop_since) {
+            (true, Some(s)) => Some(s),
+            (true, None) => Some(t),
+            (false, _) => None,
+        };
+        f
+    }
+}
+
 /// How long the shore may hold a boat stopped against its method's wish
 /// before it may use the whole margin band to turn out, s.
 pub const TRAPPED_S: f64 = 3.0;
 /// What a trapped boat keeps from the shore while it turns out, m.
-pub const TRAPPED_KEEP: f64 = 0.25;
+pub const TRAPPED_KEEP: f64 = 0.5;
 
 pub use crate::kinematics::{Observation, Vec2};
 
@@ -449,41 +510,14 @@ impl<E: MapEngine> Planner<E> {
             );
             let nominal = (g.heading_rad, g.speed_mps);
             let f = match self.area.water_map() {
-                Some(w) => {
-                    let distance = |p: Vec2| w.shore_distance(p);
-                    let aim = Vec2::new(g.target[0], g.target[1]);
-                    // a boat the shore has held stopped for a while (at its
-                    // aim facing the shore, in a corner: it has no reverse)
-                    // may turn out using the whole margin band
-                    let trapped = self.slots[i]
-                        .ashore_stop_since
-                        .is_some_and(|s| t - s >= TRAPPED_S);
-                    let shore = safety::Shore {
-                        distance: &distance,
-                        keep: if trapped {
-                            TRAPPED_KEEP
-                        } else {
-                            SHORE_KEEP.min(w.margin())
-                        },
-                        reach: (aim - o.position).norm() + 1.0,
-                    };
-                    let f = safety::filter_near_shore(
-                        &params,
-                        &sp,
-                        &me,
-                        nominal,
-                        &others,
-                        Some(&shore),
-                    );
-                    let held = f.changed && f.speed < 0.05 && nominal.1 > 0.3;
-                    let slot = &mut self.slots[i];
-                    slot.ashore_stop_since = match (held, slot.ashore_stop_since) {
-                        (true, Some(s)) => Some(s),
-                        (true, None) => Some(t),
-                        (false, _) => None,
-                    };
-                    f
+                Some(w) => ShoreCx {
+                    w,
+                    params: &params,
+                    sp: &sp,
+                    me: &me,
+                    others: &others,
                 }
+                .filter(&mut self.slots[i], t, &o, nominal, g.target.into()),
                 None => safety::filter(&params, &sp, &me, nominal, &others),
             };
             if f.changed {

@@ -167,3 +167,27 @@ fn holds_when_own_map_is_complete() {
     assert_eq!(g.heading_rad, 0.3);
     assert!(p.complete());
 }
+
+/// The shore matters along the whole way to an aim: an aim behind the
+/// boat is reached by a half circle first (seed 2 of the island lake with
+/// `cells` swung a boat 6 m onto the island turning back to an aim 4 m
+/// away, the turn beyond what the filter looked at).
+#[test]
+fn the_shore_is_checked_through_the_turn_to_an_aim_behind() {
+    let params = crate::vessel::VesselParams::default();
+    let radius = params.u_max / params.max_yaw_rate();
+    let o = Observation {
+        position: Vec2::new(0.0, 0.0),
+        velocity: Vec2::new(2.0, 0.0),
+        heading_rad: 0.0,
+    };
+    let ahead = super::reach_to(&params, &o, Vec2::new(4.0, 0.0));
+    let behind = super::reach_to(&params, &o, Vec2::new(-4.0, 0.0));
+    assert!((ahead - 5.0).abs() < 1e-9, "{ahead}");
+    assert!(
+        (behind - (5.0 + radius * std::f64::consts::PI)).abs() < 1e-9,
+        "{behind}"
+    );
+    // a half circle of radius R is πR long: all of it is looked at
+    assert!(behind - 4.0 - 1.0 >= std::f64::consts::PI * radius - 1e-9);
+}

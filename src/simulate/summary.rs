@@ -132,6 +132,7 @@ fn fmt_stat(s: &Option<Stat>, scale: f64, prec: usize) -> String {
 }
 
 /// The readable table: one column per method, median [IQR] per metric.
+// Long on purpose: one row per metric, in the order printed; the table reads best whole.
 pub fn table(summaries: &[MethodSummary]) -> String {
     let mut rows: Vec<(String, Vec<String>)> = Vec::new();
     rows.push((

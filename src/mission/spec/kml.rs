@@ -72,33 +72,16 @@ pub fn to_geojson(body: &[u8]) -> Result<Value, SpecError> {
                 }
             }
             Event::Text(t) => {
-                let leaf = path.last().map(String::as_str);
                 let Some(p) = current.as_mut() else { continue };
-                let s = t
+                let text = t
                     .decode()
                     .map_err(|e| SpecError::syntax(format!("KML: {e}")))?;
-                if leaf == Some("name")
-                    && path.iter().rev().nth(1).map(String::as_str) == Some("Placemark")
-                {
-                    p.name = Some(s.trim().chars().take(200).collect());
-                } else if leaf == Some("coordinates")
-                    && path.iter().any(|t| t == "Polygon")
-                    && let Some(poly) = p.polygons.last_mut()
-                {
-                    let ring = coordinates(&s, features.len())?;
-                    vertices += ring.len();
-                    if vertices > MAX_VERTICES {
-                        return Err(SpecError::new(
-                            "area",
-                            format!("KML: more than {MAX_VERTICES} vertices"),
-                        ));
-                    }
-                    let outer = path.iter().any(|t| t == "outerBoundaryIs");
-                    if outer {
-                        poly.insert(0, ring);
-                    } else {
-                        poly.push(ring);
-                    }
+                vertices += on_text(p, &path, &text, features.len())?;
+                if vertices > MAX_VERTICES {
+                    return Err(SpecError::new(
+                        "area",
+                        format!("KML: more than {MAX_VERTICES} vertices"),
+                    ));
                 }
             }
             Event::Eof => break,
@@ -120,6 +103,36 @@ pub fn to_geojson(body: &[u8]) -> Result<Value, SpecError> {
         ));
     }
     Ok(json!({"type": "FeatureCollection", "features": features}))
+}
+
+/// The text of an element inside a placemark: its name, or a polygon
+/// ring's coordinates (the outer ring first). Returns the vertices added.
+fn on_text(
+    p: &mut Placemark,
+    path: &[String],
+    s: &str,
+    feature: usize,
+) -> Result<usize, SpecError> {
+    let leaf = path.last().map(String::as_str);
+    let parent = path.iter().rev().nth(1).map(String::as_str);
+    if leaf == Some("name") && parent == Some("Placemark") {
+        p.name = Some(s.trim().chars().take(200).collect());
+        return Ok(0);
+    }
+    if leaf != Some("coordinates") || !path.iter().any(|t| t == "Polygon") {
+        return Ok(0);
+    }
+    let Some(poly) = p.polygons.last_mut() else {
+        return Ok(0);
+    };
+    let ring = coordinates(s, feature)?;
+    let n = ring.len();
+    if path.iter().any(|t| t == "outerBoundaryIs") {
+        poly.insert(0, ring);
+    } else {
+        poly.push(ring);
+    }
+    Ok(n)
 }
 
 fn push_feature(features: &mut Vec<Value>, p: Placemark) {

@@ -335,6 +335,23 @@ impl Resolved {
         }
     }
 
+    /// The islands and keep-out zones as closed `[lon, lat]` rings.
+    pub fn keep_out_outlines(&self) -> Vec<Vec<[f64; 2]>> {
+        self.water
+            .as_ref()
+            .map(|w| w.keep_out_outlines(&self.frame))
+            .unwrap_or_default()
+    }
+
+    /// The edge of navigable water (the water shrunk by the shore margin)
+    /// as closed `[lon, lat]` rings.
+    pub fn navigable_outlines(&self) -> Vec<Vec<[f64; 2]>> {
+        self.water
+            .as_ref()
+            .map(|w| w.navigable_outlines(self.shore_margin(), &self.frame))
+            .unwrap_or_default()
+    }
+
     pub fn shore_margin(&self) -> f64 {
         self.spec.shore_margin.unwrap_or(DEFAULT_SHORE_MARGIN_M)
     }

@@ -131,6 +131,7 @@ fn errors_name_the_field() {
 /// with a CRS member and foreign properties. One part: accepted. Several
 /// parts or features: refused, naming them, unless one is chosen. A hole:
 /// an island, never dropped. Nothing polygonal: the types found.
+// Long on purpose: one export after another, each with its verdict.
 #[test]
 fn real_exports_are_taken_or_refused_by_name() {
     let lake = square(8.54, 47.37, 0.002);
