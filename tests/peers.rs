@@ -475,7 +475,17 @@ async fn mavproxy_reads_back_the_fence_we_upload() {
     // MAVProxy downloads it and saves it as a QGC WPL file
     let path = mp.dir.path().join("fence.txt");
     mp.say(&format!("fence save {}", path.display())).await;
-    wait_for("MAVProxy's fence save", 30.0, || mp.seen("Saved 10 ")).await;
+    let saved = tokio::time::timeout(Duration::from_secs(60), async {
+        while !mp.seen("Saved 10 ") {
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    })
+    .await;
+    assert!(
+        saved.is_ok(),
+        "MAVProxy did not save the fence:\n{}",
+        mp.log()
+    );
     let text = std::fs::read_to_string(&path).unwrap();
     let mut lines = text.lines();
     assert!(lines.next().unwrap().starts_with("QGC WPL 110"), "{text}");

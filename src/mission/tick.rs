@@ -18,6 +18,8 @@ pub const TRACK_INTERVAL_S: f64 = 1.0;
 pub const NO_BOAT_GRACE_S: f64 = 30.0;
 /// Look-ahead of position setpoints along the desired velocity, s.
 pub const LOOKAHEAD_S: f64 = 3.0;
+/// The nearest a moving boat's position setpoint is put ahead of it, m.
+pub const MIN_LOOKAHEAD_M: f64 = 3.0;
 /// Mission time without new coverage, while boats are engaged, after which
 /// the mission reports a stall, s.
 pub const STALL_S: f64 = 60.0;
@@ -419,7 +421,9 @@ pub fn setpoint(resolved: &Resolved, g: &Guidance, o: Observation) -> Setpoint {
     let ahead = if g.holding || g.speed_mps < 0.05 {
         0.0
     } else {
-        (g.speed_mps * LOOKAHEAD_S).max(1.0)
+        // beyond the autopilot's arrival radius (WP_RADIUS, 2 m on Rover):
+        // a nearer point reads as reached and the boat stops for good
+        (g.speed_mps * LOOKAHEAD_S).max(MIN_LOOKAHEAD_M)
     };
     // the look-ahead point never leaves the mission's final area: at the
     // edge it is pulled back to the last point inside
@@ -452,7 +456,16 @@ pub fn setpoint(resolved: &Resolved, g: &Guidance, o: Observation) -> Setpoint {
 /// leads out of the area. (Keeping the hull itself off the edge, against
 /// its momentum, is the planner's job: a margin for its targets and lanes.)
 fn inside_area(resolved: &Resolved, from: Vec2, to: Vec2) -> Vec2 {
-    let inside = |p: Vec2| resolved.on_water(p);
+    // on water, the point keeps the planner's shore keep from the shore:
+    // a point on the outline would send the boat onto its own fence
+    let keep = if resolved.water.is_some() {
+        crate::planner::SHORE_KEEP
+    } else {
+        0.0
+    };
+    let inside = |p: Vec2| {
+        resolved.on_water(p) && (keep == 0.0 || (resolved.nearest_edge(p) - p).norm() >= keep)
+    };
     if inside(to) {
         return to;
     }
