@@ -474,18 +474,33 @@ async fn mavproxy_reads_back_the_fence_we_upload() {
     assert!(boat.with(|b| b.param("FENCE_ENABLE")) == Some(1.0));
     // MAVProxy downloads it and saves it as a QGC WPL file
     let path = mp.dir.path().join("fence.txt");
-    mp.say(&format!("fence save {}", path.display())).await;
-    let saved = tokio::time::timeout(Duration::from_secs(60), async {
-        while !mp.seen("Saved 10 ") {
-            tokio::time::sleep(Duration::from_millis(50)).await;
+    // MAVProxy also hears the boat's answers to our link (one radio, two
+    // stations) and may be fetching on its own after our upload ("Mission
+    // is stale"): a download it cannot match it saves empty — ask again
+    let saves = |log: &str| log.matches("Saved ").count();
+    let mut saved = false;
+    for _ in 0..4 {
+        let before = saves(&mp.log());
+        mp.say(&format!("fence save {}", path.display())).await;
+        let done = tokio::time::timeout(Duration::from_secs(30), async {
+            while saves(&mp.log()) == before {
+                tokio::time::sleep(Duration::from_millis(50)).await;
+            }
+        })
+        .await;
+        if done.is_ok()
+            && mp
+                .log()
+                .rsplit("Saved ")
+                .next()
+                .is_some_and(|l| l.starts_with("10 "))
+        {
+            saved = true;
+            break;
         }
-    })
-    .await;
-    assert!(
-        saved.is_ok(),
-        "MAVProxy did not save the fence:\n{}",
-        mp.log()
-    );
+        tokio::time::sleep(Duration::from_secs(1)).await;
+    }
+    assert!(saved, "MAVProxy did not save the fence:\n{}", mp.log());
     let text = std::fs::read_to_string(&path).unwrap();
     let mut lines = text.lines();
     assert!(lines.next().unwrap().starts_with("QGC WPL 110"), "{text}");

@@ -76,10 +76,21 @@ async fn a_geojson_mission_runs_to_99_percent_and_serves_its_results() {
     }
     let m = wait_state(http, id, "completed", 60.0).await;
     assert_eq!(m["run"]["state"], "completed");
-    wait_for("boats in LOITER", 10.0, || {
-        sim.boats.iter().all(|b| b.mode() == rover::LOITER)
-    })
-    .await;
+    let modes = || -> Vec<(u8, u32, u16)> {
+        sim.boats
+            .iter()
+            .map(|b| (b.sysid, b.mode(), b.with(|b| b.fence_breaches())))
+            .collect()
+    };
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    while !sim.boats.iter().all(|b| b.mode() == rover::LOITER) {
+        assert!(
+            std::time::Instant::now() < deadline,
+            "boats not in LOITER (sysid, mode, fence breaches): {:?}",
+            modes()
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
     let report = get(http, &format!("/api/v1/missions/{id}/report"))
         .await
         .json();

@@ -47,7 +47,9 @@ async fn a_lake_with_an_island_is_covered_without_a_boat_ashore() {
                 .all(|v| v.position.is_some() && v.mode == rover::MANUAL)
     })
     .await;
-    let body: Value = serde_json::from_slice(&bytes).unwrap();
+    // as exported, plus the one property that asks for the boats' own fence
+    let mut body: Value = serde_json::from_slice(&bytes).unwrap();
+    body["features"][0]["properties"]["fence"] = json!(true);
     let r = post(http, "/api/v1/missions?name=island%20lake", &body).await;
     assert_eq!(r.status, 201, "{}", String::from_utf8_lossy(&r.body));
     let id = r.json()["id"].as_i64().unwrap();

@@ -230,7 +230,7 @@ impl Missions {
         let before = engage::states(fleet, &sysids);
         let sysids = engage::engage(fleet, &sysids, opts.partial).await?;
         let (fenced, items, refused) = engage::fence(fleet, &resolved, &sysids).await;
-        if spec.fence == Some(true) && !refused.is_empty() {
+        if !refused.is_empty() {
             engage::clear_fence(fleet, &fenced).await;
             engage::restore(fleet, &before).await;
             return Err(MissionError::Vessel(engage::fence_refusals(&refused)));

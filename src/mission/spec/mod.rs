@@ -190,10 +190,9 @@ pub struct MissionSpec {
     pub shore_margin: Option<f64>,
     /// The boats' own geofence for the run: uploaded at start (the water's
     /// outline to stay in, its islands and keep-out zones to stay out of),
-    /// read back, enabled, and cleared at the end. Default: on for polygon
-    /// water, where boats that support it get it (a boat that refuses is
-    /// reported, the mission goes on); off for the rectangle. `true`: a
-    /// boat that does not take it fails the start.
+    /// read back, enabled, and cleared at the end. Off unless `true` (a
+    /// live run still saw a boat breach it and RTL mid-mission, see issue
+    /// 14); with `true`, a boat that does not take it fails the start.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fence: Option<bool>,
 }
@@ -322,8 +321,8 @@ impl Resolved {
     pub fn fence(&self) -> Option<Vec<crate::link::fence::FenceItem>> {
         use crate::link::fence::FenceItem;
         match (self.spec.fence, &self.water) {
-            (Some(false), _) | (None, None) => None,
-            (_, Some(w)) => Some(w.fence(&self.frame)),
+            (Some(false) | None, _) => None,
+            (Some(true), Some(w)) => Some(w.fence(&self.frame)),
             (Some(true), None) => Some(vec![FenceItem::Inclusion {
                 vertices: self
                     .outline()

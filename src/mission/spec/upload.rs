@@ -137,7 +137,7 @@ fn from_geojson(v: &Value, opts: &UploadOptions) -> Result<MissionSpec, SpecErro
                     m["area"][k.as_str()] = val.clone();
                 }
                 "name" | "origin" | "fleet" | "planner" | "method" | "completion" | "guidance"
-                | "stall_s" => {
+                | "stall_s" | "shore_margin" | "fence" | "max_distance_m" => {
                     m[k.as_str()] = val.clone();
                 }
                 _ => {} // foreign properties (styles, ids) are ignored

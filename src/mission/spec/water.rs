@@ -17,6 +17,9 @@ use crate::planner::Vec2;
 /// The default distance boats keep from the shore and keep-out zones, m.
 pub const DEFAULT_SHORE_MARGIN_M: f64 = 3.0;
 
+/// How far the boats' own fence lies beyond the shore, onto the land, m.
+pub const FENCE_SLACK_M: f64 = 2.0;
+
 /// A zone boats must keep out of, as uploaded (GeoJSON order `[lon, lat]`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(tag = "type", rename_all = "lowercase", deny_unknown_fields)]
@@ -175,25 +178,58 @@ impl WaterShape {
 
     /// The water as an autopilot fence: the outline to stay in, each
     /// island and keep-out polygon to stay out of, keep-out circles as
-    /// exclusion circles.
+    /// exclusion circles — each moved [`FENCE_SLACK_M`] onto the land side
+    /// (a fence on the shoreline itself would fire on GNSS noise and on a
+    /// boat turning in the shore band; the planner keeps boats off the
+    /// shore, the fence is for when the ground station or the link is
+    /// gone), vertices thinned to within 0.3 m. An island or zone too small
+    /// to keep after shrinking is left out of the fence only.
     pub fn fence(&self, frame: &LocalFrame) -> Vec<crate::link::fence::FenceItem> {
         use crate::link::fence::FenceItem;
-        let ring = |r: &[Vec2]| r.iter().map(|p| frame.to_global(p.x, p.y)).collect();
-        let mut out = vec![FenceItem::Inclusion {
-            vertices: ring(&self.outer),
-        }];
-        out.extend(
-            self.holes
+        use ::geo::{Area, Simplify};
+        let global = |ls: &LineString<f64>| -> Vec<crate::geo::LatLon> {
+            pts_of(&ls.simplify(0.3))
                 .iter()
-                .map(|h| FenceItem::Exclusion { vertices: ring(h) }),
-        );
-        out.extend(self.zones.iter().map(|z| match z {
-            Zone::Polygon(r) => FenceItem::Exclusion { vertices: ring(r) },
-            Zone::Circle { centre, radius } => FenceItem::ExclusionCircle {
-                center: frame.to_global(centre.x, centre.y),
-                radius_m: *radius,
-            },
-        }));
+                .map(|p| frame.to_global(p.x, p.y))
+                .collect()
+        };
+        let grown = |ring: &[Vec2], by: f64| -> Option<LineString<f64>> {
+            let mp: MultiPolygon<f64> = Polygon::new(ring_of(ring), vec![]).buffer(by);
+            mp.0.into_iter()
+                .max_by(|a, b| a.unsigned_area().total_cmp(&b.unsigned_area()))
+                .map(|p| p.exterior().clone())
+                .filter(|e| e.0.len() >= 4)
+        };
+        let mut out = Vec::new();
+        if let Some(e) = grown(&self.outer, FENCE_SLACK_M) {
+            out.push(FenceItem::Inclusion {
+                vertices: global(&e),
+            });
+        }
+        let polys = self
+            .holes
+            .iter()
+            .chain(self.zones.iter().filter_map(|z| match z {
+                Zone::Polygon(r) => Some(r),
+                Zone::Circle { .. } => None,
+            }));
+        for r in polys {
+            if let Some(e) = grown(r, -FENCE_SLACK_M) {
+                out.push(FenceItem::Exclusion {
+                    vertices: global(&e),
+                });
+            }
+        }
+        for z in &self.zones {
+            if let Zone::Circle { centre, radius } = z
+                && *radius > FENCE_SLACK_M + 0.5
+            {
+                out.push(FenceItem::ExclusionCircle {
+                    center: frame.to_global(centre.x, centre.y),
+                    radius_m: radius - FENCE_SLACK_M,
+                });
+            }
+        }
         out
     }
 
