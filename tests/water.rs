@@ -134,20 +134,26 @@ async fn a_lake_with_an_island_is_covered_without_a_boat_ashore() {
         .json();
     let mut points = 0;
     let mut closest = f64::INFINITY;
+    let mut ashore = Vec::new();
     for f in tracks["features"].as_array().unwrap() {
         for c in f["geometry"]["coordinates"].as_array().unwrap() {
             let p = LatLon::new(c[1].as_f64().unwrap(), c[0].as_f64().unwrap());
             let (e, n) = resolved.frame.to_local(p);
             let q = Vec2::new(e, n);
-            assert!(
-                resolved.on_water(q),
-                "track point {p:?} ({e:.1}, {n:.1}) is ashore"
-            );
-            closest = closest.min((resolved.nearest_edge(q) - q).norm());
+            let d = (resolved.nearest_edge(q) - q).norm();
+            if !resolved.on_water(q) {
+                ashore.push(format!("{p:?} ({e:.1}, {n:.1}) {d:.2} m ashore"));
+            }
+            closest = closest.min(d);
             points += 1;
         }
     }
     assert!(points > 100, "{points} track points");
+    assert!(
+        ashore.is_empty(),
+        "{} of {points} track points ashore: {ashore:?}",
+        ashore.len()
+    );
     // no boat breached its fence, and at the end the fences are off again
     wait_for("the fences cleared", 20.0, || {
         sim.boats
