@@ -32,10 +32,17 @@ fn clean_ring(field: &str, coords: &[[f64; 2]]) -> Result<Vec<LatLon>, SpecError
     for (k, c) in coords.iter().enumerate() {
         let p = LatLon::new(c[1], c[0]);
         if !p.is_valid() || p.lat.abs() > MAX_LAT_DEG {
+            // metres from a projected export (UTM, a national grid) are the
+            // usual cause; say so rather than only "out of range"
+            let hint = if c[0].abs() > 360.0 || c[1].abs() > 360.0 {
+                "; these look like projected metres: export the area in WGS 84 longitude/latitude (EPSG:4326)"
+            } else {
+                ""
+            };
             return Err(SpecError::new(
                 field,
                 format!(
-                    "vertex {k} [{}, {}] is not a [lon, lat] position within ±{MAX_LAT_DEG}° latitude",
+                    "vertex {k} [{}, {}] is not a [lon, lat] position within ±{MAX_LAT_DEG}° latitude{hint}",
                     c[0], c[1]
                 ),
             ));

@@ -106,6 +106,36 @@ fn tally(kinds: &[String]) -> String {
 
 const ACCEPTED: &str = "a mission area is a GeoJSON Polygon or MultiPolygon (bare, in a Feature or a FeatureCollection), a QGroundControl .plan, or our mission JSON";
 
+/// A GeoJSON file's legacy `crs` member (GeoJSON 2008; QGIS and ogr2ogr
+/// still write it): WGS 84 longitude/latitude (CRS84, EPSG:4326) is
+/// taken, anything else is refused naming it — its numbers are not
+/// degrees, and reading them as such would put the area anywhere.
+pub fn check_crs(v: &Value) -> Result<(), SpecError> {
+    let Some(crs) = v.get("crs").filter(|c| !c.is_null()) else {
+        return Ok(());
+    };
+    let name = crs
+        .pointer("/properties/name")
+        .and_then(Value::as_str)
+        .unwrap_or("(unnamed)");
+    let n = name.to_ascii_uppercase();
+    let wgs84 = n.ends_with("CRS84")
+        || n.ends_with("CRS:84")
+        || n.ends_with(":4326")
+        || n.ends_with("::4326")
+        || n == "EPSG:4326";
+    if wgs84 {
+        return Ok(());
+    }
+    let shown: String = name.chars().take(80).collect();
+    Err(SpecError::new(
+        "crs",
+        format!(
+            "the coordinates are in {shown:?}, not WGS 84 longitude/latitude; export the area in EPSG:4326 (QGIS: Export › Save Features As…, CRS EPSG:4326; ogr2ogr -t_srs EPSG:4326 out.geojson in.geojson)"
+        ),
+    ))
+}
+
 /// The one polygon of a GeoJSON upload a mission can take (its holes are
 /// islands): the only one, or the one `feature` / `part` choose. Refused,
 /// naming what was found: none, several without a choice, a choice that is
@@ -198,6 +228,65 @@ fn circle_of(c: &Value, field: &str) -> Result<([f64; 2], f64), SpecError> {
     }
 }
 
+/// What a `.plan` holds, for a refusal: "5 mission items (3 waypoints),
+/// 0 geofence polygons, 0 circles, 2 rally points".
+fn plan_contents(v: &Value, polygons: usize, circles: usize) -> String {
+    let items = v
+        .pointer("/mission/items")
+        .and_then(Value::as_array)
+        .map_or(&[][..], |a| a);
+    let waypoints = items
+        .iter()
+        .filter(|i| i.get("command").and_then(Value::as_u64) == Some(16))
+        .count();
+    let complex: Vec<String> = items
+        .iter()
+        .filter_map(|i| i.get("complexItemType").and_then(Value::as_str))
+        .map(|k| k.chars().take(40).collect())
+        .collect();
+    let rally = v
+        .pointer("/rallyPoints/points")
+        .and_then(Value::as_array)
+        .map_or(0, Vec::len);
+    let complex = if complex.is_empty() {
+        String::new()
+    } else {
+        format!(", complex items: {}", tally(&complex))
+    };
+    format!(
+        "{} mission item(s) ({waypoints} waypoint(s)){complex}, {polygons} geofence polygon(s), {circles} circle(s), {rally} rally point(s)",
+        items.len()
+    )
+}
+
+/// A plan without an inclusion fence: its (first) survey polygon, or a
+/// refusal listing what the plan holds.
+fn survey_polygon(
+    v: &Value,
+    polygons: usize,
+    circles: usize,
+) -> Result<(PlanRing, &'static str), SpecError> {
+    let survey = v
+        .pointer("/mission/items")
+        .and_then(Value::as_array)
+        .and_then(|items| {
+            items
+                .iter()
+                .find(|i| i.get("complexItemType").and_then(Value::as_str) == Some("survey"))
+                .and_then(|i| i.get("polygon"))
+        })
+        .ok_or_else(|| {
+            SpecError::new(
+                "geoFence",
+                format!(
+                    "no inclusion geofence polygon or circle and no survey polygon in the plan (found: {}); draw the water as a geofence inclusion polygon or a survey in QGroundControl",
+                    plan_contents(v, polygons, circles)
+                ),
+            )
+        })?;
+    Ok((PlanRing::Polygon(survey.clone()), "mission.items[].polygon"))
+}
+
 /// The area of a `.plan`: its one inclusion geofence polygon or circle
 /// (`feature` chooses among several), else its one survey polygon, with
 /// every exclusion polygon and circle as a keep-out zone.
@@ -229,31 +318,20 @@ pub fn choose_plan(v: &Value, feature: Option<usize>) -> Result<PlanArea, SpecEr
             inclusions.push((PlanRing::Polygon(r.clone()), "geoFence.polygons[].polygon"));
         }
     }
+    // geofence version 1 (QGC before 3.4, still in old files): one
+    // inclusion polygon under "polygon"
+    if let Some(r) = v
+        .pointer("/geoFence/polygon")
+        .filter(|r| r.as_array().is_some_and(|a| !a.is_empty()))
+    {
+        inclusions.push((PlanRing::Polygon(r.clone()), "geoFence.polygon"));
+    }
     for c in circles.iter().filter(|c| inclusion(c)) {
         let (centre, r) = circle_of(c, "geoFence.circles")?;
         inclusions.push((PlanRing::Circle(centre, r), "geoFence.circles[]"));
     }
     let (ring, field) = match (inclusions.len(), feature) {
-        (0, _) => {
-            let survey = v
-                .pointer("/mission/items")
-                .and_then(Value::as_array)
-                .and_then(|items| {
-                    items
-                        .iter()
-                        .find(|i| {
-                            i.get("complexItemType").and_then(Value::as_str) == Some("survey")
-                        })
-                        .and_then(|i| i.get("polygon"))
-                })
-                .ok_or_else(|| {
-                    SpecError::new(
-                        "geoFence",
-                        "no inclusion geofence polygon or circle and no survey polygon in the plan",
-                    )
-                })?;
-            (PlanRing::Polygon(survey.clone()), "mission.items[].polygon")
-        }
+        (0, _) => survey_polygon(v, polys.len(), circles.len())?,
         (1, None | Some(0)) => inclusions.swap_remove(0),
         (n, Some(k)) if k < n => inclusions.swap_remove(k),
         (n, Some(k)) => {

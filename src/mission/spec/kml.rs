@@ -15,6 +15,25 @@ use super::SpecError;
 /// too; this keeps a hostile file from building a huge geometry).
 const MAX_VERTICES: usize = 200_000;
 
+/// A KML document after text that is not XML (a header line, a mail
+/// client's preamble): where it starts, to say so instead of "not JSON".
+pub fn misplaced_xml(body: &[u8]) -> Option<String> {
+    let head = &body[..body.len().min(4096)];
+    let at = head.windows(5).position(|w| {
+        w == b"<?xml" || w.eq_ignore_ascii_case(b"<kml ") || w.eq_ignore_ascii_case(b"<kml>")
+    })?;
+    let first: String = String::from_utf8_lossy(&head[..at])
+        .lines()
+        .next()
+        .unwrap_or("")
+        .chars()
+        .take(60)
+        .collect();
+    Some(format!(
+        "KML: not well-formed XML: the document starts at byte {at}, after text that is not XML ({first:?}); a KML file starts with <?xml or <kml"
+    ))
+}
+
 /// Whether `body` looks like XML (KML): its first non-blank byte is `<`.
 pub fn looks_like_xml(body: &[u8]) -> bool {
     let body = body.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(body);
@@ -41,6 +60,7 @@ pub fn to_geojson(body: &[u8]) -> Result<Value, SpecError> {
     let mut features = Vec::new();
     let mut current: Option<Placemark> = None;
     let (mut other, mut vertices, mut root) = (0usize, 0usize, None::<String>);
+    let mut placemarks = 0usize;
     loop {
         let event = reader.read_event().map_err(|e| {
             SpecError::syntax(format!(
@@ -53,7 +73,10 @@ pub fn to_geojson(body: &[u8]) -> Result<Value, SpecError> {
                 let tag = String::from_utf8_lossy(s.local_name().as_ref()).to_string();
                 root.get_or_insert_with(|| tag.clone());
                 match tag.as_str() {
-                    "Placemark" => current = Some(Placemark::default()),
+                    "Placemark" => {
+                        placemarks += 1;
+                        current = Some(Placemark::default());
+                    }
                     "Polygon" => {
                         if let Some(p) = current.as_mut() {
                             p.polygons.push(Vec::new());
@@ -98,7 +121,8 @@ pub fn to_geojson(body: &[u8]) -> Result<Value, SpecError> {
         return Err(SpecError::new(
             "area",
             format!(
-                "no Polygon placemark in the KML (found {other} point/line placemark(s)); the area must be a Polygon, with holes for islands"
+                "no Polygon placemark in the KML (found {placemarks} placemark(s): {other} point/line/model, {} without any geometry); the area must be a Polygon, with holes for islands",
+                placemarks.saturating_sub(other)
             ),
         ));
     }

@@ -355,3 +355,95 @@ fn kml_polygons_are_taken_with_their_islands() {
     let broken = b"<kml><Document><Placemark></Document></kml>";
     assert!(parse_upload(broken, &UploadOptions::default()).is_err());
 }
+
+fn exported(name: &str) -> Vec<u8> {
+    let file = format!(
+        "{}/tests/fixtures/exported/{name}",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    std::fs::read(file).unwrap()
+}
+
+/// East–west and north–south extent of a local ring, m.
+fn extent(ring: &[Vec2]) -> (f64, f64) {
+    let (mut lo, mut hi) = (ring[0], ring[0]);
+    for p in ring {
+        lo = lo.inf(p);
+        hi = hi.sup(p);
+    }
+    (hi.x - lo.x, hi.y - lo.y)
+}
+
+fn refusal(body: &[u8]) -> String {
+    parse_upload(body, &UploadOptions::default())
+        .and_then(|s| s.resolve().map(|_| s))
+        .unwrap_err()
+        .to_string()
+}
+
+/// Files written by tools nobody here wrote (tests/fixtures/exported,
+/// QGroundControl's and MAVSDK's own test files): the good ones are taken
+/// as the areas they hold, the broken ones refused saying what is wrong.
+#[test]
+fn files_as_qgroundcontrol_and_mavsdk_write_them() {
+    // MAVSDK's QGC survey plan: the survey polygon (36 × 54 m) is the area
+    let s = parse_upload(
+        &exported("mavsdk-qgroundcontrol_sample_with_survey.plan"),
+        &UploadOptions::default(),
+    )
+    .unwrap();
+    let r = s.resolve().unwrap();
+    let w = r.water.as_ref().expect("a polygonal area");
+    let (dx, dy) = extent(r.ring.as_ref().unwrap());
+    assert!(
+        (35.0..38.0).contains(&dx) && (52.0..56.0).contains(&dy),
+        "{dx} × {dy}"
+    );
+    assert!(w.holes.is_empty() && w.zones.is_empty());
+    // QGC's KML polygon (Google Earth export): the placemark is the area
+    let s = parse_upload(&exported("qgc-GoodPolygon.kml"), &UploadOptions::default()).unwrap();
+    assert_eq!(s.name, "Untitled Polygon");
+    assert!(s.resolve().unwrap().water.unwrap().area_m2() > 1000.0);
+    // a placemark with no geometry, text before the XML, a plan of waypoints
+    let e = refusal(&exported("qgc-MissingPolygonNode.kml"));
+    assert!(
+        e.contains("1 placemark(s)") && e.contains("1 without any geometry"),
+        "{e}"
+    );
+    let e = refusal(&exported("qgc-PolygonBadXml.kml"));
+    assert!(
+        e.contains("KML") && e.contains("Incorrectly formed XML test file"),
+        "{e}"
+    );
+    let e = refusal(&exported("qgc-SectionTest.plan"));
+    assert!(
+        e.contains("5 mission item(s) (3 waypoint(s))") && e.contains("0 geofence polygon(s)"),
+        "{e}"
+    );
+}
+
+/// Siblings of the exported files: a GeoJSON in a projected CRS (QGIS
+/// keeps the layer's CRS unless told) is refused naming it, projected
+/// numbers without a `crs` get the same hint, and a version-1 `.plan`
+/// geofence polygon is the area, not dropped.
+#[test]
+fn projected_geojson_is_refused_and_old_plan_fences_are_taken() {
+    let projected = br#"{"type":"FeatureCollection","crs":{"type":"name","properties":{"name":"urn:ogc:def:crs:EPSG::3765"}},
+      "features":[{"type":"Feature","properties":{},"geometry":{"type":"Polygon","coordinates":[[[470011.6,5062586.2],[470128.1,5062427.3],[470063.2,5062414.9],[469982.8,5062500.9],[470011.6,5062586.2]]]}}]}"#;
+    let e = refusal(projected);
+    assert!(e.contains("EPSG::3765") && e.contains("EPSG:4326"), "{e}");
+    let bare = String::from_utf8_lossy(projected).replace("EPSG::3765", "CRS84");
+    let e = refusal(bare.as_bytes());
+    assert!(e.contains("projected metres"), "{e}");
+    let wgs84 = serde_json::json!({"type": "FeatureCollection",
+        "crs": {"type": "name", "properties": {"name": "urn:ogc:def:crs:OGC:1.3:CRS84"}},
+        "features": [{"type": "Feature", "properties": {},
+            "geometry": {"type": "Polygon", "coordinates": [square(8.54, 47.37, 0.0005)]}}]});
+    assert!(parse_upload(wgs84.to_string().as_bytes(), &UploadOptions::default()).is_ok());
+    let v1 = serde_json::json!({"fileType": "Plan", "version": 1,
+        "geoFence": {"version": 1, "polygon": [[47.37, 8.54], [47.37, 8.5405], [47.3704, 8.5405], [47.3704, 8.54]]},
+        "mission": {"items": [], "version": 2}, "rallyPoints": {"points": [], "version": 1}});
+    let s = parse_upload(v1.to_string().as_bytes(), &UploadOptions::default()).unwrap();
+    let (dx, _) = extent(s.resolve().unwrap().ring.as_ref().unwrap());
+    assert!((dx - 37.8).abs() < 1.0, "{dx}");
+}

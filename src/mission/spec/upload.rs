@@ -4,7 +4,7 @@
 use serde::Deserialize;
 use serde_json::Value;
 
-use super::foreign::{PlanRing, choose_geojson, choose_plan};
+use super::foreign::{PlanRing, check_crs, choose_geojson, choose_plan};
 use super::{AreaSpec, FleetSpec, GuidanceStyle, KeepOut, MissionSpec, SpecError};
 use crate::planner::Method;
 
@@ -48,7 +48,10 @@ pub fn parse_upload(body: &[u8], opts: &UploadOptions) -> Result<MissionSpec, Sp
     let v: Value = if super::kml::looks_like_xml(body) {
         super::kml::to_geojson(body)?
     } else {
-        serde_json::from_slice(body).map_err(|e| SpecError::syntax(format!("not JSON: {e}")))?
+        serde_json::from_slice(body).map_err(|e| match super::kml::misplaced_xml(body) {
+            Some(m) => SpecError::syntax(m),
+            None => SpecError::syntax(format!("not JSON: {e}")),
+        })?
     };
     let Value::Object(obj) = &v else {
         return Err(SpecError::syntax("expected a JSON object"));
@@ -116,6 +119,7 @@ fn ring_of(coords: &Value, field: &str, lat_first: bool) -> Result<Vec<[f64; 2]>
 }
 
 fn from_geojson(v: &Value, opts: &UploadOptions) -> Result<MissionSpec, SpecError> {
+    check_crs(v)?;
     let found = choose_geojson(v, opts.feature, opts.part)?;
     let props = found.properties;
     let coordinates = ring_of(&found.rings[0], "geometry.coordinates", false)?;
