@@ -267,3 +267,51 @@ fn an_area_file_is_run_and_time_outside_the_water_reported() {
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("--area-file"));
 }
+
+/// Issue 14, found measuring the real-water suite: in the harbour `.plan`
+/// (5 boats, lawnmower, seed 1) a boat at a lane end at full speed was given
+/// its next waypoint behind it; the shore filter re-chose every tick between
+/// turning left and right (a turn near 180° flips side with a degree of
+/// heading), the boat kept turning the way it was, and sailed 3.9 m onto
+/// the land. Every method's boats now stay on the water there, and the
+/// trace says how far off the water each boat is at each tick.
+#[test]
+fn a_turn_at_a_lane_end_stays_in_the_harbour() {
+    let file = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/harbour-keep-out.plan"
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let trace = dir.path().join("trace.jsonl");
+    let out = simulate(&[
+        "--area-file",
+        file,
+        "-n",
+        "5",
+        "--seeds",
+        "1",
+        "--method",
+        "lawnmower",
+        "--json",
+        "--trace",
+        trace.to_str().unwrap(),
+    ]);
+    let lines = json_lines(&out);
+    let rs = runs(&lines);
+    assert_eq!(rs.len(), 1);
+    let o = &rs[0]["outside_water"];
+    assert_eq!(o["max_m"].as_f64(), Some(0.0), "{o}");
+    let text = std::fs::read_to_string(&trace).unwrap();
+    let mut ticks = 0;
+    for l in text.lines() {
+        let v: Value = serde_json::from_str(l).unwrap();
+        for b in v["vessels"].as_array().unwrap() {
+            let off = b["off_water_m"]
+                .as_f64()
+                .expect("off_water_m in a water trace");
+            assert!(off == 0.0, "t = {}: {b}", v["t"]);
+        }
+        ticks += 1;
+    }
+    assert!(ticks > 1000, "{ticks} ticks");
+}

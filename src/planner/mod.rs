@@ -81,14 +81,33 @@ impl ShoreCx<'_> {
             },
             reach: reach_to(self.params, o, aim),
         };
-        let f = safety::filter_near_shore(
-            self.params,
-            self.sp,
-            self.me,
-            nominal,
-            self.others,
-            Some(&shore),
-        );
+        let run = |cmd| {
+            safety::filter_near_shore(
+                self.params,
+                self.sp,
+                self.me,
+                cmd,
+                self.others,
+                Some(&shore),
+            )
+        };
+        let mut f = run(nominal);
+        if !f.changed {
+            slot.shore_hold = None;
+        } else {
+            // the last choice, while it still keeps the shore and boats
+            let kept = slot
+                .shore_hold
+                .filter(|&(_, _, until)| t < until && !trapped)
+                .filter(|&(h, u, _)| !run((h, u)).changed);
+            match kept {
+                Some((h, u, _)) => {
+                    f.heading = h;
+                    f.speed = u;
+                }
+                None => slot.shore_hold = Some((f.heading, f.speed, t + SHORE_HOLD_S)),
+            }
+        }
         let held = f.changed && f.speed < 0.05 && nominal.1 > 0.3;
         slot.ashore_stop_since = match (held, slot.ashore_stop_since) {
             (true, Some(s)) => Some(s),
@@ -98,6 +117,10 @@ impl ShoreCx<'_> {
         f
     }
 }
+
+/// How long the shore filter keeps a command it chose while that command
+/// still keeps the shore, s.
+pub const SHORE_HOLD_S: f64 = 2.0;
 
 /// How long the shore may hold a boat stopped against its method's wish
 /// before it may use the whole margin band to turn out, s.

@@ -319,8 +319,16 @@ pub fn filter_near_shore(
     // boat may pass nearer another than it should, never aground; margins
     // within a centimetre are a tie that the preference (turn, starboard)
     // decides
-    let m = worst_margin(params, me, nominal, &preds, &hard, steps, shore);
-    let mut fallback = (m.shore >= 0.0, m.min(), 0.0, nominal.0, nominal.1);
+    // among rollouts that all go nearer the shore than they may, the one
+    // that goes least near is taken, whatever it does to the boat margins
+    let key = |m: Margins| {
+        let ok = m.shore >= 0.0;
+        (ok, if ok { m.min() } else { m.shore })
+    };
+    let (ok0, k0) = key(worst_margin(
+        params, me, nominal, &preds, &hard, steps, shore,
+    ));
+    let mut fallback = (ok0, k0, 0.0, nominal.0, nominal.1);
     for (si, &u) in speeds.iter().enumerate() {
         if si > 0 && speeds[..si].iter().any(|&x| (x - u).abs() < 1e-9) {
             continue;
@@ -345,8 +353,8 @@ pub fn filter_near_shore(
                 continue;
             }
             let ms = worst_margin(params, me, (h, u), &preds, &hard, steps, shore);
-            let (ok, m) = (ms.shore >= 0.0, ms.min());
-            if m >= 0.0 {
+            let (ok, m) = key(ms);
+            if ms.min() >= 0.0 {
                 best_hard = Some((cost, h, u));
             } else if (ok && !fallback.0)
                 || (ok == fallback.0

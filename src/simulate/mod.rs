@@ -218,6 +218,9 @@ pub struct TraceVessel {
     pub heading: f64,
     pub speed: f64,
     pub target: Option<[f64; 2]>,
+    /// Real water: how far off the water the boat is (0 on it), m.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub off_water_m: Option<f64>,
 }
 
 /// Runs one headless simulation.
@@ -312,6 +315,7 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
                         heading: b.state.heading,
                         speed: b.state.speed,
                         target: planner.vessel(i).target,
+                        off_water_m: water.map(|w| w.outside_by(b.state.x, b.state.y)),
                     })
                     .collect(),
             });

@@ -171,6 +171,11 @@ pub(crate) struct Slot {
     /// Since when the shore has held the boat stopped while its method
     /// wants it moving (None: it is not).
     pub ashore_stop_since: Option<f64>,
+    /// The command the shore filter last chose instead of the method's
+    /// (heading, speed) and until when it is kept while it still keeps the
+    /// shore: re-choosing every tick flips a turn near ±180° from one side
+    /// to the other, and the boat, still turning the old way, sails ashore.
+    pub shore_hold: Option<(f64, f64, f64)>,
 }
 
 impl Slot {
