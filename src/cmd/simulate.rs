@@ -40,8 +40,10 @@ pub struct SimulateArgs {
     #[arg(long, default_value = "paper", value_delimiter = ',')]
     method: Vec<Method>,
     /// Run a whole suite instead: `standard` (every method, n ∈ {1,2,3,5,8,10},
-    /// static 50 m and growing 30→50 m at 0.5 and 1.0 m/s, 20 seeds).
-    #[arg(long, value_parser = ["standard"])]
+    /// static 50 m and growing 30→50 m at 0.5 and 1.0 m/s, 20 seeds), or
+    /// `water` (every method on five real-water files, n ∈ {3,5}, 8 seeds:
+    /// time and distance outside the water, closest to the edge).
+    #[arg(long, value_parser = ["standard", "water"])]
     suite: Option<String>,
     /// Where the suite writes suite.md, suite.json, t99.svg and coverage.svg.
     #[arg(long, value_name = "DIR", requires = "suite")]
@@ -73,10 +75,7 @@ fn parse_seeds(s: &str) -> Result<Seeds, String> {
     simulate::parse_seeds(s).map(Seeds)
 }
 
-fn suite_cmd(a: &SimulateArgs, base: &PlannerConfig) -> Result<(), Failure> {
-    let out_dir = a.out.clone().unwrap_or_else(|| PathBuf::from("suite"));
-    std::fs::create_dir_all(&out_dir).with_context(|| format!("--out {}", out_dir.display()))?;
-    let seeds = a.seeds.as_ref().map_or(20, |s| s.0.len() as u64);
+fn suite_bar() -> ProgressBar {
     let bar = ProgressBar::new(0);
     if !std::io::stderr().is_terminal() {
         bar.set_draw_target(ProgressDrawTarget::hidden());
@@ -85,6 +84,54 @@ fn suite_cmd(a: &SimulateArgs, base: &PlannerConfig) -> Result<(), Failure> {
         ProgressStyle::with_template("{bar:40} {pos}/{len} runs, {elapsed} (eta {eta})")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
+    bar
+}
+
+/// `--suite water`: water.md and water.json in the output directory.
+fn water_suite_cmd(a: &SimulateArgs) -> Result<(), Failure> {
+    let out_dir = a.out.clone().unwrap_or_else(|| PathBuf::from("suite"));
+    std::fs::create_dir_all(&out_dir).with_context(|| format!("--out {}", out_dir.display()))?;
+    let seeds = a.seeds.as_ref().map_or(8, |s| s.0.len() as u64);
+    let bar = suite_bar();
+    let r = usv_gcs::suite::water::run(
+        &Method::ALL,
+        seeds,
+        || bar.inc(1),
+        |n| bar.set_length(n as u64),
+    )?;
+    bar.finish_and_clear();
+    let md = r.markdown();
+    for (name, text) in [
+        ("water.md", md.clone()),
+        (
+            "water.json",
+            serde_json::to_string_pretty(&r).context("serialising the suite")?,
+        ),
+    ] {
+        let p = out_dir.join(name);
+        std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))?;
+    }
+    let out = std::io::stdout();
+    let mut out = out.lock();
+    writeln!(
+        out,
+        "{md}\n{} runs in {:.0} s; wrote water.md, water.json to {}",
+        r.cells.iter().map(|c| c.runs).sum::<usize>(),
+        r.wall_s,
+        out_dir.display()
+    )
+    .context("stdout")?;
+    Ok(())
+}
+
+fn suite_cmd(a: &SimulateArgs, base: &PlannerConfig) -> Result<(), Failure> {
+    if a.suite.as_deref() == Some("water") {
+        return water_suite_cmd(a);
+    }
+    let out_dir = a.out.clone().unwrap_or_else(|| PathBuf::from("suite"));
+    std::fs::create_dir_all(&out_dir).with_context(|| format!("--out {}", out_dir.display()))?;
+    let seeds = a.seeds.as_ref().map_or(20, |s| s.0.len() as u64);
+    let bar = suite_bar();
     let r = usv_gcs::suite::run(
         base,
         &Method::ALL,

@@ -108,10 +108,10 @@ pub async fn engage(fleet: &Fleet, sysids: &[u8], partial: bool) -> Result<Vec<u
 }
 
 /// The boats' own geofence at a start, all at once: uploaded, read back
-/// and enabled for each boat inside it (enabled outside, ArduPilot would
-/// take the breach action at once; a boat still coming to the water gets
-/// it uploaded but not enabled). Returns the boats that have it enabled
-/// and, for the others, why not.
+/// and enabled for each boat in the water. A boat outside it is refused
+/// and not touched (an inclusion fence enabled around a boat outside it
+/// breaches at once: ArduPilot would take its breach action at the start).
+/// Returns the boats that have it enabled and, for the others, why not.
 pub async fn fence(
     fleet: &Fleet,
     resolved: &Resolved,
@@ -131,7 +131,10 @@ pub async fn fence(
         let items = items.clone();
         async move {
             if !inside(s) {
-                return (s, Err("outside the water: not enabled".to_string()));
+                return (
+                    s,
+                    Err("outside the water: an inclusion fence would breach at once; bring it into the water first".to_string()),
+                );
             }
             (
                 s,

@@ -456,10 +456,12 @@ pub fn setpoint(resolved: &Resolved, g: &Guidance, o: Observation) -> Setpoint {
 /// leads out of the area. (Keeping the hull itself off the edge, against
 /// its momentum, is the planner's job: a margin for its targets and lanes.)
 fn inside_area(resolved: &Resolved, from: Vec2, to: Vec2) -> Vec2 {
-    // on water, the point keeps the planner's shore keep from the shore:
-    // a point on the outline would send the boat onto its own fence
+    // on water, the point keeps half the shore margin from the shore: the
+    // autopilot runs on past a point it reaches (its stopping distance, a
+    // metre or two at full speed), and a point on the outline sent boats
+    // onto their own fence
     let keep = if resolved.water.is_some() {
-        crate::planner::SHORE_KEEP
+        (0.5 * resolved.shore_margin()).max(crate::planner::SHORE_KEEP)
     } else {
         0.0
     };

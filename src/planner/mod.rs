@@ -95,10 +95,12 @@ impl ShoreCx<'_> {
         if !f.changed {
             slot.shore_hold = None;
         } else {
-            // the last choice, while it still keeps the shore and boats
+            // the last stop it chose, while that still keeps the shore and
+            // boats (holding its turns too was worse live: the autopilot's
+            // own turn to a held heading swung boats ashore)
             let kept = slot
                 .shore_hold
-                .filter(|&(_, _, until)| t < until && !trapped)
+                .filter(|&(_, u, until)| u < 0.05 && t < until && !trapped)
                 .filter(|&(h, u, _)| !run((h, u)).changed);
             match kept {
                 Some((h, u, _)) => {
@@ -118,8 +120,8 @@ impl ShoreCx<'_> {
     }
 }
 
-/// How long the shore filter keeps a command it chose while that command
-/// still keeps the shore, s.
+/// How long the shore filter keeps a stop it chose while that stop still
+/// keeps the shore, s.
 pub const SHORE_HOLD_S: f64 = 2.0;
 
 /// How long the shore may hold a boat stopped against its method's wish

@@ -5,6 +5,8 @@
 //! against fleet size per scenario (the paper's Fig. 8) and coverage against
 //! time for n = 5 (Fig. 7).
 
+pub mod water;
+
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 

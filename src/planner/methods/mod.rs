@@ -172,9 +172,10 @@ pub(crate) struct Slot {
     /// wants it moving (None: it is not).
     pub ashore_stop_since: Option<f64>,
     /// The command the shore filter last chose instead of the method's
-    /// (heading, speed) and until when it is kept while it still keeps the
-    /// shore: re-choosing every tick flips a turn near ±180° from one side
-    /// to the other, and the boat, still turning the old way, sails ashore.
+    /// (heading, speed) and until when a stop is kept while it still keeps
+    /// the shore: re-choosing every tick went from stopping to full speed
+    /// and back, a near-180° turn flipping side, and the boat, still
+    /// turning the old way, sailed ashore.
     pub shore_hold: Option<(f64, f64, f64)>,
 }
 
