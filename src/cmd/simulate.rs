@@ -75,6 +75,14 @@ fn parse_seeds(s: &str) -> Result<Seeds, String> {
     simulate::parse_seeds(s).map(Seeds)
 }
 
+/// A suite's output directory (made), seed count and progress bar.
+fn suite_setup(a: &SimulateArgs, seeds: u64) -> Result<(PathBuf, u64, ProgressBar), Failure> {
+    let out_dir = a.out.clone().unwrap_or_else(|| PathBuf::from("suite"));
+    std::fs::create_dir_all(&out_dir).with_context(|| format!("--out {}", out_dir.display()))?;
+    let seeds = a.seeds.as_ref().map_or(seeds, |s| s.0.len() as u64);
+    Ok((out_dir, seeds, suite_bar()))
+}
+
 fn suite_bar() -> ProgressBar {
     let bar = ProgressBar::new(0);
     if !std::io::stderr().is_terminal() {
@@ -89,10 +97,7 @@ fn suite_bar() -> ProgressBar {
 
 /// `--suite water`: water.md and water.json in the output directory.
 fn water_suite_cmd(a: &SimulateArgs) -> Result<(), Failure> {
-    let out_dir = a.out.clone().unwrap_or_else(|| PathBuf::from("suite"));
-    std::fs::create_dir_all(&out_dir).with_context(|| format!("--out {}", out_dir.display()))?;
-    let seeds = a.seeds.as_ref().map_or(8, |s| s.0.len() as u64);
-    let bar = suite_bar();
+    let (out_dir, seeds, bar) = suite_setup(a, 8)?;
     let r = usv_gcs::suite::water::run(
         &Method::ALL,
         seeds,
@@ -128,10 +133,7 @@ fn suite_cmd(a: &SimulateArgs, base: &PlannerConfig) -> Result<(), Failure> {
     if a.suite.as_deref() == Some("water") {
         return water_suite_cmd(a);
     }
-    let out_dir = a.out.clone().unwrap_or_else(|| PathBuf::from("suite"));
-    std::fs::create_dir_all(&out_dir).with_context(|| format!("--out {}", out_dir.display()))?;
-    let seeds = a.seeds.as_ref().map_or(20, |s| s.0.len() as u64);
-    let bar = suite_bar();
+    let (out_dir, seeds, bar) = suite_setup(a, 20)?;
     let r = usv_gcs::suite::run(
         base,
         &Method::ALL,

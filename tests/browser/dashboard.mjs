@@ -10,6 +10,7 @@ import { tmpdir } from 'node:os';
 import { join, dirname } from 'node:path';
 import { fileURLToPath } from 'node:url';
 import { chromium } from 'playwright-core';
+import { until } from './until.mjs';
 
 const root = join(dirname(fileURLToPath(import.meta.url)), '..', '..');
 const bin = process.env.USV_GCS_BIN || join(root, 'target', 'debug', 'usv-gcs');
@@ -17,15 +18,6 @@ const dir = mkdtempSync(join(tmpdir(), 'usv-gcs-browser-'));
 let passed = 0, failed = 0;
 const check = (name, ok, detail = '') => {
   if (ok) { passed++; console.log(`ok   ${name}`); } else { failed++; console.log(`FAIL ${name} ${detail}`); }
-};
-const until = async (what, fn, ms) => {
-  const end = Date.now() + ms;
-  for (;;) {
-    const v = await fn();
-    if (v) return v;
-    if (Date.now() > end) throw new Error(`timed out waiting for ${what}`);
-    await new Promise((r) => setTimeout(r, 200));
-  }
 };
 
 const server = spawn(bin, ['serve', '--sim', '5', '--speedup', '5', '--http', '127.0.0.1:0', '--mavlink', 'udpin:127.0.0.1:0',

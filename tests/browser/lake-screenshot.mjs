@@ -15,20 +15,12 @@ import { tmpdir } from 'node:os';
 import { join, dirname } from 'node:path';
 import { fileURLToPath } from 'node:url';
 import { chromium } from 'playwright-core';
+import { until } from './until.mjs';
 
 const root = join(dirname(fileURLToPath(import.meta.url)), '..', '..');
 const bin = process.env.USV_GCS_BIN || join(root, 'target', 'debug', 'usv-gcs');
 const dir = mkdtempSync(join(tmpdir(), 'usv-gcs-lake-'));
 const speedup = '10';
-const until = async (what, fn, ms) => {
-  const end = Date.now() + ms;
-  for (;;) {
-    const v = await fn();
-    if (v) return v;
-    if (Date.now() > end) throw new Error(`timed out waiting for ${what}`);
-    await new Promise((r) => setTimeout(r, 250));
-  }
-};
 
 const server = spawn(bin, ['serve', '--speedup', speedup, '--http', '127.0.0.1:0', '--mavlink', 'udpin:127.0.0.1:0',
   '--db', join(dir, 'lake.db'), '--no-default-mission'], { stdio: ['ignore', 'pipe', 'inherit'] });
