@@ -83,6 +83,13 @@ fn suite_setup(a: &SimulateArgs, seeds: u64) -> Result<(PathBuf, u64, ProgressBa
     Ok((out_dir, seeds, suite_bar()))
 }
 
+/// Writes one of a suite's files into its output directory.
+fn write_in(dir: &std::path::Path, name: &str, text: &str) -> Result<(), Failure> {
+    let p = dir.join(name);
+    std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))?;
+    Ok(())
+}
+
 fn suite_bar() -> ProgressBar {
     let bar = ProgressBar::new(0);
     if !std::io::stderr().is_terminal() {
@@ -106,16 +113,12 @@ fn water_suite_cmd(a: &SimulateArgs) -> Result<(), Failure> {
     )?;
     bar.finish_and_clear();
     let md = r.markdown();
-    for (name, text) in [
-        ("water.md", md.clone()),
-        (
-            "water.json",
-            serde_json::to_string_pretty(&r).context("serialising the suite")?,
-        ),
-    ] {
-        let p = out_dir.join(name);
-        std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))?;
-    }
+    write_in(&out_dir, "water.md", &md)?;
+    write_in(
+        &out_dir,
+        "water.json",
+        &serde_json::to_string_pretty(&r).context("serialising the suite")?,
+    )?;
     let out = std::io::stdout();
     let mut out = out.lock();
     writeln!(
@@ -144,11 +147,7 @@ fn suite_cmd(a: &SimulateArgs, base: &PlannerConfig) -> Result<(), Failure> {
     bar.finish_and_clear();
     let md = r.markdown();
     let targets = r.targets();
-    let write = |name: &str, text: &str| -> Result<(), Failure> {
-        let p = out_dir.join(name);
-        std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))?;
-        Ok(())
-    };
+    let write = |name: &str, text: &str| write_in(&out_dir, name, text);
     let mut doc = md.clone();
     doc.push('\n');
     for l in &targets {

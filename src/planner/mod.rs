@@ -92,22 +92,21 @@ impl ShoreCx<'_> {
             )
         };
         let mut f = run(nominal);
-        if !f.changed {
-            slot.shore_hold = None;
-        } else {
-            // the last stop it chose, while that still keeps the shore and
-            // boats (holding its turns too was worse live: the autopilot's
-            // own turn to a held heading swung boats ashore)
-            let kept = slot
-                .shore_hold
-                .filter(|&(_, u, until)| u < 0.05 && t < until && !trapped)
-                .filter(|&(h, u, _)| !run((h, u)).changed);
-            match kept {
-                Some((h, u, _)) => {
-                    f.heading = h;
-                    f.speed = u;
-                }
-                None => slot.shore_hold = Some((f.heading, f.speed, t + SHORE_HOLD_S)),
+        // the last stop it chose, while that still keeps the shore and the
+        // boats (holding its turns too was worse live: the autopilot's own
+        // turn to a held heading swung boats ashore)
+        let kept = slot
+            .shore_hold
+            .filter(|&(_, until)| f.changed && t < until && !trapped)
+            .filter(|&(h, _)| !run((h, 0.0)).changed);
+        match kept {
+            Some((h, _)) => {
+                f.heading = h;
+                f.speed = 0.0;
+            }
+            None => {
+                slot.shore_hold =
+                    (f.changed && f.speed < 0.05).then_some((f.heading, t + SHORE_HOLD_S));
             }
         }
         let held = f.changed && f.speed < 0.05 && nominal.1 > 0.3;

@@ -100,21 +100,20 @@ pub fn run(
 ) -> Result<WaterSuite, SimulateError> {
     let start = std::time::Instant::now();
     let areas = areas().map_err(SimulateError::Init)?;
-    let mut specs = Vec::new();
+    let (mut specs, mut keys) = (Vec::new(), Vec::new());
     for (ai, (_, cfg, water)) in areas.iter().enumerate() {
         for &n in &FLEETS {
             for &m in methods {
                 for seed in 1..=seeds {
                     let mut s = RunSpec::new(m, seed, n, cfg.clone());
                     s.water = Some(water.clone());
-                    specs.push((ai, s));
+                    specs.push(s);
+                    keys.push(ai);
                 }
             }
         }
     }
     total(specs.len());
-    let keys: Vec<usize> = specs.iter().map(|(a, _)| *a).collect();
-    let specs: Vec<RunSpec> = specs.into_iter().map(|(_, s)| s).collect();
     let runs = run_all(&specs, progress)?;
     let mut groups: BTreeMap<(usize, usize, usize), Vec<RunResult>> = BTreeMap::new();
     for ((r, _), ai) in runs.into_iter().zip(keys) {

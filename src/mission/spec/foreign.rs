@@ -119,12 +119,8 @@ pub fn check_crs(v: &Value) -> Result<(), SpecError> {
         .and_then(Value::as_str)
         .unwrap_or("(unnamed)");
     let n = name.to_ascii_uppercase();
-    let wgs84 = n.ends_with("CRS84")
-        || n.ends_with("CRS:84")
-        || n.ends_with(":4326")
-        || n.ends_with("::4326")
-        || n == "EPSG:4326";
-    if wgs84 {
+    // urn:ogc:def:crs:OGC:1.3:CRS84, OGC:CRS84, EPSG:4326, …EPSG::4326
+    if n.ends_with("CRS84") || n.ends_with("CRS:84") || n.ends_with(":4326") {
         return Ok(());
     }
     let shown: String = name.chars().take(80).collect();

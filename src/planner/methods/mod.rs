@@ -171,12 +171,12 @@ pub(crate) struct Slot {
     /// Since when the shore has held the boat stopped while its method
     /// wants it moving (None: it is not).
     pub ashore_stop_since: Option<f64>,
-    /// The command the shore filter last chose instead of the method's
-    /// (heading, speed) and until when a stop is kept while it still keeps
-    /// the shore: re-choosing every tick went from stopping to full speed
-    /// and back, a near-180° turn flipping side, and the boat, still
-    /// turning the old way, sailed ashore.
-    pub shore_hold: Option<(f64, f64, f64)>,
+    /// A stop the shore filter chose instead of the method's command: its
+    /// heading, and until when it is kept while it still keeps the shore
+    /// (re-choosing every tick went from stopping to full speed and back,
+    /// a near-180° turn flipping side, and the boat, still turning the old
+    /// way, sailed ashore).
+    pub shore_hold: Option<(f64, f64)>,
 }
 
 impl Slot {
