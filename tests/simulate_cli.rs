@@ -277,21 +277,39 @@ fn an_area_file_is_run_and_time_outside_the_water_reported() {
 /// trace says how far off the water each boat is at each tick.
 #[test]
 fn a_turn_at_a_lane_end_stays_in_the_harbour() {
-    let file = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/tests/fixtures/harbour-keep-out.plan"
-    );
+    every_tick_on_the_water("harbour-keep-out.plan", "5", "lawnmower", "600");
+}
+
+/// From the water suite: on QGroundControl's own KML polygon (a Google
+/// Earth export), `cells` with 3 boats, seed 1, ran a boat at full speed at
+/// an aim 3 m short of the shore (only the way to the aim was checked);
+/// there the next aim was behind it, and turning at full speed it sailed
+/// 6.4 m onto the land at 320 s, then stayed 3 m ashore to the end (off the
+/// water the shore read 0 in every direction: no way back was better than
+/// another). Every command now leaves a stop on the water after it, and a
+/// boat off the water is taken back.
+#[test]
+fn a_boat_turning_to_an_aim_behind_it_stays_in_the_kml_polygon() {
+    every_tick_on_the_water("exported/qgc-GoodPolygon.kml", "3", "cells", "330");
+}
+
+/// Runs one seed of `method` with `n` boats on a fixture and checks every
+/// tick of its trace: every boat on the water.
+fn every_tick_on_the_water(fixture: &str, n: &str, method: &str, max_time: &str) {
+    let file = format!("{}/tests/fixtures/{fixture}", env!("CARGO_MANIFEST_DIR"));
     let dir = tempfile::tempdir().unwrap();
     let trace = dir.path().join("trace.jsonl");
     let out = simulate(&[
         "--area-file",
-        file,
+        &file,
         "-n",
-        "5",
+        n,
         "--seeds",
         "1",
         "--method",
-        "lawnmower",
+        method,
+        "--max-time",
+        max_time,
         "--json",
         "--trace",
         trace.to_str().unwrap(),

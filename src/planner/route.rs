@@ -180,13 +180,7 @@ mod tests {
     #[test]
     fn the_filter_keeps_a_boat_running_at_the_shore_off_it() {
         let w = lake();
-        let cfg = PlannerConfig::default();
-        let params = cfg.vessel_params();
-        let sp = safety::SafetyParams {
-            safe_distance: cfg.safe_distance,
-            margin: cfg.safety_margin,
-            horizon: cfg.safety_horizon,
-        };
+        let (params, sp) = filter_params();
         let d = |p: Vec2| w.shore_distance(p);
         let shore = safety::Shore {
             distance: &d,
@@ -220,5 +214,82 @@ mod tests {
             w.shore_distance(Vec2::new(v.state.x, v.state.y)) <= 0.0
         });
         assert!(aground);
+    }
+
+    /// The default boat and safety filter.
+    fn filter_params() -> (crate::vessel::VesselParams, safety::SafetyParams) {
+        let cfg = PlannerConfig::default();
+        let sp = safety::SafetyParams {
+            safe_distance: cfg.safe_distance,
+            margin: cfg.safety_margin,
+            horizon: cfg.safety_horizon,
+        };
+        (cfg.vessel_params(), sp)
+    }
+
+    /// Closed loop: the boat steers at `aim(t)` at full speed through the
+    /// shore filter each control step (as the planner's shore filter does:
+    /// the shore matters along the way to the aim); the distances from the
+    /// shore it passes.
+    fn sail(w: &WaterMap, from: Vec2, heading: f64, aim: impl Fn(f64) -> Vec2) -> Vec<f64> {
+        let (params, sp) = filter_params();
+        let d = |p: Vec2| w.shore_distance(p);
+        let me = safety::own_state(&params, from, heading, 2.0, 0.0);
+        let mut v = crate::vessel::Vessel { params, state: me };
+        let mut seen = Vec::new();
+        for k in 0..200 {
+            let p = Vec2::new(v.state.x, v.state.y);
+            let a = aim(k as f64 * params.control_dt);
+            let to = a - p;
+            let turn = crate::planner::field::wrap_angle(to.y.atan2(to.x) - v.state.heading).abs();
+            let shore = safety::Shore {
+                distance: &d,
+                keep: 0.5,
+                reach: to.norm() + 1.0 + params.u_max / params.max_yaw_rate() * turn,
+            };
+            let f = safety::filter_near_shore(
+                &params,
+                &sp,
+                &v.state,
+                (to.y.atan2(to.x), 2.0),
+                &[],
+                Some(&shore),
+            );
+            v.step(f.heading, f.speed);
+            seen.push(w.shore_distance(Vec2::new(v.state.x, v.state.y)));
+        }
+        seen
+    }
+
+    /// Off the water (carried there, or an outline drawn a little inside
+    /// the real shore) the shore used to read 0 everywhere: every way was
+    /// as bad as any other and the boat stayed on the land for good (3 m
+    /// ashore for the rest of a 600 s run). The distance off the water is
+    /// now negative, and the filter takes the boat back.
+    #[test]
+    fn a_boat_ashore_is_brought_back_to_the_water() {
+        let w = lake();
+        // 2 m onto the island, its aim across it
+        let seen = sail(
+            &w,
+            Vec2::new(0.0, 8.0),
+            -std::f64::consts::FRAC_PI_2,
+            |_| Vec2::new(0.0, -20.0),
+        );
+        assert!(seen[0] < 0.0, "starts ashore: {}", seen[0]);
+        let back = seen.iter().position(|&d| d > 0.0);
+        assert!(
+            back.is_some(),
+            "still {:.2} m ashore",
+            -seen[seen.len() - 1]
+        );
+        let last = seen[back.unwrap()..]
+            .iter()
+            .copied()
+            .fold(f64::INFINITY, f64::min);
+        assert!(
+            last >= 0.0,
+            "back on the water, then ashore again ({last:.2})"
+        );
     }
 }

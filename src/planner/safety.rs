@@ -157,8 +157,54 @@ fn stop_distance(params: &VesselParams, me: &VesselState) -> f64 {
     d
 }
 
+/// How long a command runs before the boat could begin to stop, s: the
+/// planner's next tick and the link's delay. Every command passes only if
+/// a stop begun after it stays on the water too — the boat never carries
+/// more speed towards the shore than it can shed, whatever aim comes next.
+pub const COMMIT_S: f64 = 0.3;
+
+/// What a rollout must keep from the shore: `keep` along the way to the aim
+/// and along a stop begun [`COMMIT_S`] into it, and at least `open` at the
+/// end of the way (a boat off the water must be getting back; `-∞`
+/// otherwise).
+#[derive(Clone, Copy)]
+struct ShoreReq<'a> {
+    shore: &'a Shore<'a>,
+    keep: f64,
+    open: f64,
+    /// Whether the shore is near enough for a stop after the command to reach.
+    contingent: bool,
+}
+
+/// The requirement for a boat `now` from the shore that wants `keep`:
+/// the full keep when it has it; nearer, no nearer than now (never below
+/// the floor: land reads 0, so a boat let to creep closer tick by tick
+/// would drive over it); off the water, back towards it.
+fn shore_req<'a>(params: &VesselParams, shore: &'a Shore<'a>, now: f64) -> ShoreReq<'a> {
+    let (keep, open) = if now >= shore.keep {
+        (shore.keep, f64::NEG_INFINITY)
+    } else if now >= SHORE_FLOOR + 0.05 {
+        (now - 0.05, f64::NEG_INFINITY)
+    } else if now >= 0.0 {
+        (SHORE_FLOOR, f64::NEG_INFINITY)
+    } else {
+        // off the water already: the way back may begin with a turn that
+        // goes a turning radius farther before it comes back
+        let radius = params.u_max / params.max_yaw_rate();
+        (now - 0.05 - radius, now + 0.1)
+    };
+    // a stop from full speed, turning as it slows
+    let reach = params.u_max * (COMMIT_S + STOP_S) + params.u_max / params.max_yaw_rate();
+    ShoreReq {
+        shore,
+        keep,
+        open,
+        contingent: now - keep <= reach + 1.0,
+    }
+}
+
 /// The worst margin (distance − requirement) of a rollout of `cmd`, to the
-/// other boats and to the shore (`(shore, distance to keep)`).
+/// other boats and to the shore.
 fn worst_margin(
     params: &VesselParams,
     me: &VesselState,
@@ -166,14 +212,16 @@ fn worst_margin(
     preds: &[Vec<Vec2>],
     req: &[f64],
     steps: usize,
-    shore: Option<(&Shore<'_>, f64)>,
+    shore: Option<ShoreReq<'_>>,
 ) -> Margins {
     let mut v = Vessel {
         params: *params,
         state: *me,
     };
+    let commit = ((COMMIT_S / params.control_dt).ceil() as usize).clamp(1, steps);
     let mut worst = f64::INFINITY;
     let mut shore_worst = f64::INFINITY;
+    let mut end = f64::INFINITY;
     let mut prev = Vec2::new(me.x, me.y);
     let mut travelled = 0.0;
     for k in 0..steps {
@@ -187,11 +235,17 @@ fn worst_margin(
                 worst = m;
             }
         }
-        if let Some((s, keep)) = shore
-            && travelled <= s.reach
-        {
-            shore_worst = shore_worst.min((s.distance)(p) - keep);
+        let Some(s) = shore else { continue };
+        if travelled <= s.shore.reach {
+            end = (s.shore.distance)(p);
+            shore_worst = shore_worst.min(end - s.keep);
         }
+        if k + 1 == commit && s.contingent {
+            shore_worst = shore_worst.min(stop_margin(v, cmd.0, &s));
+        }
+    }
+    if let Some(s) = shore {
+        shore_worst = shore_worst.min(end - s.open);
     }
     Margins {
         boats: worst,
@@ -199,7 +253,31 @@ fn worst_margin(
     }
 }
 
-/// The worst margins of a rollout: to the other boats, and to the shore.
+/// The better worst shore margin of a stop from `v`: straight on, or
+/// still turning to the command's heading `h` (a boat turning away from the
+/// shore may slow down as it turns; a straight stop would run it ashore).
+fn stop_margin(v: Vessel, h: f64, s: &ShoreReq<'_>) -> f64 {
+    let mut best = f64::NEG_INFINITY;
+    for h in [v.state.heading, h] {
+        let mut v = v;
+        let mut worst = f64::INFINITY;
+        for _ in 0..200 {
+            if v.state.speed < 0.05 || worst < best {
+                break;
+            }
+            v.step(h, 0.0);
+            worst = worst.min((s.shore.distance)(Vec2::new(v.state.x, v.state.y)) - s.keep);
+        }
+        best = best.max(worst);
+        if best >= 0.0 {
+            break;
+        }
+    }
+    best
+}
+
+/// The worst margins of a rollout: to the other boats, and to the shore
+/// (on the way, and stopping after it).
 #[derive(Clone, Copy, Debug)]
 struct Margins {
     boats: f64,
@@ -254,21 +332,11 @@ pub fn filter_near_shore(
     let reach_shore;
     let shore = match shore {
         Some(s) => {
-            let now = (s.distance)(here);
             reach_shore = Shore {
                 reach: s.reach.max(stopping + 1.0),
                 ..*s
             };
-            Some((
-                &reach_shore,
-                // never below the floor: land reads 0, so a boat let to
-                // creep closer tick by tick would end up driving over it
-                if now >= s.keep {
-                    s.keep
-                } else {
-                    (now - 0.05).max(SHORE_FLOOR)
-                },
-            ))
+            Some(shore_req(params, &reach_shore, (s.distance)(here)))
         }
         None => None,
     };
@@ -376,189 +444,5 @@ pub fn filter_near_shore(
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn sp() -> SafetyParams {
-        SafetyParams {
-            safe_distance: 3.0,
-            margin: 1.5,
-            horizon: 4.0,
-        }
-    }
-
-    #[test]
-    fn a_clear_command_passes_unchanged() {
-        let p = VesselParams::default();
-        let me = own_state(&p, Vec2::new(0.0, 0.0), 0.0, 2.0, 0.0);
-        let far = Track {
-            p: Vec2::new(0.0, 30.0),
-            heading: 0.0,
-            speed: 2.0,
-            yaw_rate: 0.0,
-            radius: 0.0,
-            stale: false,
-        };
-        let f = filter(&p, &sp(), &me, (0.0, 2.0), &[far]);
-        assert!(!f.changed);
-        assert_eq!((f.heading, f.speed), (0.0, 2.0));
-    }
-
-    #[test]
-    fn head_on_turns_to_starboard() {
-        let p = VesselParams::default();
-        // heading east at 2 m/s, another boat 10 m ahead heading west
-        let me = own_state(&p, Vec2::new(0.0, 0.0), 0.0, 2.0, 0.0);
-        let other = Track {
-            p: Vec2::new(10.0, 0.0),
-            heading: std::f64::consts::PI,
-            speed: 2.0,
-            yaw_rate: 0.0,
-            radius: 0.0,
-            stale: false,
-        };
-        let f = filter(&p, &sp(), &me, (0.0, 2.0), &[other]);
-        assert!(f.changed);
-        assert!(
-            f.heading < 0.0,
-            "starboard (clockwise) turn, got {}",
-            f.heading
-        );
-        assert!(f.speed > 0.0, "turning, not stopping");
-    }
-
-    #[test]
-    fn a_stale_obstacle_grows() {
-        let p = VesselParams::default();
-        let me = own_state(&p, Vec2::new(0.0, 0.0), 0.0, 2.0, 0.0);
-        let mut obstacle = Track {
-            p: Vec2::new(14.0, 0.0),
-            heading: 0.0,
-            speed: 0.0,
-            yaw_rate: 0.0,
-            radius: 0.0,
-            stale: true,
-        };
-        // 14 m ahead, 4 s at 2 m/s: 6 m left, enough when fresh
-        assert!(!filter(&p, &sp(), &me, (0.0, 2.0), &[obstacle]).changed);
-        obstacle.radius = 4.0;
-        assert!(filter(&p, &sp(), &me, (0.0, 2.0), &[obstacle]).changed);
-    }
-
-    /// Boats driven straight at goals through the filter, as the planner
-    /// does it (every boat filtered against the others' observed motion,
-    /// synchronously). Returns (closest approach, whether each arrived, each
-    /// boat's first filtered heading change).
-    fn encounter(
-        starts: &[(f64, f64, f64, f64)],
-        goals: &[(f64, f64)],
-        secs: f64,
-    ) -> (f64, Vec<bool>, Vec<Option<f64>>) {
-        let p = VesselParams::default();
-        let mut boats: Vec<Vessel> = starts
-            .iter()
-            .map(|&(x, y, h, u)| Vessel::new(p, x, y, u * h.cos(), u * h.sin()))
-            .collect();
-        let speed: Vec<f64> = starts.iter().map(|s| s.3).collect();
-        let mut arrived = vec![false; boats.len()];
-        let mut first = vec![None; boats.len()];
-        let mut closest = f64::INFINITY;
-        for _ in 0..(secs / p.control_dt) as usize {
-            let states: Vec<VesselState> = boats.iter().map(|b| b.state).collect();
-            let mut cmds = Vec::new();
-            for (i, s) in states.iter().enumerate() {
-                let here = Vec2::new(s.x, s.y);
-                let g = Vec2::new(goals[i].0, goals[i].1);
-                let d = g - here;
-                if d.norm() < 2.0 {
-                    arrived[i] = true;
-                }
-                let nominal = (d.y.atan2(d.x), if arrived[i] { 0.0 } else { speed[i] });
-                let others: Vec<Track> = states
-                    .iter()
-                    .enumerate()
-                    .filter(|(j, _)| *j != i)
-                    .map(|(_, o)| Track {
-                        p: Vec2::new(o.x, o.y),
-                        heading: o.heading,
-                        speed: o.speed,
-                        yaw_rate: o.yaw_rate,
-                        radius: 0.0,
-                        stale: false,
-                    })
-                    .collect();
-                let me = own_state(&p, here, s.heading, s.speed, s.yaw_rate);
-                let f = filter(&p, &sp(), &me, nominal, &others);
-                if f.changed && first[i].is_none() {
-                    first[i] = Some(wrap_angle(f.heading - nominal.0));
-                }
-                cmds.push((f.heading, f.speed));
-            }
-            for (b, c) in boats.iter_mut().zip(cmds) {
-                b.step(c.0, c.1);
-            }
-            for i in 0..boats.len() {
-                for j in i + 1..boats.len() {
-                    let (a, b) = (boats[i].state, boats[j].state);
-                    closest = closest.min((a.x - b.x).hypot(a.y - b.y));
-                }
-            }
-        }
-        (closest, arrived, first)
-    }
-
-    #[test]
-    fn head_on_with_swapped_targets_both_turn_starboard_and_arrive() {
-        use std::f64::consts::PI;
-        let (closest, arrived, first) = encounter(
-            &[(-15.0, 0.0, 0.0, 2.0), (15.0, 0.0, PI, 2.0)],
-            &[(15.0, 0.0), (-15.0, 0.0)],
-            60.0,
-        );
-        assert!(closest >= 3.0, "closest {closest:.2} m");
-        assert_eq!(arrived, vec![true, true], "no deadlock");
-        for f in first {
-            assert!(f.unwrap() < 0.0, "starboard first, got {f:?}");
-        }
-    }
-
-    #[test]
-    fn crossing_at_right_angles() {
-        use std::f64::consts::FRAC_PI_2;
-        let (closest, arrived, _) = encounter(
-            &[(-15.0, 0.0, 0.0, 2.0), (0.0, -15.0, FRAC_PI_2, 2.0)],
-            &[(15.0, 0.0), (0.0, 15.0)],
-            60.0,
-        );
-        assert!(closest >= 3.0, "closest {closest:.2} m");
-        assert_eq!(arrived, vec![true, true]);
-    }
-
-    #[test]
-    fn overtaking_a_slower_boat() {
-        let (closest, arrived, first) = encounter(
-            &[(-12.0, 0.0, 0.0, 2.0), (0.0, 0.0, 0.0, 1.0)],
-            &[(45.0, 0.0), (30.0, 0.0)],
-            80.0,
-        );
-        assert!(closest >= 3.0, "closest {closest:.2} m");
-        assert_eq!(arrived, vec![true, true]);
-        assert!(first[0].is_some(), "the faster boat had to give way");
-    }
-
-    #[test]
-    fn three_boats_squeezed_into_a_corner() {
-        let (closest, arrived, _) = encounter(
-            &[
-                (18.0, 14.0, -2.4, 2.0),
-                (14.0, 18.0, -2.2, 2.0),
-                (20.0, 20.0, -2.36, 2.0),
-            ],
-            // goals about 6.5 m apart: room for safe_distance + margin
-            &[(1.0, 8.0), (8.0, 1.0), (1.5, 1.5)],
-            90.0,
-        );
-        assert!(closest >= 3.0, "closest {closest:.2} m");
-        assert_eq!(arrived, vec![true, true, true], "no deadlock");
-    }
-}
+#[path = "safety_tests.rs"]
+mod tests;

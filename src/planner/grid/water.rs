@@ -26,7 +26,8 @@ pub struct WaterMap {
     water: Bitset,
     navigable: Bitset,
     /// Distance from each cell centre to the shore (the nearest non-water
-    /// cell centre, less half a cell), m; 0 off the water.
+    /// cell centre, less half a cell), m; off the water, minus the distance
+    /// to the nearest water cell centre less half a cell (the way back).
     shore: Vec<f32>,
     /// The nearest navigable cell of every cell (`u32::MAX`: none).
     nearest_nav: Vec<u32>,
@@ -69,6 +70,16 @@ impl WaterMap {
             }
         }
         keep_largest_component(&geom, &mut navigable);
+        // off the water: how far back to it, negative
+        let f: Vec<f64> = (0..geom.cells())
+            .map(|i| if water.get(i) { 0.0 } else { FAR })
+            .collect();
+        let (d2, _) = edt(geom.nx, geom.ny, &f);
+        for (idx, s) in shore.iter_mut().enumerate() {
+            if !water.get(idx) && d2[idx] < FAR / 2.0 {
+                *s = -((d2[idx].sqrt() - 0.5).max(0.0) * geom.cell) as f32;
+            }
+        }
         // nearest navigable cell, and what a boat there sees
         let f: Vec<f64> = (0..geom.cells())
             .map(|i| if navigable.get(i) { 0.0 } else { FAR })
@@ -130,13 +141,15 @@ impl WaterMap {
 
     /// The distance from `p` to the shore, m, at most: its cell's, less
     /// half the cell's diagonal (any point of the cell may be that much
-    /// nearer); 0 or less off the water, −1 off the grid.
+    /// nearer); off the water, 0 or less: minus how far it is back to the
+    /// water, so that a boat carried ashore has a way back to follow; −1
+    /// off the grid (a rollout that leaves it is as bad as any other).
     pub fn shore_distance(&self, p: Vec2) -> f64 {
         match self.geom.cell_at(p) {
             Some(idx) if self.water.get(idx) => {
                 self.shore[idx] as f64 - self.geom.cell * std::f64::consts::FRAC_1_SQRT_2
             }
-            Some(_) => 0.0,
+            Some(idx) => self.shore[idx] as f64,
             None => -1.0,
         }
     }

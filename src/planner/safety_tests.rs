@@ -1,0 +1,186 @@
+//! The safety filter's tests.
+
+use super::*;
+
+fn sp() -> SafetyParams {
+    SafetyParams {
+        safe_distance: 3.0,
+        margin: 1.5,
+        horizon: 4.0,
+    }
+}
+
+#[test]
+fn a_clear_command_passes_unchanged() {
+    let p = VesselParams::default();
+    let me = own_state(&p, Vec2::new(0.0, 0.0), 0.0, 2.0, 0.0);
+    let far = Track {
+        p: Vec2::new(0.0, 30.0),
+        heading: 0.0,
+        speed: 2.0,
+        yaw_rate: 0.0,
+        radius: 0.0,
+        stale: false,
+    };
+    let f = filter(&p, &sp(), &me, (0.0, 2.0), &[far]);
+    assert!(!f.changed);
+    assert_eq!((f.heading, f.speed), (0.0, 2.0));
+}
+
+#[test]
+fn head_on_turns_to_starboard() {
+    let p = VesselParams::default();
+    // heading east at 2 m/s, another boat 10 m ahead heading west
+    let me = own_state(&p, Vec2::new(0.0, 0.0), 0.0, 2.0, 0.0);
+    let other = Track {
+        p: Vec2::new(10.0, 0.0),
+        heading: std::f64::consts::PI,
+        speed: 2.0,
+        yaw_rate: 0.0,
+        radius: 0.0,
+        stale: false,
+    };
+    let f = filter(&p, &sp(), &me, (0.0, 2.0), &[other]);
+    assert!(f.changed);
+    assert!(
+        f.heading < 0.0,
+        "starboard (clockwise) turn, got {}",
+        f.heading
+    );
+    assert!(f.speed > 0.0, "turning, not stopping");
+}
+
+#[test]
+fn a_stale_obstacle_grows() {
+    let p = VesselParams::default();
+    let me = own_state(&p, Vec2::new(0.0, 0.0), 0.0, 2.0, 0.0);
+    let mut obstacle = Track {
+        p: Vec2::new(14.0, 0.0),
+        heading: 0.0,
+        speed: 0.0,
+        yaw_rate: 0.0,
+        radius: 0.0,
+        stale: true,
+    };
+    // 14 m ahead, 4 s at 2 m/s: 6 m left, enough when fresh
+    assert!(!filter(&p, &sp(), &me, (0.0, 2.0), &[obstacle]).changed);
+    obstacle.radius = 4.0;
+    assert!(filter(&p, &sp(), &me, (0.0, 2.0), &[obstacle]).changed);
+}
+
+/// Boats driven straight at goals through the filter, as the planner
+/// does it (every boat filtered against the others' observed motion,
+/// synchronously). Returns (closest approach, whether each arrived, each
+/// boat's first filtered heading change).
+fn encounter(
+    starts: &[(f64, f64, f64, f64)],
+    goals: &[(f64, f64)],
+    secs: f64,
+) -> (f64, Vec<bool>, Vec<Option<f64>>) {
+    let p = VesselParams::default();
+    let mut boats: Vec<Vessel> = starts
+        .iter()
+        .map(|&(x, y, h, u)| Vessel::new(p, x, y, u * h.cos(), u * h.sin()))
+        .collect();
+    let speed: Vec<f64> = starts.iter().map(|s| s.3).collect();
+    let mut arrived = vec![false; boats.len()];
+    let mut first = vec![None; boats.len()];
+    let mut closest = f64::INFINITY;
+    for _ in 0..(secs / p.control_dt) as usize {
+        let states: Vec<VesselState> = boats.iter().map(|b| b.state).collect();
+        let mut cmds = Vec::new();
+        for (i, s) in states.iter().enumerate() {
+            let here = Vec2::new(s.x, s.y);
+            let g = Vec2::new(goals[i].0, goals[i].1);
+            let d = g - here;
+            if d.norm() < 2.0 {
+                arrived[i] = true;
+            }
+            let nominal = (d.y.atan2(d.x), if arrived[i] { 0.0 } else { speed[i] });
+            let others: Vec<Track> = states
+                .iter()
+                .enumerate()
+                .filter(|(j, _)| *j != i)
+                .map(|(_, o)| Track {
+                    p: Vec2::new(o.x, o.y),
+                    heading: o.heading,
+                    speed: o.speed,
+                    yaw_rate: o.yaw_rate,
+                    radius: 0.0,
+                    stale: false,
+                })
+                .collect();
+            let me = own_state(&p, here, s.heading, s.speed, s.yaw_rate);
+            let f = filter(&p, &sp(), &me, nominal, &others);
+            if f.changed && first[i].is_none() {
+                first[i] = Some(wrap_angle(f.heading - nominal.0));
+            }
+            cmds.push((f.heading, f.speed));
+        }
+        for (b, c) in boats.iter_mut().zip(cmds) {
+            b.step(c.0, c.1);
+        }
+        for i in 0..boats.len() {
+            for j in i + 1..boats.len() {
+                let (a, b) = (boats[i].state, boats[j].state);
+                closest = closest.min((a.x - b.x).hypot(a.y - b.y));
+            }
+        }
+    }
+    (closest, arrived, first)
+}
+
+#[test]
+fn head_on_with_swapped_targets_both_turn_starboard_and_arrive() {
+    use std::f64::consts::PI;
+    let (closest, arrived, first) = encounter(
+        &[(-15.0, 0.0, 0.0, 2.0), (15.0, 0.0, PI, 2.0)],
+        &[(15.0, 0.0), (-15.0, 0.0)],
+        60.0,
+    );
+    assert!(closest >= 3.0, "closest {closest:.2} m");
+    assert_eq!(arrived, vec![true, true], "no deadlock");
+    for f in first {
+        assert!(f.unwrap() < 0.0, "starboard first, got {f:?}");
+    }
+}
+
+#[test]
+fn crossing_at_right_angles() {
+    use std::f64::consts::FRAC_PI_2;
+    let (closest, arrived, _) = encounter(
+        &[(-15.0, 0.0, 0.0, 2.0), (0.0, -15.0, FRAC_PI_2, 2.0)],
+        &[(15.0, 0.0), (0.0, 15.0)],
+        60.0,
+    );
+    assert!(closest >= 3.0, "closest {closest:.2} m");
+    assert_eq!(arrived, vec![true, true]);
+}
+
+#[test]
+fn overtaking_a_slower_boat() {
+    let (closest, arrived, first) = encounter(
+        &[(-12.0, 0.0, 0.0, 2.0), (0.0, 0.0, 0.0, 1.0)],
+        &[(45.0, 0.0), (30.0, 0.0)],
+        80.0,
+    );
+    assert!(closest >= 3.0, "closest {closest:.2} m");
+    assert_eq!(arrived, vec![true, true]);
+    assert!(first[0].is_some(), "the faster boat had to give way");
+}
+
+#[test]
+fn three_boats_squeezed_into_a_corner() {
+    let (closest, arrived, _) = encounter(
+        &[
+            (18.0, 14.0, -2.4, 2.0),
+            (14.0, 18.0, -2.2, 2.0),
+            (20.0, 20.0, -2.36, 2.0),
+        ],
+        // goals about 6.5 m apart: room for safe_distance + margin
+        &[(1.0, 8.0), (8.0, 1.0), (1.5, 1.5)],
+        90.0,
+    );
+    assert!(closest >= 3.0, "closest {closest:.2} m");
+    assert_eq!(arrived, vec![true, true, true], "no deadlock");
+}
