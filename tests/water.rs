@@ -136,13 +136,22 @@ async fn a_lake_with_an_island_is_covered_without_a_boat_ashore() {
     let mut closest = f64::INFINITY;
     let mut ashore = Vec::new();
     for f in tracks["features"].as_array().unwrap() {
-        for c in f["geometry"]["coordinates"].as_array().unwrap() {
+        let (sysid, t0) = (
+            &f["properties"]["sysid"],
+            &f["properties"]["start_mission_time_s"],
+        );
+        let t0 = t0.as_f64().unwrap_or(0.0);
+        let cs = f["geometry"]["coordinates"].as_array().unwrap();
+        for (k, c) in cs.iter().enumerate() {
             let p = LatLon::new(c[1].as_f64().unwrap(), c[0].as_f64().unwrap());
             let (e, n) = resolved.frame.to_local(p);
             let q = Vec2::new(e, n);
             let d = (resolved.nearest_edge(q) - q).norm();
             if !resolved.on_water(q) {
-                ashore.push(format!("{p:?} ({e:.1}, {n:.1}) {d:.2} m ashore"));
+                ashore.push(format!(
+                    "boat {sysid} at {:.0} s: ({e:.1}, {n:.1}) {d:.2} m ashore",
+                    t0 + k as f64
+                ));
             }
             closest = closest.min(d);
             points += 1;

@@ -423,6 +423,27 @@ impl Link {
         self.send(sysid, &MavMessage::SET_POSITION_TARGET_GLOBAL_INT(m))
     }
 
+    /// The speed for position setpoints: MAV_CMD_DO_CHANGE_SPEED (ground
+    /// speed, m/s), sent like a setpoint, without waiting for its
+    /// acknowledgement. In GUIDED, ArduRover's waypoint controller keeps it
+    /// for every later position target until GUIDED is entered again; the
+    /// caller re-sends it now and then, so one lost datagram costs little.
+    pub fn send_guided_speed(&self, sysid: u8, speed_mps: f32) -> Result<(), CommandError> {
+        let comp = self.target_component(sysid);
+        self.send(
+            sysid,
+            &MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+                param1: 1.0,
+                param2: speed_mps,
+                param3: -1.0,
+                command: MavCmd::MAV_CMD_DO_CHANGE_SPEED,
+                target_system: sysid,
+                target_component: comp,
+                ..Default::default()
+            }),
+        )
+    }
+
     /// Asks a vehicle for its telemetry with MAV_CMD_SET_MESSAGE_INTERVAL;
     /// falls back to REQUEST_DATA_STREAM if a request is refused or unanswered.
     pub async fn request_streams(&self, sysid: u8) -> Result<(), CommandError> {

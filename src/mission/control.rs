@@ -148,6 +148,11 @@ impl Control {
         for (sysid, sp) in out.setpoints {
             self.deps.fleet.send_setpoint(sysid, sp);
         }
+        // after the targets: a boat holding in GUIDED loiters, and its
+        // loiter, not its next target, would take a speed sent before
+        for (sysid, v) in out.speeds {
+            self.deps.fleet.send_guided_speed(sysid, v);
+        }
         if !out.new_cells.is_empty() || out.history.is_some() {
             let mut log = self.log.write().unwrap_or_else(|p| p.into_inner());
             log.times

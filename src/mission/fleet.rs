@@ -29,6 +29,8 @@ pub trait FleetPort: Send + Sync + 'static {
     fn arm(&self, sysid: u8, arm: bool) -> Reply;
     /// A guidance setpoint (not acknowledged).
     fn send_setpoint(&self, sysid: u8, sp: Setpoint);
+    /// The speed for the position setpoints that follow (not acknowledged).
+    fn send_guided_speed(&self, sysid: u8, speed_mps: f32);
     fn events(&self) -> broadcast::Receiver<LinkEvent>;
     /// A run's own telemetry log of `sysids`' frames, until closed.
     fn open_run_log(&self, key: i64, path: &Path, sysids: &[u8]) -> std::io::Result<()>;
@@ -81,6 +83,9 @@ impl FleetPort for Link {
     }
     fn send_setpoint(&self, sysid: u8, sp: Setpoint) {
         let _ = Link::send_setpoint(self, sysid, sp);
+    }
+    fn send_guided_speed(&self, sysid: u8, speed_mps: f32) {
+        let _ = Link::send_guided_speed(self, sysid, speed_mps);
     }
     fn events(&self) -> broadcast::Receiver<LinkEvent> {
         self.subscribe()

@@ -95,6 +95,7 @@ impl FleetPort for FakeFleet {
     fn send_setpoint(&self, s: u8, _: Setpoint) {
         lock(&self.setpoints).push(s);
     }
+    fn send_guided_speed(&self, _: u8, _: f32) {}
     fn events(&self) -> broadcast::Receiver<LinkEvent> {
         self.events.subscribe()
     }

@@ -20,6 +20,11 @@ pub const NO_BOAT_GRACE_S: f64 = 30.0;
 pub const LOOKAHEAD_S: f64 = 3.0;
 /// The nearest a moving boat's position setpoint is put ahead of it, m.
 pub const MIN_LOOKAHEAD_M: f64 = 3.0;
+/// Mission time after which a boat's guided speed is sent again though it
+/// did not change (a lost datagram, a GUIDED entered again), s.
+pub const SPEED_REFRESH_S: f64 = 1.0;
+/// A guided speed this much from the last one sent is sent, m/s.
+pub const SPEED_STEP_MPS: f32 = 0.05;
 /// Mission time without new coverage, while boats are engaged, after which
 /// the mission reports a stall, s.
 pub const STALL_S: f64 = 60.0;
@@ -52,6 +57,9 @@ pub struct TickOut {
     /// The mission time of this tick, s.
     pub t: f64,
     pub setpoints: Vec<(u8, Setpoint)>,
+    /// Guided speeds for the position setpoints (sent after them): the
+    /// planner's speed, which a look-ahead point alone does not carry.
+    pub speeds: Vec<(u8, f32)>,
     /// Cells first covered on this tick.
     pub new_cells: Vec<u32>,
     /// Every [`TRACK_INTERVAL_S`]: a point per boat seen, and the coverage
@@ -103,6 +111,8 @@ pub struct RunState {
     /// Each boat's last fresh observation (path length, the stale-boat
     /// obstacle).
     last_obs: Vec<Option<Observation>>,
+    /// Per boat: the guided speed last sent and its mission time.
+    speed_sent: Vec<Option<(f32, f64)>>,
     last_track: f64,
     last_snapshot: f64,
     alone_since: Option<f64>,
@@ -144,6 +154,7 @@ impl RunState {
             released,
             positions: vec![None; n],
             last_obs: vec![None; n],
+            speed_sent: vec![None; n],
             last_track: f64::NEG_INFINITY,
             last_snapshot: t,
             alone_since: None,
@@ -151,6 +162,30 @@ impl RunState {
             stall_reported: false,
             last_covered: 0,
         }
+    }
+
+    /// The speed to send boat `i` with its position setpoint, if it is due:
+    /// the autopilot drives to a look-ahead point at its own speed (WP_SPEED
+    /// and its approach) unless told, so a boat the safety filter slowed
+    /// for the shore ran on at 1.5 m/s onto it.
+    fn guided_speed(&mut self, i: usize, g: &Guidance) -> Option<f32> {
+        if self.resolved.spec.guidance != GuidanceStyle::Position || g.holding || g.speed_mps < 0.05
+        {
+            return None;
+        }
+        let v = (g.speed_mps.min(self.resolved.cfg.u_max) as f32 / SPEED_STEP_MPS).round()
+            * SPEED_STEP_MPS;
+        let v = v.max(SPEED_STEP_MPS);
+        let due = match self.speed_sent[i] {
+            None => true,
+            Some((sent, at)) => {
+                (sent - v).abs() >= SPEED_STEP_MPS - 1e-4 || self.t - at >= SPEED_REFRESH_S - 1e-9
+            }
+        };
+        if due {
+            self.speed_sent[i] = Some((v, self.t));
+        }
+        due.then_some(v)
     }
 
     pub fn index(&self, sysid: u8) -> Option<usize> {
@@ -165,6 +200,8 @@ impl RunState {
             ..Default::default()
         };
         if self.paused {
+            // a resume enters GUIDED again, which resets the boat's speed
+            self.speed_sent.fill(None);
             return out;
         }
         self.notice_takeovers(views, &mut out);
@@ -180,6 +217,11 @@ impl RunState {
             if guided && self.released[i].is_none() {
                 out.setpoints
                     .push((self.sysids[i], setpoint(&self.resolved, g, o)));
+                if let Some(v) = self.guided_speed(i, g) {
+                    out.speeds.push((self.sysids[i], v));
+                }
+            } else {
+                self.speed_sent[i] = None;
             }
         }
         let cov = self.planner.coverage();
@@ -472,6 +514,19 @@ fn inside_area(resolved: &Resolved, from: Vec2, to: Vec2) -> Vec2 {
         return to;
     }
     if !inside(from) {
+        // a boat nearer the shore than the keep (or past it): the point
+        // that keeps the keep nearest its aim, else nearest itself — the
+        // shore itself was the setpoint, and the boat drove onto it
+        if keep > 0.0 {
+            for p in [to, from] {
+                if let Some(q) = off_the_shore(resolved, p, keep).filter(|&q| inside(q)) {
+                    return q;
+                }
+            }
+            if resolved.on_water(from) {
+                return from;
+            }
+        }
         return resolved.nearest_edge(to);
     }
     // bisection: 20 halvings of a few metres is well under a centimetre
@@ -485,6 +540,19 @@ fn inside_area(resolved: &Resolved, from: Vec2, to: Vec2) -> Vec2 {
         }
     }
     from + (to - from) * a
+}
+
+/// The point `keep` (and a little) inside the water from the shore point
+/// nearest `p`, on the side of the water.
+fn off_the_shore(resolved: &Resolved, p: Vec2, keep: f64) -> Option<Vec2> {
+    let edge = resolved.nearest_edge(p);
+    let inward = if resolved.on_water(p) {
+        p - edge
+    } else {
+        edge - p
+    };
+    let dir = inward.try_normalize(1e-9)?;
+    Some(edge + dir * (keep + 0.05))
 }
 
 #[cfg(test)]

@@ -222,3 +222,83 @@ fn a_run_completes_when_the_area_is_covered() {
     assert_eq!(run.metrics.milestones.t99, Some(0.0));
     assert!(run.cover_time.contains(&0.0));
 }
+
+/// Position guidance carries the planner's speed as a guided speed: sent
+/// with the first target, again when it changes by a step or a second has
+/// passed, never while holding, never for velocity guidance (its speed is
+/// in the setpoint). A boat the filter slowed to 0.5 m/s near the shore
+/// drove its 3 m look-ahead point at 1.5 m/s: the autopilot's own speed.
+#[test]
+fn position_guidance_sends_the_planners_speed() {
+    let g = |speed_mps: f64, holding: bool| Guidance {
+        velocity: [speed_mps, 0.0],
+        heading_rad: 0.0,
+        speed_mps,
+        target: [30.0, 0.0],
+        holding,
+    };
+    let r = mission(60.0, GuidanceStyle::Position, None);
+    let mut run = run_of(r, vec![1]);
+    assert_eq!(run.guided_speed(0, &g(0.52, false)), Some(0.5));
+    run.t += 0.1;
+    assert_eq!(run.guided_speed(0, &g(0.51, false)), None, "unchanged");
+    assert_eq!(run.guided_speed(0, &g(0.0, true)), None, "holding");
+    run.t += 0.1;
+    assert_eq!(run.guided_speed(0, &g(1.2, false)), Some(1.2), "changed");
+    run.t += 0.5;
+    assert_eq!(run.guided_speed(0, &g(1.2, false)), None);
+    run.t += 0.5;
+    assert_eq!(run.guided_speed(0, &g(1.2, false)), Some(1.2), "refreshed");
+    assert_eq!(run.guided_speed(0, &g(9.0, false)), Some(2.0), "u_max");
+    let r = mission(60.0, GuidanceStyle::Velocity, None);
+    let mut run = run_of(r, vec![1]);
+    assert_eq!(run.guided_speed(0, &g(1.0, false)), None, "velocity");
+}
+
+/// A boat within the keep of the shore (1.5 m of it, half the margin),
+/// aiming at the island: its setpoint keeps the keep. It was the shore
+/// point nearest the aim, and the autopilot drove onto the shore.
+#[test]
+fn a_boat_near_the_shore_is_led_off_it() {
+    let file = format!(
+        "{}/tests/fixtures/island-lake.geojson",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let upload = crate::mission::spec::UploadOptions::default();
+    let r = crate::mission::spec::parse_upload(&std::fs::read(file).unwrap(), &upload)
+        .unwrap()
+        .resolve()
+        .unwrap();
+    let keep = 0.5 * r.shore_margin();
+    let shore = |p: Vec2| (r.nearest_edge(p) - p).norm();
+    // west of the island's middle, 1 m off its shore, heading east onto it
+    let mut p = Vec2::new(12.0, -4.0);
+    while !r.on_water(p) || shore(p) < 1.0 {
+        p.x -= 0.01;
+    }
+    let o = Observation {
+        position: p,
+        velocity: Vec2::new(0.5, 0.0),
+        heading_rad: 0.0,
+    };
+    for speed_mps in [0.5, 2.0] {
+        let g = Guidance {
+            velocity: [speed_mps, 0.0],
+            heading_rad: 0.0,
+            speed_mps,
+            target: [12.0, -4.0],
+            holding: false,
+        };
+        let Setpoint::Position(at) = setpoint(&r, &g, o) else {
+            panic!("position guidance");
+        };
+        let (e, n) = r.frame.to_local(at);
+        let q = Vec2::new(e, n);
+        assert!(r.on_water(q), "{q:?} ashore");
+        assert!(
+            shore(q) >= keep,
+            "the setpoint {q:?} is {:.2} m from the shore",
+            shore(q)
+        );
+    }
+}

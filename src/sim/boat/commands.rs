@@ -66,6 +66,7 @@ impl Boat {
             rover::GUIDED => {
                 if self.mode != rover::GUIDED {
                     self.guided = Guided::None;
+                    self.guided_speed = None;
                     self.keep = Some(self.local());
                     self.arrived = true;
                 }
@@ -127,7 +128,10 @@ impl Boat {
 
     pub(super) fn go_to(&mut self, p: LatLon, speed: Option<f64>) {
         let (e, n) = self.frame.to_local(p);
-        let speed = speed.filter(|s| *s > 0.0).unwrap_or(self.cfg.cruise_mps);
+        if let Some(s) = speed.filter(|s| *s > 0.0) {
+            self.guided_speed = Some(s);
+        }
+        let speed = self.guided_speed.unwrap_or(self.cfg.cruise_mps);
         self.guided = Guided::Position { e, n, speed };
         self.arrived = false;
     }
@@ -229,15 +233,25 @@ impl Boat {
             MAV_CMD_DO_CHANGE_SPEED => {
                 // param2: the speed, m/s (negative: no change)
                 let speed = p[1] as f64;
+                if self.mode != rover::GUIDED {
+                    // a mode without a destination takes no speed
+                    return MavResult::MAV_RESULT_FAILED;
+                }
                 match &mut self.guided {
-                    Guided::Position { speed: s, .. } if self.mode == rover::GUIDED => {
-                        if speed > 0.0 {
+                    // the waypoint controller's speed limit: it holds for
+                    // every later target until GUIDED is entered again
+                    Guided::Position { speed: s, .. } => {
+                        if speed >= 0.0 {
                             *s = speed;
+                            self.guided_speed = Some(speed);
                         }
                         MavResult::MAV_RESULT_ACCEPTED
                     }
-                    // a mode without a destination takes no speed
-                    _ => MavResult::MAV_RESULT_FAILED,
+                    // a boat holding in GUIDED loiters: the loiter takes
+                    // the speed, the next target does not
+                    Guided::None => MavResult::MAV_RESULT_ACCEPTED,
+                    // velocity guidance: "speed is set from mavlink message"
+                    Guided::Velocity { .. } => MavResult::MAV_RESULT_FAILED,
                 }
             }
             MAV_CMD_DO_FENCE_ENABLE => match p[0] as i32 {

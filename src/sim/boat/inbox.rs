@@ -244,7 +244,7 @@ impl Boat {
             Asked::Position(e, n) => Guided::Position {
                 e,
                 n,
-                speed: self.cfg.cruise_mps,
+                speed: self.guided_speed.unwrap_or(self.cfg.cruise_mps),
             },
             Asked::Velocity { vn, ve, yaw } => Guided::Velocity {
                 vn,

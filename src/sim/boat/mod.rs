@@ -127,6 +127,11 @@ pub struct Boat {
     pub mode: u32,
     pub armed: bool,
     guided: Guided,
+    /// The speed DO_CHANGE_SPEED (or a go-to's speed) set for position
+    /// targets in this GUIDED session; None: WP_SPEED. ArduRover keeps it
+    /// across new targets (its waypoint controller's speed limit) and
+    /// resets it when GUIDED is entered.
+    guided_speed: Option<f64>,
     /// Where LOITER/HOLD-at-target keep station.
     keep: Option<(f64, f64)>,
     arrived: bool,
@@ -228,6 +233,7 @@ impl Boat {
             mode: rover::INITIALISING,
             armed: false,
             guided: Guided::None,
+            guided_speed: None,
             keep: None,
             arrived: false,
             streams,

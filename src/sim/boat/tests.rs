@@ -258,6 +258,63 @@ fn guided_position_target_is_reached_and_held() {
     assert!(b.vessel.state.speed < 0.3);
 }
 
+fn position(b: &Boat, e: f64, n: f64) -> MavMessage {
+    let (lat, lon) = LocalFrame::new(b.cfg.origin).to_global(e, n).to_e7();
+    MavMessage::SET_POSITION_TARGET_GLOBAL_INT(SET_POSITION_TARGET_GLOBAL_INT_DATA {
+        lat_int: lat,
+        lon_int: lon,
+        type_mask: PositionTargetTypemask::from_bits_truncate(3580),
+        target_system: 1,
+        ..Default::default()
+    })
+}
+
+/// ArduRover: DO_CHANGE_SPEED in GUIDED sets the waypoint controller's
+/// speed, which holds for every later position target (a GCS streaming
+/// look-ahead points slows a boat that way) until GUIDED is entered again.
+/// A new target used to put the boat back at WP_SPEED.
+#[test]
+fn a_guided_speed_holds_for_later_position_targets() {
+    let mut b = boat();
+    guided_armed(&mut b);
+    // holding in GUIDED (a boat loiters): taken, for the loiter only
+    b.handle(GCS, &long(MavCmd::MAV_CMD_DO_CHANGE_SPEED, 1.0, 0.5));
+    assert_eq!(last_ack(&mut b), Some(MavResult::MAV_RESULT_ACCEPTED));
+    let msg = position(&b, 3.0, 0.0);
+    b.handle(GCS, &msg);
+    b.handle(GCS, &long(MavCmd::MAV_CMD_DO_CHANGE_SPEED, 1.0, 0.5));
+    assert_eq!(last_ack(&mut b), Some(MavResult::MAV_RESULT_ACCEPTED));
+    // a look-ahead point 3 m ahead, re-sent at 10 Hz
+    let mut top: f64 = 0.0;
+    for _ in 0..100 {
+        let (x, y) = b.local();
+        let msg = position(&b, x + 3.0, y);
+        b.handle(GCS, &msg);
+        run(&mut b, 0.1);
+        top = top.max(b.vessel.state.speed);
+    }
+    assert!(top < 0.6, "{top} m/s against 0.5 asked");
+    assert!(b.vessel.state.speed > 0.4, "{}", b.vessel.state.speed);
+    // GUIDED entered again: WP_SPEED
+    b.handle(
+        GCS,
+        &long(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, rover::LOITER as f32),
+    );
+    b.handle(
+        GCS,
+        &long(MavCmd::MAV_CMD_DO_SET_MODE, 1.0, rover::GUIDED as f32),
+    );
+    let (x, y) = b.local();
+    let msg = position(&b, x + 30.0, y);
+    b.handle(GCS, &msg);
+    run(&mut b, 10.0);
+    assert!(b.vessel.state.speed > 1.5, "{}", b.vessel.state.speed);
+    // velocity guidance sets its speed in each message
+    b.handle(GCS, &velocity(0.0, 1.0, None));
+    b.handle(GCS, &long(MavCmd::MAV_CMD_DO_CHANGE_SPEED, 1.0, 0.5));
+    assert_eq!(last_ack(&mut b), Some(MavResult::MAV_RESULT_FAILED));
+}
+
 #[test]
 fn velocity_target_expires_and_setpoints_outside_guided_are_dropped() {
     let mut b = boat();
