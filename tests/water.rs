@@ -14,7 +14,11 @@ use usv_gcs::mission::spec::{UploadOptions, parse_upload};
 use usv_gcs::planner::Vec2;
 use usv_gcs::sim::SimConfig;
 
-const K: f64 = 10.0;
+/// Speed-up of the built-in boats. At 10× this machine's control tick has
+/// 10 ms of wall time and planning took up to 20 ms: the boats ran on
+/// commands and reports a second of mission time old and went ashore in a
+/// third of the runs (8 of 8 passed at 5×; real boats run at 1×: 100 ms).
+const K: f64 = 5.0;
 
 fn fixture(name: &str) -> Vec<u8> {
     std::fs::read(format!(

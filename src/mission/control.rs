@@ -53,6 +53,8 @@ pub struct Control {
     status: watch::Sender<MissionStatus>,
     views: Vec<Option<VehicleView>>,
     lateness: Vec<f64>,
+    /// Whether planning has been reported taking longer than its tick.
+    overrun_told: bool,
 }
 
 impl Control {
@@ -77,8 +79,23 @@ impl Control {
             status,
             views,
             lateness: Vec::new(),
+            overrun_told: false,
         };
         (c, rx)
+    }
+
+    /// Once per run: planning took longer than its tick (a sped-up run on
+    /// a small machine), so the boats act on late commands and reports.
+    fn tell_overrun(&mut self, took: Duration, period: Duration) {
+        if took > period && !self.overrun_told {
+            self.overrun_told = true;
+            tracing::warn!(
+                took_ms = took.as_secs_f64() * 1000.0,
+                tick_ms = period.as_secs_f64() * 1000.0,
+                speedup = self.run.speedup,
+                "planning took longer than its tick: the boats act on late commands (lower the speed-up)"
+            );
+        }
     }
 
     fn publish(&self, sysid: Option<u8>, event: MissionEvent, t: f64) {
@@ -106,7 +123,9 @@ impl Control {
                     }
                     self.lateness.push(late.as_secs_f64() * 1000.0);
                     self.deps.fleet.views(&self.run.sysids, &mut self.views);
+                    let began = std::time::Instant::now();
                     let out = self.run.tick(&self.views);
+                    self.tell_overrun(began.elapsed(), period);
                     if let Some(end) = self.carry_out(out) {
                         break end;
                     }
