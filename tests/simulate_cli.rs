@@ -293,6 +293,19 @@ fn a_boat_turning_to_an_aim_behind_it_stays_in_the_kml_polygon() {
     every_tick_on_the_water("exported/qgc-GoodPolygon.kml", "3", "cells", "330");
 }
 
+/// A real lake as OpenStreetMap has it (Ballaleshwar Lake, way 54228760,
+/// 9.5 ha, concave, exported to GeoJSON by another project): every tick
+/// of every boat on the water.
+#[test]
+fn a_real_osm_lake_is_sailed_without_leaving_the_water() {
+    every_tick_on_the_water(
+        "exported/osm-ballaleshwar-lake.geojson",
+        "3",
+        "central",
+        "150",
+    );
+}
+
 /// Runs one seed of `method` with `n` boats on a fixture and checks every
 /// tick of its trace: every boat on the water.
 fn every_tick_on_the_water(fixture: &str, n: &str, method: &str, max_time: &str) {

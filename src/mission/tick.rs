@@ -519,7 +519,7 @@ fn inside_area(resolved: &Resolved, from: Vec2, to: Vec2) -> Vec2 {
         // shore itself was the setpoint, and the boat drove onto it
         if keep > 0.0 {
             for p in [to, from] {
-                if let Some(q) = off_the_shore(resolved, p, keep).filter(|&q| inside(q)) {
+                if let Some(q) = off_the_shore(resolved, p, from, keep, inside) {
                     return q;
                 }
             }
@@ -542,9 +542,17 @@ fn inside_area(resolved: &Resolved, from: Vec2, to: Vec2) -> Vec2 {
     from + (to - from) * a
 }
 
-/// The point `keep` (and a little) inside the water from the shore point
-/// nearest `p`, on the side of the water.
-fn off_the_shore(resolved: &Resolved, p: Vec2, keep: f64) -> Option<Vec2> {
+/// A point inside the water from the shore point nearest `p`, on the side
+/// of the water: `keep` (and a little) in, or deeper until it is the
+/// look-ahead from the boat at `from` (a nearer point reads as reached on
+/// the autopilot, and the boat stopped at the shore for good).
+fn off_the_shore(
+    resolved: &Resolved,
+    p: Vec2,
+    from: Vec2,
+    keep: f64,
+    inside: impl Fn(Vec2) -> bool,
+) -> Option<Vec2> {
     let edge = resolved.nearest_edge(p);
     let inward = if resolved.on_water(p) {
         p - edge
@@ -552,7 +560,18 @@ fn off_the_shore(resolved: &Resolved, p: Vec2, keep: f64) -> Option<Vec2> {
         edge - p
     };
     let dir = inward.try_normalize(1e-9)?;
-    Some(edge + dir * (keep + 0.05))
+    let mut best = None;
+    for k in 0..8 {
+        let q = edge + dir * (keep + 0.05 + 0.5 * k as f64);
+        if !inside(q) {
+            break;
+        }
+        best = Some(q);
+        if (q - from).norm() >= MIN_LOOKAHEAD_M {
+            break;
+        }
+    }
+    best
 }
 
 #[cfg(test)]
