@@ -203,14 +203,17 @@ fn shore_req<'a>(params: &VesselParams, shore: &'a Shore<'a>, now: f64) -> Shore
     }
 }
 
-/// The worst margin (distance − requirement) of a rollout of `cmd`, to the
-/// other boats and to the shore.
+/// The worst margins (distance − requirement) of one rollout of `cmd`: to
+/// the other boats against both requirements (`req`, and the `hard` part of
+/// it), and to the shore.
+#[allow(clippy::too_many_arguments)]
 fn worst_margin(
     params: &VesselParams,
     me: &VesselState,
     cmd: (f64, f64),
     preds: &[Vec<Vec2>],
     req: &[f64],
+    hard: &[f64],
     steps: usize,
     shore: Option<ShoreReq<'_>>,
 ) -> Margins {
@@ -219,7 +222,7 @@ fn worst_margin(
         state: *me,
     };
     let commit = ((COMMIT_S / params.control_dt).ceil() as usize).clamp(1, steps);
-    let mut worst = f64::INFINITY;
+    let (mut worst, mut worst_hard) = (f64::INFINITY, f64::INFINITY);
     let mut shore_worst = f64::INFINITY;
     let mut end = f64::INFINITY;
     let mut prev = Vec2::new(me.x, me.y);
@@ -230,10 +233,9 @@ fn worst_margin(
         travelled += (p - prev).norm();
         prev = p;
         for (j, pj) in preds.iter().enumerate() {
-            let m = (pj[k] - p).norm() - req[j];
-            if m < worst {
-                worst = m;
-            }
+            let d = (pj[k] - p).norm();
+            worst = worst.min(d - req[j]);
+            worst_hard = worst_hard.min(d - hard[j]);
         }
         let Some(s) = shore else { continue };
         if travelled <= s.shore.reach {
@@ -249,6 +251,7 @@ fn worst_margin(
     }
     Margins {
         boats: worst,
+        boats_hard: worst_hard,
         shore: shore_worst,
     }
 }
@@ -276,17 +279,26 @@ fn stop_margin(v: Vessel, h: f64, s: &ShoreReq<'_>) -> f64 {
     best
 }
 
-/// The worst margins of a rollout: to the other boats, and to the shore
-/// (on the way, and stopping after it).
+/// The worst margins of a rollout: to the other boats (keeping `req`, and
+/// keeping only its hard part), and to the shore (on the way, and stopping
+/// after it).
 #[derive(Clone, Copy, Debug)]
 struct Margins {
     boats: f64,
+    boats_hard: f64,
     shore: f64,
 }
 
 impl Margins {
     fn min(self) -> f64 {
         self.boats.min(self.shore)
+    }
+    /// The margins as the hard requirement counts them.
+    fn hard(self) -> Margins {
+        Margins {
+            boats: self.boats_hard,
+            ..self
+        }
     }
 }
 
@@ -373,8 +385,8 @@ pub fn filter_near_shore(
             hard.push(h);
         }
     }
-    let m0 = worst_margin(params, me, nominal, &preds, &req, steps, shore).min();
-    if m0 >= 0.0 {
+    let m0 = worst_margin(params, me, nominal, &preds, &req, &hard, steps, shore);
+    if m0.min() >= 0.0 {
         return pass;
     }
     let u_max = params.u_max;
@@ -393,9 +405,7 @@ pub fn filter_near_shore(
         let ok = m.shore >= 0.0;
         (ok, if ok { m.min() } else { m.shore })
     };
-    let (ok0, k0) = key(worst_margin(
-        params, me, nominal, &preds, &hard, steps, shore,
-    ));
+    let (ok0, k0) = key(m0.hard());
     let mut fallback = (ok0, k0, 0.0, nominal.0, nominal.1);
     for (si, &u) in speeds.iter().enumerate() {
         if si > 0 && speeds[..si].iter().any(|&x| (x - u).abs() < 1e-9) {
@@ -413,14 +423,17 @@ pub fn filter_near_shore(
             if best.is_some_and(|b| b.0 <= cost) {
                 continue; // cannot beat what already passes
             }
-            if worst_margin(params, me, (h, u), &preds, &req, steps, shore).min() >= 0.0 {
+            // one rollout for both requirements (the shore part, its
+            // distances and stop, is the costly part and the same)
+            let ms = worst_margin(params, me, (h, u), &preds, &req, &hard, steps, shore);
+            if ms.min() >= 0.0 {
                 best = Some((cost, h, u));
                 continue;
             }
             if best_hard.is_some_and(|b| b.0 <= cost) {
                 continue;
             }
-            let ms = worst_margin(params, me, (h, u), &preds, &hard, steps, shore);
+            let ms = ms.hard();
             let (ok, m) = key(ms);
             if ms.min() >= 0.0 {
                 best_hard = Some((cost, h, u));

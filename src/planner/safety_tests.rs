@@ -10,18 +10,23 @@ fn sp() -> SafetyParams {
     }
 }
 
+/// A fresh boat at (x, y) on `heading` at `speed`, without a radius.
+fn track(x: f64, y: f64, heading: f64, speed: f64) -> Track {
+    Track {
+        p: Vec2::new(x, y),
+        heading,
+        speed,
+        yaw_rate: 0.0,
+        radius: 0.0,
+        stale: false,
+    }
+}
+
 #[test]
 fn a_clear_command_passes_unchanged() {
     let p = VesselParams::default();
     let me = own_state(&p, Vec2::new(0.0, 0.0), 0.0, 2.0, 0.0);
-    let far = Track {
-        p: Vec2::new(0.0, 30.0),
-        heading: 0.0,
-        speed: 2.0,
-        yaw_rate: 0.0,
-        radius: 0.0,
-        stale: false,
-    };
+    let far = track(0.0, 30.0, 0.0, 2.0);
     let f = filter(&p, &sp(), &me, (0.0, 2.0), &[far]);
     assert!(!f.changed);
     assert_eq!((f.heading, f.speed), (0.0, 2.0));
@@ -32,14 +37,7 @@ fn head_on_turns_to_starboard() {
     let p = VesselParams::default();
     // heading east at 2 m/s, another boat 10 m ahead heading west
     let me = own_state(&p, Vec2::new(0.0, 0.0), 0.0, 2.0, 0.0);
-    let other = Track {
-        p: Vec2::new(10.0, 0.0),
-        heading: std::f64::consts::PI,
-        speed: 2.0,
-        yaw_rate: 0.0,
-        radius: 0.0,
-        stale: false,
-    };
+    let other = track(10.0, 0.0, std::f64::consts::PI, 2.0);
     let f = filter(&p, &sp(), &me, (0.0, 2.0), &[other]);
     assert!(f.changed);
     assert!(
@@ -55,12 +53,8 @@ fn a_stale_obstacle_grows() {
     let p = VesselParams::default();
     let me = own_state(&p, Vec2::new(0.0, 0.0), 0.0, 2.0, 0.0);
     let mut obstacle = Track {
-        p: Vec2::new(14.0, 0.0),
-        heading: 0.0,
-        speed: 0.0,
-        yaw_rate: 0.0,
-        radius: 0.0,
         stale: true,
+        ..track(14.0, 0.0, 0.0, 0.0)
     };
     // 14 m ahead, 4 s at 2 m/s: 6 m left, enough when fresh
     assert!(!filter(&p, &sp(), &me, (0.0, 2.0), &[obstacle]).changed);

@@ -131,8 +131,7 @@ impl Boat {
         if let Some(s) = speed.filter(|s| *s > 0.0) {
             self.guided_speed = Some(s);
         }
-        let speed = self.guided_speed.unwrap_or(self.cfg.cruise_mps);
-        self.guided = Guided::Position { e, n, speed };
+        self.guided = Guided::Position { e, n };
         self.arrived = false;
     }
 
@@ -237,12 +236,11 @@ impl Boat {
                     // a mode without a destination takes no speed
                     return MavResult::MAV_RESULT_FAILED;
                 }
-                match &mut self.guided {
+                match self.guided {
                     // the waypoint controller's speed limit: it holds for
                     // every later target until GUIDED is entered again
-                    Guided::Position { speed: s, .. } => {
+                    Guided::Position { .. } => {
                         if speed >= 0.0 {
-                            *s = speed;
                             self.guided_speed = Some(speed);
                         }
                         MavResult::MAV_RESULT_ACCEPTED

@@ -241,11 +241,7 @@ impl Boat {
             return;
         }
         self.guided = match asked {
-            Asked::Position(e, n) => Guided::Position {
-                e,
-                n,
-                speed: self.guided_speed.unwrap_or(self.cfg.cruise_mps),
-            },
+            Asked::Position(e, n) => Guided::Position { e, n },
             Asked::Velocity { vn, ve, yaw } => Guided::Velocity {
                 vn,
                 ve,

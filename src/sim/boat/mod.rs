@@ -85,10 +85,10 @@ impl BoatConfig {
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Guided {
     None,
+    /// Driven at `guided_speed` (else WP_SPEED).
     Position {
         e: f64,
         n: f64,
-        speed: f64,
     },
     Velocity {
         ve: f64,
@@ -443,7 +443,10 @@ impl Boat {
         }
         match self.mode {
             rover::GUIDED => match self.guided {
-                Guided::Position { e, n, speed } => self.drive_to(e, n, speed),
+                Guided::Position { e, n } => {
+                    let speed = self.guided_speed.unwrap_or(self.cfg.cruise_mps);
+                    self.drive_to(e, n, speed)
+                }
                 Guided::Velocity { ve, vn, yaw, .. } => {
                     let s = ve.hypot(vn).min(self.cfg.vessel.u_max);
                     match yaw {

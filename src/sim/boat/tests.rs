@@ -191,7 +191,8 @@ fn reposition_with_a_speed_from_loiter_fails_and_holds() {
     assert_eq!(last_ack(&mut b), Some(MavResult::MAV_RESULT_ACCEPTED));
     b.handle(GCS, &long(MavCmd::MAV_CMD_DO_CHANGE_SPEED, 1.0, 1.0));
     assert_eq!(last_ack(&mut b), Some(MavResult::MAV_RESULT_ACCEPTED));
-    assert!(matches!(b.guided, Guided::Position { speed, .. } if speed == 1.0));
+    assert!(matches!(b.guided, Guided::Position { .. }));
+    assert_eq!(b.guided_speed, Some(1.0));
 }
 
 /// A current carries a boat that holds still, and its reported velocity
