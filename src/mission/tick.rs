@@ -127,11 +127,14 @@ impl RunState {
     /// A run of `sysids` from `from` (a start: [`Restored::start`]).
     pub fn new(
         resolved: Resolved,
-        planner: Planner<FastMaps>,
+        mut planner: Planner<FastMaps>,
         sysids: Vec<u8>,
         speedup: f64,
         from: Restored,
     ) -> Self {
+        // the autopilot is given a stop as its own position (or as zero
+        // velocity) and holds its heading as it slows
+        planner.set_stops_turn(false);
         let n = sysids.len();
         let cells = planner.area().geom.cells();
         let Restored {
@@ -467,13 +470,20 @@ pub fn setpoint(resolved: &Resolved, g: &Guidance, o: Observation) -> Setpoint {
         // a nearer point reads as reached and the boat stops for good
         (g.speed_mps * LOOKAHEAD_S).max(MIN_LOOKAHEAD_M)
     };
-    // the look-ahead point never leaves the mission's final area: at the
-    // edge it is pulled back to the last point inside
-    let p = inside_area(
-        resolved,
-        o.position,
-        o.position + Vec2::new(cos, sin) * ahead,
-    );
+    // a stop is the boat's own position, wherever it is: any other point
+    // is a destination the autopilot drives to (one behind the boat it
+    // turns round to, at the last speed it was given); the look-ahead point
+    // never leaves the mission's final area: at the edge it is pulled back
+    // to the last point inside
+    let p = if ahead == 0.0 {
+        o.position
+    } else {
+        inside_area(
+            resolved,
+            o.position,
+            o.position + Vec2::new(cos, sin) * ahead,
+        )
+    };
     match resolved.spec.guidance {
         GuidanceStyle::Position => Setpoint::Position(frame.to_global(p.x, p.y)),
         GuidanceStyle::Velocity => {

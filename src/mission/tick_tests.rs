@@ -302,3 +302,48 @@ fn a_boat_near_the_shore_is_led_off_it() {
         );
     }
 }
+
+/// A stop is the boat's own position, even within the keep of the shore:
+/// it was a point 3 m inside the water from the shore, behind a boat
+/// heading for the shore, and an autopilot turns round to a point behind it
+/// at the last speed it was given — live, a boat the filter had told to
+/// stop 1.5 m off the shore sped up from 0.3 to 0.9 m/s, swung round
+/// through the shore and went 1.8 m onto the land.
+#[test]
+fn a_stop_by_the_shore_is_the_boats_own_position() {
+    let file = format!(
+        "{}/tests/fixtures/island-lake.geojson",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let upload = crate::mission::spec::UploadOptions::default();
+    let r = crate::mission::spec::parse_upload(&std::fs::read(file).unwrap(), &upload)
+        .unwrap()
+        .resolve()
+        .unwrap();
+    let shore = |p: Vec2| (r.nearest_edge(p) - p).norm();
+    // west of the island's middle, 1 m off its shore, heading east onto it
+    let mut p = Vec2::new(12.0, -4.0);
+    while !r.on_water(p) || shore(p) < 1.0 {
+        p.x -= 0.01;
+    }
+    let o = Observation {
+        position: p,
+        velocity: Vec2::new(0.3, 0.0),
+        heading_rad: 0.0,
+    };
+    for holding in [false, true] {
+        let g = Guidance {
+            velocity: [0.0, 0.0],
+            heading_rad: std::f64::consts::PI,
+            speed_mps: 0.0,
+            target: [0.0, -4.0],
+            holding,
+        };
+        let Setpoint::Position(at) = setpoint(&r, &g, o) else {
+            panic!("position guidance");
+        };
+        let (e, n) = r.frame.to_local(at);
+        let q = Vec2::new(e, n);
+        assert!((q - p).norm() < 0.01, "a stop at {q:?}, the boat at {p:?}");
+    }
+}

@@ -197,6 +197,9 @@ pub struct Planner<E: MapEngine = FastMaps> {
     slots: Vec<Slot>,
     strategy: Box<dyn Strategy<E>>,
     safety: bool,
+    /// Whether a stop command turns the boat as it slows (see
+    /// [`safety::SafetyParams::stop_turns`]); live autopilots stop straight on.
+    stops_turn: bool,
     /// Boats not in the observations that the filter must keep clear of
     /// (stale telemetry): last position and how far they may have gone.
     obstacles: Vec<safety::Track>,
@@ -232,6 +235,7 @@ impl<E: MapEngine> Planner<E> {
             maps,
             slots: vec![Slot::default(); vessels],
             strategy: built.strategy,
+            stops_turn: true,
             obstacles: Vec::new(),
             routes: vec![route::Route::default(); vessels],
             positions: vec![None; vessels],
@@ -318,6 +322,13 @@ impl<E: MapEngine> Planner<E> {
             .map(|o| (o.p, o.radius + self.cfg.safe_distance))
             .collect();
         Some(self.area.without_disks(&disks))
+    }
+
+    /// Whether the boats turn to a stop command's heading as they slow
+    /// (true, the default: `simulate`'s boats steered by heading and speed)
+    /// or stop straight on (autopilots given a position or velocity target).
+    pub fn set_stops_turn(&mut self, turns: bool) {
+        self.stops_turn = turns;
     }
 
     /// Boats the observations do not carry (stale telemetry) that the
@@ -484,6 +495,7 @@ impl<E: MapEngine> Planner<E> {
             safe_distance: self.cfg.safe_distance,
             margin: self.cfg.safety_margin,
             horizon: self.cfg.safety_horizon,
+            stop_turns: self.stops_turn,
         };
         let reach = 2.0 * self.cfg.u_max * self.cfg.safety_horizon
             + self.cfg.safe_distance

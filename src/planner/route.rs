@@ -223,6 +223,7 @@ mod tests {
             safe_distance: cfg.safe_distance,
             margin: cfg.safety_margin,
             horizon: cfg.safety_horizon,
+            stop_turns: true,
         };
         (cfg.vessel_params(), sp)
     }

@@ -24,6 +24,7 @@
 use super::Vec2;
 use super::field::wrap_angle;
 use crate::vessel::{Vessel, VesselParams, VesselState};
+use std::f64::consts::{FRAC_PI_2, PI};
 
 /// The filter's parameters (from the planner configuration).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -34,6 +35,11 @@ pub struct SafetyParams {
     pub margin: f64,
     /// Prediction horizon, s.
     pub horizon: f64,
+    /// Whether the boat turns to a stop command's heading as it slows (a
+    /// boat steered by heading and speed, as in `simulate`), or stops
+    /// straight on (an autopilot given a stop as a position target — its
+    /// own position — holds its heading; so does one given zero velocity).
+    pub stop_turns: bool,
 }
 
 /// Another boat as the filter predicts it.
@@ -224,6 +230,7 @@ fn worst_margin(
     let commit = ((COMMIT_S / params.control_dt).ceil() as usize).clamp(1, steps);
     let (mut worst, mut worst_hard) = (f64::INFINITY, f64::INFINITY);
     let mut shore_worst = f64::INFINITY;
+    let mut way_out = f64::INFINITY;
     let mut end = f64::INFINITY;
     let mut prev = Vec2::new(me.x, me.y);
     let mut travelled = 0.0;
@@ -243,7 +250,9 @@ fn worst_margin(
             shore_worst = shore_worst.min(end - s.keep);
         }
         if k + 1 == commit && s.contingent {
-            shore_worst = shore_worst.min(stop_margin(v, cmd.0, &s));
+            let (stop, way) = stop_margin(v, cmd.0, &s);
+            shore_worst = shore_worst.min(stop);
+            way_out = way;
         }
     }
     if let Some(s) = shore {
@@ -253,28 +262,69 @@ fn worst_margin(
         boats: worst,
         boats_hard: worst_hard,
         shore: shore_worst,
+        way_out,
     }
 }
 
-/// The better worst shore margin of a stop from `v`: straight on, or
-/// still turning to the command's heading `h` (a boat turning away from the
-/// shore may slow down as it turns; a straight stop would run it ashore).
-fn stop_margin(v: Vessel, h: f64, s: &ShoreReq<'_>) -> f64 {
-    let mut best = f64::NEG_INFINITY;
+/// The worst shore margin of a stop from `v`, straight on or still turning
+/// to the command's heading `h` (a boat turning away from the shore may
+/// slow down as it turns; a straight stop would run it ashore), whichever
+/// is better, and the margin of the way out where it ends (see [`way_out`]).
+fn stop_margin(v: Vessel, h: f64, s: &ShoreReq<'_>) -> (f64, f64) {
+    // (on the water, the worse of the two margins, the stop, the way out)
+    let mut best = (
+        false,
+        f64::NEG_INFINITY,
+        f64::NEG_INFINITY,
+        f64::NEG_INFINITY,
+    );
     for h in [v.state.heading, h] {
         let mut v = v;
         let mut worst = f64::INFINITY;
         for _ in 0..200 {
-            if v.state.speed < 0.05 || worst < best {
+            if v.state.speed < 0.05 || (!best.0 && worst < best.2) {
                 break;
             }
             v.step(h, 0.0);
             worst = worst.min((s.shore.distance)(Vec2::new(v.state.x, v.state.y)) - s.keep);
         }
-        best = best.max(worst);
-        if best >= 0.0 {
+        let ok = worst >= 0.0;
+        let way = if ok {
+            way_out(&v, s)
+        } else {
+            f64::NEG_INFINITY
+        };
+        let cand = (ok, if ok { worst.min(way) } else { worst }, worst, way);
+        if (cand.0, cand.1) > (best.0, best.1) {
+            best = cand;
+        }
+        if best.1 >= 0.0 {
             break;
         }
+    }
+    (best.2, best.3)
+}
+
+/// The better worst shore margin of a quarter turn to either side from a
+/// boat stopped at `v`, at half speed (a speed the filter can always
+/// command): a boat with a rudder and no reverse turns on a circle of one
+/// radius whatever its speed, so one stopped facing the shore nearer than
+/// that can never leave it (live, boats sat at the edge of a 44 m square
+/// for the rest of the mission).
+fn way_out(v: &Vessel, s: &ShoreReq<'_>) -> f64 {
+    let h0 = v.state.heading;
+    let mut best = f64::NEG_INFINITY;
+    for side in [1.0, -1.0] {
+        let mut w = *v;
+        let mut worst = f64::INFINITY;
+        for _ in 0..100 {
+            w.step(h0 + side * 0.6 * PI, 0.5 * w.params.u_max);
+            worst = worst.min((s.shore.distance)(Vec2::new(w.state.x, w.state.y)) - s.keep);
+            if worst <= best || side * wrap_angle(w.state.heading - h0) >= FRAC_PI_2 {
+                break;
+            }
+        }
+        best = best.max(worst);
     }
     best
 }
@@ -287,11 +337,13 @@ struct Margins {
     boats: f64,
     boats_hard: f64,
     shore: f64,
+    /// Where a stop after the command ends: room to turn away.
+    way_out: f64,
 }
 
 impl Margins {
     fn min(self) -> f64 {
-        self.boats.min(self.shore)
+        self.boats.min(self.shore).min(self.way_out)
     }
     /// The margins as the hard requirement counts them.
     fn hard(self) -> Margins {
@@ -385,7 +437,16 @@ pub fn filter_near_shore(
             hard.push(h);
         }
     }
-    let m0 = worst_margin(params, me, nominal, &preds, &req, &hard, steps, shore);
+    // what the boat does with a command: a stop that cannot turn it is a
+    // stop straight on
+    let does = |(h, u): (f64, f64)| {
+        if u < 0.05 && !sp.stop_turns {
+            (me.heading, u)
+        } else {
+            (h, u)
+        }
+    };
+    let m0 = worst_margin(params, me, does(nominal), &preds, &req, &hard, steps, shore);
     if m0.min() >= 0.0 {
         return pass;
     }
@@ -400,7 +461,8 @@ pub fn filter_near_shore(
     // within a centimetre are a tie that the preference (turn, starboard)
     // decides
     // among rollouts that all go nearer the shore than they may, the one
-    // that goes least near is taken, whatever it does to the boat margins
+    // that goes least near is taken, whatever it does to the boat margins;
+    // a lost way out counts as a margin, never as going ashore
     let key = |m: Margins| {
         let ok = m.shore >= 0.0;
         (ok, if ok { m.min() } else { m.shore })
@@ -415,6 +477,9 @@ pub fn filter_near_shore(
             if d == 0.0 && si == 0 {
                 continue; // the nominal command, already tried
             }
+            if d != 0.0 && u < 0.05 && !sp.stop_turns {
+                continue; // every stop is the same stop straight on
+            }
             let dpsi = d.to_radians();
             let h = wrap_angle(nominal.0 + dpsi);
             let cost = dpsi.abs()
@@ -425,7 +490,7 @@ pub fn filter_near_shore(
             }
             // one rollout for both requirements (the shore part, its
             // distances and stop, is the costly part and the same)
-            let ms = worst_margin(params, me, (h, u), &preds, &req, &hard, steps, shore);
+            let ms = worst_margin(params, me, does((h, u)), &preds, &req, &hard, steps, shore);
             if ms.min() >= 0.0 {
                 best = Some((cost, h, u));
                 continue;
@@ -445,10 +510,10 @@ pub fn filter_near_shore(
             }
         }
     }
-    let (h, u) = match best.or(best_hard) {
+    let (h, u) = does(match best.or(best_hard) {
         Some((_, h, u)) => (h, u),
         None => (fallback.3, fallback.4),
-    };
+    });
     Filtered {
         heading: h,
         speed: u,

@@ -7,6 +7,7 @@ fn sp() -> SafetyParams {
         safe_distance: 3.0,
         margin: 1.5,
         horizon: 4.0,
+        stop_turns: true,
     }
 }
 
@@ -177,4 +178,58 @@ fn three_boats_squeezed_into_a_corner() {
     );
     assert!(closest >= 3.0, "closest {closest:.2} m");
     assert_eq!(arrived, vec![true, true, true], "no deadlock");
+}
+
+/// A boat with a rudder and no reverse turns on one circle whatever its
+/// speed, so one stopped facing the shore nearer than that can never turn
+/// away; an autopilot stops straight on. Live, boats crept up to an aim by
+/// the shore, stopped facing it and sat there for the rest of the mission
+/// (the 44 m square of `tests/server.rs` stalled at 97 %). A command now
+/// passes only if a stop after it ends with room to turn away.
+#[test]
+fn a_boat_held_off_the_shore_can_still_turn_away_from_it() {
+    let p = VesselParams::default();
+    let sp = SafetyParams {
+        stop_turns: false,
+        ..sp()
+    };
+    // the shore runs east–west at y = 30
+    let distance = |q: Vec2| 30.0 - q.y;
+    let mut v = Vessel {
+        params: p,
+        state: own_state(&p, Vec2::new(0.0, 22.0), FRAC_PI_2, 1.0, 0.0),
+    };
+    let mut nearest = f64::INFINITY;
+    for k in 0..600 {
+        // 20 s steering at a cell by the shore, then 40 s at one behind
+        let aim = if k < 200 {
+            Vec2::new(0.0, 29.0)
+        } else {
+            Vec2::new(0.0, 10.0)
+        };
+        let to = aim - Vec2::new(v.state.x, v.state.y);
+        let shore = Shore {
+            distance: &distance,
+            keep: 0.5,
+            reach: to.norm() + 1.0 + p.u_max / p.max_yaw_rate() * PI,
+        };
+        let f = filter_near_shore(
+            &p,
+            &sp,
+            &v.state,
+            (to.y.atan2(to.x), 1.0),
+            &[],
+            Some(&shore),
+        );
+        v.step(f.heading, f.speed);
+        nearest = nearest.min(distance(Vec2::new(v.state.x, v.state.y)));
+    }
+    assert!(nearest >= 0.15, "{nearest:.2} m from the shore");
+    assert!(
+        v.state.y < 20.0,
+        "still at y = {:.2}, heading {:.0}°, speed {:.2}",
+        v.state.y,
+        v.state.heading.to_degrees(),
+        v.state.speed
+    );
 }

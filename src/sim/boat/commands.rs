@@ -56,12 +56,12 @@ impl Boat {
             rover::LOITER => {
                 self.mode = mode;
                 self.keep = Some(self.local());
-                self.arrived = false;
+                self.start_leg();
             }
             rover::RTL => {
                 self.mode = mode;
                 self.keep = Some((0.0, 0.0));
-                self.arrived = false;
+                self.start_leg();
             }
             rover::GUIDED => {
                 if self.mode != rover::GUIDED {
@@ -132,7 +132,7 @@ impl Boat {
             self.guided_speed = Some(s);
         }
         self.guided = Guided::Position { e, n };
-        self.arrived = false;
+        self.start_leg();
     }
 
     pub(super) fn ack(&mut self, command: MavCmd, result: MavResult, to: (u8, u8)) {

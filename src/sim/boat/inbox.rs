@@ -253,7 +253,7 @@ impl Boat {
                 return;
             }
         };
-        self.arrived = false;
+        self.start_leg();
         self.setpoints_received += 1;
     }
 }

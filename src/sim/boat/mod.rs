@@ -135,6 +135,9 @@ pub struct Boat {
     /// Where LOITER/HOLD-at-target keep station.
     keep: Option<(f64, f64)>,
     arrived: bool,
+    /// Where the current leg began (ArduRover's `_origin`): the finish line
+    /// is across the leg at its destination.
+    leg_from: (f64, f64),
     streams: Vec<Stream>,
     next_heartbeat: f64,
     params: Vec<(String, f32)>,
@@ -236,6 +239,7 @@ impl Boat {
             guided_speed: None,
             keep: None,
             arrived: false,
+            leg_from: (0.0, 0.0),
             streams,
             next_heartbeat: 0.0,
             params,
@@ -412,21 +416,34 @@ impl Boat {
         }
     }
 
+    /// A new destination: ArduRover's `set_desired_location` starts the leg
+    /// where the boat is (its stopping point) unless the last one was reached.
+    pub(super) fn start_leg(&mut self) {
+        self.arrived = false;
+        self.leg_from = self.local();
+    }
+
+    /// ArduRover's waypoint controller, as far as a ground station can tell:
+    /// a destination is reached within WP_RADIUS or once past the finish
+    /// line across the leg (AR_WPNav); one behind the boat is not reached,
+    /// the boat turns round to it. A reached one is kept until the boat has
+    /// drifted off it.
     fn drive_to(&mut self, e: f64, n: f64, speed: f64) -> (f64, f64) {
         let (x, y) = self.local();
         let (dx, dy) = (e - x, n - y);
         let d = dx.hypot(dy);
         let bearing = dy.atan2(dx);
-        let off = crate::kinematics::wrap_angle(bearing - self.vessel.state.heading).abs();
         if self.arrived {
             if d > 3.0 {
-                self.arrived = false;
+                self.start_leg();
             } else {
                 return (self.vessel.state.heading, 0.0);
             }
         }
-        // arrived when close, or when just passed it (turning radius ≈ 2.5 m)
-        if d < 1.5 || (d < 4.0 && off > 1.75) {
+        let radius = self.param("WP_RADIUS").map_or(2.0, f64::from);
+        let (lx, ly) = (e - self.leg_from.0, n - self.leg_from.1);
+        let passed = lx.hypot(ly) > 1e-6 && -dx * lx - dy * ly > 0.0;
+        if d <= radius || passed {
             self.arrived = true;
             return (self.vessel.state.heading, 0.0);
         }

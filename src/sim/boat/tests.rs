@@ -316,6 +316,47 @@ fn a_guided_speed_holds_for_later_position_targets() {
     assert_eq!(last_ack(&mut b), Some(MavResult::MAV_RESULT_FAILED));
 }
 
+/// ArduRover's waypoint controller reaches a destination within WP_RADIUS
+/// or past the finish line across its leg; a point behind the boat is
+/// neither, and the boat turns round to it. Ours read a point within 4 m
+/// and more than 100° off the bow as reached and stopped: a boat the
+/// planner turned round at the edge of a 44 m square (its look-ahead point
+/// 3 m behind) stopped there for good, and the mission stalled at 97 %.
+#[test]
+fn a_position_target_behind_the_boat_is_turned_to_not_taken_as_reached() {
+    let mut b = boat();
+    guided_armed(&mut b);
+    // under way eastwards
+    for _ in 0..50 {
+        let (x, y) = b.local();
+        let msg = position(&b, x + 3.0, y);
+        b.handle(GCS, &msg);
+        run(&mut b, 0.1);
+    }
+    assert!(b.vessel.state.speed > 0.5, "{}", b.vessel.state.speed);
+    // a look-ahead point 3 m behind, re-sent at 10 Hz from where the boat is
+    for _ in 0..200 {
+        let (x, y) = b.local();
+        let msg = position(&b, x - 3.0, y);
+        b.handle(GCS, &msg);
+        run(&mut b, 0.1);
+    }
+    let h = b.vessel.state.heading;
+    assert!(h.cos() < -0.9, "still heading {h} rad (east is 0)");
+    assert!(b.vessel.state.speed > 0.5, "{}", b.vessel.state.speed);
+    // a fixed point is reached: within the radius or past it, then kept
+    let (x, y) = b.local();
+    let msg = position(&b, x - 10.0, y + 1.0);
+    b.handle(GCS, &msg);
+    run(&mut b, 30.0);
+    let (x2, y2) = b.local();
+    assert!(
+        (x2 - (x - 10.0)).hypot(y2 - (y + 1.0)) < 3.0,
+        "at {x2},{y2}"
+    );
+    assert!(b.vessel.state.speed < 0.2, "{}", b.vessel.state.speed);
+}
+
 #[test]
 fn velocity_target_expires_and_setpoints_outside_guided_are_dropped() {
     let mut b = boat();
