@@ -50,6 +50,11 @@ async fn all_ready(s: &App, n: usize) {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_geojson_mission_runs_to_99_percent_and_serves_its_results() {
+    // 5×, not 10×: at 10× on this 2-core machine, busy, the boats' reports
+    // reached the planner up to 3 s of mission time late (0.3 s of wall
+    // time), which no real link does, and a boat acting on them could stop
+    // facing the edge for good (1 of 8 runs under three busy loops)
+    const K: f64 = 5.0;
     let srv = server(K).await;
     let http = srv.app.http_addr;
     let sim = boats(&srv.app, 5, K).await;
