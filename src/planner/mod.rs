@@ -126,8 +126,11 @@ pub const SHORE_HOLD_S: f64 = 2.0;
 /// How long the shore may hold a boat stopped against its method's wish
 /// before it may use the whole margin band to turn out, s.
 pub const TRAPPED_S: f64 = 3.0;
-/// What a trapped boat keeps from the shore while it turns out, m.
-pub const TRAPPED_KEEP: f64 = 0.5;
+/// What a trapped boat keeps from the shore while it turns out, m: less
+/// than [`SHORE_KEEP`] (at 0.5 m, the same, the escape did nothing, and
+/// live two boats stopped 4.5 m apart at an edge, each boxed in by the
+/// shore on one side and the other boat on the other, for 150 s).
+pub const TRAPPED_KEEP: f64 = 0.25;
 
 pub use crate::kinematics::{Observation, Vec2};
 
