@@ -255,11 +255,9 @@ fn position_guidance_sends_the_planners_speed() {
     assert_eq!(run.guided_speed(0, &g(1.0, false)), None, "velocity");
 }
 
-/// A boat within the keep of the shore (1.5 m of it, half the margin),
-/// aiming at the island: its setpoint keeps the keep. It was the shore
-/// point nearest the aim, and the autopilot drove onto the shore.
-#[test]
-fn a_boat_near_the_shore_is_led_off_it() {
+/// The island lake as exported, and a point west of the island's middle,
+/// 1 m off its shore (a boat there heading east heads onto it).
+fn off_the_island() -> (Resolved, Vec2) {
     let file = format!(
         "{}/tests/fixtures/island-lake.geojson",
         env!("CARGO_MANIFEST_DIR")
@@ -269,13 +267,21 @@ fn a_boat_near_the_shore_is_led_off_it() {
         .unwrap()
         .resolve()
         .unwrap();
-    let keep = 0.5 * r.shore_margin();
-    let shore = |p: Vec2| (r.nearest_edge(p) - p).norm();
-    // west of the island's middle, 1 m off its shore, heading east onto it
     let mut p = Vec2::new(12.0, -4.0);
-    while !r.on_water(p) || shore(p) < 1.0 {
+    while !r.on_water(p) || (r.nearest_edge(p) - p).norm() < 1.0 {
         p.x -= 0.01;
     }
+    (r, p)
+}
+
+/// A boat within the keep of the shore (1.5 m of it, half the margin),
+/// aiming at the island: its setpoint keeps the keep. It was the shore
+/// point nearest the aim, and the autopilot drove onto the shore.
+#[test]
+fn a_boat_near_the_shore_is_led_off_it() {
+    let (r, p) = off_the_island();
+    let keep = 0.5 * r.shore_margin();
+    let shore = |p: Vec2| (r.nearest_edge(p) - p).norm();
     let o = Observation {
         position: p,
         velocity: Vec2::new(0.5, 0.0),
@@ -311,21 +317,7 @@ fn a_boat_near_the_shore_is_led_off_it() {
 /// through the shore and went 1.8 m onto the land.
 #[test]
 fn a_stop_by_the_shore_is_the_boats_own_position() {
-    let file = format!(
-        "{}/tests/fixtures/island-lake.geojson",
-        env!("CARGO_MANIFEST_DIR")
-    );
-    let upload = crate::mission::spec::UploadOptions::default();
-    let r = crate::mission::spec::parse_upload(&std::fs::read(file).unwrap(), &upload)
-        .unwrap()
-        .resolve()
-        .unwrap();
-    let shore = |p: Vec2| (r.nearest_edge(p) - p).norm();
-    // west of the island's middle, 1 m off its shore, heading east onto it
-    let mut p = Vec2::new(12.0, -4.0);
-    while !r.on_water(p) || shore(p) < 1.0 {
-        p.x -= 0.01;
-    }
+    let (r, p) = off_the_island();
     let o = Observation {
         position: p,
         velocity: Vec2::new(0.3, 0.0),
