@@ -271,38 +271,37 @@ fn worst_margin(
 /// slow down as it turns; a straight stop would run it ashore), whichever
 /// is better, and the margin of the way out where it ends (see [`way_out`]).
 fn stop_margin(v: Vessel, h: f64, s: &ShoreReq<'_>) -> (f64, f64) {
-    // (on the water, the worse of the two margins, the stop, the way out)
-    let mut best = (
-        false,
-        f64::NEG_INFINITY,
-        f64::NEG_INFINITY,
-        f64::NEG_INFINITY,
-    );
+    // on the water first, then by the worse of the two margins
+    let rank =
+        |(stop, way): (f64, f64)| (stop >= 0.0, if stop >= 0.0 { stop.min(way) } else { stop });
+    let mut best: Option<(f64, f64)> = None;
     for h in [v.state.heading, h] {
+        // while no stop stays on the water, one already worse is given up
+        let bound = best.map_or(f64::NEG_INFINITY, |b| {
+            if b.0 < 0.0 { b.0 } else { f64::NEG_INFINITY }
+        });
         let mut v = v;
         let mut worst = f64::INFINITY;
         for _ in 0..200 {
-            if v.state.speed < 0.05 || (!best.0 && worst < best.2) {
+            if v.state.speed < 0.05 || worst < bound {
                 break;
             }
             v.step(h, 0.0);
             worst = worst.min((s.shore.distance)(Vec2::new(v.state.x, v.state.y)) - s.keep);
         }
-        let ok = worst >= 0.0;
-        let way = if ok {
+        let way = if worst >= 0.0 {
             way_out(&v, s)
         } else {
             f64::NEG_INFINITY
         };
-        let cand = (ok, if ok { worst.min(way) } else { worst }, worst, way);
-        if (cand.0, cand.1) > (best.0, best.1) {
-            best = cand;
+        if best.is_none_or(|b| rank((worst, way)) > rank(b)) {
+            best = Some((worst, way));
         }
-        if best.1 >= 0.0 {
+        if best.is_some_and(|b| b.0.min(b.1) >= 0.0) {
             break;
         }
     }
-    (best.2, best.3)
+    best.unwrap_or((f64::NEG_INFINITY, f64::NEG_INFINITY))
 }
 
 /// The better worst shore margin of a quarter turn to either side from a
@@ -377,6 +376,16 @@ pub fn filter_near_shore(
     others: &[Track],
     shore: Option<&Shore<'_>>,
 ) -> Filtered {
+    // what the boat does with a command: a stop that cannot turn it is a
+    // stop straight on
+    let does = |(h, u): (f64, f64)| {
+        if u < 0.05 && !sp.stop_turns {
+            (me.heading, u)
+        } else {
+            (h, u)
+        }
+    };
+    let nominal = does(nominal);
     let pass = Filtered {
         heading: nominal.0,
         speed: nominal.1,
@@ -437,16 +446,7 @@ pub fn filter_near_shore(
             hard.push(h);
         }
     }
-    // what the boat does with a command: a stop that cannot turn it is a
-    // stop straight on
-    let does = |(h, u): (f64, f64)| {
-        if u < 0.05 && !sp.stop_turns {
-            (me.heading, u)
-        } else {
-            (h, u)
-        }
-    };
-    let m0 = worst_margin(params, me, does(nominal), &preds, &req, &hard, steps, shore);
+    let m0 = worst_margin(params, me, nominal, &preds, &req, &hard, steps, shore);
     if m0.min() >= 0.0 {
         return pass;
     }
@@ -481,7 +481,7 @@ pub fn filter_near_shore(
                 continue; // every stop is the same stop straight on
             }
             let dpsi = d.to_radians();
-            let h = wrap_angle(nominal.0 + dpsi);
+            let (h, u) = does((wrap_angle(nominal.0 + dpsi), u));
             let cost = dpsi.abs()
                 + 1.5 * (u - nominal.1).abs() / u_max
                 + if dpsi > 0.0 { 0.15 } else { 0.0 };
@@ -490,7 +490,7 @@ pub fn filter_near_shore(
             }
             // one rollout for both requirements (the shore part, its
             // distances and stop, is the costly part and the same)
-            let ms = worst_margin(params, me, does((h, u)), &preds, &req, &hard, steps, shore);
+            let ms = worst_margin(params, me, (h, u), &preds, &req, &hard, steps, shore);
             if ms.min() >= 0.0 {
                 best = Some((cost, h, u));
                 continue;
@@ -510,10 +510,10 @@ pub fn filter_near_shore(
             }
         }
     }
-    let (h, u) = does(match best.or(best_hard) {
+    let (h, u) = match best.or(best_hard) {
         Some((_, h, u)) => (h, u),
         None => (fallback.3, fallback.4),
-    });
+    };
     Filtered {
         heading: h,
         speed: u,

@@ -416,8 +416,10 @@ impl Boat {
         }
     }
 
-    /// A new destination: ArduRover's `set_desired_location` starts the leg
-    /// where the boat is (its stopping point) unless the last one was reached.
+    /// A new destination: the leg starts where the boat is (ArduRover starts
+    /// it at the boat's stopping point, or at the last destination if that
+    /// was reached; a ground station streaming look-ahead points sees no
+    /// difference).
     pub(super) fn start_leg(&mut self) {
         self.arrived = false;
         self.leg_from = self.local();
