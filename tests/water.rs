@@ -188,3 +188,73 @@ async fn a_lake_with_an_island_is_covered_without_a_boat_ashore() {
     );
     drop(sim);
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_boats_own_fence_is_put_back_when_the_mission_ends() {
+    use usv_gcs::link::fence::FenceItem;
+    let bytes = fixture("island-lake.geojson");
+    let resolved = parse_upload(&bytes, &UploadOptions::default())
+        .unwrap()
+        .resolve()
+        .unwrap();
+    let srv = server(K).await;
+    let http = srv.app.http_addr;
+    let mut cfg = SimConfig::new(1, srv.app.mavlink_addr.unwrap());
+    cfg.speedup = K;
+    cfg.origin = resolved.frame.to_global(-45.0, 8.0);
+    let sim = usv_gcs::sim::SimFleet::spawn(cfg).await.unwrap();
+    let link = srv.app.link.clone();
+    wait_for("the boat with a position", 20.0, || {
+        link.vehicle(1)
+            .is_some_and(|v| v.position.is_some() && v.mode == rover::MANUAL)
+    })
+    .await;
+    // the operator's own fence, set as any ground station sets one: a
+    // circle round the whole lake and a keep-out far to the east
+    let own = vec![
+        FenceItem::InclusionCircle {
+            center: resolved.frame.to_global(0.0, 0.0),
+            radius_m: 250.0,
+        },
+        FenceItem::ExclusionCircle {
+            center: resolved.frame.to_global(180.0, 0.0),
+            radius_m: 20.0,
+        },
+    ];
+    link.set_fence(1, &own).await.unwrap();
+    assert_eq!(sim.boats[0].with(|b| b.param("FENCE_ENABLE")), Some(1.0));
+    // the lake as exported, nothing said of a fence: on for this water
+    let r = post(
+        http,
+        "/api/v1/missions?name=lake",
+        &serde_json::from_slice(&bytes).unwrap(),
+    )
+    .await;
+    assert_eq!(r.status, 201, "{}", String::from_utf8_lossy(&r.body));
+    let id = r.json()["id"].as_i64().unwrap();
+    let r = post(http, &format!("/api/v1/missions/{id}/start"), &json!({})).await;
+    assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
+    let ours = link.download_fence(1).await.unwrap();
+    assert_eq!(ours.len(), 2, "the lake and its island: {ours:?}");
+    assert!(
+        matches!(&ours[0], FenceItem::Inclusion { vertices } if vertices.len() > 4),
+        "{ours:?}"
+    );
+    let r = post(http, &format!("/api/v1/missions/{id}/abort"), &json!({})).await;
+    assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
+    let deadline = std::time::Instant::now() + Duration::from_secs(20);
+    let sent: Vec<FenceItem> = own.iter().map(FenceItem::as_sent).collect();
+    loop {
+        let back = link.download_fence(1).await;
+        let on = sim.boats[0].with(|b| b.param("FENCE_ENABLE"));
+        if back.as_ref().ok() == Some(&sent) && on == Some(1.0) {
+            break;
+        }
+        assert!(
+            std::time::Instant::now() < deadline,
+            "the boat's own fence not back: {back:?}, FENCE_ENABLE {on:?}"
+        );
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    drop(sim);
+}

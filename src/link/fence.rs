@@ -17,7 +17,7 @@ use mavlink::dialects::ardupilotmega::{
     MISSION_REQUEST_INT_DATA, MISSION_REQUEST_LIST_DATA, MavCmd, MavFrame, MavMessage,
     MavMissionResult, MavMissionType,
 };
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use tokio::sync::mpsc;
 
 use super::command::{CommandError, CommandOutcome};
@@ -29,7 +29,7 @@ use crate::geo::{LatLon, LocalFrame};
 pub const MAX_FENCE_ITEMS: usize = 1000;
 
 /// One fence element.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case")]
 pub enum FenceItem {
     /// The boat must stay inside (every inclusion, when there are several).
@@ -238,58 +238,75 @@ pub fn breached(fence: &[FenceItem], p: LatLon) -> bool {
     })
 }
 
-/// A transfer under way with one vehicle: its FENCE replies go here.
+/// A transfer under way with one vehicle: its replies of that kind go here.
 pub(crate) struct Transfer {
     sysid: u8,
+    kind: Kind,
     tx: mpsc::UnboundedSender<MavMessage>,
 }
 
-/// Hands a vehicle's mission-protocol reply about its fence (addressed to
-/// us, `own`) to the transfer waiting for it.
+/// What a transfer exchanges: the fence over the mission protocol, or a
+/// parameter (PARAM_REQUEST_READ / PARAM_VALUE).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Kind {
+    Fence,
+    Param,
+}
+
+/// Hands a vehicle's reply about its fence (mission protocol, addressed to
+/// us, `own`) or a parameter to the transfer waiting for it.
 pub(crate) fn route_reply(transfers: &mut Vec<Transfer>, own: u8, sys: u8, msg: &MavMessage) {
     if transfers.is_empty() {
         return;
     }
-    let fence = MavMissionType::MAV_MISSION_TYPE_FENCE;
-    let (target, kind) = match msg {
-        MavMessage::MISSION_ACK(m) => (m.target_system, m.mission_type),
-        MavMessage::MISSION_REQUEST_INT(m) => (m.target_system, m.mission_type),
-        MavMessage::MISSION_REQUEST(m) => (m.target_system, m.mission_type),
-        MavMessage::MISSION_COUNT(m) => (m.target_system, m.mission_type),
-        MavMessage::MISSION_ITEM_INT(m) => (m.target_system, m.mission_type),
+    let (target, mission) = match msg {
+        MavMessage::PARAM_VALUE(_) => (0, None),
+        MavMessage::MISSION_ACK(m) => (m.target_system, Some(m.mission_type)),
+        MavMessage::MISSION_REQUEST_INT(m) => (m.target_system, Some(m.mission_type)),
+        MavMessage::MISSION_REQUEST(m) => (m.target_system, Some(m.mission_type)),
+        MavMessage::MISSION_COUNT(m) => (m.target_system, Some(m.mission_type)),
+        MavMessage::MISSION_ITEM_INT(m) => (m.target_system, Some(m.mission_type)),
         _ => return,
     };
-    if kind != fence || (target != 0 && target != own) {
+    let kind = match mission {
+        None => Kind::Param,
+        Some(MavMissionType::MAV_MISSION_TYPE_FENCE) => Kind::Fence,
+        Some(_) => return,
+    };
+    if target != 0 && target != own {
         return;
     }
     transfers.retain(|t| !t.tx.is_closed());
-    for t in transfers.iter().filter(|t| t.sysid == sys) {
+    for t in transfers
+        .iter()
+        .filter(|t| t.sysid == sys && t.kind == kind)
+    {
         let _ = t.tx.send(msg.clone());
     }
 }
 
-/// One fence transfer: the vehicle's replies, and the last message sent
-/// (sent again when the vehicle is silent for the ack timeout).
-struct Session<'a> {
+/// One transfer: the vehicle's replies, and the last message sent (sent
+/// again when the vehicle is silent for the ack timeout).
+pub(crate) struct Session<'a> {
     link: &'a Link,
     sysid: u8,
-    target: (u8, u8),
-    action: &'static str,
+    pub(crate) target: (u8, u8),
+    action: String,
     rx: mpsc::UnboundedReceiver<MavMessage>,
 }
 
 impl Session<'_> {
-    fn error(&self, why: impl Into<String>) -> CommandError {
+    pub(crate) fn error(&self, why: impl Into<String>) -> CommandError {
         CommandError::Fence {
             sysid: self.sysid,
-            action: self.action.to_string(),
+            action: self.action.clone(),
             why: why.into(),
         }
     }
 
     /// Sends `msg`, then waits for a reply that `pick` takes, sending again
     /// after each silent ack timeout (command_tries in all).
-    async fn exchange<T>(
+    pub(crate) async fn exchange<T>(
         &mut self,
         msg: &MavMessage,
         mut pick: impl FnMut(&MavMessage) -> Option<Result<T, String>>,
@@ -321,7 +338,17 @@ impl Session<'_> {
 }
 
 impl Link {
-    fn session(&self, sysid: u8, action: &'static str) -> Result<Session<'_>, CommandError> {
+    fn session(&self, sysid: u8, action: &str) -> Result<Session<'_>, CommandError> {
+        self.session_of(sysid, action, Kind::Fence)
+    }
+
+    /// A transfer of `kind` with a vehicle (one of a kind at a time).
+    pub(crate) fn session_of(
+        &self,
+        sysid: u8,
+        action: &str,
+        kind: Kind,
+    ) -> Result<Session<'_>, CommandError> {
         let target = (sysid, {
             let st = lock(&self.inner.state);
             match st.fleet.get(sysid) {
@@ -335,19 +362,23 @@ impl Link {
         let (tx, rx) = mpsc::unbounded_channel();
         let mut st = lock(&self.inner.state);
         st.transfers.retain(|t| !t.tx.is_closed());
-        if st.transfers.iter().any(|t| t.sysid == sysid) {
+        if st
+            .transfers
+            .iter()
+            .any(|t| t.sysid == sysid && t.kind == kind)
+        {
             return Err(CommandError::Fence {
                 sysid,
                 action: action.to_string(),
-                why: "another fence transfer with it is under way".to_string(),
+                why: "another transfer of its fence is under way".to_string(),
             });
         }
-        st.transfers.push(Transfer { sysid, tx });
+        st.transfers.push(Transfer { sysid, kind, tx });
         Ok(Session {
             link: self,
             sysid,
             target,
-            action,
+            action: action.to_string(),
             rx,
         })
     }
@@ -470,26 +501,6 @@ impl Link {
                 why: format!("{other:?}"),
             }),
         }
-    }
-
-    /// Uploads `fence`, reads it back and checks it is what was sent, then
-    /// enables it: the fence is the boat's only when the read-back agrees.
-    pub async fn set_fence(&self, sysid: u8, fence: &[FenceItem]) -> Result<(), CommandError> {
-        self.upload_fence(sysid, fence).await?;
-        let back = self.download_fence(sysid).await?;
-        let sent: Vec<FenceItem> = fence.iter().map(FenceItem::as_sent).collect();
-        if back != sent {
-            return Err(CommandError::Fence {
-                sysid,
-                action: "read-back".to_string(),
-                why: format!(
-                    "{} element(s) read back, {} sent, and they differ",
-                    back.len(),
-                    sent.len()
-                ),
-            });
-        }
-        self.enable_fence(sysid, true).await
     }
 }
 

@@ -14,6 +14,7 @@ mod endpoint;
 pub mod fence;
 pub mod fleet;
 pub mod frame;
+pub mod own_fence;
 pub mod reports;
 pub mod routes;
 mod rx;

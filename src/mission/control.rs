@@ -14,6 +14,7 @@ use tokio::sync::{mpsc, oneshot, watch};
 use super::MissionError;
 use super::engage;
 use super::events::{EventBus, MissionEvent, Outcome, Published};
+use super::fence;
 use super::fleet::Fleet;
 use super::live::{LiveLog, MissionStatus, VesselStatus};
 use super::metrics::{RunReport, TICK_WINDOW, TickStats, lower_bound, overlap};
@@ -376,9 +377,7 @@ impl Control {
     /// state stored, a last status.
     async fn finish(&mut self, end: &End) {
         self.loiter_ours().await;
-        if self.run.resolved.fence().is_some() {
-            engage::clear_fence(&self.deps.fleet, &self.ours()).await;
-        }
+        fence::restore(&self.deps.fleet, &self.run.fences).await;
         self.snapshot(self.run.t);
         let (st, error) = match end {
             End::Completed => (MissionState::Completed, None),

@@ -9,6 +9,7 @@ use futures_util::future::BoxFuture;
 use tokio::sync::broadcast;
 
 use crate::link::fence::FenceItem;
+use crate::link::own_fence::OwnFence;
 use crate::link::{CommandError, Link, LinkEvent, Setpoint, VehicleState, VehicleView};
 
 /// A command's answer, to be awaited (owned: it can be spawned).
@@ -40,8 +41,14 @@ pub trait FleetPort: Send + Sync + 'static {
         let _ = fence;
         Box::pin(async move { Err(no_fence(sysid)) })
     }
-    /// Disables and clears the geofence.
-    fn clear_fence(&self, sysid: u8) -> Reply {
+    /// The geofence the boat has of its own, to be put back at the end.
+    fn own_fence(&self, sysid: u8) -> BoxFuture<'static, Result<OwnFence, CommandError>> {
+        Box::pin(async move { Err(no_fence(sysid)) })
+    }
+    /// Puts back the geofence the boat had (`OwnFence::default()`: none,
+    /// disabled).
+    fn restore_fence(&self, sysid: u8, own: OwnFence) -> Reply {
+        let _ = own;
         Box::pin(async move { Err(no_fence(sysid)) })
     }
 
@@ -100,11 +107,12 @@ impl FleetPort for Link {
         let link = self.clone();
         Box::pin(async move { link.set_fence(sysid, &fence).await })
     }
-    fn clear_fence(&self, sysid: u8) -> Reply {
+    fn own_fence(&self, sysid: u8) -> BoxFuture<'static, Result<OwnFence, CommandError>> {
         let link = self.clone();
-        Box::pin(async move {
-            link.enable_fence(sysid, false).await?;
-            link.clear_fence(sysid).await
-        })
+        Box::pin(async move { link.own_fence(sysid).await })
+    }
+    fn restore_fence(&self, sysid: u8, own: OwnFence) -> Reply {
+        let link = self.clone();
+        Box::pin(async move { link.restore_fence(sysid, &own).await })
     }
 }

@@ -14,6 +14,7 @@ use super::MissionError;
 use super::control::{Cmd, Control, Deps};
 use super::engage::{self, StartOptions};
 use super::events::{EventBus, MissionEvent, Outcome, Published};
+use super::fence;
 use super::fleet::Fleet;
 use super::live::{Live, LiveLog, LiveMeta, MissionStatus};
 use super::metrics::RunMetrics;
@@ -229,19 +230,20 @@ impl Missions {
         let sysids = engage::wait_ready(fleet, self.bus(), id, &sysids, opts).await?;
         let before = engage::states(fleet, &sysids);
         let sysids = engage::engage(fleet, &sysids, opts.partial).await?;
-        let (fenced, items, refused) = engage::fence(fleet, &resolved, &sysids).await;
-        if !refused.is_empty() {
-            engage::clear_fence(fleet, &fenced).await;
+        let fenced = fence::set(fleet, &resolved, &sysids).await;
+        if resolved.fence_required() && !fenced.refused.is_empty() {
+            fence::restore(fleet, &fenced.kept).await;
             engage::restore(fleet, &before).await;
-            return Err(MissionError::Vessel(engage::fence_refusals(&refused)));
+            return Err(MissionError::Vessel(fence::refusals(&fenced.refused)));
         }
         // the boats are engaged: if the start cannot be recorded (a full
         // disk, a concurrent change), they are put back as they were
         let vessels = serde_json::to_string(&sysids).unwrap_or_default();
-        let run_id = match self.store().start_run(id, &vessels).await {
+        let kept = fence::to_json(&fenced.kept);
+        let run_id = match self.store().start_run(id, &vessels, &kept).await {
             Ok(Some(run)) => run,
             failed => {
-                engage::clear_fence(fleet, &fenced).await;
+                fence::restore(fleet, &fenced.kept).await;
                 engage::restore(fleet, &before).await;
                 return Err(match failed {
                     Err(e) => e.into(),
@@ -255,17 +257,18 @@ impl Missions {
         };
         self.bus()
             .publish(Published::mission(id, started).in_run(run_id, None));
-        if items > 0 {
-            let fence = MissionEvent::Fence {
-                vessels: fenced,
-                items,
-                refused: refused
+        if fenced.items > 0 {
+            let event = MissionEvent::Fence {
+                vessels: fenced.vessels(),
+                items: fenced.items,
+                refused: fenced
+                    .refused
                     .iter()
                     .map(|(s, e)| format!("vessel {s}: {e}"))
                     .collect(),
             };
             self.bus()
-                .publish(Published::mission(id, fence).in_run(run_id, None));
+                .publish(Published::mission(id, event).in_run(run_id, None));
         }
         let planner = Planner::with_area(
             resolved.cfg.clone(),
@@ -273,7 +276,11 @@ impl Missions {
             resolved.area(),
             sysids.len(),
         );
-        self.spawn_loop(id, run_id, resolved, planner, sysids, Restored::start());
+        let from = Restored {
+            fences: fenced.kept,
+            ..Restored::start()
+        };
+        self.spawn_loop(id, run_id, resolved, planner, sysids, from);
         tracing::info!(mission = id, run = run_id, "mission started");
         Ok(())
     }
@@ -456,6 +463,7 @@ impl Missions {
                     .await?;
                 if let Some(run) = store.latest_run(id).await? {
                     store.end_run(run.id, MissionState::Aborted, "{}").await?;
+                    fence::restore(self.fleet(), &fence::from_json(run.fences.as_deref())).await;
                 }
                 let event = MissionEvent::Aborted(Outcome::default());
                 self.bus().publish(Published::mission(id, event));
@@ -528,6 +536,7 @@ impl Missions {
             }
         }
         from.released = released;
+        from.fences = fence::from_json(run.fences.as_deref());
         self.spawn_loop(id, run.id, resolved, planner, sysids, from);
         tracing::info!(mission = id, run = run.id, "mission resumed");
         Ok(())
@@ -580,7 +589,7 @@ fn restored(
         t: s.mission_time,
         metrics,
         cover_time: Some(cover),
-        released: Vec::new(),
+        ..Restored::default()
     };
     Ok((planner, from))
 }

@@ -14,6 +14,7 @@
 pub mod control;
 pub mod engage;
 pub mod events;
+pub mod fence;
 pub mod fleet;
 pub mod live;
 pub mod manager;

@@ -83,6 +83,8 @@ pub struct Restored {
     pub cover_time: Option<Vec<f32>>,
     /// Per boat: out of the mission, and why.
     pub released: Vec<Option<String>>,
+    /// The boats' own fences, put back when the run ends.
+    pub fences: Vec<super::fence::Kept>,
 }
 
 impl Restored {
@@ -106,6 +108,8 @@ pub struct RunState {
     pub paused: bool,
     /// Per boat: out of the mission, and why (someone else has it).
     pub released: Vec<Option<String>>,
+    /// The boats' own fences, put back when the run ends.
+    pub fences: Vec<super::fence::Kept>,
     /// Per boat: where it was planned this tick (local m).
     pub positions: Vec<Option<(f64, f64)>>,
     /// Each boat's last fresh observation (path length, the stale-boat
@@ -142,6 +146,7 @@ impl RunState {
             mut metrics,
             cover_time,
             mut released,
+            fences,
         } = from;
         metrics.path_m.resize(n, 0.0);
         released.resize(n, None);
@@ -155,6 +160,7 @@ impl RunState {
             cover_time: cover_time.unwrap_or_else(|| vec![f32::NAN; cells]),
             paused: false,
             released,
+            fences,
             positions: vec![None; n],
             last_obs: vec![None; n],
             speed_sent: vec![None; n],

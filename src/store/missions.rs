@@ -141,12 +141,13 @@ impl Store {
     }
 
     /// Starts a run: the mission goes from `draft` to `running` and its run
-    /// is inserted, together or not at all. None: the mission was no longer
-    /// a draft.
+    /// is inserted (with the boats' own fences to put back at its end),
+    /// together or not at all. None: the mission was no longer a draft.
     pub async fn start_run(
         &self,
         mission_id: i64,
         vessels: &str,
+        fences: &str,
     ) -> Result<Option<i64>, StoreError> {
         let mut tx = self.pool.begin().await?;
         if !to_running(&mut tx, mission_id, MissionState::Draft).await? {
@@ -154,11 +155,12 @@ impl Store {
             return Ok(None);
         }
         let r = sqlx::query(
-            "INSERT INTO runs (mission_id, started_ms, state, vessels) VALUES (?, ?, 'running', ?)",
+            "INSERT INTO runs (mission_id, started_ms, state, vessels, fences) VALUES (?, ?, 'running', ?, ?)",
         )
         .bind(mission_id)
         .bind(now_ms())
         .bind(vessels)
+        .bind(fences)
         .execute(&mut *tx)
         .await?;
         tx.commit().await?;
@@ -219,6 +221,7 @@ impl Store {
             state: parse_state(r.get("state")),
             vessels: r.get("vessels"),
             report: r.get("report"),
+            fences: r.get("fences"),
         }))
     }
 }

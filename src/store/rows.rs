@@ -24,6 +24,8 @@ pub struct RunRow {
     pub state: MissionState,
     pub vessels: String,
     pub report: Option<String>,
+    /// The boats' own fences to put back at the run's end (JSON), if any.
+    pub fences: Option<String>,
 }
 
 #[derive(Clone, Debug)]

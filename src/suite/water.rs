@@ -1,7 +1,8 @@
 //! `usv-gcs simulate --suite water`: every method on real-water areas as
 //! tools export them (a lake with an island as GeoJSON MultiPolygon, a
 //! harbour `.plan` with exclusion zones, a concave bay, MAVSDK's QGC
-//! survey plan, QGroundControl's KML polygon), n ∈ {3, 5}, with what boats
+//! survey plan, QGroundControl's KML polygon, a real OpenStreetMap lake),
+//! n ∈ {3, 5}, with what boats
 //! stay in the water by: the share of time and the farthest any boat was
 //! outside the water, and the closest any came to its edge.
 //!
@@ -21,7 +22,7 @@ use crate::simulate::{RunResult, RunSpec, SimulateError, Stat, Water, run_all};
 pub const FLEETS: [usize; 2] = [3, 5];
 
 /// The areas, as the files the tests use (`tests/fixtures`), built in.
-const AREAS: [(&str, &[u8]); 5] = [
+const AREAS: [(&str, &[u8]); 6] = [
     (
         "island-lake.geojson",
         include_bytes!("../../tests/fixtures/island-lake.geojson"),
@@ -43,6 +44,12 @@ const AREAS: [(&str, &[u8]); 5] = [
     (
         "qgc-GoodPolygon.kml",
         include_bytes!("../../tests/fixtures/exported/qgc-GoodPolygon.kml"),
+    ),
+    // a real OpenStreetMap lake (way 54228760, 9.5 ha, © OpenStreetMap
+    // contributors, ODbL), as another project exported it
+    (
+        "osm-ballaleshwar-lake.geojson",
+        include_bytes!("../../tests/fixtures/exported/osm-ballaleshwar-lake.geojson"),
     ),
 ];
 

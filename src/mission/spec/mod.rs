@@ -188,11 +188,13 @@ pub struct MissionSpec {
     /// shore is covered by sensing from farther out.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub shore_margin: Option<f64>,
-    /// The boats' own geofence for the run: uploaded at start (the water's
-    /// outline to stay in, its islands and keep-out zones to stay out of),
-    /// read back, enabled, and cleared at the end. Off unless `true` (a
-    /// live run still saw a boat breach it and RTL mid-mission, see issue
-    /// 14); with `true`, a boat that does not take it fails the start.
+    /// The boats' own geofence for the run: at start each boat's own fence
+    /// is read and kept, ours (the water's outline to stay in, its islands
+    /// and keep-out zones to stay out of) is uploaded, read back and
+    /// enabled, and at the end the boat's own is put back. Left out: on
+    /// for a polygon area, on the boats that take it (the `fence` event
+    /// names the others and why). `true`: for any area, and a boat that
+    /// does not take it fails the start. `false`: no fence.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub fence: Option<bool>,
 }
@@ -316,13 +318,18 @@ impl Resolved {
     }
 
     /// How far boats keep from the shore of a polygon area, m.
+    /// Whether a boat that does not take the fence fails the start.
+    pub fn fence_required(&self) -> bool {
+        self.spec.fence == Some(true)
+    }
+
     /// The autopilot fence for this mission's boats (None: none is set),
     /// see [`MissionSpec::fence`].
     pub fn fence(&self) -> Option<Vec<crate::link::fence::FenceItem>> {
         use crate::link::fence::FenceItem;
         match (self.spec.fence, &self.water) {
-            (Some(false) | None, _) => None,
-            (Some(true), Some(w)) => Some(w.fence(&self.frame)),
+            (Some(false), _) | (None, None) => None,
+            (Some(true) | None, Some(w)) => Some(w.fence(&self.frame)),
             (Some(true), None) => Some(vec![FenceItem::Inclusion {
                 vertices: self
                     .outline()
