@@ -37,6 +37,29 @@ impl Fenced {
     }
 }
 
+/// Whether a boat that does not take the fence fails the start.
+pub fn required(resolved: &Resolved) -> bool {
+    resolved.spec.fence == Some(true)
+}
+
+/// The fence for a mission's boats (None: none is set), see
+/// [`super::spec::MissionSpec::fence`]: a polygon area's water unless the
+/// mission says `false`; a rectangle only when it says `true`.
+pub fn items(resolved: &Resolved) -> Option<Vec<FenceItem>> {
+    match (resolved.spec.fence, &resolved.water) {
+        (Some(false), _) | (None, None) => None,
+        (Some(true) | None, Some(w)) => Some(w.fence(&resolved.frame)),
+        (Some(true), None) => Some(vec![FenceItem::Inclusion {
+            vertices: resolved
+                .outline()
+                .iter()
+                .take(4)
+                .map(|c| LatLon::new(c[1], c[0]))
+                .collect(),
+        }]),
+    }
+}
+
 /// How far the fence reaches from `from`, m (its inclusion vertices and
 /// circles' far edges).
 fn reach(items: &[FenceItem], from: LatLon) -> f64 {
@@ -105,7 +128,7 @@ async fn fence_one(
 /// touched (an inclusion fence enabled around a boat outside it breaches
 /// at once: ArduPilot would take its breach action at the start).
 pub async fn set(fleet: &Fleet, resolved: &Resolved, sysids: &[u8]) -> Fenced {
-    let Some(items) = resolved.fence() else {
+    let Some(items) = items(resolved) else {
         return Fenced::default();
     };
     let count = items.len();

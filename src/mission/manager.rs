@@ -231,7 +231,7 @@ impl Missions {
         let before = engage::states(fleet, &sysids);
         let sysids = engage::engage(fleet, &sysids, opts.partial).await?;
         let fenced = fence::set(fleet, &resolved, &sysids).await;
-        if resolved.fence_required() && !fenced.refused.is_empty() {
+        if fence::required(&resolved) && !fenced.refused.is_empty() {
             fence::restore(fleet, &fenced.kept).await;
             engage::restore(fleet, &before).await;
             return Err(MissionError::Vessel(fence::refusals(&fenced.refused)));

@@ -317,30 +317,6 @@ impl Resolved {
         }
     }
 
-    /// How far boats keep from the shore of a polygon area, m.
-    /// Whether a boat that does not take the fence fails the start.
-    pub fn fence_required(&self) -> bool {
-        self.spec.fence == Some(true)
-    }
-
-    /// The autopilot fence for this mission's boats (None: none is set),
-    /// see [`MissionSpec::fence`].
-    pub fn fence(&self) -> Option<Vec<crate::link::fence::FenceItem>> {
-        use crate::link::fence::FenceItem;
-        match (self.spec.fence, &self.water) {
-            (Some(false), _) | (None, None) => None,
-            (Some(true) | None, Some(w)) => Some(w.fence(&self.frame)),
-            (Some(true), None) => Some(vec![FenceItem::Inclusion {
-                vertices: self
-                    .outline()
-                    .iter()
-                    .take(4)
-                    .map(|c| crate::geo::LatLon::new(c[1], c[0]))
-                    .collect(),
-            }]),
-        }
-    }
-
     /// The islands and keep-out zones as closed `[lon, lat]` rings.
     pub fn keep_out_outlines(&self) -> Vec<Vec<[f64; 2]>> {
         self.water
