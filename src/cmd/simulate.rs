@@ -41,11 +41,16 @@ pub struct SimulateArgs {
     method: Vec<Method>,
     /// Run a whole suite instead: `standard` (every method, n ∈ {1,2,3,5,8,10},
     /// static 50 m and growing 30→50 m at 0.5 and 1.0 m/s, 20 seeds), or
-    /// `water` (every method on five real-water files, n ∈ {3,5}, 8 seeds:
-    /// time and distance outside the water, closest to the edge).
-    #[arg(long, value_parser = ["standard", "water"])]
+    /// `water` (every method on six real-water files, n ∈ {3,5}, 8 seeds:
+    /// time and distance outside the water, closest to the edge), or `wide`
+    /// (every method on 52 fixed points of fleets 1–30, squares, 1:4
+    /// rectangles, real water, d_s 3–10 m, d_c 5–40 m, growth 0–2 m/s,
+    /// 3 seeds: the live default's margin at each point).
+    #[arg(long, value_parser = ["standard", "water", "wide"])]
     suite: Option<String>,
-    /// Where the suite writes suite.md, suite.json, t99.svg and coverage.svg.
+    /// Where the suite writes its files (standard: suite.md, suite.json,
+    /// t99.svg, coverage.svg; water: water.md, water.json; wide: wide.md,
+    /// wide.json).
     #[arg(long, value_name = "DIR", requires = "suite")]
     out: Option<PathBuf>,
     /// Set a planner parameter, e.g. --set k1=0.05 (repeatable).
@@ -102,6 +107,33 @@ fn suite_bar() -> ProgressBar {
     bar
 }
 
+/// A suite's table and figures written as `<name>.md` and `<name>.json`
+/// in the output directory, and the table printed.
+fn write_suite(
+    out_dir: &std::path::Path,
+    name: &str,
+    md: &str,
+    json: Result<String, serde_json::Error>,
+    runs: usize,
+    wall_s: f64,
+) -> Result<(), Failure> {
+    write_in(out_dir, &format!("{name}.md"), md)?;
+    write_in(
+        out_dir,
+        &format!("{name}.json"),
+        &json.context("serialising the suite")?,
+    )?;
+    let out = std::io::stdout();
+    let mut out = out.lock();
+    writeln!(
+        out,
+        "{md}\n{runs} runs in {wall_s:.0} s; wrote {name}.md, {name}.json to {}",
+        out_dir.display()
+    )
+    .context("stdout")?;
+    Ok(())
+}
+
 /// `--suite water`: water.md and water.json in the output directory.
 fn water_suite_cmd(a: &SimulateArgs) -> Result<(), Failure> {
     let (out_dir, seeds, bar) = suite_setup(a, 8)?;
@@ -112,29 +144,37 @@ fn water_suite_cmd(a: &SimulateArgs) -> Result<(), Failure> {
         |n| bar.set_length(n as u64),
     )?;
     bar.finish_and_clear();
-    let md = r.markdown();
-    write_in(&out_dir, "water.md", &md)?;
-    write_in(
-        &out_dir,
-        "water.json",
-        &serde_json::to_string_pretty(&r).context("serialising the suite")?,
+    let runs = r.cells.iter().map(|c| c.runs).sum();
+    let json = serde_json::to_string_pretty(&r);
+    write_suite(&out_dir, "water", &r.markdown(), json, runs, r.wall_s)
+}
+
+/// `--suite wide`: wide.md and wide.json in the output directory.
+fn wide_suite_cmd(a: &SimulateArgs, base: &PlannerConfig) -> Result<(), Failure> {
+    let (out_dir, seeds, bar) = suite_setup(a, 3)?;
+    let r = usv_gcs::suite::wide::run(
+        base,
+        &Method::ALL,
+        seeds,
+        || bar.inc(1),
+        |n| bar.set_length(n as u64),
     )?;
-    let out = std::io::stdout();
-    let mut out = out.lock();
-    writeln!(
-        out,
-        "{md}\n{} runs in {:.0} s; wrote water.md, water.json to {}",
-        r.cells.iter().map(|c| c.runs).sum::<usize>(),
-        r.wall_s,
-        out_dir.display()
-    )
-    .context("stdout")?;
-    Ok(())
+    bar.finish_and_clear();
+    let runs = r
+        .rows
+        .iter()
+        .flat_map(|row| &row.entries)
+        .map(|e| e.runs)
+        .sum();
+    let json = serde_json::to_string_pretty(&r);
+    write_suite(&out_dir, "wide", &r.markdown(), json, runs, r.wall_s)
 }
 
 fn suite_cmd(a: &SimulateArgs, base: &PlannerConfig) -> Result<(), Failure> {
-    if a.suite.as_deref() == Some("water") {
-        return water_suite_cmd(a);
+    match a.suite.as_deref() {
+        Some("water") => return water_suite_cmd(a),
+        Some("wide") => return wide_suite_cmd(a, base),
+        _ => {}
     }
     let (out_dir, seeds, bar) = suite_setup(a, 20)?;
     let r = usv_gcs::suite::run(

@@ -6,6 +6,7 @@
 //! time for n = 5 (Fig. 7).
 
 pub mod water;
+pub mod wide;
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
