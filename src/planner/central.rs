@@ -1,8 +1,13 @@
 //! The `central` method: what a ground station can do because it knows
 //! every boat's position and the union of all maps.
 //!
-//! The final area's bounding box is cut into north–south lanes of width
-//! `w = W / ceil(W / (2·d_s·LANE_FACTOR))`; every grid cell belongs to one
+//! The final area's bounding box is cut into lanes of width
+//! `w = W / ceil(W / (2·d_s·LANE_FACTOR))` (W the box's side across them);
+//! they run along its longer side, the fewest turns, unless that gives
+//! fewer than two lanes a boat and the other way does not ([`lanes_run_east`]).
+//! Inside, everything is in lane coordinates: `x` across the lanes, `y`
+//! along them (north–south lanes: east and north; east–west lanes: the two
+//! swapped), so one allocation serves both. Every grid cell belongs to one
 //! lane point (its lane, its row). A lane point is *todo* while any active
 //! cell of it is uncovered in the union map, so the plan follows the area as
 //! it grows and whatever any boat has already seen. A *run* is a stretch of
@@ -46,7 +51,8 @@ pub const REPLAN_S: f64 = 5.0;
 /// rows trickle in at the lane ends), m.
 pub const MIN_RUN: f64 = 10.0;
 
-/// A boat's current run: lane, direction (+1 north, −1 south), the row it
+/// A boat's current run: lane, direction (+1 up the lane: north, or east
+/// for east–west lanes; −1 down it), the row it
 /// enters at, and the row its run ends at (when chosen).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Run {
@@ -65,14 +71,37 @@ pub enum Task {
     Hold,
 }
 
+/// Whether lanes of spacing at most `spacing` over a `w` × `h` box run
+/// east–west: along the longer side (the fewest turns, as coverage path
+/// planners choose a sweep direction), unless that gives fewer than
+/// `needed` lanes and the other way does not (`central` wants two a boat,
+/// else it leaves lanes for cells; the lawnmower one). A square:
+/// north–south.
+pub fn lanes_run_east(w: f64, h: f64, spacing: f64, needed: usize) -> bool {
+    let lanes = |across: f64| ((across / spacing).ceil() as usize).max(1);
+    let enough = |across: f64| lanes(across) >= needed;
+    if h > w {
+        // along the north–south side, unless only east–west has room
+        !enough(w) && enough(h)
+    } else {
+        w > h && (enough(w) || !enough(h))
+    }
+}
+
 /// The lanes and the allocation state.
 #[derive(Clone, Debug)]
 pub struct Central {
-    /// x of each lane's centre line.
+    /// Lane coordinate (across the lanes) of each lane's centre line.
     pub xs: Vec<f64>,
+    /// The lanes run east–west (lane coordinates are world (y, x)).
+    pub east: bool,
+    /// The lane of each grid column across the lanes (ix, or iy when east).
     lane_of_ix: Vec<usize>,
+    /// Rows along the lanes (ny, or nx when east), and where they start.
     ny: usize,
     y0: f64,
+    /// The grid's ny, to split a cell index.
+    grid_ny: usize,
     cell: f64,
     activation: Vec<f32>,
     /// Uncovered active cells per lane point (lane·ny + row), this tick.
@@ -87,27 +116,59 @@ pub struct Central {
 impl Central {
     pub fn new(area: &Area, d_s: f64, vessels: usize) -> Self {
         let g = area.geom;
-        let [x0, y0, x1, _] = area.final_outline();
+        let [wx0, wy0, wx1, wy1] = area.final_outline();
+        let spacing = 2.0 * d_s * LANE_FACTOR;
+        let east = lanes_run_east(wx1 - wx0, wy1 - wy0, spacing, 2 * vessels);
+        let (x0, x1, y0) = if east {
+            (wy0, wy1, wx0)
+        } else {
+            (wx0, wx1, wy0)
+        };
         let width = x1 - x0;
-        let m = ((width / (2.0 * d_s * LANE_FACTOR)).ceil() as usize).max(1);
+        let m = ((width / spacing).ceil() as usize).max(1);
         let w = width / m as f64;
         let xs = (0..m).map(|k| x0 + (k as f64 + 0.5) * w).collect();
-        let lane_of_ix = (0..g.nx)
-            .map(|ix| (((g.cx(ix) - x0) / w).floor() as usize).min(m - 1))
+        let (across, rows) = if east { (g.ny, g.nx) } else { (g.nx, g.ny) };
+        let centre = |k: usize| if east { g.cy(k) } else { g.cx(k) };
+        let lane_of_ix = (0..across)
+            .map(|k| (((centre(k) - x0) / w).floor() as usize).min(m - 1))
             .collect();
         Central {
             xs,
+            east,
             lane_of_ix,
-            ny: g.ny,
+            ny: rows,
             y0,
+            grid_ny: g.ny,
             cell: g.cell,
             activation: area.activation_times(),
-            todo: vec![0; m * g.ny],
+            todo: vec![0; m * rows],
             runs: vec![None; vessels],
             strips: vec![(0, m); vessels],
             present: vec![false; vessels],
             last_plan: f64::NEG_INFINITY,
         }
+    }
+
+    /// A world point in lane coordinates, and back (a swap is its own
+    /// inverse).
+    pub fn to_lane(&self, p: Vec2) -> Vec2 {
+        if self.east { Vec2::new(p.y, p.x) } else { p }
+    }
+
+    /// A world heading in lane coordinates (math angle), and back.
+    fn heading_to_lane(&self, h: f64) -> f64 {
+        if self.east {
+            wrap_angle(std::f64::consts::FRAC_PI_2 - h)
+        } else {
+            h
+        }
+    }
+
+    /// A cell's (column across the lanes, row along them).
+    fn lane_cell(&self, idx: usize) -> (usize, usize) {
+        let (ix, iy) = (idx / self.grid_ny, idx % self.grid_ny);
+        if self.east { (iy, ix) } else { (ix, iy) }
     }
 
     fn row_of(&self, y: f64) -> usize {
@@ -144,7 +205,7 @@ impl Central {
                 if idx >= g.cells() {
                     break;
                 }
-                let (ix, iy) = g.split(idx);
+                let (ix, iy) = self.lane_cell(idx);
                 self.todo[self.lane_of_ix[ix] * self.ny + iy] += 1;
             }
         }
@@ -167,7 +228,7 @@ impl Central {
         let mut work = vec![0u64; m];
         for (idx, t) in self.activation.iter().enumerate() {
             if t.is_finite() && !union.get(idx) {
-                work[self.lane_of_ix[idx / self.ny]] += 1;
+                work[self.lane_of_ix[self.lane_cell(idx).0]] += 1;
             }
         }
         // every lane weighs at least one cell, so strips stay defined
@@ -252,6 +313,11 @@ impl Central {
         out: &mut Vec<Task>,
     ) {
         self.recount(area, union);
+        let obs: Vec<Option<(Vec2, f64)>> = obs
+            .iter()
+            .map(|o| o.map(|(p, h)| (self.to_lane(p), self.heading_to_lane(h))))
+            .collect();
+        let obs = &obs[..];
         let positions: Vec<Option<Vec2>> = obs.iter().map(|o| o.map(|o| o.0)).collect();
         let present: Vec<bool> = obs.iter().map(|o| o.is_some()).collect();
         let growing = !area.is_final();
@@ -358,7 +424,7 @@ impl Central {
                 (None, _) => Task::Hold,
                 (Some(_), Some(r)) => Task::Sweep(r),
                 (Some((p, _)), None) => match self.waiting_point(i, p, t) {
-                    Some(w) => Task::Wait(w),
+                    Some(w) => Task::Wait(self.to_lane(w)),
                     None => Task::Hold,
                 },
             };
@@ -403,7 +469,7 @@ impl Central {
             if !(ta.is_finite() && (ta as f64) > t) {
                 continue;
             }
-            let (ix, iy) = (idx / self.ny, idx % self.ny);
+            let (ix, iy) = self.lane_cell(idx);
             let lane = self.lane_of_ix[ix];
             let x = Vec2::new(self.xs[lane], self.row_y(iy));
             let d = (x - p).norm() + (ta as f64 - t).max(0.0);
@@ -417,8 +483,10 @@ impl Central {
         best.or(any).map(|b| b.1)
     }
 
-    /// The line-of-sight heading of a sweep from position `p`.
+    /// The line-of-sight heading of a sweep from world position `p`, and
+    /// its aim (world).
     pub fn sweep_heading(&self, r: &Run, p: Vec2) -> (f64, Vec2) {
+        let p = self.to_lane(p);
         let x = self.xs[r.lane];
         let ye = self.row_y(r.entry);
         let yend = self.row_y(r.end) + r.dir as f64 * LOOK_AHEAD;
@@ -429,7 +497,7 @@ impl Central {
         };
         let aim = Vec2::new(x, y);
         let d = aim - p;
-        (d.y.atan2(d.x), aim)
+        (self.heading_to_lane(d.y.atan2(d.x)), self.to_lane(aim))
     }
 }
 
@@ -474,6 +542,51 @@ mod tests {
             let (a, b) = c.strip(i);
             assert!(r.lane >= a && r.lane < b, "boat {i} lane {}", r.lane);
             assert!(r.entry == 0 || r.entry == g.ny - 1);
+        }
+    }
+
+    #[test]
+    fn lanes_run_along_the_long_side_unless_the_boats_lack_room() {
+        assert!(lanes_run_east(160.0, 40.0, 9.5, 4));
+        assert!(!lanes_run_east(40.0, 160.0, 9.5, 4));
+        // 5 north–south lanes for 5 boats (10 wanted); 17 east–west ones
+        assert!(lanes_run_east(40.0, 160.0, 9.5, 10));
+        // neither has room for 20 boats: the long side
+        assert!(!lanes_run_east(40.0, 160.0, 9.5, 40));
+        assert!(!lanes_run_east(60.0, 60.0, 9.5, 4));
+    }
+
+    #[test]
+    fn east_west_lanes_are_swept_east_and_west() {
+        let mut cfg = PlannerConfig::default();
+        cfg.growth = 0.0;
+        cfg.area_final = crate::planner::Extent { w: 160.0, h: 40.0 };
+        cfg.area_initial = cfg.area_final;
+        let area = Area::from_config(&cfg);
+        let mut c = Central::new(&area, 5.0, 2);
+        assert!(c.east);
+        assert_eq!(c.xs.len(), 5, "40 m across / 9.5 m → 5 lanes");
+        let union = Bitset::new(area.geom.cells());
+        let (west, east) = (Vec2::new(-78.0, -15.0), Vec2::new(78.0, 15.0));
+        let obs = [Some((west, 0.0)), Some((east, std::f64::consts::PI))];
+        let mut out = Vec::new();
+        c.plan(0.0, &area, &union, &obs, &mut out);
+        for (i, p) in [west, east].into_iter().enumerate() {
+            let Task::Sweep(r) = out[i] else {
+                panic!("boat {i}: {:?}", out[i])
+            };
+            let (_, aim) = c.sweep_heading(&r, p);
+            // the aim is on the lane, ahead along it: east from the west
+            // end, west from the east end
+            let ahead = if i == 0 { 1.0 } else { -1.0 };
+            assert_eq!(r.dir as f64, ahead, "boat {i}: {r:?}");
+            assert!((aim.y - c.xs[r.lane]).abs() < 1e-9, "boat {i}: {aim:?}");
+            assert!((aim.x - p.x) * ahead > 0.0, "boat {i}: {aim:?}");
+            // once on the lane, the heading is along it
+            let on = Vec2::new(p.x + 5.0 * ahead, c.xs[r.lane]);
+            let (h, _) = c.sweep_heading(&r, on);
+            let want = if i == 0 { 0.0 } else { std::f64::consts::PI };
+            assert!(wrap_angle(h - want).abs() < 1e-6, "boat {i}: heading {h}");
         }
     }
 

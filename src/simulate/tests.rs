@@ -1,4 +1,5 @@
 use super::*;
+use crate::planner::Extent;
 
 #[test]
 fn seeds_and_areas_parse() {
@@ -109,4 +110,40 @@ fn water_initial_states_are_inside_the_outline() {
         w.initial_states(5, 7),
         "deterministic"
     );
+}
+
+/// The share of a run's track that goes east–west.
+fn east_west_share(method: Method, w: f64, h: f64, n: usize) -> f64 {
+    let mut cfg = PlannerConfig::default();
+    cfg.area_final = Extent { w, h };
+    cfg.area_initial = cfg.area_final;
+    cfg.growth = 0.0;
+    let mut spec = RunSpec::new(method, 1, n, cfg);
+    spec.trace = true;
+    spec.max_time = 300.0;
+    let (_, trace) = run(&spec).unwrap();
+    let (mut ew, mut ns) = (0.0, 0.0);
+    for pair in trace.windows(2) {
+        for (a, b) in pair[0].vessels.iter().zip(&pair[1].vessels) {
+            ew += (b.x - a.x).abs();
+            ns += (b.y - a.y).abs();
+        }
+    }
+    ew / (ew + ns).max(1e-9)
+}
+
+#[test]
+fn sweeps_run_along_the_long_side_whichever_way_it_lies() {
+    for method in [Method::Lawnmower, Method::Central] {
+        let wide = east_west_share(method, 160.0, 40.0, 2);
+        let tall = east_west_share(method, 40.0, 160.0, 2);
+        assert!(
+            wide > 0.75,
+            "{method} on 160 × 40: {wide:.2} of the track east–west"
+        );
+        assert!(
+            tall < 0.25,
+            "{method} on 40 × 160: {tall:.2} of the track east–west"
+        );
+    }
 }

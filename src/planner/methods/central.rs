@@ -1,4 +1,5 @@
-//! `central`: the union map cut into north–south lanes, a balanced
+//! `central`: the union map cut into lanes along the area's longer side
+//! (across it when that leaves boats without room), a balanced
 //! partition of the remaining work, runs allocated to boats and re-planned
 //! as the area grows and boats come and go. While the fleet is large
 //! against the lanes (n > m/2, BEYOND.md §M) it runs the cell cost on the
@@ -12,7 +13,7 @@ use crate::planner::mirror::MapEngine;
 use crate::planner::{Guidance, Observation, PlannerConfig, Vec2};
 
 pub(super) enum Central {
-    Lanes { lanes: Lanes, tasks: Vec<Task> },
+    Lanes { lanes: Box<Lanes>, tasks: Vec<Task> },
     Cells(Cells),
 }
 
@@ -23,6 +24,7 @@ pub(super) fn build<E: MapEngine>(cfg: &PlannerConfig, area: &Area, vessels: usi
     // (routed through water) do the work
     let (strategy, shared_map) = if area.water_map().is_none() && 2 * vessels <= lanes.xs.len() {
         let tasks = Vec::new();
+        let lanes = Box::new(lanes);
         (Central::Lanes { lanes, tasks }, false)
     } else {
         (Central::Cells(Cells::new(true)), true)

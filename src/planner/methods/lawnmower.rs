@@ -1,13 +1,21 @@
-//! The lawnmower baseline: the final area's width cut into lanes 2·d_s
-//! apart, a strip of lanes per boat, swept boustrophedon.
+//! The lawnmower baseline: the final area cut into lanes 2·d_s apart along
+//! its longer side (across it when that leaves a boat without a lane: the
+//! sweep direction [`crate::planner::central::lanes_run_east`] gives
+//! `central`, so a win over the baseline means something), a strip of
+//! lanes per boat, swept boustrophedon. The sweeps are planned in lane
+//! coordinates (x across the lanes, y along them: for east–west lanes the
+//! world's (y, x)).
 
 use super::{Built, Ctx, Slot, Strategy, steer};
+use crate::planner::central::lanes_run_east;
 use crate::planner::grid::{Area, WaterMap};
 use crate::planner::lawnmower::{Lane, Sweep, lane_positions, strip};
 use crate::planner::mirror::MapEngine;
-use crate::planner::{Guidance, Observation, PlannerConfig};
+use crate::planner::{Guidance, Observation, PlannerConfig, Vec2};
 
 pub(super) struct Lawnmower {
+    /// The lanes run east–west.
+    east: bool,
     lanes: Vec<f64>,
     /// On water with a shore: each lane's runs of navigable water.
     runs: Option<Vec<Lane>>,
@@ -16,13 +24,16 @@ pub(super) struct Lawnmower {
 }
 
 pub(super) fn build<E: MapEngine>(cfg: &PlannerConfig, area: &Area, vessels: usize) -> Built<E> {
-    let [x0, _, x1, _] = area.final_outline();
-    let lanes = lane_positions(x0, x1, 2.0 * cfg.d_s, vessels);
+    let [x0, y0, x1, y1] = area.final_outline();
+    let east = lanes_run_east(x1 - x0, y1 - y0, 2.0 * cfg.d_s, vessels);
+    let (a, b) = if east { (y0, y1) } else { (x0, x1) };
+    let lanes = lane_positions(a, b, 2.0 * cfg.d_s, vessels);
     let runs = area
         .water_map()
-        .map(|w| lanes.iter().map(|&x| (x, water_runs(w, x))).collect());
+        .map(|w| lanes.iter().map(|&x| (x, water_runs(w, x, east))).collect());
     Built {
         strategy: Box::new(Lawnmower {
+            east,
             runs,
             lanes,
             sweeps: vec![None; vessels],
@@ -34,9 +45,11 @@ pub(super) fn build<E: MapEngine>(cfg: &PlannerConfig, area: &Area, vessels: usi
 impl<E: MapEngine> Strategy<E> for Lawnmower {
     fn plan(&mut self, cx: &Ctx<'_, E>, _: &mut [Slot]) {
         let n = self.sweeps.len();
-        let [_, y0, _, y1] = cx.area.final_outline();
+        let [x0, y0, x1, y1] = cx.area.final_outline();
+        let (y0, y1) = if self.east { (x0, x1) } else { (y0, y1) };
         for i in 0..n {
             if let (Some(p), None) = (cx.positions[i], &self.sweeps[i]) {
+                let p = self.swap(p);
                 self.sweeps[i] = match &self.runs {
                     Some(runs) => Sweep::through(strip(runs, i, n), p),
                     None => Some(Sweep::new(strip(&self.lanes, i, n), y0, y1, p)),
@@ -49,8 +62,15 @@ impl<E: MapEngine> Strategy<E> for Lawnmower {
         let Some(sweep) = self.sweeps[i].as_mut() else {
             return steer(cx, i, o, slot);
         };
-        let h = sweep.heading(o.position);
-        let wp = sweep.waypoint();
+        let east = self.east;
+        let swap = |p: Vec2| if east { Vec2::new(p.y, p.x) } else { p };
+        let h = sweep.heading(swap(o.position));
+        let h = if east {
+            crate::planner::field::wrap_angle(std::f64::consts::FRAC_PI_2 - h)
+        } else {
+            h
+        };
+        let wp = swap(sweep.waypoint());
         let u = cx.cfg.u_max;
         Guidance {
             velocity: [u * h.cos(), u * h.sin()],
@@ -62,25 +82,38 @@ impl<E: MapEngine> Strategy<E> for Lawnmower {
     }
 
     fn target(&self, i: usize, _: &Slot, _: Option<Guidance>) -> Option<[f64; 2]> {
-        self.sweeps[i]
-            .as_ref()
-            .map(|w| [w.waypoint().x, w.waypoint().y])
+        self.sweeps[i].as_ref().map(|w| {
+            let p = self.swap(w.waypoint());
+            [p.x, p.y]
+        })
     }
 }
 
-/// The runs of navigable water along the lane at `x`, south to north, as
-/// the first and last cell centres of each (runs under 1 m dropped).
-fn water_runs(w: &WaterMap, x: f64) -> Vec<(f64, f64)> {
+impl Lawnmower {
+    /// A world point in lane coordinates, and back.
+    fn swap(&self, p: Vec2) -> Vec2 {
+        if self.east { Vec2::new(p.y, p.x) } else { p }
+    }
+}
+
+/// The runs of navigable water along the lane at `x` (lane coordinates:
+/// world y when the lanes run `east`), up the lane, as the first and last
+/// cell centres of each (runs under 1 m dropped).
+fn water_runs(w: &WaterMap, x: f64, east: bool) -> Vec<(f64, f64)> {
     let g = w.geom;
-    let ix = g.fx(x).floor().clamp(0.0, (g.nx - 1) as f64) as usize;
+    let (across, along) = if east { (g.ny, g.nx) } else { (g.nx, g.ny) };
+    let f = if east { g.fy(x) } else { g.fx(x) };
+    let k = f.floor().clamp(0.0, (across - 1) as f64) as usize;
+    let cell = |j: usize| if east { g.index(j, k) } else { g.index(k, j) };
+    let centre = |j: usize| if east { g.cx(j) } else { g.cy(j) };
     let mut runs = Vec::new();
     let mut open: Option<usize> = None;
-    for iy in 0..=g.ny {
-        let nav = iy < g.ny && w.is_navigable(g.index(ix, iy));
+    for iy in 0..=along {
+        let nav = iy < along && w.is_navigable(cell(iy));
         match (nav, open) {
             (true, None) => open = Some(iy),
             (false, Some(a)) => {
-                let (ya, yb) = (g.cy(a), g.cy(iy - 1));
+                let (ya, yb) = (centre(a), centre(iy - 1));
                 if yb - ya >= 1.0 {
                     runs.push((ya, yb));
                 }
