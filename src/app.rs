@@ -54,6 +54,8 @@ pub struct ServeConfig {
     pub sim_prearm_s: f64,
     pub sim_current_mps: f64,
     pub sim_gust_mps: f64,
+    /// Built-in boats start spread over a square of this side, m.
+    pub sim_spread_m: f64,
 }
 
 impl ServeConfig {
@@ -78,6 +80,7 @@ impl ServeConfig {
             sim_prearm_s: 0.0,
             sim_current_mps: 0.0,
             sim_gust_mps: 0.0,
+            sim_spread_m: crate::sim::SimConfig::DEFAULT_SPREAD_M,
         }
     }
 }
@@ -488,6 +491,7 @@ async fn built_in_boats(
     sc.current_mps = cfg.sim_current_mps;
     sc.current_to_deg = 90.0;
     sc.gust_mps = cfg.sim_gust_mps;
+    sc.spread_m = cfg.sim_spread_m;
     sc.validate().map_err(AppError::Config)?;
     sc.signing = signing;
     Ok(Some(SimFleet::spawn(sc).await.map_err(AppError::Sim)?))

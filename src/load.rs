@@ -26,6 +26,11 @@ pub struct LoadConfig {
     pub seconds: f64,
     /// Side of the static square mission, m.
     pub side_m: f64,
+    pub method: Method,
+    /// The safety filter (on in live missions).
+    pub safety: bool,
+    /// The boats start spread over a square of this side, m.
+    pub spread_m: f64,
 }
 
 /// CPU seconds (user + system) of this process, from /proc.
@@ -60,6 +65,7 @@ pub async fn run(cfg: LoadConfig) -> Result<serde_json::Value, String> {
         "127.0.0.1:0".parse().expect("literal"),
     ))];
     sc.sim = cfg.boats;
+    sc.sim_spread_m = cfg.spread_m;
     sc.token = Some("load-test-token-0123456789".into());
     let app = App::start(sc).await.map_err(|e| e.to_string())?;
     let http = app.http_addr;
@@ -87,13 +93,11 @@ pub async fn run(cfg: LoadConfig) -> Result<serde_json::Value, String> {
         growth: 0.0,
     };
     let spec = MissionSpec {
-        // the link, store and WebSocket load, not the safety filter's: a
-        // hundred boats bunched in 30 m make every boat's filter roll out all
-        // its candidates every tick (see the README)
-        planner: [("safety".to_string(), serde_json::Value::Bool(false))]
+        // as a live mission runs unless told otherwise: the safety filter on
+        planner: [("safety".to_string(), serde_json::Value::Bool(cfg.safety))]
             .into_iter()
             .collect(),
-        method: Method::Paper,
+        method: cfg.method,
         ..MissionSpec::new("load", Some(LatLon::new(22.5, 113.9)), area)
     };
     let id = app

@@ -10,9 +10,9 @@ use common::*;
 use serde_json::{Value, json};
 use usv_gcs::geo::LatLon;
 use usv_gcs::link::rover;
-use usv_gcs::mission::spec::{UploadOptions, parse_upload};
+use usv_gcs::mission::spec::{Resolved, UploadOptions, parse_upload};
 use usv_gcs::planner::Vec2;
-use usv_gcs::sim::SimConfig;
+use usv_gcs::sim::{SimConfig, SimFleet};
 
 /// Speed-up of the built-in boats. At 10× this machine's control tick has
 /// 10 ms of wall time and planning took up to 20 ms: the boats ran on
@@ -28,21 +28,28 @@ fn fixture(name: &str) -> Vec<u8> {
     .unwrap()
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_lake_with_an_island_is_covered_without_a_boat_ashore() {
+/// The island lake as exported, resolved, and a server with `n` built-in
+/// boats in the lake's western part, clear of the island, spread over a
+/// square of `spread` m.
+async fn island_lake_with(n: usize, spread: f64) -> (Vec<u8>, Resolved, Server, SimFleet) {
     let bytes = fixture("island-lake.geojson");
     let resolved = parse_upload(&bytes, &UploadOptions::default())
         .unwrap()
         .resolve()
         .unwrap();
     let srv = server(K).await;
-    let http = srv.app.http_addr;
-    // the boats start in the lake's western part, clear of the island
-    let mut cfg = SimConfig::new(4, srv.app.mavlink_addr.unwrap());
+    let mut cfg = SimConfig::new(n, srv.app.mavlink_addr.unwrap());
     cfg.speedup = K;
     cfg.origin = resolved.frame.to_global(-45.0, 8.0);
-    cfg.spread_m = 12.0;
-    let sim = usv_gcs::sim::SimFleet::spawn(cfg).await.unwrap();
+    cfg.spread_m = spread;
+    let sim = SimFleet::spawn(cfg).await.unwrap();
+    (bytes, resolved, srv, sim)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_lake_with_an_island_is_covered_without_a_boat_ashore() {
+    let (bytes, resolved, srv, sim) = island_lake_with(4, 12.0).await;
+    let http = srv.app.http_addr;
     let link = srv.app.link.clone();
     wait_for("boats with a position", 20.0, || {
         let v = link.vehicles();
@@ -192,17 +199,8 @@ async fn a_lake_with_an_island_is_covered_without_a_boat_ashore() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_boats_own_fence_is_put_back_when_the_mission_ends() {
     use usv_gcs::link::fence::FenceItem;
-    let bytes = fixture("island-lake.geojson");
-    let resolved = parse_upload(&bytes, &UploadOptions::default())
-        .unwrap()
-        .resolve()
-        .unwrap();
-    let srv = server(K).await;
+    let (bytes, resolved, srv, sim) = island_lake_with(1, 12.0).await;
     let http = srv.app.http_addr;
-    let mut cfg = SimConfig::new(1, srv.app.mavlink_addr.unwrap());
-    cfg.speedup = K;
-    cfg.origin = resolved.frame.to_global(-45.0, 8.0);
-    let sim = usv_gcs::sim::SimFleet::spawn(cfg).await.unwrap();
     let link = srv.app.link.clone();
     wait_for("the boat with a position", 20.0, || {
         link.vehicle(1)

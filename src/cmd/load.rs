@@ -17,6 +17,15 @@ pub struct LoadArgs {
     /// Side of the static square mission, m.
     #[arg(long, default_value_t = 500.0)]
     side: f64,
+    /// The mission's method (default: the live default).
+    #[arg(long, default_value_t = usv_gcs::planner::Method::Central)]
+    method: usv_gcs::planner::Method,
+    /// Turn the safety filter off (live missions have it on).
+    #[arg(long)]
+    no_safety: bool,
+    /// The boats start spread over a square of this side, m (default: bunched, 30 m).
+    #[arg(long, default_value_t = usv_gcs::sim::SimConfig::DEFAULT_SPREAD_M)]
+    spread: f64,
 }
 
 pub fn run(a: LoadArgs) -> Result<(), Failure> {
@@ -29,11 +38,20 @@ pub fn run(a: LoadArgs) -> Result<(), Failure> {
     if !(a.side.is_finite() && a.side >= 20.0 && a.side <= 2000.0) {
         return Err(usage(format!("--side {}: must be 20..=2000 m", a.side)));
     }
+    if !(a.spread.is_finite() && a.spread >= 0.0 && a.spread <= a.side) {
+        return Err(usage(format!(
+            "--spread {}: must be 0..=--side ({}) m",
+            a.spread, a.side
+        )));
+    }
     let cfg = usv_gcs::load::LoadConfig {
         boats: a.boats as usize,
         clients: a.clients as usize,
         seconds: a.seconds,
         side_m: a.side,
+        method: a.method,
+        safety: !a.no_safety,
+        spread_m: a.spread,
     };
     let out = runtime()?
         .block_on(usv_gcs::load::run(cfg))

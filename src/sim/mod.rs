@@ -67,6 +67,9 @@ pub struct SimConfig {
 }
 
 impl SimConfig {
+    /// The square boats start in, m: bunched as a fleet is at a slipway.
+    pub const DEFAULT_SPREAD_M: f64 = 30.0;
+
     pub fn new(boats: usize, gcs: SocketAddr) -> Self {
         SimConfig {
             boats,
@@ -78,7 +81,7 @@ impl SimConfig {
             latency_ms: 0,
             gps_noise_m: 0.0,
             first_sysid: 1,
-            spread_m: 30.0,
+            spread_m: Self::DEFAULT_SPREAD_M,
             boot_s: 1.0,
             gps_fix_s: 2.0,
             bind: if gcs.ip().is_loopback() {
