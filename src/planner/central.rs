@@ -3,8 +3,9 @@
 //!
 //! The final area's bounding box is cut into lanes of width
 //! `w = W / ceil(W / (2·d_s·LANE_FACTOR))` (W the box's side across them);
-//! they run along its longer side, the fewest turns, unless that gives
-//! fewer than two lanes a boat and the other way does not ([`lanes_run_east`]).
+//! they run the way whose sweep is shorter a boat — along the longer side,
+//! the fewer turns, unless the boats outnumber the lanes that way — among
+//! the ways with two lanes a boat ([`lanes_run_east`]).
 //! Inside, everything is in lane coordinates: `x` across the lanes, `y`
 //! along them (north–south lanes: east and north; east–west lanes: the two
 //! swapped), so one allocation serves both. Every grid cell belongs to one
@@ -71,21 +72,56 @@ pub enum Task {
     Hold,
 }
 
-/// Whether lanes of spacing at most `spacing` over a `w` × `h` box run
-/// east–west: along the longer side (the fewest turns, as coverage path
-/// planners choose a sweep direction), unless that gives fewer than
-/// `needed` lanes and the other way does not (`central` wants two a boat,
-/// else it leaves lanes for cells; the lawnmower one). A square:
-/// north–south.
-pub fn lanes_run_east(w: f64, h: f64, spacing: f64, needed: usize) -> bool {
-    let lanes = |across: f64| ((across / spacing).ceil() as usize).max(1);
-    let enough = |across: f64| lanes(across) >= needed;
-    if h > w {
-        // along the north–south side, unless only east–west has room
-        !enough(w) && enough(h)
+/// A U-turn between lanes costs about half a turning circle (the boats here
+/// turn on about 2.5 m) on top of the step across, m.
+const TURN_M: f64 = std::f64::consts::PI * 2.5;
+
+/// How long one boat's share of a sweep is, m: lanes `along` m long at most
+/// `spacing` apart across `across` m (at least `min_lanes` of them), shared
+/// by `vessels` boats, a U-turn between a boat's lanes. `whole`: each boat
+/// sweeps whole lanes (the lawnmower); else the work is shared evenly
+/// (`central` splits runs between boats).
+fn share_m(
+    across: f64,
+    along: f64,
+    spacing: f64,
+    vessels: usize,
+    min_lanes: usize,
+    whole: bool,
+) -> f64 {
+    let m = ((across / spacing).ceil() as usize).max(min_lanes).max(1);
+    let n = vessels.max(1);
+    let k = if whole {
+        m.div_ceil(n) as f64
     } else {
-        w > h && (enough(w) || !enough(h))
+        m as f64 / n as f64
+    };
+    k * along + (k - 1.0).max(0.0) * (spacing + TURN_M)
+}
+
+/// Whether the lanes run east–west over a `w` × `h` box: the way with the
+/// shorter sweep a boat ([`share_m`]) — along the longer side, the fewer
+/// turns, unless the boats outnumber the lanes that way — among the ways
+/// that give at least `needed` lanes (`central` wants two a boat, else it
+/// leaves lanes for cells). A tie (a square): north–south.
+fn runs_east(w: f64, h: f64, spacing: f64, vessels: usize, needed: usize, whole: bool) -> bool {
+    let lanes = |across: f64| ((across / spacing).ceil() as usize).max(1);
+    let (ns_ok, ew_ok) = (lanes(w) >= needed, lanes(h) >= needed);
+    if ns_ok != ew_ok {
+        return ew_ok;
     }
+    let min = if whole { vessels } else { 1 };
+    share_m(h, w, spacing, vessels, min, whole) < share_m(w, h, spacing, vessels, min, whole)
+}
+
+/// `central`'s lane direction (two lanes a boat wanted, work shared).
+pub fn lanes_run_east(w: f64, h: f64, spacing: f64, vessels: usize) -> bool {
+    runs_east(w, h, spacing, vessels, 2 * vessels, false)
+}
+
+/// The lawnmower's lane direction (a lane a boat at least, whole lanes).
+pub fn mower_runs_east(w: f64, h: f64, spacing: f64, vessels: usize) -> bool {
+    runs_east(w, h, spacing, vessels, 0, true)
 }
 
 /// The lanes and the allocation state.
@@ -118,7 +154,7 @@ impl Central {
         let g = area.geom;
         let [wx0, wy0, wx1, wy1] = area.final_outline();
         let spacing = 2.0 * d_s * LANE_FACTOR;
-        let east = lanes_run_east(wx1 - wx0, wy1 - wy0, spacing, 2 * vessels);
+        let east = lanes_run_east(wx1 - wx0, wy1 - wy0, spacing, vessels);
         let (x0, x1, y0) = if east {
             (wy0, wy1, wx0)
         } else {
@@ -547,13 +583,16 @@ mod tests {
 
     #[test]
     fn lanes_run_along_the_long_side_unless_the_boats_lack_room() {
-        assert!(lanes_run_east(160.0, 40.0, 9.5, 4));
-        assert!(!lanes_run_east(40.0, 160.0, 9.5, 4));
+        // two boats: along the long side, the fewest turns
+        assert!(lanes_run_east(160.0, 40.0, 9.5, 2));
+        assert!(!lanes_run_east(40.0, 160.0, 9.5, 2));
         // 5 north–south lanes for 5 boats (10 wanted); 17 east–west ones
-        assert!(lanes_run_east(40.0, 160.0, 9.5, 10));
-        // neither has room for 20 boats: the long side
-        assert!(!lanes_run_east(40.0, 160.0, 9.5, 40));
-        assert!(!lanes_run_east(60.0, 60.0, 9.5, 4));
+        assert!(lanes_run_east(40.0, 160.0, 9.5, 5));
+        assert!(!lanes_run_east(60.0, 60.0, 9.5, 2));
+        // the lawnmower: 20 boats on 160 × 40 m at 20 m spacing sweep one
+        // lane each, 40 m long north–south or 160 m long east–west
+        assert!(!mower_runs_east(160.0, 40.0, 20.0, 20));
+        assert!(mower_runs_east(160.0, 40.0, 20.0, 2));
     }
 
     #[test]

@@ -379,7 +379,7 @@ impl WideSuite {
         for r in self.rows.iter().filter(|r| !r.default_wins) {
             let p = &r.point;
             let by = match r.margin {
-                Some(m) => format!("{:+.0} % slower", (m - 1.0) * 100.0),
+                Some(m) => format!("{:+.1} % slower", (m - 1.0) * 100.0),
                 None => "did not reach 99 % where it did".to_string(),
             };
             out.push(format!(

@@ -1,13 +1,15 @@
 //! The lawnmower baseline: the final area cut into lanes 2·d_s apart along
-//! its longer side (across it when that leaves a boat without a lane: the
-//! sweep direction [`crate::planner::central::lanes_run_east`] gives
-//! `central`, so a win over the baseline means something), a strip of
+//! the way with the shorter sweep a boat (along its longer side, the fewer
+//! turns, unless the boats outnumber the lanes that way: the same rule
+//! that gives `central` its direction,
+//! [`crate::planner::central::mower_runs_east`], so a win over the
+//! baseline means something), a strip of
 //! lanes per boat, swept boustrophedon. The sweeps are planned in lane
 //! coordinates (x across the lanes, y along them: for east–west lanes the
 //! world's (y, x)).
 
 use super::{Built, Ctx, Slot, Strategy, steer};
-use crate::planner::central::lanes_run_east;
+use crate::planner::central::mower_runs_east;
 use crate::planner::grid::{Area, WaterMap};
 use crate::planner::lawnmower::{Lane, Sweep, lane_positions, strip};
 use crate::planner::mirror::MapEngine;
@@ -25,7 +27,7 @@ pub(super) struct Lawnmower {
 
 pub(super) fn build<E: MapEngine>(cfg: &PlannerConfig, area: &Area, vessels: usize) -> Built<E> {
     let [x0, y0, x1, y1] = area.final_outline();
-    let east = lanes_run_east(x1 - x0, y1 - y0, 2.0 * cfg.d_s, vessels);
+    let east = mower_runs_east(x1 - x0, y1 - y0, 2.0 * cfg.d_s, vessels);
     let (a, b) = if east { (y0, y1) } else { (x0, x1) };
     let lanes = lane_positions(a, b, 2.0 * cfg.d_s, vessels);
     let runs = area
