@@ -1,14 +1,10 @@
-// The README's lake pictures: `usv-gcs serve` with `usv-gcs sim` boats on a
-// lake uploaded as exported, started, and the dashboard photographed at a
-// coverage to docs/; the mission's figures at 99 % are printed.
+// The README's real-lake picture: `usv-gcs serve` with four `usv-gcs sim`
+// boats in the western part of the island lake (tests/fixtures), the lake
+// uploaded as exported (GeoJSON MultiPolygon with the island as a hole),
+// started, and the dashboard photographed at 70 % coverage to
+// docs/real-lake.png; the mission's figures at 99 % are printed.
 //
-//   cargo build && node tests/browser/lake-screenshot.mjs          # the island lake
-//   LAKE=osm cargo build && LAKE=osm node tests/browser/lake-screenshot.mjs
-//
-// The island lake (tests/fixtures, a GeoJSON MultiPolygon with the island
-// as a hole): four boats in its western part, at 70 %, docs/real-lake.png.
-// LAKE=osm: the OpenStreetMap lake (tests/fixtures/exported, way 54228760),
-// eight boats at its vertex centroid, at 50 %, docs/osm-lake.png.
+//   cargo build && node tests/browser/lake-screenshot.mjs
 //
 // Not part of the tests (tests/water.rs checks the same mission); it needs
 // Chromium (/usr/bin/chromium, or CHROMIUM=…) and playwright-core, as the
@@ -24,21 +20,7 @@ import { until } from './until.mjs';
 const root = join(dirname(fileURLToPath(import.meta.url)), '..', '..');
 const bin = process.env.USV_GCS_BIN || join(root, 'target', 'debug', 'usv-gcs');
 const dir = mkdtempSync(join(tmpdir(), 'usv-gcs-lake-'));
-const osm = process.env.LAKE === 'osm';
-const lakes = {
-  island: {
-    file: join('tests', 'fixtures', 'island-lake.geojson'), name: 'Island%20lake', boats: 4,
-    // the lake's vertex centroid is the mission frame; the boats start 45 m
-    // west and 8 m north of it, in open water clear of the island
-    origin: '47.362072,8.555403', shot: 0.7, png: 'real-lake.png', speedup: '10',
-  },
-  osm: {
-    file: join('tests', 'fixtures', 'exported', 'osm-ballaleshwar-lake.geojson'), name: 'Ballaleshwar%20Lake',
-    boats: 8, origin: '18.993354,73.111196', shot: 0.5, png: 'osm-lake.png', speedup: '5',
-  },
-};
-const lake = osm ? lakes.osm : lakes.island;
-const speedup = lake.speedup;
+const speedup = '10';
 
 const server = spawn(bin, ['serve', '--speedup', speedup, '--http', '127.0.0.1:0', '--mavlink', 'udpin:127.0.0.1:0',
   '--db', join(dir, 'lake.db'), '--no-default-mission'], { stdio: ['ignore', 'pipe', 'inherit'] });
@@ -49,8 +31,10 @@ try {
   const url = await until('the dashboard URL', () => (out.match(/dashboard: (http:\/\/[0-9.:]+)\//) || [])[1], 60000);
   const mav = await until('the MAVLink address', () => (out.match(/MAVLink: ([0-9.:]+)/) || [])[1], 10000);
   const token = await until('the API token', () => (out.match(/API token \(new[^:]*: ([0-9a-f]{64})/) || [])[1], 10000);
-  boats = spawn(bin, ['sim', '--boats', String(lake.boats), '--speedup', speedup, '--gcs', mav, '--prearm', '0',
-    '--origin', lake.origin], { stdio: 'ignore' });
+  // the lake's vertex centroid is the mission frame; the boats start 45 m
+  // west and 8 m north of it, in open water clear of the island
+  boats = spawn(bin, ['sim', '--boats', '4', '--speedup', speedup, '--gcs', mav, '--prearm', '0',
+    '--origin', '47.362072,8.555403'], { stdio: 'ignore' });
   const api = async (method, path, body) => {
     const r = await fetch(`${url}/api/v1${path}`, {
       method, headers: { Authorization: `Bearer ${token}`, 'Content-Type': 'application/json' }, body,
@@ -59,12 +43,13 @@ try {
     if (!r.ok) throw new Error(`${method} ${path}: ${r.status} ${text}`);
     return text ? JSON.parse(text) : null;
   };
-  await until(`${lake.boats} boats with a position`, async () => {
+  await until('four boats with a position', async () => {
     const v = await api('GET', '/vessels');
     const list = Array.isArray(v) ? v : v.vessels || [];
-    return list.length === lake.boats && list.every((b) => b.position);
+    return list.length === 4 && list.every((b) => b.position);
   }, 60000);
-  const m = await api('POST', `/missions?name=${lake.name}`, readFileSync(join(root, lake.file)));
+  const lake = readFileSync(join(root, 'tests', 'fixtures', 'island-lake.geojson'));
+  const m = await api('POST', '/missions?name=Island%20lake', lake);
   await api('POST', `/missions/${m.id}/start`, '{}');
   browser = await chromium.launch({
     executablePath: process.env.CHROMIUM || '/usr/bin/chromium',
@@ -75,13 +60,13 @@ try {
   page.on('dialog', (d) => (d.type() === 'prompt' ? d.accept(token) : d.accept()));
   await page.goto(`${url}/`);
   const status = () => api('GET', `/missions/${m.id}`);
-  await until(`${lake.shot * 100} % coverage`, async () => ((await status()).status?.coverage?.current ?? 0) >= lake.shot, 900000);
-  await page.screenshot({ path: join(root, 'docs', lake.png) });
-  console.log(`wrote docs/${lake.png}`);
+  await until('70 % coverage', async () => ((await status()).status?.coverage?.current ?? 0) >= 0.7, 600000);
+  await page.screenshot({ path: join(root, 'docs', 'real-lake.png') });
+  console.log('wrote docs/real-lake.png');
   const done = await until('the mission completed', async () => {
     const s = await status();
     return s.state === 'completed' && s;
-  }, 1800000);
+  }, 900000);
   const report = await api('GET', `/missions/${m.id}/report`);
   console.log(JSON.stringify({ state: done.state, report }, null, 1).slice(0, 4000));
 } finally {
