@@ -104,6 +104,36 @@ pub struct SuiteResult {
     pub wall_s: f64,
 }
 
+/// Runs every (point, method, seed) of a suite in parallel: `spec` builds
+/// point `p`'s run of a method and seed. Returns each (point, method
+/// index)'s runs, in point then method order.
+pub(crate) fn run_points(
+    points: usize,
+    methods: &[Method],
+    seeds: u64,
+    spec: impl Fn(usize, Method, u64) -> RunSpec,
+    progress: impl Fn() + Sync,
+    total: impl FnOnce(usize),
+) -> Result<BTreeMap<(usize, usize), Vec<RunResult>>, SimulateError> {
+    let mut specs = Vec::new();
+    let mut keys = Vec::new();
+    for p in 0..points {
+        for (mi, &m) in methods.iter().enumerate() {
+            for seed in 1..=seeds {
+                specs.push(spec(p, m, seed));
+                keys.push((p, mi));
+            }
+        }
+    }
+    total(specs.len());
+    let runs = run_all(&specs, progress)?;
+    let mut groups: BTreeMap<(usize, usize), Vec<RunResult>> = BTreeMap::new();
+    for ((r, _), key) in runs.into_iter().zip(keys) {
+        groups.entry(key).or_default().push(r);
+    }
+    Ok(groups)
+}
+
 /// Runs the suite: every scenario × fleet size × method × seed.
 // Long on purpose: the suite's grid of scenarios, runs and lower bounds, in order.
 pub fn run(
@@ -115,27 +145,21 @@ pub fn run(
 ) -> Result<SuiteResult, SimulateError> {
     let start = std::time::Instant::now();
     let scen = scenarios(base);
-    let mut specs = Vec::new();
-    let mut keys = Vec::new();
-    for (si, s) in scen.iter().enumerate() {
-        for &n in &FLEETS {
-            for &m in methods {
-                for seed in 1..=seeds {
-                    specs.push(RunSpec::new(m, seed, n, s.cfg.clone()));
-                    keys.push(si);
-                }
-            }
-        }
-    }
-    total(specs.len());
-    let runs = run_all(&specs, progress)?;
-    let mut groups: BTreeMap<(usize, usize, usize), Vec<RunResult>> = BTreeMap::new();
-    for ((r, _), si) in runs.into_iter().zip(keys) {
-        let mi = methods.iter().position(|&m| m == r.method).unwrap_or(0);
-        groups.entry((si, r.vessels, mi)).or_default().push(r);
-    }
+    let point = |p: usize| (p / FLEETS.len(), FLEETS[p % FLEETS.len()]);
+    let groups = run_points(
+        scen.len() * FLEETS.len(),
+        methods,
+        seeds,
+        |p, m, seed| {
+            let (si, n) = point(p);
+            RunSpec::new(m, seed, n, scen[si].cfg.clone())
+        },
+        progress,
+        total,
+    )?;
     let mut cells = Vec::new();
-    for ((si, n, mi), rs) in groups {
+    for ((p, mi), rs) in groups {
+        let (si, n) = point(p);
         let cfg = &scen[si].cfg;
         let final_cells = ((cfg.area_final.w / cfg.cell).round()
             * (cfg.area_final.h / cfg.cell).round()) as usize;

@@ -10,14 +10,13 @@
 //! its A* routing takes 10–30× a run on the 50 m square, and the standard
 //! suite's figures stay comparable across versions.
 
-use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::sync::Arc;
 
 use serde::Serialize;
 
 use crate::planner::Method;
-use crate::simulate::{RunResult, RunSpec, SimulateError, Stat, Water, run_all};
+use crate::simulate::{RunSpec, SimulateError, Stat, Water};
 
 pub const FLEETS: [usize; 2] = [3, 5];
 
@@ -107,29 +106,25 @@ pub fn run(
 ) -> Result<WaterSuite, SimulateError> {
     let start = std::time::Instant::now();
     let areas = areas().map_err(SimulateError::Init)?;
-    let (mut specs, mut keys) = (Vec::new(), Vec::new());
-    for (ai, (_, cfg, water)) in areas.iter().enumerate() {
-        for &n in &FLEETS {
-            for &m in methods {
-                for seed in 1..=seeds {
-                    let mut s = RunSpec::new(m, seed, n, cfg.clone());
-                    s.water = Some(water.clone());
-                    specs.push(s);
-                    keys.push(ai);
-                }
-            }
-        }
-    }
-    total(specs.len());
-    let runs = run_all(&specs, progress)?;
-    let mut groups: BTreeMap<(usize, usize, usize), Vec<RunResult>> = BTreeMap::new();
-    for ((r, _), ai) in runs.into_iter().zip(keys) {
-        let mi = methods.iter().position(|&m| m == r.method).unwrap_or(0);
-        groups.entry((ai, r.vessels, mi)).or_default().push(r);
-    }
+    let point = |p: usize| (p / FLEETS.len(), FLEETS[p % FLEETS.len()]);
+    let groups = super::run_points(
+        areas.len() * FLEETS.len(),
+        methods,
+        seeds,
+        |p, m, seed| {
+            let (ai, n) = point(p);
+            let (_, cfg, water) = &areas[ai];
+            let mut s = RunSpec::new(m, seed, n, cfg.clone());
+            s.water = Some(water.clone());
+            s
+        },
+        progress,
+        total,
+    )?;
     let cells = groups
         .into_iter()
-        .map(|((ai, n, mi), rs)| {
+        .map(|((p, mi), rs)| {
+            let (ai, n) = point(p);
             let out: Vec<_> = rs.iter().filter_map(|r| r.outside_water).collect();
             WaterCell {
                 area: areas[ai].0.to_string(),

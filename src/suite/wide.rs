@@ -10,7 +10,6 @@
 //! halves: `tune` (even ids) and `holdout` (odd ids). Planner changes are
 //! tuned on the first half only; the second says whether they generalise.
 
-use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::sync::Arc;
 
@@ -19,7 +18,7 @@ use rand_chacha::rand_core::{RngCore, SeedableRng};
 use serde::Serialize;
 
 use crate::planner::{Extent, Method, PlannerConfig};
-use crate::simulate::{RunResult, RunSpec, SimulateError, Stat, Water, run_all};
+use crate::simulate::{RunResult, RunSpec, SimulateError, Stat, Water};
 
 /// The method a live mission runs unless told otherwise.
 pub const DEFAULT: Method = Method::Central;
@@ -260,25 +259,20 @@ pub fn run(
 ) -> Result<WideSuite, SimulateError> {
     let start = std::time::Instant::now();
     let pts = points(base).map_err(SimulateError::Init)?;
-    let (mut specs, mut keys) = (Vec::new(), Vec::new());
-    for (pi, p) in pts.iter().enumerate() {
-        for &m in methods {
-            for seed in 1..=seeds {
-                let mut s = RunSpec::new(m, seed, p.vessels, p.cfg.clone());
-                s.water = p.water.clone();
-                s.max_time = MAX_TIME_S;
-                specs.push(s);
-                keys.push(pi);
-            }
-        }
-    }
-    total(specs.len());
-    let runs = run_all(&specs, progress)?;
-    let mut groups: BTreeMap<(usize, usize), Vec<RunResult>> = BTreeMap::new();
-    for ((r, _), pi) in runs.into_iter().zip(keys) {
-        let mi = methods.iter().position(|&m| m == r.method).unwrap_or(0);
-        groups.entry((pi, mi)).or_default().push(r);
-    }
+    let groups = super::run_points(
+        pts.len(),
+        methods,
+        seeds,
+        |pi, m, seed| {
+            let p = &pts[pi];
+            let mut s = RunSpec::new(m, seed, p.vessels, p.cfg.clone());
+            s.water = p.water.clone();
+            s.max_time = MAX_TIME_S;
+            s
+        },
+        progress,
+        total,
+    )?;
     let mut per_point: Vec<Vec<Entry>> = vec![Vec::new(); pts.len()];
     for ((pi, mi), rs) in groups {
         per_point[pi].push(entry(methods[mi], &rs));
