@@ -382,6 +382,37 @@ fn last_ring(area: &crate::planner::grid::Area) -> (usize, f64) {
     (ring, last as f64)
 }
 
+/// Runs every (point, method, seed) of a suite in parallel: `spec` builds
+/// point `p`'s run of a method and seed. Returns each (point, method
+/// index)'s runs, in point then method order.
+pub fn run_points(
+    points: usize,
+    methods: &[Method],
+    seeds: u64,
+    spec: impl Fn(usize, Method, u64) -> RunSpec,
+    progress: impl Fn() + Sync,
+    total: impl FnOnce(usize),
+) -> Result<std::collections::BTreeMap<(usize, usize), Vec<RunResult>>, SimulateError> {
+    let mut specs = Vec::new();
+    let mut keys = Vec::new();
+    for p in 0..points {
+        for (mi, &m) in methods.iter().enumerate() {
+            for seed in 1..=seeds {
+                specs.push(spec(p, m, seed));
+                keys.push((p, mi));
+            }
+        }
+    }
+    total(specs.len());
+    let runs = run_all(&specs, progress)?;
+    let mut groups: std::collections::BTreeMap<(usize, usize), Vec<RunResult>> =
+        std::collections::BTreeMap::new();
+    for ((r, _), key) in runs.into_iter().zip(keys) {
+        groups.entry(key).or_default().push(r);
+    }
+    Ok(groups)
+}
+
 /// Runs many specs in parallel on all cores, calling `progress` after each.
 pub fn run_all(
     specs: &[RunSpec],

@@ -8,13 +8,12 @@
 pub mod water;
 pub mod wide;
 
-use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
 use serde::Serialize;
 
 use crate::planner::{Extent, Method, PlannerConfig};
-use crate::simulate::{RunResult, RunSpec, SimulateError, Stat, run_all};
+use crate::simulate::{RunResult, RunSpec, SimulateError, Stat};
 
 pub const FLEETS: [usize; 6] = [1, 2, 3, 5, 8, 10];
 
@@ -104,36 +103,6 @@ pub struct SuiteResult {
     pub wall_s: f64,
 }
 
-/// Runs every (point, method, seed) of a suite in parallel: `spec` builds
-/// point `p`'s run of a method and seed. Returns each (point, method
-/// index)'s runs, in point then method order.
-pub(crate) fn run_points(
-    points: usize,
-    methods: &[Method],
-    seeds: u64,
-    spec: impl Fn(usize, Method, u64) -> RunSpec,
-    progress: impl Fn() + Sync,
-    total: impl FnOnce(usize),
-) -> Result<BTreeMap<(usize, usize), Vec<RunResult>>, SimulateError> {
-    let mut specs = Vec::new();
-    let mut keys = Vec::new();
-    for p in 0..points {
-        for (mi, &m) in methods.iter().enumerate() {
-            for seed in 1..=seeds {
-                specs.push(spec(p, m, seed));
-                keys.push((p, mi));
-            }
-        }
-    }
-    total(specs.len());
-    let runs = run_all(&specs, progress)?;
-    let mut groups: BTreeMap<(usize, usize), Vec<RunResult>> = BTreeMap::new();
-    for ((r, _), key) in runs.into_iter().zip(keys) {
-        groups.entry(key).or_default().push(r);
-    }
-    Ok(groups)
-}
-
 /// Runs the suite: every scenario × fleet size × method × seed.
 // Long on purpose: the suite's grid of scenarios, runs and lower bounds, in order.
 pub fn run(
@@ -146,7 +115,7 @@ pub fn run(
     let start = std::time::Instant::now();
     let scen = scenarios(base);
     let point = |p: usize| (p / FLEETS.len(), FLEETS[p % FLEETS.len()]);
-    let groups = run_points(
+    let groups = crate::simulate::run_points(
         scen.len() * FLEETS.len(),
         methods,
         seeds,

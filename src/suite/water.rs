@@ -107,7 +107,7 @@ pub fn run(
     let start = std::time::Instant::now();
     let areas = areas().map_err(SimulateError::Init)?;
     let point = |p: usize| (p / FLEETS.len(), FLEETS[p % FLEETS.len()]);
-    let groups = super::run_points(
+    let groups = crate::simulate::run_points(
         areas.len() * FLEETS.len(),
         methods,
         seeds,

@@ -259,7 +259,7 @@ pub fn run(
 ) -> Result<WideSuite, SimulateError> {
     let start = std::time::Instant::now();
     let pts = points(base).map_err(SimulateError::Init)?;
-    let groups = super::run_points(
+    let groups = crate::simulate::run_points(
         pts.len(),
         methods,
         seeds,
