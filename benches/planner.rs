@@ -3,7 +3,8 @@
 //! with peak heap memory; and a whole default `simulate` run.
 //!
 //! `cargo bench --bench planner` prints medians and ratios. Pass `quick` to
-//! shorten every measurement (`cargo bench --bench planner -- quick`).
+//! shorten every measurement (`cargo bench --bench planner -- quick`), and
+//! `filter` to run only the ticks with the safety filter on.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::hint::black_box;
@@ -185,8 +186,14 @@ fn with_filter(label: &str, n: usize, side: f64, ticks: usize, others: bool) {
     if !others {
         return;
     }
-    for m in [Method::Cells, Method::Central] {
+    for m in [
+        Method::Shared,
+        Method::Lawnmower,
+        Method::Cells,
+        Method::Central,
+    ] {
         let mut sc = Scene::new(n, side);
+        sc.cfg.safety = Some(true);
         let mut p: Planner<FastMaps> = Planner::new(sc.cfg.clone(), m, n).unwrap();
         let t = run_ticks(&mut sc, &mut p, 0, ticks);
         println!(
@@ -292,14 +299,21 @@ fn whole_run(reps: usize) {
 fn main() {
     let quick = std::env::args().any(|a| a == "quick");
     let s = |full: usize, q: usize| if quick { q } else { full };
+    // `filter`: only the per-method ticks with the safety filter on
+    let only_filter = std::env::args().any(|a| a == "filter");
     println!("planner tick = growth + sense + merge + target selection + control, all vessels\n");
-    case("(a)", 5, 50.0, s(301, 31), s(600, 100));
-    case("(b)", 20, 200.0, s(61, 11), s(600, 100));
-    case("(c)", 100, 1000.0, s(6, 3), s(300, 50));
-    println!();
+    if !only_filter {
+        case("(a)", 5, 50.0, s(301, 31), s(600, 100));
+        case("(b)", 20, 200.0, s(61, 11), s(600, 100));
+        case("(c)", 100, 1000.0, s(6, 3), s(300, 50));
+        println!();
+    }
     with_filter("(a)", 5, 50.0, s(600, 100), true);
     with_filter("(b)", 20, 200.0, s(600, 100), true);
-    with_filter("(c)", 100, 1000.0, s(300, 50), false);
+    with_filter("(c)", 100, 1000.0, s(300, 50), true);
+    if only_filter {
+        return;
+    }
     println!();
     for m in [Method::Paper, Method::Central] {
         real_water(m, s(600, 60));

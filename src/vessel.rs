@@ -149,14 +149,24 @@ impl Vessel {
         let steps = ((p.control_dt / SUBSTEP_S).round() as usize).max(1);
         let h = p.control_dt / steps as f64;
         let mut dist = 0.0;
+        // the heading's sine and cosine are carried from sub-step to
+        // sub-step by the rotation through h·r (its own sine and cosine by
+        // their series: |h·r| ≤ 0.02 rad, so the error is below 1e-15), and
+        // taken afresh at every control step; the rollouts of the safety
+        // filter run this loop tens of thousands of times a tick
+        let (mut sin, mut cos) = s.heading.sin_cos();
         for _ in 0..steps {
             let du = (p.u_max * s.throttle - s.speed) / p.surge_tau;
             let dr = (p.yaw_gain * (s.speed / p.u_max) * s.rudder - s.yaw_rate) / p.yaw_tau;
-            let (sin, cos) = s.heading.sin_cos();
             s.x += h * s.speed * cos;
             s.y += h * s.speed * sin;
             dist += h * s.speed.abs();
-            s.heading = wrap_angle(s.heading + h * s.yaw_rate);
+            let a = h * s.yaw_rate;
+            s.heading = wrap_small(s.heading + a);
+            let a2 = a * a;
+            let sa = a * (1.0 - a2 / 6.0 * (1.0 - a2 / 20.0));
+            let ca = 1.0 - a2 * (0.5 - a2 / 24.0);
+            (sin, cos) = (sin * ca + cos * sa, cos * ca - sin * sa);
             s.speed += h * du;
             s.yaw_rate += h * dr;
         }
@@ -169,10 +179,33 @@ impl Vessel {
     }
 }
 
+/// An angle a little outside (−π, π] (a heading plus one sub-step's turn)
+/// brought back into it; anything else by [`wrap_angle`].
+#[inline]
+fn wrap_small(a: f64) -> f64 {
+    use std::f64::consts::{PI, TAU};
+    if a > PI {
+        if a - TAU > -PI {
+            a - TAU
+        } else {
+            wrap_angle(a)
+        }
+    } else if a <= -PI {
+        if a + TAU <= PI {
+            a + TAU
+        } else {
+            wrap_angle(a)
+        }
+    } else {
+        a
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use proptest::prelude::*;
+    use std::f64::consts::PI;
 
     #[test]
     fn reaches_full_speed_and_turns_tightly() {
@@ -193,6 +226,57 @@ mod tests {
         );
         let radius = v.state.speed / v.state.yaw_rate;
         assert!((radius - 2.5).abs() < 0.1, "{radius}");
+    }
+
+    /// The sub-steps as eqs 3–4 write them, the heading's sine and cosine
+    /// taken afresh each time: what the carried rotation must reproduce.
+    fn step_reference(v: &mut Vessel, desired_heading: f64, desired_speed: f64) {
+        let p = v.params;
+        let s = &mut v.state;
+        let psi_e = wrap_angle(desired_heading - s.heading);
+        let d_cmd =
+            (p.heading_kp * psi_e - p.heading_kd * s.yaw_rate).clamp(-p.rudder_max, p.rudder_max);
+        s.rudder = (s.rudder + (d_cmd - s.rudder).clamp(-p.rudder_rate, p.rudder_rate))
+            .clamp(-p.rudder_max, p.rudder_max);
+        let u_d = desired_speed.clamp(0.0, p.u_max);
+        let e_cmd = (u_d / p.u_max + p.speed_kp * (u_d - s.speed)).clamp(0.0, p.throttle_max);
+        s.throttle = (s.throttle + (e_cmd - s.throttle).clamp(-p.throttle_rate, p.throttle_rate))
+            .clamp(0.0, p.throttle_max);
+        let steps = ((p.control_dt / SUBSTEP_S).round() as usize).max(1);
+        let h = p.control_dt / steps as f64;
+        for _ in 0..steps {
+            let du = (p.u_max * s.throttle - s.speed) / p.surge_tau;
+            let dr = (p.yaw_gain * (s.speed / p.u_max) * s.rudder - s.yaw_rate) / p.yaw_tau;
+            let (sin, cos) = s.heading.sin_cos();
+            s.x += h * s.speed * cos;
+            s.y += h * s.speed * sin;
+            s.heading = wrap_angle(s.heading + h * s.yaw_rate);
+            s.speed += h * du;
+            s.yaw_rate += h * dr;
+        }
+    }
+
+    #[test]
+    fn the_carried_rotation_follows_the_sub_steps_as_written() {
+        // full rudder both ways, through ±π many times, for 2 000 steps
+        let mut fast = Vessel::new(VesselParams::default(), 0.0, 0.0, 1.0, 0.5);
+        let mut slow = fast;
+        for k in 0..2000 {
+            let turn = if (k / 300) % 2 == 0 { 2.0 } else { -2.0 };
+            let (h, u) = (
+                fast.state.heading + turn,
+                if k % 500 < 450 { 2.0 } else { 0.0 },
+            );
+            fast.step(h, u);
+            step_reference(&mut slow, h, u);
+            let (a, b) = (fast.state, slow.state);
+            assert!(
+                (a.x - b.x).abs() < 1e-9 && (a.y - b.y).abs() < 1e-9,
+                "step {k}: {a:?} {b:?}"
+            );
+            assert!(wrap_angle(a.heading - b.heading).abs() < 1e-9, "step {k}");
+            assert!(a.heading > -PI && a.heading <= PI);
+        }
     }
 
     #[test]

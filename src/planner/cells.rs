@@ -12,7 +12,7 @@
 
 use super::Vec2;
 use super::field::wrap_angle;
-use super::grid::{Bitset, GridGeom};
+use super::grid::{Bitset, GridGeom, for_range_words, next_candidate, prev_candidate};
 
 /// Cross-lane distance factor α.
 pub const ALPHA: f64 = 1.5;
@@ -39,6 +39,8 @@ pub struct CellQuery<'a> {
 
 /// Summed-area table of the active, uncovered cells of one map:
 /// `sat[(ix)·(ny+1) + iy]` counts the cells with column < ix and row < iy.
+/// The exhaustive oracle's gain; [`select`] counts the box's bits instead.
+#[cfg(test)]
 pub fn summed_area(geom: &GridGeom, active: &Bitset, map: &Bitset, sat: &mut Vec<u32>) {
     let (nx, ny) = (geom.nx, geom.ny);
     sat.clear();
@@ -53,25 +55,60 @@ pub fn summed_area(geom: &GridGeom, active: &Bitset, map: &Bitset, sat: &mut Vec
     }
 }
 
+#[cfg(test)]
 fn box_count(sat: &[u32], ny: usize, ix0: usize, iy0: usize, ix1: usize, iy1: usize) -> u32 {
     // cells with ix0 <= ix < ix1, iy0 <= iy < iy1
     let w = ny + 1;
     sat[ix1 * w + iy1] + sat[ix0 * w + iy0] - sat[ix0 * w + iy1] - sat[ix1 * w + iy0]
 }
 
-/// The cost of cell `c` for the query (without the admissibility test).
-fn cost(geom: &GridGeom, sat: &[u32], q: &CellQuery, c: usize, half: usize) -> f64 {
+/// The active, uncovered cells of the box of `half` cells about cell `c`
+/// (clipped to the grid), and the box's full size: one popcount per column
+/// word, so a tick costs what the boxes it looks at cost, not the grid.
+fn box_bits(geom: &GridGeom, active: &[u64], map: &[u64], c: usize, half: usize) -> u32 {
+    let (ix, iy) = geom.split(c);
+    let (ix0, iy0) = (ix.saturating_sub(half), iy.saturating_sub(half));
+    let (ix1, iy1) = ((ix + half + 1).min(geom.nx), (iy + half + 1).min(geom.ny));
+    let mut n = 0;
+    for x in ix0..ix1 {
+        let base = x * geom.ny;
+        for_range_words(base + iy0, base + iy1 - 1, |w, m| {
+            n += (active[w] & !map[w] & m).count_ones();
+        });
+    }
+    n
+}
+
+/// The parts of a cell's cost that do not need the map: the lane-weighted
+/// distance, the turn to face it, the distance to the previous target.
+fn terms(geom: &GridGeom, q: &CellQuery, c: usize) -> (f64, f64, f64) {
     let x = geom.centre(c);
     let d = x - q.p;
     let dist = ((ALPHA * d.x).powi(2) + d.y * d.y).sqrt();
     let turn = wrap_angle(d.y.atan2(d.x) - q.heading).abs();
     let prev = q.prev_target.map_or(0.0, |t| (x - t).norm());
+    (dist, turn, prev)
+}
+
+/// The cost from its terms and the box's count of unseen cells.
+fn cost_of((dist, turn, prev): (f64, f64, f64), count: u32, half: usize) -> f64 {
+    let full = ((2 * half + 1) * (2 * half + 1)) as f64;
+    let gain = count as f64 / full;
+    dist + K_TURN * turn + K_PREV * prev - K_GAIN * gain
+}
+
+/// The cost of cell `c` for the query (without the admissibility test),
+/// its gain read from a summed-area table (the oracle's way).
+#[cfg(test)]
+fn cost(geom: &GridGeom, sat: &[u32], q: &CellQuery, c: usize, half: usize) -> f64 {
     let (ix, iy) = geom.split(c);
     let (ix0, iy0) = (ix.saturating_sub(half), iy.saturating_sub(half));
     let (ix1, iy1) = ((ix + half + 1).min(geom.nx), (iy + half + 1).min(geom.ny));
-    let full = ((2 * half + 1) * (2 * half + 1)) as f64;
-    let gain = box_count(sat, geom.ny, ix0, iy0, ix1, iy1) as f64 / full;
-    dist + K_TURN * turn + K_PREV * prev - K_GAIN * gain
+    cost_of(
+        terms(geom, q, c),
+        box_count(sat, geom.ny, ix0, iy0, ix1, iy1),
+        half,
+    )
 }
 
 fn admissible(
@@ -99,11 +136,207 @@ fn admissible(
     !voronoi || q.neighbours.iter().all(|n| (x - n).norm_squared() >= dp)
 }
 
-/// The best admissible cell, or None (hold). Scans every other cell in each
-/// direction first (the gain term is smooth), every cell if that finds
-/// none; drops the Voronoi condition, then the exclusions, if nothing is
-/// left.
-pub fn select(
+/// Slack of the lower bounds against rounding, m of cost.
+const EPS: f64 = 1e-9;
+
+/// One pass of the pruned search: the admissible cell of least cost among
+/// those with both indices multiples of `stride`, ties to the lower index —
+/// exactly what scanning them all would give. Columns are taken outward
+/// from the least of the column bound `α|Δx| + k_prev·|x − x_prev| − k_gain`
+/// (every cost in the column is at least that: it is convex in x, so the
+/// search stops when both fronts pass the best cost), rows outward from the
+/// boat's until their bound passes it; covered words are skipped whole.
+struct Pass<'a> {
+    geom: &'a GridGeom,
+    active: &'a Bitset,
+    map: &'a Bitset,
+    q: &'a CellQuery<'a>,
+    voronoi: bool,
+    stride: usize,
+    half: usize,
+}
+
+impl Pass<'_> {
+    fn col_lb(&self, ix: usize) -> f64 {
+        let x = self.geom.cx(ix);
+        let prev = self.q.prev_target.map_or(0.0, |t| (x - t.x).abs());
+        ALPHA * (x - self.q.p.x).abs() + K_PREV * prev - K_GAIN
+    }
+
+    fn run(&self) -> Option<(f64, usize)> {
+        let (g, s) = (self.geom, self.stride);
+        let last = (g.nx - 1) / s * s;
+        // the least column bound is next to a kink (the boat's x, the
+        // previous target's x)
+        let mut start = (f64::INFINITY, 0usize);
+        let kinks = [Some(self.q.p.x), self.q.prev_target.map(|t| t.x)];
+        for x in kinks.into_iter().flatten() {
+            let f = (g.fx(x) - 0.5).clamp(0.0, last as f64);
+            let below = (f / s as f64).floor() as usize * s;
+            for ix in [below, (below + s).min(last)] {
+                let lb = self.col_lb(ix);
+                if lb < start.0 || (lb == start.0 && ix < start.1) {
+                    start = (lb, ix);
+                }
+            }
+        }
+        let mut best = (f64::INFINITY, usize::MAX);
+        let (mut left, mut right) = (start.1 as isize, start.1 + s);
+        loop {
+            let l = (left >= 0).then(|| self.col_lb(left as usize));
+            let r = (right <= last).then(|| self.col_lb(right));
+            let go_left = match (l, r) {
+                (Some(a), Some(b)) => a <= b,
+                (Some(_), None) => true,
+                (None, Some(_)) => false,
+                (None, None) => break,
+            };
+            let (ix, lb) = if go_left {
+                (left as usize, l.unwrap_or(f64::INFINITY))
+            } else {
+                (right, r.unwrap_or(f64::INFINITY))
+            };
+            if lb > best.0 + EPS {
+                break;
+            }
+            if go_left {
+                left -= s as isize;
+            } else {
+                right += s;
+            }
+            self.column(ix, &mut best);
+        }
+        (best.1 != usize::MAX).then_some(best)
+    }
+
+    /// The column's candidates, upward then downward from the boat's row.
+    fn column(&self, ix: usize, best: &mut (f64, usize)) {
+        let (g, q) = (self.geom, self.q);
+        let x = g.cx(ix);
+        let ax = ALPHA * (x - q.p.x);
+        let base = q.prev_target.map_or(0.0, |t| K_PREV * (x - t.x).abs()) - K_GAIN;
+        // the neighbours' targets that can exclude a cell of this column
+        let ds = q.d_s;
+        let near: Vec<Vec2> = q
+            .excluded
+            .iter()
+            .filter(|e| (e.x - x).abs() <= ds + EPS)
+            .copied()
+            .collect();
+        let row_lb = |iy: usize| (ax * ax + (g.cy(iy) - q.p.y).powi(2)).sqrt() + base;
+        let from = ((g.fy(q.p.y) - 0.5).round().clamp(0.0, (g.ny - 1) as f64)) as usize;
+        let col0 = ix * g.ny;
+        let (yes, no) = (self.active.words(), self.map.words());
+        // upward: rows from..ny
+        let mut a = col0 + from;
+        while let Some(c) = next_candidate(yes, no, a, col0 + g.ny - 1) {
+            let iy = c - col0;
+            if row_lb(iy) > best.0 + EPS {
+                break;
+            }
+            a = c + 1;
+            if iy % self.stride == 0 {
+                self.consider(c, &near, best);
+            }
+        }
+        // downward: rows 0..from
+        if from == 0 {
+            return;
+        }
+        let mut b = col0 + from - 1;
+        while let Some(c) = prev_candidate(yes, no, col0, b) {
+            let iy = c - col0;
+            if row_lb(iy) > best.0 + EPS {
+                break;
+            }
+            if iy % self.stride == 0 {
+                self.consider(c, &near, best);
+            }
+            if c == col0 {
+                break;
+            }
+            b = c - 1;
+        }
+    }
+
+    /// Cell `c` (active, unseen) against the best so far: the cheap bounds
+    /// first, the admissibility tests, the box's count last.
+    fn consider(&self, c: usize, near: &[Vec2], best: &mut (f64, usize)) {
+        let (g, q) = (self.geom, self.q);
+        let x = g.centre(c);
+        let dp = (x - q.p).norm_squared();
+        let ds2 = q.d_s * q.d_s;
+        if dp <= ds2 {
+            return;
+        }
+        // the terms as [`terms`] computes them, the turn (an arctangent)
+        // only for a cell the distances leave in the running
+        let d = x - q.p;
+        let dist = ((ALPHA * d.x).powi(2) + d.y * d.y).sqrt();
+        let prev = q.prev_target.map_or(0.0, |t| (x - t).norm());
+        if dist + K_PREV * prev - K_GAIN > best.0 + EPS {
+            return;
+        }
+        let turn = wrap_angle(d.y.atan2(d.x) - q.heading).abs();
+        if dist + K_TURN * turn + K_PREV * prev - K_GAIN > best.0 + EPS {
+            return;
+        }
+        if near.iter().any(|e| (x - e).norm_squared() <= ds2) {
+            return;
+        }
+        if self.voronoi && !q.neighbours.iter().all(|n| (x - n).norm_squared() >= dp) {
+            return;
+        }
+        let count = box_bits(g, self.active.words(), self.map.words(), c, self.half);
+        let j = cost_of((dist, turn, prev), count, self.half);
+        if j < best.0 || (j == best.0 && c < best.1) {
+            *best = (j, c);
+        }
+    }
+}
+
+/// The best admissible cell, or None (hold). Searches every other cell in
+/// each direction first (the gain term is smooth), every cell if that
+/// finds none; drops the Voronoi condition, then the exclusions, if nothing
+/// is left. The current target is kept while admissible and within
+/// [`HYST`] of the best.
+pub fn select(geom: &GridGeom, active: &Bitset, map: &Bitset, q: &CellQuery) -> Option<usize> {
+    let half = ((q.d_s / geom.cell).round() as usize).max(1);
+    let no_excl = CellQuery {
+        excluded: &[],
+        ..*q
+    };
+    for (query, voronoi) in [(q, true), (q, false), (&no_excl, false)] {
+        for stride in [2usize, 1] {
+            let pass = Pass {
+                geom,
+                active,
+                map,
+                q: query,
+                voronoi,
+                stride,
+                half,
+            };
+            if let Some((jb, cb)) = pass.run() {
+                if let Some(cur) = q.current
+                    && admissible(geom, active, map, query, cur, voronoi)
+                {
+                    let count = box_bits(geom, active.words(), map.words(), cur, half);
+                    if cost_of(terms(geom, query, cur), count, half) <= jb + HYST {
+                        return Some(cur);
+                    }
+                }
+                return Some(cb);
+            }
+        }
+    }
+    None
+}
+
+/// [`select`] as it was first written: every candidate cell scanned, the
+/// gain from a summed-area table. The oracle the pruned search must equal.
+#[cfg(test)]
+pub fn select_exhaustive(
     geom: &GridGeom,
     active: &Bitset,
     map: &Bitset,
@@ -181,7 +414,8 @@ mod tests {
             excluded: &[],
             d_s: 5.0,
         };
-        let c = select(&geom, &active, &map, &sat, &q).unwrap();
+        let c = select(&geom, &active, &map, &q).unwrap();
+        assert_eq!(Some(c), select_exhaustive(&geom, &active, &map, &sat, &q));
         let x = geom.centre(c);
         assert!(x.y > 4.0 && x.x.abs() < 1.5, "ahead on the lane: {x:?}");
         // a neighbour to the north takes that half (local Voronoi)
@@ -190,7 +424,85 @@ mod tests {
             neighbours: &nb,
             ..q
         };
-        let c = select(&geom, &active, &map, &sat, &q2).unwrap();
+        let c = select(&geom, &active, &map, &q2).unwrap();
+        assert_eq!(Some(c), select_exhaustive(&geom, &active, &map, &sat, &q2));
         assert!(geom.centre(c).y < 6.0);
+    }
+
+    /// A map with blobs seen and an active area cut to a disk, or all.
+    fn scene(seed: u64, nx: usize, ny: usize) -> (GridGeom, Bitset, Bitset) {
+        let geom = GridGeom {
+            nx,
+            ny,
+            cell: 0.5,
+            x0: -3.0,
+            y0: 7.0,
+        };
+        let mut rng = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+        let mut next = move || {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            rng
+        };
+        let (mut active, mut map) = (Bitset::new(geom.cells()), Bitset::new(geom.cells()));
+        let round = next() % 2 == 0;
+        let blobs: Vec<(Vec2, f64)> = (0..next() % 12)
+            .map(|_| {
+                let c = geom.centre((next() % geom.cells() as u64) as usize);
+                (c, 1.0 + (next() % 80) as f64 / 10.0)
+            })
+            .collect();
+        let mid = geom.centre(geom.index(nx / 2, ny / 2));
+        for c in 0..geom.cells() {
+            let x = geom.centre(c);
+            if !round || (x - mid).norm() < 0.45 * (nx.min(ny) as f64) * geom.cell {
+                active.set(c);
+            }
+            if blobs.iter().any(|(b, r)| (x - b).norm() < *r) || next() % 50 == 0 {
+                map.set(c);
+            }
+        }
+        (geom, active, map)
+    }
+
+    use proptest::prelude::*;
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(400))]
+        /// The pruned search chooses what scanning every cell chooses:
+        /// any map, any boat (on the grid or off it), any neighbours,
+        /// exclusions, previous target and current cell.
+        #[test]
+        fn the_pruned_search_equals_the_exhaustive_scan(
+            seed in any::<u64>(),
+            nx in 1usize..70,
+            ny in 1usize..70,
+            p in (-10.0f64..40.0, 0.0f64..50.0),
+            heading in -3.2f64..3.2,
+            d_s in 0.4f64..6.0,
+            prev in proptest::option::of((-5.0f64..35.0, 5.0f64..45.0)),
+            nbs in proptest::collection::vec((-5.0f64..35.0, 5.0f64..45.0), 0..6),
+            excl in proptest::collection::vec((-5.0f64..35.0, 5.0f64..45.0), 0..4),
+            current in proptest::option::of(0usize..5000),
+        ) {
+            let (geom, active, map) = scene(seed, nx, ny);
+            let mut sat = Vec::new();
+            summed_area(&geom, &active, &map, &mut sat);
+            let nb: Vec<Vec2> = nbs.iter().map(|&(x, y)| Vec2::new(x, y)).collect();
+            let ex: Vec<Vec2> = excl.iter().map(|&(x, y)| Vec2::new(x, y)).collect();
+            let q = CellQuery {
+                p: Vec2::new(p.0, p.1),
+                heading,
+                prev_target: prev.map(|(x, y)| Vec2::new(x, y)),
+                current: current.filter(|&c| c < geom.cells()),
+                neighbours: &nb,
+                excluded: &ex,
+                d_s,
+            };
+            prop_assert_eq!(
+                select(&geom, &active, &map, &q),
+                select_exhaustive(&geom, &active, &map, &sat, &q)
+            );
+        }
     }
 }

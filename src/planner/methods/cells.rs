@@ -11,8 +11,6 @@ use crate::planner::mirror::MapEngine;
 pub(super) struct Cells {
     /// Every present boat counts as every boat's neighbour.
     everyone: bool,
-    /// Summed-area table of the uncovered cells, rebuilt each tick.
-    sat: Vec<u32>,
 }
 
 pub(super) fn build<E: MapEngine>(everyone: bool) -> Built<E> {
@@ -24,26 +22,17 @@ pub(super) fn build<E: MapEngine>(everyone: bool) -> Built<E> {
 
 impl Cells {
     pub(super) fn new(everyone: bool) -> Self {
-        Cells {
-            everyone,
-            sat: Vec::new(),
-        }
+        Cells { everyone }
     }
 
     /// The selection: every tick, every present vessel.
-    pub(super) fn select<E: MapEngine>(&mut self, cx: &Ctx<'_, E>, slots: &mut [Slot]) {
+    pub(super) fn select<E: MapEngine>(&self, cx: &Ctx<'_, E>, slots: &mut [Slot]) {
         let n = slots.len();
         let prev = previous_targets(slots);
         let geom = cx.area.geom;
-        let mut sat_done = false;
         for (i, slot) in slots.iter_mut().enumerate() {
             let Some(p) = cx.positions[i] else { continue };
             let map = cx.maps.map_bits(i);
-            // one map for all: one table a tick
-            if !(self.everyone && sat_done) {
-                cost::summed_area(&geom, cx.area.active(), &map, &mut self.sat);
-                sat_done = true;
-            }
             let all: Vec<usize>;
             let nbs: &[usize] = if self.everyone {
                 all = (0..n)
@@ -72,7 +61,7 @@ impl Cells {
                 excluded: &excluded,
                 d_s: cx.cfg.d_s,
             };
-            let chosen = cost::select(&geom, cx.area.active(), &map, &self.sat, &q);
+            let chosen = cost::select(&geom, cx.area.active(), &map, &q);
             drop(map);
             slot.adopt(chosen.map(|c| (c, geom.centre(c))), cx.t);
         }
