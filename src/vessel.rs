@@ -155,9 +155,13 @@ impl Vessel {
         // taken afresh at every control step; the rollouts of the safety
         // filter run this loop tens of thousands of times a tick
         let (mut sin, mut cos) = s.heading.sin_cos();
+        // the actuators are held over the sub-steps: their terms, and the
+        // divisions, once
+        let (thrust, inv_surge) = (p.u_max * s.throttle, 1.0 / p.surge_tau);
+        let (turn, inv_yaw) = (p.yaw_gain / p.u_max * s.rudder, 1.0 / p.yaw_tau);
         for _ in 0..steps {
-            let du = (p.u_max * s.throttle - s.speed) / p.surge_tau;
-            let dr = (p.yaw_gain * (s.speed / p.u_max) * s.rudder - s.yaw_rate) / p.yaw_tau;
+            let du = (thrust - s.speed) * inv_surge;
+            let dr = (turn * s.speed - s.yaw_rate) * inv_yaw;
             s.x += h * s.speed * cos;
             s.y += h * s.speed * sin;
             dist += h * s.speed.abs();

@@ -181,6 +181,10 @@ impl Pass<'_> {
             }
         }
         let mut best = (f64::INFINITY, usize::MAX);
+        let from = ((g.fy(self.q.p.y) - 0.5)
+            .round()
+            .clamp(0.0, (g.ny - 1) as f64)) as usize;
+        let mut near = Vec::new();
         let (mut left, mut right) = (start.1 as isize, start.1 + s);
         loop {
             let l = (left >= 0).then(|| self.col_lb(left as usize));
@@ -204,27 +208,28 @@ impl Pass<'_> {
             } else {
                 right += s;
             }
-            self.column(ix, &mut best);
+            self.column(ix, from, &mut near, &mut best);
         }
         (best.1 != usize::MAX).then_some(best)
     }
 
-    /// The column's candidates, upward then downward from the boat's row.
-    fn column(&self, ix: usize, best: &mut (f64, usize)) {
+    /// The column's candidates, upward then downward from the boat's row
+    /// `from`; `near` is room for the exclusions that reach the column.
+    fn column(&self, ix: usize, from: usize, near: &mut Vec<Vec2>, best: &mut (f64, usize)) {
         let (g, q) = (self.geom, self.q);
         let x = g.cx(ix);
         let ax = ALPHA * (x - q.p.x);
         let base = q.prev_target.map_or(0.0, |t| K_PREV * (x - t.x).abs()) - K_GAIN;
         // the neighbours' targets that can exclude a cell of this column
         let ds = q.d_s;
-        let near: Vec<Vec2> = q
-            .excluded
-            .iter()
-            .filter(|e| (e.x - x).abs() <= ds + EPS)
-            .copied()
-            .collect();
+        near.clear();
+        near.extend(
+            q.excluded
+                .iter()
+                .filter(|e| (e.x - x).abs() <= ds + EPS)
+                .copied(),
+        );
         let row_lb = |iy: usize| (ax * ax + (g.cy(iy) - q.p.y).powi(2)).sqrt() + base;
-        let from = ((g.fy(q.p.y) - 0.5).round().clamp(0.0, (g.ny - 1) as f64)) as usize;
         let col0 = ix * g.ny;
         let (yes, no) = (self.active.words(), self.map.words());
         // upward: rows from..ny
@@ -236,7 +241,7 @@ impl Pass<'_> {
             }
             a = c + 1;
             if iy % self.stride == 0 {
-                self.consider(c, &near, best);
+                self.consider(c, near, best);
             }
         }
         // downward: rows 0..from
@@ -250,7 +255,7 @@ impl Pass<'_> {
                 break;
             }
             if iy % self.stride == 0 {
-                self.consider(c, &near, best);
+                self.consider(c, near, best);
             }
             if c == col0 {
                 break;

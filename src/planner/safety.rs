@@ -101,14 +101,31 @@ pub fn own_state(
     }
 }
 
-/// Positions of a track over the horizon, one a control step.
+/// The sine and cosine of a small angle (a turn over one control step) by
+/// their series, to 1e-12 below 0.2 rad; larger ones exactly.
+#[inline]
+fn small_sin_cos(a: f64) -> (f64, f64) {
+    if a.abs() > 0.2 {
+        return a.sin_cos();
+    }
+    let a2 = a * a;
+    (
+        a * (1.0 - a2 / 6.0 * (1.0 - a2 / 20.0 * (1.0 - a2 / 42.0))),
+        1.0 - a2 / 2.0 * (1.0 - a2 / 12.0 * (1.0 - a2 / 30.0)),
+    )
+}
+
+/// Positions of a track over the horizon, one a control step: a constant
+/// turn, so the heading's direction is carried by one rotation.
 fn predict(t: &Track, dt: f64, steps: usize, out: &mut Vec<Vec2>) {
     out.clear();
-    let (mut p, mut h) = (t.p, t.heading);
+    let mut p = t.p;
+    let (mut s, mut c) = t.heading.sin_cos();
+    let (sd, cd) = small_sin_cos(t.yaw_rate * dt);
     for _ in 0..steps {
         if !t.stale {
-            h += t.yaw_rate * dt;
-            p += Vec2::new(h.cos(), h.sin()) * t.speed * dt;
+            (s, c) = (s * cd + c * sd, c * cd - s * sd);
+            p += Vec2::new(c, s) * t.speed * dt;
         }
         out.push(p);
     }
@@ -117,11 +134,13 @@ fn predict(t: &Track, dt: f64, steps: usize, out: &mut Vec<Vec2>) {
 /// The same track slowing to a stop over `STOP_S` (throttle and surge lag).
 fn predict_stopping(t: &Track, dt: f64, steps: usize, out: &mut Vec<Vec2>) {
     out.clear();
-    let (mut p, mut h) = (t.p, t.heading);
+    let mut p = t.p;
+    let (mut s, mut c) = t.heading.sin_cos();
     for k in 0..steps {
         let u = t.speed * (1.0 - (k + 1) as f64 * dt / STOP_S).max(0.0);
-        h += t.yaw_rate * dt * (u / t.speed.max(1e-9));
-        p += Vec2::new(h.cos(), h.sin()) * u * dt;
+        let (sd, cd) = small_sin_cos(t.yaw_rate * dt * (u / t.speed.max(1e-9)));
+        (s, c) = (s * cd + c * sd, c * cd - s * sd);
+        p += Vec2::new(c, s) * u * dt;
         out.push(p);
     }
 }
@@ -228,7 +247,16 @@ fn worst_margin(
         state: *me,
     };
     let commit = ((COMMIT_S / params.control_dt).ceil() as usize).clamp(1, steps);
-    let (mut worst, mut worst_hard) = (f64::INFINITY, f64::INFINITY);
+    // the least squared distance to each predicted path; the margins from
+    // them at the end (one square root a path, not one a step)
+    let mut least = [f64::INFINITY; 2 * (crate::planner::FILTER_NEAREST + 8)];
+    let mut least_many;
+    let least: &mut [f64] = if preds.len() <= least.len() {
+        &mut least[..preds.len()]
+    } else {
+        least_many = vec![f64::INFINITY; preds.len()];
+        &mut least_many
+    };
     let mut shore_worst = f64::INFINITY;
     let mut way_out = f64::INFINITY;
     let mut end = f64::INFINITY;
@@ -239,10 +267,8 @@ fn worst_margin(
         let p = Vec2::new(v.state.x, v.state.y);
         travelled += (p - prev).norm();
         prev = p;
-        for (j, pj) in preds.iter().enumerate() {
-            let d = (pj[k] - p).norm();
-            worst = worst.min(d - req[j]);
-            worst_hard = worst_hard.min(d - hard[j]);
+        for (l, pj) in least.iter_mut().zip(preds) {
+            *l = l.min((pj[k] - p).norm_squared());
         }
         let Some(s) = shore else { continue };
         if travelled <= s.shore.reach {
@@ -257,6 +283,12 @@ fn worst_margin(
     }
     if let Some(s) = shore {
         shore_worst = shore_worst.min(end - s.open);
+    }
+    let (mut worst, mut worst_hard) = (f64::INFINITY, f64::INFINITY);
+    for (j, l) in least.iter().enumerate() {
+        let d = l.sqrt();
+        worst = worst.min(d - req[j]);
+        worst_hard = worst_hard.min(d - hard[j]);
     }
     Margins {
         boats: worst,
@@ -401,12 +433,11 @@ pub fn filter_near_shore(
     let want = sp.safe_distance + sp.margin;
     // the shore within the boat's stopping distance always matters, however
     // near its aim: a new aim every tick must not carry it ashore
-    let stopping = stop_distance(params, me);
     let reach_shore;
     let shore = match shore {
         Some(s) => {
             reach_shore = Shore {
-                reach: s.reach.max(stopping + 1.0),
+                reach: s.reach.max(stop_distance(params, me) + 1.0),
                 ..*s
             };
             Some(shore_req(params, &reach_shore, (s.distance)(here)))
@@ -445,6 +476,28 @@ pub fn filter_near_shore(
             req.push(r);
             hard.push(h);
         }
+    }
+    // a path the boat cannot reach inside its requirement at any step, at
+    // full speed in any direction, cannot decide anything: left out (most
+    // of a crowd, and every check of a boat with no one near)
+    let mut k = 0;
+    for j in 0..preds.len() {
+        let reachable = preds[j]
+            .iter()
+            .enumerate()
+            .any(|(s, q)| (q - here).norm() - params.u_max * dt * (s + 1) as f64 <= req[j] + 0.05);
+        if reachable {
+            preds.swap(k, j);
+            req.swap(k, j);
+            hard.swap(k, j);
+            k += 1;
+        }
+    }
+    preds.truncate(k);
+    req.truncate(k);
+    hard.truncate(k);
+    if preds.is_empty() && shore.is_none() {
+        return pass;
     }
     let m0 = worst_margin(params, me, nominal, &preds, &req, &hard, steps, shore);
     if m0.min() >= 0.0 {

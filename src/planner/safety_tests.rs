@@ -233,3 +233,30 @@ fn a_boat_held_off_the_shore_can_still_turn_away_from_it() {
         v.state.speed
     );
 }
+
+#[test]
+fn predictions_carried_by_rotation_follow_the_heading_step_by_step() {
+    let t = Track {
+        p: Vec2::new(3.0, -2.0),
+        heading: 3.0,
+        speed: 1.7,
+        yaw_rate: 0.9,
+        radius: 0.0,
+        stale: false,
+    };
+    let (dt, steps) = (0.1, 300);
+    let (mut a, mut b) = (Vec::new(), Vec::new());
+    predict(&t, dt, steps, &mut a);
+    predict_stopping(&t, dt, steps, &mut b);
+    let (mut p, mut h) = (t.p, t.heading);
+    let (mut q, mut g) = (t.p, t.heading);
+    for k in 0..steps {
+        h += t.yaw_rate * dt;
+        p += Vec2::new(h.cos(), h.sin()) * t.speed * dt;
+        assert!((a[k] - p).norm() < 1e-9, "step {k}: {:?} {p:?}", a[k]);
+        let u = t.speed * (1.0 - (k + 1) as f64 * dt / STOP_S).max(0.0);
+        g += t.yaw_rate * dt * (u / t.speed);
+        q += Vec2::new(g.cos(), g.sin()) * u * dt;
+        assert!((b[k] - q).norm() < 1e-9, "step {k}: {:?} {q:?}", b[k]);
+    }
+}
