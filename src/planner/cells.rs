@@ -12,7 +12,7 @@
 
 use super::Vec2;
 use super::field::wrap_angle;
-use super::grid::{Bitset, GridGeom, for_range_words, next_candidate, prev_candidate};
+use super::grid::{Bitset, GridGeom, next_candidate_in, prev_candidate_in};
 
 /// Cross-lane distance factor α.
 pub const ALPHA: f64 = 1.5;
@@ -69,12 +69,20 @@ fn box_bits(geom: &GridGeom, active: &[u64], map: &[u64], c: usize, half: usize)
     let (ix, iy) = geom.split(c);
     let (ix0, iy0) = (ix.saturating_sub(half), iy.saturating_sub(half));
     let (ix1, iy1) = ((ix + half + 1).min(geom.nx), (iy + half + 1).min(geom.ny));
+    let unseen = |w: usize| active[w] & !map[w];
     let mut n = 0;
     for x in ix0..ix1 {
-        let base = x * geom.ny;
-        for_range_words(base + iy0, base + iy1 - 1, |w, m| {
-            n += (active[w] & !map[w] & m).count_ones();
-        });
+        // rows iy0..iy1 of column x: bits a..=b, in one word or two
+        let (a, b) = (x * geom.ny + iy0, x * geom.ny + iy1 - 1);
+        let (wa, wb) = (a / 64, b / 64);
+        let lo = u64::MAX << (a % 64);
+        let hi = u64::MAX >> (63 - b % 64);
+        n += if wa == wb {
+            (unseen(wa) & lo & hi).count_ones()
+        } else {
+            let mid: u32 = (wa + 1..wb).map(|w| unseen(w).count_ones()).sum();
+            (unseen(wa) & lo).count_ones() + mid + (unseen(wb) & hi).count_ones()
+        };
     }
     n
 }
@@ -185,6 +193,15 @@ impl Pass<'_> {
             .round()
             .clamp(0.0, (g.ny - 1) as f64)) as usize;
         let mut near = Vec::new();
+        // the current target's cell (or the candidate at its corner) first:
+        // usually the best or near it, its cost bounds the search at once
+        if let Some(cur) = self.q.current {
+            let (ix, iy) = g.split(cur);
+            let c = g.index(ix / s * s, iy / s * s);
+            if self.active.get(c) && !self.map.get(c) {
+                self.consider(c, self.q.excluded, &mut best);
+            }
+        }
         let (mut left, mut right) = (start.1 as isize, start.1 + s);
         loop {
             let l = (left >= 0).then(|| self.col_lb(left as usize));
@@ -232,31 +249,33 @@ impl Pass<'_> {
         let row_lb = |iy: usize| (ax * ax + (g.cy(iy) - q.p.y).powi(2)).sqrt() + base;
         let col0 = ix * g.ny;
         let (yes, no) = (self.active.words(), self.map.words());
+        // the rows a pass takes (every other one: those of the column's
+        // parity in each word)
+        let pick = match (self.stride, col0 % 2) {
+            (1, _) => u64::MAX,
+            (_, 0) => 0x5555_5555_5555_5555,
+            _ => 0xAAAA_AAAA_AAAA_AAAA,
+        };
+        debug_assert!(self.stride <= 2);
         // upward: rows from..ny
         let mut a = col0 + from;
-        while let Some(c) = next_candidate(yes, no, a, col0 + g.ny - 1) {
-            let iy = c - col0;
-            if row_lb(iy) > best.0 + EPS {
+        while let Some(c) = next_candidate_in(yes, no, a, col0 + g.ny - 1, pick) {
+            if row_lb(c - col0) > best.0 + EPS {
                 break;
             }
             a = c + 1;
-            if iy % self.stride == 0 {
-                self.consider(c, near, best);
-            }
+            self.consider(c, near, best);
         }
         // downward: rows 0..from
         if from == 0 {
             return;
         }
         let mut b = col0 + from - 1;
-        while let Some(c) = prev_candidate(yes, no, col0, b) {
-            let iy = c - col0;
-            if row_lb(iy) > best.0 + EPS {
+        while let Some(c) = prev_candidate_in(yes, no, col0, b, pick) {
+            if row_lb(c - col0) > best.0 + EPS {
                 break;
             }
-            if iy % self.stride == 0 {
-                self.consider(c, near, best);
-            }
+            self.consider(c, near, best);
             if c == col0 {
                 break;
             }

@@ -90,6 +90,13 @@ pub fn for_range_words(a: usize, b: usize, mut f: impl FnMut(usize, u64)) {
 /// The lowest bit index in `a..=b` set in `yes` and clear in `no`.
 #[inline]
 pub fn next_candidate(yes: &[u64], no: &[u64], a: usize, b: usize) -> Option<usize> {
+    next_candidate_in(yes, no, a, b, u64::MAX)
+}
+
+/// [`next_candidate`] among the bits of `pick` in each word (e.g. every
+/// other bit).
+#[inline]
+pub fn next_candidate_in(yes: &[u64], no: &[u64], a: usize, b: usize, pick: u64) -> Option<usize> {
     if a > b {
         return None;
     }
@@ -97,7 +104,7 @@ pub fn next_candidate(yes: &[u64], no: &[u64], a: usize, b: usize) -> Option<usi
     for w in wa..=wb {
         let lo = if w == wa { a % 64 } else { 0 };
         let hi = if w == wb { b % 64 } else { 63 };
-        let mask = (u64::MAX >> (63 - hi)) & (u64::MAX << lo);
+        let mask = (u64::MAX >> (63 - hi)) & (u64::MAX << lo) & pick;
         let bits = yes[w] & !no[w] & mask;
         if bits != 0 {
             return Some(w * 64 + bits.trailing_zeros() as usize);
@@ -109,6 +116,12 @@ pub fn next_candidate(yes: &[u64], no: &[u64], a: usize, b: usize) -> Option<usi
 /// The highest bit index in `a..=b` set in `yes` and clear in `no`.
 #[inline]
 pub fn prev_candidate(yes: &[u64], no: &[u64], a: usize, b: usize) -> Option<usize> {
+    prev_candidate_in(yes, no, a, b, u64::MAX)
+}
+
+/// [`prev_candidate`] among the bits of `pick` in each word.
+#[inline]
+pub fn prev_candidate_in(yes: &[u64], no: &[u64], a: usize, b: usize, pick: u64) -> Option<usize> {
     if a > b {
         return None;
     }
@@ -116,7 +129,7 @@ pub fn prev_candidate(yes: &[u64], no: &[u64], a: usize, b: usize) -> Option<usi
     for w in (wa..=wb).rev() {
         let lo = if w == wa { a % 64 } else { 0 };
         let hi = if w == wb { b % 64 } else { 63 };
-        let mask = (u64::MAX >> (63 - hi)) & (u64::MAX << lo);
+        let mask = (u64::MAX >> (63 - hi)) & (u64::MAX << lo) & pick;
         let bits = yes[w] & !no[w] & mask;
         if bits != 0 {
             return Some(w * 64 + 63 - bits.leading_zeros() as usize);

@@ -13,7 +13,9 @@ pub use area::{Area, CellRect, ring_grid};
 pub use water::{WaterMap, rasterise};
 
 use super::Vec2;
-pub use bitset::{Bitset, for_range_words, next_candidate, prev_candidate};
+pub use bitset::{
+    Bitset, for_range_words, next_candidate, next_candidate_in, prev_candidate, prev_candidate_in,
+};
 pub use polygon::{
     point_in_polygon, polygon_area, polygon_centroid, segments_intersect, self_intersection,
 };
