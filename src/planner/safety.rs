@@ -228,20 +228,61 @@ fn shore_req<'a>(params: &VesselParams, shore: &'a Shore<'a>, now: f64) -> Shore
     }
 }
 
+/// How much a pair already closer than `safe_distance` must open over the
+/// horizon (against the other's prediction; both boats run the filter, so
+/// the pair opens by about twice this), m.
+pub const OPEN_M: f64 = 1.0;
+
+/// The predicted paths of the others and what each must keep: `req` at
+/// every step, its `hard` part when nothing keeps it all, and `open` at the
+/// end of the horizon (`-∞` but for a pair to open).
+#[derive(Default)]
+struct Paths {
+    preds: Vec<Vec<Vec2>>,
+    req: Vec<f64>,
+    hard: Vec<f64>,
+    open: Vec<f64>,
+}
+
+impl Paths {
+    fn push(&mut self, path: Vec<Vec2>, req: f64, hard: f64, open: f64) {
+        self.preds.push(path);
+        self.req.push(req);
+        self.hard.push(hard);
+        self.open.push(open);
+    }
+
+    /// Keeps the paths `keep(path, req)` holds for, in order.
+    fn retain(&mut self, keep: impl Fn(&[Vec2], f64) -> bool) {
+        let mut k = 0;
+        for j in 0..self.preds.len() {
+            if keep(&self.preds[j], self.req[j]) {
+                self.preds.swap(k, j);
+                self.req.swap(k, j);
+                self.hard.swap(k, j);
+                self.open.swap(k, j);
+                k += 1;
+            }
+        }
+        self.preds.truncate(k);
+        self.req.truncate(k);
+        self.hard.truncate(k);
+        self.open.truncate(k);
+    }
+}
+
 /// The worst margins (distance − requirement) of one rollout of `cmd`: to
 /// the other boats against both requirements (`req`, and the `hard` part of
-/// it), and to the shore.
-#[allow(clippy::too_many_arguments)]
+/// it, and at the end `open`), and to the shore.
 fn worst_margin(
     params: &VesselParams,
     me: &VesselState,
     cmd: (f64, f64),
-    preds: &[Vec<Vec2>],
-    req: &[f64],
-    hard: &[f64],
+    paths: &Paths,
     steps: usize,
     shore: Option<ShoreReq<'_>>,
 ) -> Margins {
+    let preds = &paths.preds;
     let mut v = Vessel {
         params: *params,
         state: *me,
@@ -285,10 +326,17 @@ fn worst_margin(
         shore_worst = shore_worst.min(end - s.open);
     }
     let (mut worst, mut worst_hard) = (f64::INFINITY, f64::INFINITY);
+    let end_p = Vec2::new(v.state.x, v.state.y);
     for (j, l) in least.iter().enumerate() {
         let d = l.sqrt();
-        worst = worst.min(d - req[j]);
-        worst_hard = worst_hard.min(d - hard[j]);
+        let open = paths.open[j];
+        let end = if open > f64::NEG_INFINITY {
+            (preds[j][steps - 1] - end_p).norm() - open
+        } else {
+            f64::INFINITY
+        };
+        worst = worst.min(d - paths.req[j]).min(end);
+        worst_hard = worst_hard.min(d - paths.hard[j]).min(end);
     }
     Margins {
         boats: worst,
@@ -444,14 +492,13 @@ pub fn filter_near_shore(
         }
         None => None,
     };
-    // per predicted path: the distance to keep (`req`), and the part of it
-    // that must hold when nothing keeps it all (`hard`)
-    let (mut preds, mut req, mut hard) = (Vec::new(), Vec::new(), Vec::new());
+    let mut paths = Paths::default();
     for t in others {
         // what to keep: the full margin when there is room for it; never
         // less than safe_distance once there (a boat may not creep closer
         // tick by tick); closer than that already (a start, an obstacle
-        // that grew), no closer than now
+        // that grew), no closer than now — and, a boat, farther at the end
+        // of the horizon: a close pair is opened, never left inside
         let now = (t.p - here).norm() - t.radius;
         let keep = if now >= want {
             want
@@ -462,44 +509,34 @@ pub fn filter_near_shore(
         };
         let r = t.radius + keep.max(0.0);
         let h = r.min(t.radius + sp.safe_distance + HARD_GUARD);
+        let open = if !t.stale && now < sp.safe_distance {
+            t.radius + (now + OPEN_M).min(sp.safe_distance + HARD_GUARD)
+        } else {
+            f64::NEG_INFINITY
+        };
         let mut path = Vec::with_capacity(steps);
         predict(t, dt, steps, &mut path);
-        preds.push(path);
-        req.push(r);
-        hard.push(h);
+        paths.push(path, r, h, open);
         // the other boat may also be about to stop (its own filter, or its
         // target reached): keep clear of that future too
         if !t.stale && t.speed > 0.3 {
             let mut path = Vec::with_capacity(steps);
             predict_stopping(t, dt, steps, &mut path);
-            preds.push(path);
-            req.push(r);
-            hard.push(h);
+            paths.push(path, r, h, open);
         }
     }
     // a path the boat cannot reach inside its requirement at any step, at
     // full speed in any direction, cannot decide anything: left out (most
     // of a crowd, and every check of a boat with no one near)
-    let mut k = 0;
-    for j in 0..preds.len() {
-        let reachable = preds[j]
-            .iter()
+    paths.retain(|path, r| {
+        path.iter()
             .enumerate()
-            .any(|(s, q)| (q - here).norm() - params.u_max * dt * (s + 1) as f64 <= req[j] + 0.05);
-        if reachable {
-            preds.swap(k, j);
-            req.swap(k, j);
-            hard.swap(k, j);
-            k += 1;
-        }
-    }
-    preds.truncate(k);
-    req.truncate(k);
-    hard.truncate(k);
-    if preds.is_empty() && shore.is_none() {
+            .any(|(s, q)| (q - here).norm() - params.u_max * dt * (s + 1) as f64 <= r + 0.05)
+    });
+    if paths.preds.is_empty() && shore.is_none() {
         return pass;
     }
-    let m0 = worst_margin(params, me, nominal, &preds, &req, &hard, steps, shore);
+    let m0 = worst_margin(params, me, nominal, &paths, steps, shore);
     if m0.min() >= 0.0 {
         return pass;
     }
@@ -543,7 +580,7 @@ pub fn filter_near_shore(
             }
             // one rollout for both requirements (the shore part, its
             // distances and stop, is the costly part and the same)
-            let ms = worst_margin(params, me, (h, u), &preds, &req, &hard, steps, shore);
+            let ms = worst_margin(params, me, (h, u), &paths, steps, shore);
             if ms.min() >= 0.0 {
                 best = Some((cost, h, u));
                 continue;

@@ -169,6 +169,12 @@ pub struct RunResult {
     pub min_separation: f64,
     /// The same from t = 5 s on (after the random starts have spread).
     pub min_separation_after_5s: f64,
+    /// When every pair first stood `safe_distance` apart (the opening
+    /// manoeuvre's end; 0 for boats that start apart), s; None if never.
+    pub opening_s: Option<f64>,
+    /// Least pair distance from the opening on (over the whole run if the
+    /// boats never all stood apart), m.
+    pub min_separation_after_opening: f64,
     /// Target changes after each vessel's first target.
     pub reselections: u64,
     /// Share of vessel control steps with the rudder at its limit.
@@ -259,6 +265,7 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
     let mut path = vec![0.0; n];
     let mut min_sep = f64::INFINITY;
     let mut min_sep_5 = f64::INFINITY;
+    let (mut opened, mut min_sep_open) = (None, f64::INFINITY);
     let mut saturated = 0u64;
     let mut control_steps = 0u64;
     let mut seen_at_start = 0usize;
@@ -296,12 +303,20 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
         milestones.observe(t, cov.current, complete);
         points.clear();
         points.extend(boats.iter().map(|b| Some((b.state.x, b.state.y))));
+        let mut tick_min = f64::INFINITY;
         pair_distances(&points, |d| {
             min_sep = min_sep.min(d);
+            tick_min = tick_min.min(d);
             if t >= 5.0 {
                 min_sep_5 = min_sep_5.min(d);
             }
         });
+        if opened.is_none() && tick_min >= cfg.safe_distance {
+            opened = Some(t);
+        }
+        if opened.is_some() {
+            min_sep_open = min_sep_open.min(tick_min);
+        }
         if spec.trace {
             trace.push(TraceTick {
                 t,
@@ -352,6 +367,13 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
         overlap: overlap(swept, cov.covered_cells),
         min_separation: min_sep,
         min_separation_after_5s: min_sep_5,
+        opening_s: opened,
+        // a run whose boats never all stood apart: its closest approach
+        min_separation_after_opening: if opened.is_some() {
+            min_sep_open
+        } else {
+            min_sep
+        },
         reselections,
         rudder_saturation_share: saturated as f64 / control_steps.max(1) as f64,
         lower_bound,

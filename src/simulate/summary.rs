@@ -53,6 +53,7 @@ pub struct MethodSummary {
     pub overlap: Option<Stat>,
     pub min_separation: Option<Stat>,
     pub min_separation_after_5s: Option<Stat>,
+    pub min_separation_after_opening: Option<Stat>,
     pub reselections: Option<Stat>,
     pub rudder_saturation_share: Option<Stat>,
     pub lower_bound: Option<Stat>,
@@ -103,6 +104,7 @@ pub fn summarize(results: &[RunResult]) -> Vec<MethodSummary> {
                 overlap: stat(&|r| r.overlap),
                 min_separation: stat(&|r| r.min_separation),
                 min_separation_after_5s: stat(&|r| r.min_separation_after_5s),
+                min_separation_after_opening: stat(&|r| r.min_separation_after_opening),
                 reselections: stat(&|r| r.reselections as f64),
                 rudder_saturation_share: stat(&|r| r.rudder_saturation_share),
                 lower_bound: stat(&|r| r.lower_bound),
@@ -173,6 +175,9 @@ pub fn table(summaries: &[MethodSummary]) -> String {
     });
     add("min separation after 5 s [m]", &|s| {
         fmt_stat(&s.min_separation_after_5s, 1.0, 2)
+    });
+    add("min separation after the opening [m]", &|s| {
+        fmt_stat(&s.min_separation_after_opening, 1.0, 2)
     });
     add("target re-selections", &|s| {
         fmt_stat(&s.reselections, 1.0, 0)

@@ -147,3 +147,63 @@ fn sweeps_run_along_the_long_side_whichever_way_it_lies() {
         );
     }
 }
+
+/// Issue 15's separation reproductions: boats that start closer than
+/// `safe_distance` — a stopped pair 1.3 m apart, a fleet of 20 bunched on a
+/// 6 m disk — are opened, and from the moment every pair stands 3 m apart
+/// no pair comes under it again (cells and central, the filter on).
+#[test]
+fn close_boats_are_opened_and_stay_apart() {
+    let mut cfg = PlannerConfig {
+        area_initial: Extent::square(40.0),
+        area_final: Extent::square(40.0),
+        growth: 0.0,
+        ..PlannerConfig::default()
+    };
+    cfg.safety = Some(true);
+    let pair = vec![
+        InitialState {
+            x: 0.0,
+            y: 0.0,
+            vx: 0.0,
+            vy: 0.0,
+        },
+        InitialState {
+            x: 1.3,
+            y: 0.0,
+            vx: 0.0,
+            vy: 0.0,
+        },
+    ];
+    let bunch: Vec<InitialState> = (0..20)
+        .map(|k| {
+            let a = k as f64 * 2.399_963; // golden angle: a sunflower
+            let r = 3.0 * ((k as f64 + 0.5) / 20.0).sqrt();
+            InitialState {
+                x: r * a.cos(),
+                y: r * a.sin(),
+                vx: 0.3 * a.sin(),
+                vy: -0.3 * a.cos(),
+            }
+        })
+        .collect();
+    for method in [Method::Cells, Method::Central] {
+        for init in [pair.clone(), bunch.clone()] {
+            let spec = RunSpec {
+                vessels: init.len(),
+                init: Some(init),
+                max_time: 120.0,
+                ..RunSpec::new(method, 1, 0, cfg.clone())
+            };
+            let (r, _) = run(&spec).unwrap();
+            let n = r.vessels;
+            let opened = r.opening_s.unwrap_or_else(|| panic!("{method}, {n} boats: never opened"));
+            assert!(opened < 30.0, "{method}, {n} boats: opened only at {opened} s");
+            assert!(
+                r.min_separation_after_opening >= cfg.safe_distance,
+                "{method}, {n} boats: {:.2} m after the opening at {opened} s",
+                r.min_separation_after_opening
+            );
+        }
+    }
+}

@@ -84,9 +84,9 @@ pub struct Cell {
     pub lb_star: Option<Stat>,
     pub path_length: Option<Stat>,
     pub overlap: Option<Stat>,
-    pub min_sep_after_5s: Option<Stat>,
-    pub min_sep_after_5s_min: f64,
-    /// Share of runs whose separation after 5 s dipped under 3 m / 1 m.
+    pub min_sep_after_open: Option<Stat>,
+    pub min_sep_after_open_min: f64,
+    /// Share of runs whose separation after the opening dipped under 3 m / 1 m.
     pub under_3m: f64,
     pub under_1m: f64,
     /// Median coverage of the current area (percent) at each second.
@@ -133,7 +133,7 @@ pub fn run(
         let final_cells = ((cfg.area_final.w / cfg.cell).round()
             * (cfg.area_final.h / cfg.cell).round()) as usize;
         let lbs: Vec<f64> = rs.iter().map(|r| lb_star(r, cfg, final_cells)).collect();
-        let seps: Vec<f64> = rs.iter().map(|r| r.min_separation_after_5s).collect();
+        let seps: Vec<f64> = rs.iter().map(|r| r.min_separation_after_opening).collect();
         let finite_seps: Vec<f64> = seps.iter().copied().filter(|s| s.is_finite()).collect();
         let share = |lim: f64| {
             if finite_seps.is_empty() {
@@ -174,8 +174,8 @@ pub fn run(
             lb_star: Stat::of(lbs.iter().copied()),
             path_length: Stat::of(rs.iter().map(|r| r.path_length_total)),
             overlap: Stat::of(rs.iter().map(|r| r.overlap)),
-            min_sep_after_5s: Stat::of(finite_seps.iter().copied()),
-            min_sep_after_5s_min: finite_seps.iter().copied().fold(f64::INFINITY, f64::min),
+            min_sep_after_open: Stat::of(finite_seps.iter().copied()),
+            min_sep_after_open_min: finite_seps.iter().copied().fold(f64::INFINITY, f64::min),
             under_3m: share(3.0),
             under_1m: share(1.0),
             curve,
@@ -268,10 +268,10 @@ impl SuiteResult {
             for c in self.cells.iter().filter(|c| c.method == m && c.vessels > 1) {
                 runs += c.runs;
                 under += c.under_3m * c.runs as f64;
-                worst = worst.min(c.min_sep_after_5s_min);
+                worst = worst.min(c.min_sep_after_open_min);
             }
             out.push(format!(
-                "{m}: {:.1} % of {runs} multi-boat runs ≥ 3 m apart after 5 s (closest {worst:.2} m)",
+                "{m}: {:.1} % of {runs} multi-boat runs ≥ 3 m apart after the opening (closest {worst:.2} m)",
                 100.0 - 100.0 * under / runs.max(1) as f64
             ));
         }
@@ -283,7 +283,7 @@ impl SuiteResult {
         let mut s = String::new();
         let _ = writeln!(
             s,
-            "{} seeds per point; t99 = time to 99 % of the final area, median [IQR]; LB* as in BEYOND.md; separation after the first 5 s.\n",
+            "{} seeds per point; t99 = time to 99 % of the final area, median [IQR]; LB* as in BEYOND.md; separation after the opening (from the first moment every pair stood 3 m apart; a run that never got there counts from its start).\n",
             self.seeds
         );
         let _ = writeln!(
@@ -302,8 +302,8 @@ impl SuiteResult {
             } else {
                 format!(
                     "{}, {:.2}",
-                    med(&c.min_sep_after_5s, 2),
-                    c.min_sep_after_5s_min
+                    med(&c.min_sep_after_open, 2),
+                    c.min_sep_after_open_min
                 )
             };
             let pct = |x: f64| {

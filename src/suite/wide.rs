@@ -148,9 +148,9 @@ pub struct Entry {
     pub t99_iqr: Option<Stat>,
     /// Median final coverage, fraction.
     pub coverage: f64,
-    /// Share of runs whose boats came under 3 m after the first 5 s.
+    /// Share of runs whose boats came under 3 m after the opening.
     pub under_3m: f64,
-    /// The closest two boats came after 5 s in any run, m.
+    /// The closest two boats came after the opening in any run, m.
     pub closest_m: f64,
 }
 
@@ -195,7 +195,7 @@ fn entry(method: Method, rs: &[RunResult]) -> Entry {
         .filter(|t| t.is_finite());
     let seps: Vec<f64> = rs
         .iter()
-        .map(|r| r.min_separation_after_5s)
+        .map(|r| r.min_separation_after_opening)
         .filter(|s| s.is_finite())
         .collect();
     Entry {
@@ -301,7 +301,7 @@ impl WideSuite {
         let mut s = String::new();
         let _ = writeln!(
             s,
-            "{} seeds per point, {MAX_TIME_S:.0} s of mission time each; t99 = median time to 99 % of the final area (a run that did not get there counts as never; `–` then, with the median final coverage); margin = {DEFAULT}'s t99 over the best other method's (≤ 1.00: {DEFAULT} at or below every other); < 3 m = share of {DEFAULT}'s runs with two boats under 3 m after the first 5 s. Growing areas grow from half their final sides.\n",
+            "{} seeds per point, {MAX_TIME_S:.0} s of mission time each; t99 = median time to 99 % of the final area (a run that did not get there counts as never; `–` then, with the median final coverage); margin = {DEFAULT}'s t99 over the best other method's (≤ 1.00: {DEFAULT} at or below every other); < 3 m = share of {DEFAULT}'s runs with two boats under 3 m after the opening (the first moment every pair stood 3 m apart; a run that never got there counts from its start). Growing areas grow from half their final sides.\n",
             self.seeds
         );
         let names: Vec<String> = methods.iter().map(|m| m.to_string()).collect();
@@ -415,7 +415,7 @@ impl WideSuite {
             let big_runs: usize = big.iter().map(|(e, _)| e.runs).sum();
             let big_under: f64 = big.iter().map(|(e, _)| e.under_3m * e.runs as f64).sum();
             out.push(format!(
-                "{m}: under 3 m after 5 s in {:.0} of {runs} multi-boat runs ({:.0} of {big_runs} with more than 10 boats), closest {closest:.2} m",
+                "{m}: under 3 m after the opening in {:.0} of {runs} multi-boat runs ({:.0} of {big_runs} with more than 10 boats), closest {closest:.2} m",
                 under, big_under
             ));
         }
