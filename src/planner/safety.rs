@@ -326,6 +326,7 @@ fn worst_margin(
         shore_worst = shore_worst.min(end - s.open);
     }
     let (mut worst, mut worst_hard) = (f64::INFINITY, f64::INFINITY);
+    let mut open_worst = f64::INFINITY;
     let end_p = Vec2::new(v.state.x, v.state.y);
     for (j, l) in least.iter().enumerate() {
         let d = l.sqrt();
@@ -335,12 +336,14 @@ fn worst_margin(
         } else {
             f64::INFINITY
         };
-        worst = worst.min(d - paths.req[j]).min(end);
-        worst_hard = worst_hard.min(d - paths.hard[j]).min(end);
+        worst = worst.min(d - paths.req[j]);
+        worst_hard = worst_hard.min(d - paths.hard[j]);
+        open_worst = open_worst.min(end);
     }
     Margins {
         boats: worst,
         boats_hard: worst_hard,
+        open: open_worst,
         shore: shore_worst,
         way_out,
     }
@@ -415,14 +418,19 @@ fn way_out(v: &Vessel, s: &ShoreReq<'_>) -> f64 {
 struct Margins {
     boats: f64,
     boats_hard: f64,
+    /// At the end of the horizon, to the pairs to open.
+    open: f64,
     shore: f64,
     /// Where a stop after the command ends: room to turn away.
     way_out: f64,
 }
 
 impl Margins {
+    /// Everything a command must keep to pass (and what the "nothing
+    /// passes" fallback weighs: a crowd that starts bunched opens only if
+    /// the opening counts there too).
     fn min(self) -> f64 {
-        self.boats.min(self.shore).min(self.way_out)
+        self.boats.min(self.shore).min(self.way_out).min(self.open)
     }
     /// The margins as the hard requirement counts them.
     fn hard(self) -> Margins {

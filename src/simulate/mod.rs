@@ -39,6 +39,12 @@ pub enum SimulateError {
     Flag { flag: &'static str, message: String },
 }
 
+/// The opening manoeuvre ends no earlier than this, s: the boats start
+/// with the set-up's random velocities (up to 1.4 m/s, the paper's), and
+/// a pair converging at the start needs about this long to shed it (the
+/// vessel model's stop from full speed).
+pub const OPENING_FROM_S: f64 = 3.0;
+
 /// One headless run.
 #[derive(Clone, Debug)]
 pub struct RunSpec {
@@ -169,8 +175,8 @@ pub struct RunResult {
     pub min_separation: f64,
     /// The same from t = 5 s on (after the random starts have spread).
     pub min_separation_after_5s: f64,
-    /// When every pair first stood `safe_distance` apart (the opening
-    /// manoeuvre's end; 0 for boats that start apart), s; None if never.
+    /// When every pair first stood `safe_distance` apart, from
+    /// [`OPENING_FROM_S`] on (the opening manoeuvre's end), s; None if never.
     pub opening_s: Option<f64>,
     /// Least pair distance from the opening on (over the whole run if the
     /// boats never all stood apart), m.
@@ -311,7 +317,7 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
                 min_sep_5 = min_sep_5.min(d);
             }
         });
-        if opened.is_none() && tick_min >= cfg.safe_distance {
+        if opened.is_none() && t >= OPENING_FROM_S && tick_min >= cfg.safe_distance {
             opened = Some(t);
         }
         if opened.is_some() {

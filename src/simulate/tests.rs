@@ -197,8 +197,13 @@ fn close_boats_are_opened_and_stay_apart() {
             };
             let (r, _) = run(&spec).unwrap();
             let n = r.vessels;
-            let opened = r.opening_s.unwrap_or_else(|| panic!("{method}, {n} boats: never opened"));
-            assert!(opened < 30.0, "{method}, {n} boats: opened only at {opened} s");
+            let opened = r
+                .opening_s
+                .unwrap_or_else(|| panic!("{method}, {n} boats: never opened"));
+            assert!(
+                opened < 30.0,
+                "{method}, {n} boats: opened only at {opened} s"
+            );
             assert!(
                 r.min_separation_after_opening >= cfg.safe_distance,
                 "{method}, {n} boats: {:.2} m after the opening at {opened} s",

@@ -152,6 +152,12 @@ pub struct Entry {
     pub under_3m: f64,
     /// The closest two boats came after the opening in any run, m.
     pub closest_m: f64,
+    /// Median t99 / LB* over the runs that reached 99 % (how far from the
+    /// lower bound: BEYOND.md's LB*, the growth's end and the last ring).
+    pub t99_over_lb: Option<f64>,
+    /// Median overlap (cells swept by each boat over cells covered; 1: no
+    /// cell seen twice): the re-visits.
+    pub overlap: Option<f64>,
 }
 
 /// A point's results, and the default's margin over the best other method.
@@ -190,7 +196,13 @@ fn median(mut xs: Vec<f64>) -> Option<f64> {
     })
 }
 
-fn entry(method: Method, rs: &[RunResult]) -> Entry {
+/// Cells of a configuration's final rectangle (for a real-water point, a
+/// static area, LB* does not use it).
+fn final_cells(cfg: &PlannerConfig) -> usize {
+    ((cfg.area_final.w / cfg.cell).round() * (cfg.area_final.h / cfg.cell).round()) as usize
+}
+
+fn entry(method: Method, rs: &[RunResult], cfg: &PlannerConfig) -> Entry {
     let t = median(rs.iter().map(|r| r.t99.unwrap_or(f64::INFINITY)).collect())
         .filter(|t| t.is_finite());
     let seps: Vec<f64> = rs
@@ -211,6 +223,12 @@ fn entry(method: Method, rs: &[RunResult]) -> Entry {
             seps.iter().filter(|&&s| s < 3.0).count() as f64 / seps.len() as f64
         },
         closest_m: seps.iter().copied().fold(f64::INFINITY, f64::min),
+        t99_over_lb: median(
+            rs.iter()
+                .filter_map(|r| Some(r.t99? / super::lb_star(r, cfg, final_cells(cfg))))
+                .collect(),
+        ),
+        overlap: median(rs.iter().map(|r| r.overlap).collect()),
     }
 }
 
@@ -273,9 +291,10 @@ pub fn run(
         progress,
         total,
     )?;
+    let points_cfg: Vec<PlannerConfig> = pts.iter().map(|p| p.cfg.clone()).collect();
     let mut per_point: Vec<Vec<Entry>> = vec![Vec::new(); pts.len()];
     for ((pi, mi), rs) in groups {
-        per_point[pi].push(entry(methods[mi], &rs));
+        per_point[pi].push(entry(methods[mi], &rs, &points_cfg[pi]));
     }
     let rows = pts
         .into_iter()
@@ -301,16 +320,16 @@ impl WideSuite {
         let mut s = String::new();
         let _ = writeln!(
             s,
-            "{} seeds per point, {MAX_TIME_S:.0} s of mission time each; t99 = median time to 99 % of the final area (a run that did not get there counts as never; `–` then, with the median final coverage); margin = {DEFAULT}'s t99 over the best other method's (≤ 1.00: {DEFAULT} at or below every other); < 3 m = share of {DEFAULT}'s runs with two boats under 3 m after the opening (the first moment every pair stood 3 m apart; a run that never got there counts from its start). Growing areas grow from half their final sides.\n",
+            "{} seeds per point, {MAX_TIME_S:.0} s of mission time each; t99 = median time to 99 % of the final area (a run that did not get there counts as never; `–` then, with the median final coverage); margin = {DEFAULT}'s t99 over the best other method's (≤ 1.00: {DEFAULT} at or below every other); < 3 m = share of {DEFAULT}'s runs with two boats under 3 m after the opening (the first moment every pair stood 3 m apart; a run that never got there counts from its start); t99/LB* and overlap = {DEFAULT}'s medians (LB*: BEYOND.md's bound with the growth's end and the last ring; overlap: cells swept by each boat over cells covered, 1 = nothing seen twice). Growing areas grow from half their final sides.\n",
             self.seeds
         );
         let names: Vec<String> = methods.iter().map(|m| m.to_string()).collect();
         let _ = writeln!(
             s,
-            "| id | split | area | n | d_s | d_c | growth | {} | best other | margin | < 3 m |",
+            "| id | split | area | n | d_s | d_c | growth | {} | best other | margin | < 3 m | t99/LB* | overlap |",
             names.join(" | ")
         );
-        let _ = writeln!(s, "|{}", "---|".repeat(10 + methods.len()));
+        let _ = writeln!(s, "|{}", "---|".repeat(12 + methods.len()));
         for r in &self.rows {
             let p = &r.point;
             let cols: Vec<String> = r
@@ -333,7 +352,7 @@ impl WideSuite {
             };
             let _ = writeln!(
                 s,
-                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
                 p.id,
                 p.split,
                 p.area,
@@ -344,7 +363,11 @@ impl WideSuite {
                 cols.join(" | "),
                 r.best_other.map_or("–".to_string(), |m| m.to_string()),
                 margin,
-                sep
+                sep,
+                def.and_then(|d| d.t99_over_lb)
+                    .map_or("–".to_string(), |x| format!("{x:.2}")),
+                def.and_then(|d| d.overlap)
+                    .map_or("–".to_string(), |x| format!("{x:.2}")),
             );
         }
         s.push('\n');
@@ -368,6 +391,28 @@ impl WideSuite {
             out.push(format!(
                 "{split}: {DEFAULT} at or below every other method at {wins} of {} points",
                 rows.len()
+            ));
+        }
+        let ratios: Vec<(usize, f64)> = self
+            .rows
+            .iter()
+            .filter_map(|r| {
+                let d = r.entries.iter().find(|e| e.method == DEFAULT)?;
+                Some((r.point.id, d.t99_over_lb?))
+            })
+            .collect();
+        if !ratios.is_empty() {
+            let near = ratios.iter().filter(|(_, x)| *x <= 1.3).count();
+            let far: Vec<String> = ratios
+                .iter()
+                .filter(|(_, x)| *x > 2.0)
+                .map(|(id, x)| format!("{id} ({x:.2})"))
+                .collect();
+            out.push(format!(
+                "{DEFAULT}'s t99/LB*: at most 1.3 at {near} of the {} points it completes, median {:.2}; above 2 at {}",
+                ratios.len(),
+                median(ratios.iter().map(|r| r.1).collect()).unwrap_or(f64::NAN),
+                if far.is_empty() { "none".to_string() } else { far.join(", ") }
             ));
         }
         for r in self.rows.iter().filter(|r| !r.default_wins) {
@@ -471,6 +516,8 @@ mod tests {
             coverage,
             under_3m: 0.0,
             closest_m: 5.0,
+            t99_over_lb: t99.map(|t| t / 200.0),
+            overlap: Some(1.1),
         };
         let base = PlannerConfig::default();
         let p = points(&base).unwrap().remove(0);
@@ -500,5 +547,11 @@ mod tests {
             "{md}"
         );
         assert!(md.contains("| 0.80 |"), "{md}");
+        // the default's distance from the bound, per point and summed up
+        assert!(md.contains("| 1.20 | 1.10 |"), "{md}");
+        assert!(
+            md.contains("t99/LB*: at most 1.3 at 1 of the 1 points it completes, median 1.20"),
+            "{md}"
+        );
     }
 }
