@@ -203,9 +203,15 @@ impl Pass<'_> {
             }
         }
         let (mut left, mut right) = (start.1 as isize, start.1 + s);
+        // the Voronoi cell is convex and holds the boat: when the boat is
+        // within the grid's rows, a column beyond the boat's that misses the
+        // cell ends that side
+        let own = g.fx(self.q.p.x) - 0.5;
+        let band = (g.cy(0)..=g.cy(g.ny - 1)).contains(&self.q.p.y);
+        let (mut left_out, mut right_out) = (false, false);
         loop {
-            let l = (left >= 0).then(|| self.col_lb(left as usize));
-            let r = (right <= last).then(|| self.col_lb(right));
+            let l = (left >= 0 && !left_out).then(|| self.col_lb(left as usize));
+            let r = (right <= last && !right_out).then(|| self.col_lb(right));
             let go_left = match (l, r) {
                 (Some(a), Some(b)) => a <= b,
                 (Some(_), None) => true,
@@ -225,16 +231,66 @@ impl Pass<'_> {
             } else {
                 right += s;
             }
-            self.column(ix, from, &mut near, &mut best);
+            if !self.column(ix, from, &mut near, &mut best) && band {
+                if go_left && (ix as f64) < own {
+                    left_out = true;
+                } else if !go_left && (ix as f64) > own {
+                    right_out = true;
+                }
+            }
         }
         (best.1 != usize::MAX).then_some(best)
     }
 
+    /// A generous interval of the column's rows inside the boat's local
+    /// Voronoi cell (`|c − p_j|² ≥ |c − p|²  ⇔  A·y + B ≥ 0` for every
+    /// neighbour j), or None when the column misses it. Cells are still
+    /// checked exactly; the interval only bounds the scan.
+    fn voronoi_rows(&self, x: f64) -> Option<(usize, usize)> {
+        let (g, p) = (self.geom, self.q.p);
+        let (mut lo, mut hi) = (0.0f64, (g.ny - 1) as f64);
+        for pj in self.q.neighbours {
+            let a = 2.0 * (p.y - pj.y);
+            let bb = 2.0 * x * (p.x - pj.x) + pj.norm_squared() - p.norm_squared();
+            if a.abs() < 1e-12 {
+                if bb < -1e-6 {
+                    return None;
+                }
+                continue;
+            }
+            let fy = g.fy(-bb / a) - 0.5;
+            if a > 0.0 {
+                lo = lo.max(fy.ceil() - 1.0);
+            } else {
+                hi = hi.min(fy.floor() + 1.0);
+            }
+            if lo > hi {
+                return None;
+            }
+        }
+        Some((lo as usize, hi as usize))
+    }
+
     /// The column's candidates, upward then downward from the boat's row
     /// `from`; `near` is room for the exclusions that reach the column.
-    fn column(&self, ix: usize, from: usize, near: &mut Vec<Vec2>, best: &mut (f64, usize)) {
+    /// False when the column misses the boat's Voronoi cell.
+    fn column(
+        &self,
+        ix: usize,
+        from: usize,
+        near: &mut Vec<Vec2>,
+        best: &mut (f64, usize),
+    ) -> bool {
         let (g, q) = (self.geom, self.q);
         let x = g.cx(ix);
+        let (lo, hi) = if self.voronoi {
+            match self.voronoi_rows(x) {
+                Some(r) => r,
+                None => return false,
+            }
+        } else {
+            (0, g.ny - 1)
+        };
         let ax = ALPHA * (x - q.p.x);
         let base = q.prev_target.map_or(0.0, |t| K_PREV * (x - t.x).abs()) - K_GAIN;
         // the neighbours' targets that can exclude a cell of this column
@@ -257,30 +313,31 @@ impl Pass<'_> {
             _ => 0xAAAA_AAAA_AAAA_AAAA,
         };
         debug_assert!(self.stride <= 2);
-        // upward: rows from..ny
-        let mut a = col0 + from;
-        while let Some(c) = next_candidate_in(yes, no, a, col0 + g.ny - 1, pick) {
+        // upward: rows from..=hi
+        let mut a = col0 + from.max(lo);
+        while let Some(c) = next_candidate_in(yes, no, a, col0 + hi, pick) {
             if row_lb(c - col0) > best.0 + EPS {
                 break;
             }
             a = c + 1;
             self.consider(c, near, best);
         }
-        // downward: rows 0..from
-        if from == 0 {
-            return;
+        // downward: rows lo..from
+        if from == 0 || from - 1 < lo {
+            return true;
         }
-        let mut b = col0 + from - 1;
-        while let Some(c) = prev_candidate_in(yes, no, col0, b, pick) {
+        let mut b = col0 + (from - 1).min(hi);
+        while let Some(c) = prev_candidate_in(yes, no, col0 + lo, b, pick) {
             if row_lb(c - col0) > best.0 + EPS {
                 break;
             }
             self.consider(c, near, best);
-            if c == col0 {
+            if c == col0 + lo {
                 break;
             }
             b = c - 1;
         }
+        true
     }
 
     /// Cell `c` (active, unseen) against the best so far: the cheap bounds

@@ -366,23 +366,37 @@ pub fn nearest_on_ring(ring: &[Vec2], p: Vec2) -> Vec2 {
 
 impl Resolved {
     /// The planner's estimated work per control tick for `boats` boats, in
-    /// seconds of one core (release build). A cost model measured with
-    /// `cargo bench --bench planner`: sensing and merging scale with the
-    /// sensor footprint, `cells`/`central` scan the whole grid per boat, and
-    /// the safety filter rolls 48 candidates out over the horizon against
-    /// up to 9 neighbours.
+    /// seconds of one core (release build). A cost model fitted to
+    /// `cargo bench --bench planner` (issue 15's figures): sensing and
+    /// merging scale with the sensor footprint and the changed words;
+    /// `cells`/`central` search the cells whose cost bound can still win (a
+    /// window of about 2·k_gain on a side about each boat) and skip covered
+    /// words; `central`'s lanes recount their runs (lanes × rows); the
+    /// safety filter, at worst (a bunched crowd, every boat rolling out all
+    /// 48 candidates), costs a rollout of 10 sub-steps a control step
+    /// against up to 9 neighbours and their stopping paths per candidate.
     pub fn tick_work_s(&self, boats: usize) -> f64 {
         let cfg = &self.cfg;
         let n = boats.max(1) as f64;
-        let cells = (cfg.area_final.w / cfg.cell).ceil() * (cfg.area_final.h / cfg.cell).ceil();
+        let (nx, ny) = (
+            (cfg.area_final.w / cfg.cell).ceil(),
+            (cfg.area_final.h / cfg.cell).ceil(),
+        );
+        let cells = nx * ny;
         let footprint = std::f64::consts::PI * (cfg.d_s / cfg.cell).powi(2);
         let mut ns = n * footprint * 20.0 + cells / 64.0 * 2.0;
         if matches!(self.spec.method, Method::Cells | Method::Central) {
-            ns += n * cells * 8.0;
+            let window = (2.0 * crate::planner::cells::K_GAIN / cfg.cell).powi(2);
+            ns += n * (window.min(cells) * 2.0 + cells / 64.0);
+        }
+        if matches!(self.spec.method, Method::Central) {
+            let lanes = (cfg.area_final.w.max(cfg.area_final.h) / (2.0 * cfg.d_s)).ceil();
+            ns += lanes * nx.max(ny) * 1.0;
         }
         if cfg.safety.unwrap_or(true) && boats > 1 {
             let steps = (cfg.safety_horizon / cfg.dt).round();
-            ns += n * 48.0 * steps * (n - 1.0).min(9.0) * 4.0;
+            let k = (n - 1.0).min(crate::planner::FILTER_NEAREST as f64);
+            ns += n * 48.0 * steps * (40.0 + 2.0 * 2.0 * k);
         }
         ns * 1e-9
     }
