@@ -114,8 +114,12 @@ async fn hostile_numbers_are_refused_with_the_field_named() {
             .unwrap()
             .contains("growth_rate")
     );
-    // a legal area whose planning cannot fit the tick
+    // a legal area whose planning cannot fit the tick: 250 boats running
+    // the cell cost over 49 M cells (the search skips covered words, but
+    // the words are there to skip)
+    let fleet: Vec<u32> = (1..=250).collect();
     let big = json!({"name": "big", "origin": {"lat": 22.5, "lon": 113.9}, "method": "central",
+        "fleet": fleet,
         "area": {"type": "rectangle", "initial": 3500, "final": 3500, "growth": 0}});
     let r = post(http, "/api/v1/missions", &big).await;
     assert_eq!(r.status, 422, "{}", String::from_utf8_lossy(&r.body));
@@ -128,10 +132,11 @@ async fn hostile_numbers_are_refused_with_the_field_named() {
         r.json()
     );
     assert_eq!(missions_count(http).await, n0, "nothing stored");
-    // the same area with the paper's method fits; a draft replacement with a
-    // hostile dt is refused and changes nothing
+    // the same area with the paper's method and the boats there are fits;
+    // a draft replacement with a hostile dt is refused and changes nothing
     let mut ok = big.clone();
     ok["method"] = json!("paper");
+    ok.as_object_mut().unwrap().remove("fleet");
     let id = create_mission(http, &ok).await;
     let mut bad = ok.clone();
     bad["planner"] = json!({"dt": 1e-9});

@@ -312,7 +312,6 @@ impl Pass<'_> {
             (_, 0) => 0x5555_5555_5555_5555,
             _ => 0xAAAA_AAAA_AAAA_AAAA,
         };
-        debug_assert!(self.stride <= 2);
         // upward: rows from..=hi
         let mut a = col0 + from.max(lo);
         while let Some(c) = next_candidate_in(yes, no, a, col0 + hi, pick) {
@@ -376,20 +375,51 @@ impl Pass<'_> {
     }
 }
 
-/// The best admissible cell, or None (hold). Searches every other cell in
-/// each direction first (the gain term is smooth), every cell if that
-/// finds none; drops the Voronoi condition, then the exclusions, if nothing
-/// is left. The current target is kept while admissible and within
-/// [`HYST`] of the best.
-pub fn select(geom: &GridGeom, active: &Bitset, map: &Bitset, q: &CellQuery) -> Option<usize> {
-    let half = ((q.d_s / geom.cell).round() as usize).max(1);
+/// The passes of a selection, in order — every other cell in each
+/// direction first (the gain term is smooth), every cell if that finds
+/// none; then without the Voronoi condition, then without the exclusions —
+/// and the hysteresis: the current target is kept while admissible and
+/// within [`HYST`] of the pass's best. `best(query, voronoi, stride)` is a
+/// pass's best (cost, cell), `cost_at(query, cell)` a cell's cost.
+fn by_passes(
+    geom: &GridGeom,
+    active: &Bitset,
+    map: &Bitset,
+    q: &CellQuery,
+    best: impl Fn(&CellQuery, bool, usize) -> Option<(f64, usize)>,
+    cost_at: impl Fn(&CellQuery, usize) -> f64,
+) -> Option<usize> {
     let no_excl = CellQuery {
         excluded: &[],
         ..*q
     };
     for (query, voronoi) in [(q, true), (q, false), (&no_excl, false)] {
         for stride in [2usize, 1] {
-            let pass = Pass {
+            if let Some((jb, cb)) = best(query, voronoi, stride) {
+                if let Some(cur) = q.current
+                    && admissible(geom, active, map, query, cur, voronoi)
+                    && cost_at(query, cur) <= jb + HYST
+                {
+                    return Some(cur);
+                }
+                return Some(cb);
+            }
+        }
+    }
+    None
+}
+
+/// The best admissible cell, or None (hold): [`by_passes`] over the pruned
+/// search.
+pub fn select(geom: &GridGeom, active: &Bitset, map: &Bitset, q: &CellQuery) -> Option<usize> {
+    let half = ((q.d_s / geom.cell).round() as usize).max(1);
+    by_passes(
+        geom,
+        active,
+        map,
+        q,
+        |query, voronoi, stride| {
+            Pass {
                 geom,
                 active,
                 map,
@@ -397,21 +427,14 @@ pub fn select(geom: &GridGeom, active: &Bitset, map: &Bitset, q: &CellQuery) -> 
                 voronoi,
                 stride,
                 half,
-            };
-            if let Some((jb, cb)) = pass.run() {
-                if let Some(cur) = q.current
-                    && admissible(geom, active, map, query, cur, voronoi)
-                {
-                    let count = box_bits(geom, active.words(), map.words(), cur, half);
-                    if cost_of(terms(geom, query, cur), count, half) <= jb + HYST {
-                        return Some(cur);
-                    }
-                }
-                return Some(cb);
             }
-        }
-    }
-    None
+            .run()
+        },
+        |query, c| {
+            let count = box_bits(geom, active.words(), map.words(), c, half);
+            cost_of(terms(geom, query, c), count, half)
+        },
+    )
 }
 
 /// [`select`] as it was first written: every candidate cell scanned, the
@@ -425,37 +448,25 @@ pub fn select_exhaustive(
     q: &CellQuery,
 ) -> Option<usize> {
     let half = ((q.d_s / geom.cell).round() as usize).max(1);
-    let no_excl = CellQuery {
-        excluded: &[],
-        ..*q
-    };
-    for (query, voronoi) in [(q, true), (q, false), (&no_excl, false)] {
-        for stride in [2usize, 1] {
-            let mut best: Option<(f64, usize)> = None;
-            for ix in (0..geom.nx).step_by(stride) {
-                for iy in (0..geom.ny).step_by(stride) {
-                    let c = geom.index(ix, iy);
-                    if !admissible(geom, active, map, query, c, voronoi) {
-                        continue;
-                    }
-                    let j = cost(geom, sat, query, c, half);
-                    if best.is_none_or(|b| j < b.0) {
-                        best = Some((j, c));
-                    }
+    let scan = |query: &CellQuery, voronoi: bool, stride: usize| {
+        let mut best: Option<(f64, usize)> = None;
+        for ix in (0..geom.nx).step_by(stride) {
+            for iy in (0..geom.ny).step_by(stride) {
+                let c = geom.index(ix, iy);
+                if !admissible(geom, active, map, query, c, voronoi) {
+                    continue;
                 }
-            }
-            if let Some((jb, cb)) = best {
-                if let Some(cur) = q.current
-                    && admissible(geom, active, map, query, cur, voronoi)
-                    && cost(geom, sat, query, cur, half) <= jb + HYST
-                {
-                    return Some(cur);
+                let j = cost(geom, sat, query, c, half);
+                if best.is_none_or(|b| j < b.0) {
+                    best = Some((j, c));
                 }
-                return Some(cb);
             }
         }
-    }
-    None
+        best
+    };
+    by_passes(geom, active, map, q, scan, |query, c| {
+        cost(geom, sat, query, c, half)
+    })
 }
 
 #[cfg(test)]

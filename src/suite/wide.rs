@@ -377,6 +377,38 @@ impl WideSuite {
         s
     }
 
+    /// How near the default comes to LB*, as one line (None if it completes
+    /// nowhere).
+    fn bound_line(&self) -> Option<String> {
+        let ratios: Vec<(usize, f64)> = self
+            .rows
+            .iter()
+            .filter_map(|r| {
+                let d = r.entries.iter().find(|e| e.method == DEFAULT)?;
+                Some((r.point.id, d.t99_over_lb?))
+            })
+            .collect();
+        if ratios.is_empty() {
+            return None;
+        }
+        let near = ratios.iter().filter(|(_, x)| *x <= 1.3).count();
+        let far: Vec<String> = ratios
+            .iter()
+            .filter(|(_, x)| *x > 2.0)
+            .map(|(id, x)| format!("{id} ({x:.2})"))
+            .collect();
+        Some(format!(
+            "{DEFAULT}'s t99/LB*: at most 1.3 at {near} of the {} points it completes, median {:.2}; above 2 at {}",
+            ratios.len(),
+            median(ratios.iter().map(|r| r.1).collect()).unwrap_or(f64::NAN),
+            if far.is_empty() {
+                "none".to_string()
+            } else {
+                far.join(", ")
+            }
+        ))
+    }
+
     /// What the table says, as lines: the default's wins per split, every
     /// point it loses and by how much, and each method's separation.
     pub fn summary(&self) -> Vec<String> {
@@ -393,28 +425,7 @@ impl WideSuite {
                 rows.len()
             ));
         }
-        let ratios: Vec<(usize, f64)> = self
-            .rows
-            .iter()
-            .filter_map(|r| {
-                let d = r.entries.iter().find(|e| e.method == DEFAULT)?;
-                Some((r.point.id, d.t99_over_lb?))
-            })
-            .collect();
-        if !ratios.is_empty() {
-            let near = ratios.iter().filter(|(_, x)| *x <= 1.3).count();
-            let far: Vec<String> = ratios
-                .iter()
-                .filter(|(_, x)| *x > 2.0)
-                .map(|(id, x)| format!("{id} ({x:.2})"))
-                .collect();
-            out.push(format!(
-                "{DEFAULT}'s t99/LB*: at most 1.3 at {near} of the {} points it completes, median {:.2}; above 2 at {}",
-                ratios.len(),
-                median(ratios.iter().map(|r| r.1).collect()).unwrap_or(f64::NAN),
-                if far.is_empty() { "none".to_string() } else { far.join(", ") }
-            ));
-        }
+        out.extend(self.bound_line());
         for r in self.rows.iter().filter(|r| !r.default_wins) {
             let p = &r.point;
             let by = match r.margin {
