@@ -26,6 +26,10 @@ use super::field::wrap_angle;
 use crate::vessel::{Vessel, VesselParams, VesselState};
 use std::f64::consts::{FRAC_PI_2, PI};
 
+#[path = "safety_paths.rs"]
+mod paths;
+use paths::{Paths, predict, predict_stopping};
+
 /// The filter's parameters (from the planner configuration).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SafetyParams {
@@ -98,50 +102,6 @@ pub fn own_state(
         yaw_rate,
         rudder,
         throttle: (u / params.u_max).min(params.throttle_max),
-    }
-}
-
-/// The sine and cosine of a small angle (a turn over one control step) by
-/// their series, to 1e-12 below 0.2 rad; larger ones exactly.
-#[inline]
-fn small_sin_cos(a: f64) -> (f64, f64) {
-    if a.abs() > 0.2 {
-        return a.sin_cos();
-    }
-    let a2 = a * a;
-    (
-        a * (1.0 - a2 / 6.0 * (1.0 - a2 / 20.0 * (1.0 - a2 / 42.0))),
-        1.0 - a2 / 2.0 * (1.0 - a2 / 12.0 * (1.0 - a2 / 30.0)),
-    )
-}
-
-/// Positions of a track over the horizon, one a control step: a constant
-/// turn, so the heading's direction is carried by one rotation.
-fn predict(t: &Track, dt: f64, steps: usize, out: &mut Vec<Vec2>) {
-    out.clear();
-    let mut p = t.p;
-    let (mut s, mut c) = t.heading.sin_cos();
-    let (sd, cd) = small_sin_cos(t.yaw_rate * dt);
-    for _ in 0..steps {
-        if !t.stale {
-            (s, c) = (s * cd + c * sd, c * cd - s * sd);
-            p += Vec2::new(c, s) * t.speed * dt;
-        }
-        out.push(p);
-    }
-}
-
-/// The same track slowing to a stop over `STOP_S` (throttle and surge lag).
-fn predict_stopping(t: &Track, dt: f64, steps: usize, out: &mut Vec<Vec2>) {
-    out.clear();
-    let mut p = t.p;
-    let (mut s, mut c) = t.heading.sin_cos();
-    for k in 0..steps {
-        let u = t.speed * (1.0 - (k + 1) as f64 * dt / STOP_S).max(0.0);
-        let (sd, cd) = small_sin_cos(t.yaw_rate * dt * (u / t.speed.max(1e-9)));
-        (s, c) = (s * cd + c * sd, c * cd - s * sd);
-        p += Vec2::new(c, s) * u * dt;
-        out.push(p);
     }
 }
 
@@ -232,44 +192,6 @@ fn shore_req<'a>(params: &VesselParams, shore: &'a Shore<'a>, now: f64) -> Shore
 /// horizon (against the other's prediction; both boats run the filter, so
 /// the pair opens by about twice this), m.
 pub const OPEN_M: f64 = 1.0;
-
-/// The predicted paths of the others and what each must keep: `req` at
-/// every step, its `hard` part when nothing keeps it all, and `open` at the
-/// end of the horizon (`-∞` but for a pair to open).
-#[derive(Default)]
-struct Paths {
-    preds: Vec<Vec<Vec2>>,
-    req: Vec<f64>,
-    hard: Vec<f64>,
-    open: Vec<f64>,
-}
-
-impl Paths {
-    fn push(&mut self, path: Vec<Vec2>, req: f64, hard: f64, open: f64) {
-        self.preds.push(path);
-        self.req.push(req);
-        self.hard.push(hard);
-        self.open.push(open);
-    }
-
-    /// Keeps the paths `keep(path, req)` holds for, in order.
-    fn retain(&mut self, keep: impl Fn(&[Vec2], f64) -> bool) {
-        let mut k = 0;
-        for j in 0..self.preds.len() {
-            if keep(&self.preds[j], self.req[j]) {
-                self.preds.swap(k, j);
-                self.req.swap(k, j);
-                self.hard.swap(k, j);
-                self.open.swap(k, j);
-                k += 1;
-            }
-        }
-        self.preds.truncate(k);
-        self.req.truncate(k);
-        self.hard.truncate(k);
-        self.open.truncate(k);
-    }
-}
 
 /// The worst margins (distance − requirement) of one rollout of `cmd`: to
 /// the other boats against both requirements (`req`, and the `hard` part of
