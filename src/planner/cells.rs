@@ -13,6 +13,7 @@
 use super::Vec2;
 use super::field::wrap_angle;
 use super::grid::{Bitset, GridGeom, next_candidate_in, prev_candidate_in};
+use super::target::voronoi_rows;
 
 /// Cross-lane distance factor α.
 pub const ALPHA: f64 = 1.5;
@@ -87,15 +88,27 @@ fn box_bits(geom: &GridGeom, active: &[u64], map: &[u64], c: usize, half: usize)
     n
 }
 
+/// The lane-weighted distance to the cell centred at `x` and the distance
+/// from the previous target: the parts of its cost that need neither the
+/// map nor an arctangent.
+fn dist_prev(q: &CellQuery, x: Vec2) -> (f64, f64) {
+    let d = x - q.p;
+    let dist = ((ALPHA * d.x).powi(2) + d.y * d.y).sqrt();
+    (dist, q.prev_target.map_or(0.0, |t| (x - t).norm()))
+}
+
+/// The turn to face the cell centred at `x`, rad.
+fn turn_to(q: &CellQuery, x: Vec2) -> f64 {
+    let d = x - q.p;
+    wrap_angle(d.y.atan2(d.x) - q.heading).abs()
+}
+
 /// The parts of a cell's cost that do not need the map: the lane-weighted
 /// distance, the turn to face it, the distance to the previous target.
 fn terms(geom: &GridGeom, q: &CellQuery, c: usize) -> (f64, f64, f64) {
     let x = geom.centre(c);
-    let d = x - q.p;
-    let dist = ((ALPHA * d.x).powi(2) + d.y * d.y).sqrt();
-    let turn = wrap_angle(d.y.atan2(d.x) - q.heading).abs();
-    let prev = q.prev_target.map_or(0.0, |t| (x - t).norm());
-    (dist, turn, prev)
+    let (dist, prev) = dist_prev(q, x);
+    (dist, turn_to(q, x), prev)
 }
 
 /// The cost from its terms and the box's count of unseen cells.
@@ -242,35 +255,6 @@ impl Pass<'_> {
         (best.1 != usize::MAX).then_some(best)
     }
 
-    /// A generous interval of the column's rows inside the boat's local
-    /// Voronoi cell (`|c − p_j|² ≥ |c − p|²  ⇔  A·y + B ≥ 0` for every
-    /// neighbour j), or None when the column misses it. Cells are still
-    /// checked exactly; the interval only bounds the scan.
-    fn voronoi_rows(&self, x: f64) -> Option<(usize, usize)> {
-        let (g, p) = (self.geom, self.q.p);
-        let (mut lo, mut hi) = (0.0f64, (g.ny - 1) as f64);
-        for pj in self.q.neighbours {
-            let a = 2.0 * (p.y - pj.y);
-            let bb = 2.0 * x * (p.x - pj.x) + pj.norm_squared() - p.norm_squared();
-            if a.abs() < 1e-12 {
-                if bb < -1e-6 {
-                    return None;
-                }
-                continue;
-            }
-            let fy = g.fy(-bb / a) - 0.5;
-            if a > 0.0 {
-                lo = lo.max(fy.ceil() - 1.0);
-            } else {
-                hi = hi.min(fy.floor() + 1.0);
-            }
-            if lo > hi {
-                return None;
-            }
-        }
-        Some((lo as usize, hi as usize))
-    }
-
     /// The column's candidates, upward then downward from the boat's row
     /// `from`; `near` is room for the exclusions that reach the column.
     /// False when the column misses the boat's Voronoi cell.
@@ -284,7 +268,7 @@ impl Pass<'_> {
         let (g, q) = (self.geom, self.q);
         let x = g.cx(ix);
         let (lo, hi) = if self.voronoi {
-            match self.voronoi_rows(x) {
+            match voronoi_rows(g, q.p, q.neighbours, x, 0, g.ny - 1) {
                 Some(r) => r,
                 None => return false,
             }
@@ -349,15 +333,13 @@ impl Pass<'_> {
         if dp <= ds2 {
             return;
         }
-        // the terms as [`terms`] computes them, the turn (an arctangent)
-        // only for a cell the distances leave in the running
-        let d = x - q.p;
-        let dist = ((ALPHA * d.x).powi(2) + d.y * d.y).sqrt();
-        let prev = q.prev_target.map_or(0.0, |t| (x - t).norm());
+        // [`terms`] in two steps: the turn (an arctangent) only for a cell
+        // the distances leave in the running
+        let (dist, prev) = dist_prev(q, x);
         if dist + K_PREV * prev - K_GAIN > best.0 + EPS {
             return;
         }
-        let turn = wrap_angle(d.y.atan2(d.x) - q.heading).abs();
+        let turn = turn_to(q, x);
         if dist + K_TURN * turn + K_PREV * prev - K_GAIN > best.0 + EPS {
             return;
         }

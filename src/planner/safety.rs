@@ -28,7 +28,7 @@ use std::f64::consts::{FRAC_PI_2, PI};
 
 #[path = "safety_paths.rs"]
 mod paths;
-use paths::{Paths, predict, predict_stopping};
+use paths::{Path, predict, predict_stopping};
 
 /// The filter's parameters (from the planner configuration).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -200,11 +200,10 @@ fn worst_margin(
     params: &VesselParams,
     me: &VesselState,
     cmd: (f64, f64),
-    paths: &Paths,
+    paths: &[Path],
     steps: usize,
     shore: Option<ShoreReq<'_>>,
 ) -> Margins {
-    let preds = &paths.preds;
     let mut v = Vessel {
         params: *params,
         state: *me,
@@ -214,10 +213,10 @@ fn worst_margin(
     // them at the end (one square root a path, not one a step)
     let mut least = [f64::INFINITY; 2 * (crate::planner::FILTER_NEAREST + 8)];
     let mut least_many;
-    let least: &mut [f64] = if preds.len() <= least.len() {
-        &mut least[..preds.len()]
+    let least: &mut [f64] = if paths.len() <= least.len() {
+        &mut least[..paths.len()]
     } else {
-        least_many = vec![f64::INFINITY; preds.len()];
+        least_many = vec![f64::INFINITY; paths.len()];
         &mut least_many
     };
     let mut shore_worst = f64::INFINITY;
@@ -230,8 +229,8 @@ fn worst_margin(
         let p = Vec2::new(v.state.x, v.state.y);
         travelled += (p - prev).norm();
         prev = p;
-        for (l, pj) in least.iter_mut().zip(preds) {
-            *l = l.min((pj[k] - p).norm_squared());
+        for (l, pj) in least.iter_mut().zip(paths) {
+            *l = l.min((pj.pred[k] - p).norm_squared());
         }
         let Some(s) = shore else { continue };
         if travelled <= s.shore.reach {
@@ -250,17 +249,13 @@ fn worst_margin(
     let (mut worst, mut worst_hard) = (f64::INFINITY, f64::INFINITY);
     let mut open_worst = f64::INFINITY;
     let end_p = Vec2::new(v.state.x, v.state.y);
-    for (j, l) in least.iter().enumerate() {
+    for (l, pj) in least.iter().zip(paths) {
         let d = l.sqrt();
-        let open = paths.open[j];
-        let end = if open > f64::NEG_INFINITY {
-            (preds[j][steps - 1] - end_p).norm() - open
-        } else {
-            f64::INFINITY
-        };
-        worst = worst.min(d - paths.req[j]);
-        worst_hard = worst_hard.min(d - paths.hard[j]);
-        open_worst = open_worst.min(end);
+        worst = worst.min(d - pj.req);
+        worst_hard = worst_hard.min(d - pj.hard);
+        if pj.open > f64::NEG_INFINITY {
+            open_worst = open_worst.min((pj.pred[steps - 1] - end_p).norm() - pj.open);
+        }
     }
     Margins {
         boats: worst,
@@ -422,7 +417,7 @@ pub fn filter_near_shore(
         }
         None => None,
     };
-    let mut paths = Paths::default();
+    let mut paths = Vec::new();
     for t in others {
         // what to keep: the full margin when there is room for it; never
         // less than safe_distance once there (a boat may not creep closer
@@ -444,26 +439,33 @@ pub fn filter_near_shore(
         } else {
             f64::NEG_INFINITY
         };
-        let mut path = Vec::with_capacity(steps);
-        predict(t, dt, steps, &mut path);
-        paths.push(path, r, h, open);
+        let path = |pred| Path {
+            pred,
+            req: r,
+            hard: h,
+            open,
+        };
+        let mut pred = Vec::with_capacity(steps);
+        predict(t, dt, steps, &mut pred);
+        paths.push(path(pred));
         // the other boat may also be about to stop (its own filter, or its
         // target reached): keep clear of that future too
         if !t.stale && t.speed > 0.3 {
-            let mut path = Vec::with_capacity(steps);
-            predict_stopping(t, dt, steps, &mut path);
-            paths.push(path, r, h, open);
+            let mut pred = Vec::with_capacity(steps);
+            predict_stopping(t, dt, steps, &mut pred);
+            paths.push(path(pred));
         }
     }
     // a path the boat cannot reach inside its requirement at any step, at
     // full speed in any direction, cannot decide anything: left out (most
     // of a crowd, and every check of a boat with no one near)
-    paths.retain(|path, r| {
-        path.iter()
+    paths.retain(|pj| {
+        pj.pred
+            .iter()
             .enumerate()
-            .any(|(s, q)| (q - here).norm() - params.u_max * dt * (s + 1) as f64 <= r + 0.05)
+            .any(|(s, q)| (q - here).norm() - params.u_max * dt * (s + 1) as f64 <= pj.req + 0.05)
     });
-    if paths.preds.is_empty() && shore.is_none() {
+    if paths.is_empty() && shore.is_none() {
         return pass;
     }
     let m0 = worst_margin(params, me, nominal, &paths, steps, shore);

@@ -48,40 +48,12 @@ pub(super) fn predict_stopping(t: &Track, dt: f64, steps: usize, out: &mut Vec<V
     }
 }
 
-/// The predicted paths of the others and what each must keep: `req` at
+/// A predicted path of another boat and what to keep from it: `req` at
 /// every step, its `hard` part when nothing keeps it all, and `open` at the
 /// end of the horizon (`-∞` but for a pair to open).
-#[derive(Default)]
-pub(super) struct Paths {
-    pub preds: Vec<Vec<Vec2>>,
-    pub req: Vec<f64>,
-    pub hard: Vec<f64>,
-    pub open: Vec<f64>,
-}
-
-impl Paths {
-    pub fn push(&mut self, path: Vec<Vec2>, req: f64, hard: f64, open: f64) {
-        self.preds.push(path);
-        self.req.push(req);
-        self.hard.push(hard);
-        self.open.push(open);
-    }
-
-    /// Keeps the paths `keep(path, req)` holds for, in order.
-    pub fn retain(&mut self, keep: impl Fn(&[Vec2], f64) -> bool) {
-        let mut k = 0;
-        for j in 0..self.preds.len() {
-            if keep(&self.preds[j], self.req[j]) {
-                self.preds.swap(k, j);
-                self.req.swap(k, j);
-                self.hard.swap(k, j);
-                self.open.swap(k, j);
-                k += 1;
-            }
-        }
-        self.preds.truncate(k);
-        self.req.truncate(k);
-        self.hard.truncate(k);
-        self.open.truncate(k);
-    }
+pub(super) struct Path {
+    pub pred: Vec<Vec2>,
+    pub req: f64,
+    pub hard: f64,
+    pub open: f64,
 }

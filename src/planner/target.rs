@@ -15,7 +15,7 @@
 //! neighbour, i.e. an interval of each column, which bounds the scan.
 
 use super::Vec2;
-use super::grid::{Area, next_candidate, prev_candidate};
+use super::grid::{Area, GridGeom, next_candidate, prev_candidate};
 
 /// Everything that decides which cells vessel i may choose and what they cost.
 #[derive(Clone, Copy, Debug)]
@@ -146,6 +146,42 @@ pub fn select_fast(area: &Area, map: &[u64], q: &SelectQuery) -> Option<usize> {
     (best.1 != usize::MAX).then_some(best.1)
 }
 
+/// A generous interval `lo..=hi` (within the given one) of the rows of the
+/// column at `x` inside the local Voronoi cell of a boat at `p`: a
+/// half-plane per neighbour, `|c − p_j|² ≥ |c − p|²  ⇔  A·y + B ≥ 0`; None
+/// when the column misses the cell. Cells are still checked exactly; the
+/// interval only bounds a scan (of this method and of `cells`).
+pub fn voronoi_rows(
+    g: &GridGeom,
+    p: Vec2,
+    neighbours: &[Vec2],
+    x: f64,
+    lo: usize,
+    hi: usize,
+) -> Option<(usize, usize)> {
+    let (mut lo, mut hi) = (lo as f64, hi as f64);
+    for pj in neighbours {
+        let a = 2.0 * (p.y - pj.y);
+        let bb = 2.0 * x * (p.x - pj.x) + pj.norm_squared() - p.norm_squared();
+        if a.abs() < 1e-12 {
+            if bb < -1e-6 {
+                return None;
+            }
+            continue;
+        }
+        let fy = g.fy(-bb / a) - 0.5;
+        if a > 0.0 {
+            lo = lo.max(fy.ceil() - 1.0);
+        } else {
+            hi = hi.min(fy.floor() + 1.0);
+        }
+        if lo > hi {
+            return None;
+        }
+    }
+    Some((lo as usize, hi as usize))
+}
+
 // Long on purpose: the hot loop of target selection (eq 11 over one grid column), kept whole for the compiler; the naive oracle pins it.
 fn scan_column(
     area: &Area,
@@ -158,36 +194,14 @@ fn scan_column(
     let g = &area.geom;
     let b = area.bounds();
     let x = g.cx(ix);
-    // A generous interval of rows allowed by the local-Voronoi half-planes:
-    // |c − p_j|² ≥ |c − p_i|²  ⇔  A·y + B ≥ 0. Cells are still checked
-    // exactly by `admissible`; the interval only bounds the scan.
-    let mut lo = b.iy0 as f64;
-    let mut hi = b.iy1 as f64;
-    if q.voronoi {
-        let p = q.p;
-        for pj in q.neighbours {
-            let a = 2.0 * (p.y - pj.y);
-            let bb = 2.0 * x * (p.x - pj.x) + pj.norm_squared() - p.norm_squared();
-            if a.abs() < 1e-12 {
-                if bb < -1e-6 {
-                    return;
-                }
-                continue;
-            }
-            let y = -bb / a;
-            let fy = g.fy(y) - 0.5;
-            if a > 0.0 {
-                lo = lo.max(fy.ceil() - 1.0);
-            } else {
-                hi = hi.min(fy.floor() + 1.0);
-            }
+    let (lo, hi) = if q.voronoi {
+        match voronoi_rows(g, q.p, q.neighbours, x, b.iy0, b.iy1) {
+            Some(r) => r,
+            None => return,
         }
-    }
-    if lo > hi {
-        return;
-    }
-    let lo = lo as usize;
-    let hi = hi as usize;
+    } else {
+        (b.iy0, b.iy1)
+    };
     let cost_at = |iy: usize| q.cost(Vec2::new(x, g.cy(iy)));
     // argmin of the convex cost over [lo, hi]: it lies between the rows of
     // p and q (± one cell), clamped to the interval.
