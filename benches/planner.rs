@@ -4,7 +4,8 @@
 //!
 //! `cargo bench --bench planner` prints medians and ratios. Pass `quick` to
 //! shorten every measurement (`cargo bench --bench planner -- quick`), and
-//! `filter` to run only the ticks with the safety filter on.
+//! `filter` to run only the ticks with the safety filter on, or a method's
+//! name (`-- cells`) to run only its filter-on ticks.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::hint::black_box;
@@ -186,12 +187,21 @@ fn with_filter(label: &str, n: usize, side: f64, ticks: usize, others: bool) {
     if !others {
         return;
     }
+    others_with_filter(label, n, side, ticks, &[]);
+}
+
+/// The methods beyond the paper with the filter on (only those in `only`,
+/// when it names any).
+fn others_with_filter(label: &str, n: usize, side: f64, ticks: usize, only: &[Method]) {
     for m in [
         Method::Shared,
         Method::Lawnmower,
         Method::Cells,
         Method::Central,
     ] {
+        if !only.is_empty() && !only.contains(&m) {
+            continue;
+        }
         let mut sc = Scene::new(n, side);
         sc.cfg.safety = Some(true);
         let mut p: Planner<FastMaps> = Planner::new(sc.cfg.clone(), m, n).unwrap();
@@ -301,7 +311,17 @@ fn main() {
     let s = |full: usize, q: usize| if quick { q } else { full };
     // `filter`: only the per-method ticks with the safety filter on
     let only_filter = std::env::args().any(|a| a == "filter");
+    // a method's name (`cells`, `central`, ...): only its filter-on ticks
+    let only: Vec<Method> = std::env::args()
+        .filter_map(|a| serde_json::from_value(serde_json::Value::String(a)).ok())
+        .collect();
     println!("planner tick = growth + sense + merge + target selection + control, all vessels\n");
+    if !only.is_empty() {
+        others_with_filter("(a)", 5, 50.0, s(600, 100), &only);
+        others_with_filter("(b)", 20, 200.0, s(600, 100), &only);
+        others_with_filter("(c)", 100, 1000.0, s(300, 50), &only);
+        return;
+    }
     if !only_filter {
         case("(a)", 5, 50.0, s(301, 31), s(600, 100));
         case("(b)", 20, 200.0, s(61, 11), s(600, 100));

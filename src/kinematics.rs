@@ -23,3 +23,17 @@ pub fn wrap_angle(a: f64) -> f64 {
     }
     w
 }
+
+/// The sine and cosine of a small angle (a turn over one control step) by
+/// their series, to 1e-12 below 0.2 rad; larger ones exactly.
+#[inline]
+pub fn small_sin_cos(a: f64) -> (f64, f64) {
+    if a.abs() > 0.2 {
+        return a.sin_cos();
+    }
+    let a2 = a * a;
+    (
+        a * (1.0 - a2 / 6.0 * (1.0 - a2 / 20.0 * (1.0 - a2 / 42.0))),
+        1.0 - a2 / 2.0 * (1.0 - a2 / 12.0 * (1.0 - a2 / 30.0)),
+    )
+}

@@ -1,15 +1,14 @@
 //! The USV model of PLANNER.md §4 (eqs 1–4): a heading loop and a speed loop
 //! with throttle/rudder saturation and rate limits (eqs 3–4), first-order
-//! surge, first-order Nomoto yaw, and planar kinematics without sway (eq 1),
-//! integrated with explicit Euler sub-steps.
+//! surge, first-order Nomoto yaw, and planar kinematics without sway (eq 1).
+//! With the actuators held over a control step, surge and yaw are linear:
+//! speed, yaw rate and heading are integrated in closed form, and the
+//! position by Simpson's rule over the step (see [`Vessel::step`]).
 //!
 //! Shared by the headless simulator and the simulated boats. A real boat has
 //! its own autopilot; this model is what the planner's guidance is tested on.
 
-use crate::kinematics::{Observation, Vec2, wrap_angle};
-
-/// Integration sub-step, s.
-pub const SUBSTEP_S: f64 = 0.01;
+use crate::kinematics::{Observation, Vec2, small_sin_cos, wrap_angle};
 
 /// Limits and time constants of the model.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -89,17 +88,74 @@ pub struct VesselState {
 pub struct Vessel {
     pub params: VesselParams,
     pub state: VesselState,
+    flow: Flow,
+}
+
+/// The free response of surge and yaw over a control step, at its middle
+/// and its end (index 0 and 1): what [`Vessel::step`] needs of the time
+/// constants, computed once a boat.
+#[derive(Clone, Copy, Debug)]
+struct Flow {
+    /// The step, and its two Simpson nodes, s.
+    h: f64,
+    /// e^(−t/τ_surge), e^(−t/τ_yaw).
+    es: [f64; 2],
+    ey: [f64; 2],
+    /// The yaw rate's response to a speed error: r gains k·(u0 − a)·g(t)
+    /// (at the end only: the middle's yaw rate is not needed).
+    g: [f64; 2],
+    /// Its integral, the heading's: ∫₀ᵗ g.
+    gi: [f64; 2],
+    /// ∫₀ʰ e^(−t/τ_surge) dt: the distance's.
+    es_int: f64,
+}
+
+impl Flow {
+    fn of(p: &VesselParams) -> Self {
+        let (ts, ty, h) = (p.surge_tau, p.yaw_tau, p.control_dt);
+        let at = |t: f64| {
+            let (es, ey) = ((-t / ts).exp(), (-t / ty).exp());
+            // r' = (k·u − r)/τ_y driven by u − a = (u0 − a)·e^(−t/τ_s):
+            // g = τ_s/(τ_s − τ_y)·(e^(−t/τ_s) − e^(−t/τ_y)), or its limit
+            // (t/τ)·e^(−t/τ) where the two time constants meet
+            let (g, gi) = if (ts - ty).abs() > 1e-6 * ts.max(ty) {
+                let c = ts / (ts - ty);
+                (c * (es - ey), c * (ts * (1.0 - es) - ty * (1.0 - ey)))
+            } else {
+                (t / ts * es, ts * (1.0 - es * (1.0 + t / ts)))
+            };
+            (es, ey, g, gi)
+        };
+        let (a, b) = (at(h / 2.0), at(h));
+        Flow {
+            h,
+            es: [a.0, b.0],
+            ey: [a.1, b.1],
+            g: [a.2, b.2],
+            gi: [a.3, b.3],
+            es_int: ts * (1.0 - b.0),
+        }
+    }
 }
 
 impl Vessel {
+    /// A boat with `params` in `state`.
+    pub fn at(params: VesselParams, state: VesselState) -> Self {
+        Vessel {
+            params,
+            state,
+            flow: Flow::of(&params),
+        }
+    }
+
     /// A boat at (x, y) moving with velocity (vx, vy) (PLANNER.md §9: speed =
     /// ‖v0‖, heading = atan2(v0), throttle = speed/U_max, rudder 0).
     pub fn new(params: VesselParams, x: f64, y: f64, vx: f64, vy: f64) -> Self {
         let speed = vx.hypot(vy).min(params.u_max);
         let heading = if speed > 0.0 { vy.atan2(vx) } else { 0.0 };
-        Vessel {
+        Vessel::at(
             params,
-            state: VesselState {
+            VesselState {
                 x,
                 y,
                 heading,
@@ -108,7 +164,7 @@ impl Vessel {
                 rudder: 0.0,
                 throttle: (speed / params.u_max).min(params.throttle_max),
             },
-        }
+        )
     }
 
     /// What the planner is told about this boat: position, velocity over
@@ -130,8 +186,14 @@ impl Vessel {
 
     /// One control step: the heading and speed loops run once, with
     /// saturation and rate limits, and the dynamics are integrated over
-    /// `control_dt` in sub-steps of [`SUBSTEP_S`] with the actuators held.
-    /// Returns the distance travelled.
+    /// `control_dt` with the actuators held. Returns the distance travelled.
+    ///
+    /// Held actuators make surge and yaw linear with constant inputs: with
+    /// a = U_max·ε and k = K·δ/U_max, u(t) = a + (u0 − a)·e^(−t/τ_s), and the
+    /// yaw rate and heading follow in closed form (see [`Flow`]). Only the
+    /// position, ∫u·(cos ψ, sin ψ), is a quadrature: Simpson's rule over the
+    /// step, its error under 1e-6 m a step at the model's turn rates (the
+    /// Euler sub-steps this replaces were 2 cm off in 6 s).
     pub fn step(&mut self, desired_heading: f64, desired_speed: f64) -> f64 {
         let p = self.params;
         let s = &mut self.state;
@@ -146,35 +208,33 @@ impl Vessel {
         let e_cmd = (u_d / p.u_max + p.speed_kp * (u_d - s.speed)).clamp(0.0, p.throttle_max);
         s.throttle = (s.throttle + (e_cmd - s.throttle).clamp(-p.throttle_rate, p.throttle_rate))
             .clamp(0.0, p.throttle_max);
-        let steps = ((p.control_dt / SUBSTEP_S).round() as usize).max(1);
-        let h = p.control_dt / steps as f64;
-        let mut dist = 0.0;
-        // the heading's sine and cosine are carried from sub-step to
-        // sub-step by the rotation through h·r (its own sine and cosine by
-        // their series: |h·r| ≤ 0.02 rad, so the error is below 1e-15), and
-        // taken afresh at every control step; the rollouts of the safety
-        // filter run this loop tens of thousands of times a tick
-        let (mut sin, mut cos) = s.heading.sin_cos();
-        // the actuators are held over the sub-steps: their terms, and the
-        // divisions, once
-        let (thrust, inv_surge) = (p.u_max * s.throttle, 1.0 / p.surge_tau);
-        let (turn, inv_yaw) = (p.yaw_gain / p.u_max * s.rudder, 1.0 / p.yaw_tau);
-        for _ in 0..steps {
-            let du = (thrust - s.speed) * inv_surge;
-            let dr = (turn * s.speed - s.yaw_rate) * inv_yaw;
-            s.x += h * s.speed * cos;
-            s.y += h * s.speed * sin;
-            dist += h * s.speed.abs();
-            let a = h * s.yaw_rate;
-            s.heading = wrap_small(s.heading + a);
-            let a2 = a * a;
-            let sa = a * (1.0 - a2 / 6.0 * (1.0 - a2 / 20.0));
-            let ca = 1.0 - a2 * (0.5 - a2 / 24.0);
-            (sin, cos) = (sin * ca + cos * sa, cos * ca - sin * sa);
-            s.speed += h * du;
-            s.yaw_rate += h * dr;
+        let f = &self.flow;
+        let a = p.u_max * s.throttle;
+        let k = p.yaw_gain / p.u_max * s.rudder;
+        let (u0, r0) = (s.speed, s.yaw_rate);
+        let (du, r_free) = (u0 - a, r0 - k * a);
+        let (mut u, mut turn) = ([0.0; 2], [0.0; 2]);
+        for i in 0..2 {
+            let t = f.h * (i + 1) as f64 / 2.0;
+            u[i] = a + du * f.es[i];
+            turn[i] = k * a * t + r_free * p.yaw_tau * (1.0 - f.ey[i]) + k * du * f.gi[i];
         }
-        dist
+        // Simpson: the velocity at the start, the middle and the end
+        let (sin0, cos0) = s.heading.sin_cos();
+        let dir = |d: f64| {
+            let (sd, cd) = small_sin_cos(d);
+            (cos0 * cd - sin0 * sd, sin0 * cd + cos0 * sd)
+        };
+        let (c1, s1) = dir(turn[0]);
+        let (c2, s2) = dir(turn[1]);
+        let w = f.h / 6.0;
+        s.x += w * (u0 * cos0 + 4.0 * u[0] * c1 + u[1] * c2);
+        s.y += w * (u0 * sin0 + 4.0 * u[0] * s1 + u[1] * s2);
+        s.heading = wrap_small(s.heading + turn[1]);
+        s.speed = u[1];
+        s.yaw_rate = k * a + r_free * f.ey[1] + k * du * f.g[1];
+        // u ≥ 0 throughout (a ≥ 0, u0 ≥ 0): the distance is ∫u
+        a * f.h + du * f.es_int
     }
 
     /// True while the rudder is at its limit.
@@ -183,7 +243,7 @@ impl Vessel {
     }
 }
 
-/// An angle a little outside (−π, π] (a heading plus one sub-step's turn)
+/// An angle a little outside (−π, π] (a heading plus one step's turn)
 /// brought back into it; anything else by [`wrap_angle`].
 #[inline]
 fn wrap_small(a: f64) -> f64 {
@@ -232,9 +292,9 @@ mod tests {
         assert!((radius - 2.5).abs() < 0.1, "{radius}");
     }
 
-    /// The sub-steps as eqs 3–4 write them, the heading's sine and cosine
-    /// taken afresh each time: what the carried rotation must reproduce.
-    fn step_reference(v: &mut Vessel, desired_heading: f64, desired_speed: f64) {
+    /// Eqs 1–4 as written, integrated by explicit Euler in `n` sub-steps
+    /// of the control step: as `n` grows, what the closed form must equal.
+    fn step_reference(v: &mut Vessel, desired_heading: f64, desired_speed: f64, n: usize) {
         let p = v.params;
         let s = &mut v.state;
         let psi_e = wrap_angle(desired_heading - s.heading);
@@ -246,9 +306,8 @@ mod tests {
         let e_cmd = (u_d / p.u_max + p.speed_kp * (u_d - s.speed)).clamp(0.0, p.throttle_max);
         s.throttle = (s.throttle + (e_cmd - s.throttle).clamp(-p.throttle_rate, p.throttle_rate))
             .clamp(0.0, p.throttle_max);
-        let steps = ((p.control_dt / SUBSTEP_S).round() as usize).max(1);
-        let h = p.control_dt / steps as f64;
-        for _ in 0..steps {
+        let h = p.control_dt / n as f64;
+        for _ in 0..n {
             let du = (p.u_max * s.throttle - s.speed) / p.surge_tau;
             let dr = (p.yaw_gain * (s.speed / p.u_max) * s.rudder - s.yaw_rate) / p.yaw_tau;
             let (sin, cos) = s.heading.sin_cos();
@@ -261,25 +320,43 @@ mod tests {
     }
 
     #[test]
-    fn the_carried_rotation_follows_the_sub_steps_as_written() {
-        // full rudder both ways, through ±π many times, for 2 000 steps
-        let mut fast = Vessel::new(VesselParams::default(), 0.0, 0.0, 1.0, 0.5);
-        let mut slow = fast;
-        for k in 0..2000 {
-            let turn = if (k / 300) % 2 == 0 { 2.0 } else { -2.0 };
-            let (h, u) = (
-                fast.state.heading + turn,
-                if k % 500 < 450 { 2.0 } else { 0.0 },
-            );
-            fast.step(h, u);
-            step_reference(&mut slow, h, u);
-            let (a, b) = (fast.state, slow.state);
-            assert!(
-                (a.x - b.x).abs() < 1e-9 && (a.y - b.y).abs() < 1e-9,
-                "step {k}: {a:?} {b:?}"
-            );
-            assert!(wrap_angle(a.heading - b.heading).abs() < 1e-9, "step {k}");
-            assert!(a.heading > -PI && a.heading <= PI);
+    fn the_closed_form_step_follows_the_equations() {
+        // full rudder both ways, through ±π many times, full speed and
+        // stops, for 2 000 steps; with the model's time constants, with
+        // equal ones (the limit form), with a long control step
+        let equal = VesselParams {
+            yaw_tau: 1.5,
+            ..VesselParams::default()
+        };
+        let long = VesselParams {
+            control_dt: 0.5,
+            ..VesselParams::default()
+        };
+        for params in [VesselParams::default(), equal, long] {
+            let mut v = Vessel::new(params, 0.0, 0.0, 1.0, 0.5);
+            for k in 0..2000 {
+                let turn = if (k / 300) % 2 == 0 { 2.0 } else { -2.0 };
+                let (h, u) = (
+                    v.state.heading + turn,
+                    if k % 500 < 450 { 2.0 } else { 0.0 },
+                );
+                // one step from the same state: the reference at sub-steps
+                // of 50 µs is within ~1e-6 m of the exact solution
+                let mut fine = v;
+                step_reference(&mut fine, h, u, (params.control_dt / 5e-5) as usize);
+                let d = v.step(h, u);
+                let (a, b) = (v.state, fine.state);
+                let tol = 1e-5 * params.control_dt / 0.1;
+                assert!(
+                    (a.x - b.x).abs() < tol && (a.y - b.y).abs() < tol,
+                    "step {k}: {a:?} {b:?}"
+                );
+                assert!(wrap_angle(a.heading - b.heading).abs() < tol, "step {k}");
+                assert!((a.speed - b.speed).abs() < tol && (a.yaw_rate - b.yaw_rate).abs() < tol);
+                assert!(a.heading > -PI && a.heading <= PI);
+                assert!(d >= 0.0 && d <= params.u_max * params.control_dt + 1e-12);
+                v.state = b;
+            }
         }
     }
 

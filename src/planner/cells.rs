@@ -6,9 +6,12 @@
 //!
 //! where Δ = x − p, the cross-lane axis is east (α > 1 makes vessels run
 //! north–south in lanes), and g(x) is the share of the (2·d_s)-wide box
-//! around x that is active and uncovered in the vessel's map (a summed-area
-//! table, O(cells) per vessel per tick). The current target is kept while it
-//! is still admissible and within `HYST` of the best.
+//! around x that is active and uncovered in the vessel's map (a popcount over
+//! the box's column words, only for the cells the search's bounds leave in
+//! the running: see [`select`]). The current target is kept while it is still
+//! admissible and within `HYST` of the best.
+
+use std::f64::consts::FRAC_PI_2;
 
 use super::Vec2;
 use super::field::wrap_angle;
@@ -36,43 +39,39 @@ pub struct CellQuery<'a> {
     /// Cells within d_s of these are not admissible (neighbours' targets).
     pub excluded: &'a [Vec2],
     pub d_s: f64,
-}
-
-/// Summed-area table of the active, uncovered cells of one map:
-/// `sat[(ix)·(ny+1) + iy]` counts the cells with column < ix and row < iy.
-/// The exhaustive oracle's gain; [`select`] counts the box's bits instead.
-#[cfg(test)]
-pub fn summed_area(geom: &GridGeom, active: &Bitset, map: &Bitset, sat: &mut Vec<u32>) {
-    let (nx, ny) = (geom.nx, geom.ny);
-    sat.clear();
-    sat.resize((nx + 1) * (ny + 1), 0);
-    for ix in 0..nx {
-        let mut col = 0u32;
-        for iy in 0..ny {
-            let idx = geom.index(ix, iy);
-            col += (active.get(idx) && !map.get(idx)) as u32;
-            sat[(ix + 1) * (ny + 1) + iy + 1] = sat[ix * (ny + 1) + iy + 1] + col;
-        }
-    }
-}
-
-#[cfg(test)]
-fn box_count(sat: &[u32], ny: usize, ix0: usize, iy0: usize, ix1: usize, iy1: usize) -> u32 {
-    // cells with ix0 <= ix < ix1, iy0 <= iy < iy1
-    let w = ny + 1;
-    sat[ix1 * w + iy1] + sat[ix0 * w + iy0] - sat[ix0 * w + iy1] - sat[ix1 * w + iy0]
+    /// With no other cell admissible, a cell by a neighbour's target rather
+    /// than none (distributed: the neighbour may never get there, and its
+    /// map may be out of date); false: hold (one plan for all, where the
+    /// neighbour is on its way, and a second boat there only crowds it).
+    pub share: bool,
 }
 
 /// The active, uncovered cells of the box of `half` cells about cell `c`
 /// (clipped to the grid), and the box's full size: one popcount per column
-/// word, so a tick costs what the boxes it looks at cost, not the grid.
-fn box_bits(geom: &GridGeom, active: &[u64], map: &[u64], c: usize, half: usize) -> u32 {
+/// word, so a tick costs what the boxes it looks at cost, not the grid. The
+/// count stops, at some value below `least`, once the columns left cannot
+/// bring it to `least` (0: the whole count).
+fn box_bits(
+    geom: &GridGeom,
+    active: &[u64],
+    map: &[u64],
+    c: usize,
+    half: usize,
+    least: u32,
+) -> u32 {
     let (ix, iy) = geom.split(c);
     let (ix0, iy0) = (ix.saturating_sub(half), iy.saturating_sub(half));
     let (ix1, iy1) = ((ix + half + 1).min(geom.nx), (iy + half + 1).min(geom.ny));
     let unseen = |w: usize| active[w] & !map[w];
+    let rows = (iy1 - iy0) as u32;
+    // what the columns not yet counted can add at most
+    let mut open = rows * (ix1 - ix0) as u32;
     let mut n = 0;
     for x in ix0..ix1 {
+        if n + open < least {
+            return n;
+        }
+        open -= rows;
         // rows iy0..iy1 of column x: bits a..=b, in one word or two
         let (a, b) = (x * geom.ny + iy0, x * geom.ny + iy1 - 1);
         let (wa, wb) = (a / 64, b / 64);
@@ -118,20 +117,6 @@ fn cost_of((dist, turn, prev): (f64, f64, f64), count: u32, half: usize) -> f64 
     dist + K_TURN * turn + K_PREV * prev - K_GAIN * gain
 }
 
-/// The cost of cell `c` for the query (without the admissibility test),
-/// its gain read from a summed-area table (the oracle's way).
-#[cfg(test)]
-fn cost(geom: &GridGeom, sat: &[u32], q: &CellQuery, c: usize, half: usize) -> f64 {
-    let (ix, iy) = geom.split(c);
-    let (ix0, iy0) = (ix.saturating_sub(half), iy.saturating_sub(half));
-    let (ix1, iy1) = ((ix + half + 1).min(geom.nx), (iy + half + 1).min(geom.ny));
-    cost_of(
-        terms(geom, q, c),
-        box_count(sat, geom.ny, ix0, iy0, ix1, iy1),
-        half,
-    )
-}
-
 fn admissible(
     geom: &GridGeom,
     active: &Bitset,
@@ -175,6 +160,8 @@ struct Pass<'a> {
     voronoi: bool,
     stride: usize,
     half: usize,
+    /// The boat's heading as a unit vector.
+    facing: Vec2,
 }
 
 impl Pass<'_> {
@@ -339,6 +326,15 @@ impl Pass<'_> {
         if dist + K_PREV * prev - K_GAIN > best.0 + EPS {
             return;
         }
+        // a lower bound of the turn without the arctangent: with cos θ = u
+        // and sin θ = v ≥ 0, θ = asin(v) ≥ v below a right angle, and
+        // θ = π/2 + asin(−u) ≥ π/2 − u beyond it
+        let (d, r) = (x - q.p, dp.sqrt());
+        let (u, v) = (d.dot(&self.facing) / r, d.perp(&self.facing).abs() / r);
+        let turn_lb = if u >= 0.0 { v } else { FRAC_PI_2 - u } - 1e-9;
+        if dist + K_TURN * turn_lb + K_PREV * prev - K_GAIN > best.0 + EPS {
+            return;
+        }
         let turn = turn_to(q, x);
         if dist + K_TURN * turn + K_PREV * prev - K_GAIN > best.0 + EPS {
             return;
@@ -349,7 +345,22 @@ impl Pass<'_> {
         if self.voronoi && !q.neighbours.iter().all(|n| (x - n).norm_squared() >= dp) {
             return;
         }
-        let count = box_bits(g, self.active.words(), self.map.words(), c, self.half);
+        // the count the gain needs for the cell to be in the running: the
+        // box's count stops early below it
+        let full = ((2 * self.half + 1) * (2 * self.half + 1)) as f64;
+        let rest = dist + K_TURN * turn + K_PREV * prev - best.0 - EPS;
+        let least = (rest * full / K_GAIN - 1e-6).ceil().max(0.0) as u32;
+        let count = box_bits(
+            g,
+            self.active.words(),
+            self.map.words(),
+            c,
+            self.half,
+            least,
+        );
+        if count < least {
+            return;
+        }
         let j = cost_of((dist, turn, prev), count, self.half);
         if j < best.0 || (j == best.0 && c < best.1) {
             *best = (j, c);
@@ -375,7 +386,12 @@ fn by_passes(
         excluded: &[],
         ..*q
     };
-    for (query, voronoi) in [(q, true), (q, false), (&no_excl, false)] {
+    let passes: &[(&CellQuery, bool)] = if q.share {
+        &[(q, true), (q, false), (&no_excl, false)]
+    } else {
+        &[(q, true), (q, false)]
+    };
+    for &(query, voronoi) in passes {
         for stride in [2usize, 1] {
             if let Some((jb, cb)) = best(query, voronoi, stride) {
                 if let Some(cur) = q.current
@@ -409,174 +425,17 @@ pub fn select(geom: &GridGeom, active: &Bitset, map: &Bitset, q: &CellQuery) -> 
                 voronoi,
                 stride,
                 half,
+                facing: Vec2::new(query.heading.cos(), query.heading.sin()),
             }
             .run()
         },
         |query, c| {
-            let count = box_bits(geom, active.words(), map.words(), c, half);
+            let count = box_bits(geom, active.words(), map.words(), c, half, 0);
             cost_of(terms(geom, query, c), count, half)
         },
     )
 }
 
-/// [`select`] as it was first written: every candidate cell scanned, the
-/// gain from a summed-area table. The oracle the pruned search must equal.
 #[cfg(test)]
-pub fn select_exhaustive(
-    geom: &GridGeom,
-    active: &Bitset,
-    map: &Bitset,
-    sat: &[u32],
-    q: &CellQuery,
-) -> Option<usize> {
-    let half = ((q.d_s / geom.cell).round() as usize).max(1);
-    let scan = |query: &CellQuery, voronoi: bool, stride: usize| {
-        let mut best: Option<(f64, usize)> = None;
-        for ix in (0..geom.nx).step_by(stride) {
-            for iy in (0..geom.ny).step_by(stride) {
-                let c = geom.index(ix, iy);
-                if !admissible(geom, active, map, query, c, voronoi) {
-                    continue;
-                }
-                let j = cost(geom, sat, query, c, half);
-                if best.is_none_or(|b| j < b.0) {
-                    best = Some((j, c));
-                }
-            }
-        }
-        best
-    };
-    by_passes(geom, active, map, q, scan, |query, c| {
-        cost(geom, sat, query, c, half)
-    })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn summed_area_counts_boxes() {
-        let geom = GridGeom::covering(0.0, 0.0, 5.0, 5.0, 1.0);
-        let mut active = Bitset::new(geom.cells());
-        let map = Bitset::new(geom.cells());
-        for c in 0..geom.cells() {
-            active.set(c);
-        }
-        let mut sat = Vec::new();
-        summed_area(&geom, &active, &map, &mut sat);
-        assert_eq!(box_count(&sat, geom.ny, 0, 0, 5, 5), 25);
-        assert_eq!(box_count(&sat, geom.ny, 1, 2, 3, 5), 6);
-    }
-
-    #[test]
-    fn prefers_cells_along_the_lane_and_ahead() {
-        let geom = GridGeom::covering(-25.0, -25.0, 50.0, 50.0, 0.5);
-        let mut active = Bitset::new(geom.cells());
-        for c in 0..geom.cells() {
-            active.set(c);
-        }
-        let map = Bitset::new(geom.cells());
-        let mut sat = Vec::new();
-        summed_area(&geom, &active, &map, &mut sat);
-        let q = CellQuery {
-            p: Vec2::new(0.0, 0.0),
-            heading: std::f64::consts::FRAC_PI_2, // north
-            prev_target: None,
-            current: None,
-            neighbours: &[],
-            excluded: &[],
-            d_s: 5.0,
-        };
-        let c = select(&geom, &active, &map, &q).unwrap();
-        assert_eq!(Some(c), select_exhaustive(&geom, &active, &map, &sat, &q));
-        let x = geom.centre(c);
-        assert!(x.y > 4.0 && x.x.abs() < 1.5, "ahead on the lane: {x:?}");
-        // a neighbour to the north takes that half (local Voronoi)
-        let nb = [Vec2::new(0.0, 12.0)];
-        let q2 = CellQuery {
-            neighbours: &nb,
-            ..q
-        };
-        let c = select(&geom, &active, &map, &q2).unwrap();
-        assert_eq!(Some(c), select_exhaustive(&geom, &active, &map, &sat, &q2));
-        assert!(geom.centre(c).y < 6.0);
-    }
-
-    /// A map with blobs seen and an active area cut to a disk, or all.
-    fn scene(seed: u64, nx: usize, ny: usize) -> (GridGeom, Bitset, Bitset) {
-        let geom = GridGeom {
-            nx,
-            ny,
-            cell: 0.5,
-            x0: -3.0,
-            y0: 7.0,
-        };
-        let mut rng = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
-        let mut next = move || {
-            rng ^= rng << 13;
-            rng ^= rng >> 7;
-            rng ^= rng << 17;
-            rng
-        };
-        let (mut active, mut map) = (Bitset::new(geom.cells()), Bitset::new(geom.cells()));
-        let round = next() % 2 == 0;
-        let blobs: Vec<(Vec2, f64)> = (0..next() % 12)
-            .map(|_| {
-                let c = geom.centre((next() % geom.cells() as u64) as usize);
-                (c, 1.0 + (next() % 80) as f64 / 10.0)
-            })
-            .collect();
-        let mid = geom.centre(geom.index(nx / 2, ny / 2));
-        for c in 0..geom.cells() {
-            let x = geom.centre(c);
-            if !round || (x - mid).norm() < 0.45 * (nx.min(ny) as f64) * geom.cell {
-                active.set(c);
-            }
-            if blobs.iter().any(|(b, r)| (x - b).norm() < *r) || next() % 50 == 0 {
-                map.set(c);
-            }
-        }
-        (geom, active, map)
-    }
-
-    use proptest::prelude::*;
-    proptest! {
-        #![proptest_config(ProptestConfig::with_cases(400))]
-        /// The pruned search chooses what scanning every cell chooses:
-        /// any map, any boat (on the grid or off it), any neighbours,
-        /// exclusions, previous target and current cell.
-        #[test]
-        fn the_pruned_search_equals_the_exhaustive_scan(
-            seed in any::<u64>(),
-            nx in 1usize..70,
-            ny in 1usize..70,
-            p in (-10.0f64..40.0, 0.0f64..50.0),
-            heading in -3.2f64..3.2,
-            d_s in 0.4f64..6.0,
-            prev in proptest::option::of((-5.0f64..35.0, 5.0f64..45.0)),
-            nbs in proptest::collection::vec((-5.0f64..35.0, 5.0f64..45.0), 0..6),
-            excl in proptest::collection::vec((-5.0f64..35.0, 5.0f64..45.0), 0..4),
-            current in proptest::option::of(0usize..5000),
-        ) {
-            let (geom, active, map) = scene(seed, nx, ny);
-            let mut sat = Vec::new();
-            summed_area(&geom, &active, &map, &mut sat);
-            let nb: Vec<Vec2> = nbs.iter().map(|&(x, y)| Vec2::new(x, y)).collect();
-            let ex: Vec<Vec2> = excl.iter().map(|&(x, y)| Vec2::new(x, y)).collect();
-            let q = CellQuery {
-                p: Vec2::new(p.0, p.1),
-                heading,
-                prev_target: prev.map(|(x, y)| Vec2::new(x, y)),
-                current: current.filter(|&c| c < geom.cells()),
-                neighbours: &nb,
-                excluded: &ex,
-                d_s,
-            };
-            prop_assert_eq!(
-                select(&geom, &active, &map, &q),
-                select_exhaustive(&geom, &active, &map, &sat, &q)
-            );
-        }
-    }
-}
+#[path = "cells_tests.rs"]
+mod tests;

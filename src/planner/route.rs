@@ -198,7 +198,7 @@ mod tests {
         );
         let f = safety::filter_near_shore(&params, &sp, &me, (me.heading, 2.0), &[], Some(&shore));
         assert!(f.changed);
-        let mut v = crate::vessel::Vessel { params, state: me };
+        let mut v = crate::vessel::Vessel::at(params, me);
         for _ in 0..60 {
             v.step(f.heading, f.speed);
             assert!(
@@ -208,7 +208,7 @@ mod tests {
             );
         }
         // without the shore it would have run aground
-        let mut v = crate::vessel::Vessel { params, state: me };
+        let mut v = crate::vessel::Vessel::at(params, me);
         let aground = (0..60).any(|_| {
             v.step(me.heading, 2.0);
             w.shore_distance(Vec2::new(v.state.x, v.state.y)) <= 0.0
@@ -236,7 +236,7 @@ mod tests {
         let (params, sp) = filter_params();
         let d = |p: Vec2| w.shore_distance(p);
         let me = safety::own_state(&params, from, heading, 2.0, 0.0);
-        let mut v = crate::vessel::Vessel { params, state: me };
+        let mut v = crate::vessel::Vessel::at(params, me);
         let mut seen = Vec::new();
         for k in 0..200 {
             let p = Vec2::new(v.state.x, v.state.y);

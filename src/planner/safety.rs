@@ -128,10 +128,7 @@ pub struct Shore<'a> {
 
 /// How far the boat runs on before it stops, m.
 fn stop_distance(params: &VesselParams, me: &VesselState) -> f64 {
-    let mut v = Vessel {
-        params: *params,
-        state: *me,
-    };
+    let mut v = Vessel::at(*params, *me);
     let mut d = 0.0;
     for _ in 0..200 {
         d += v.step(me.heading, 0.0);
@@ -204,10 +201,7 @@ fn worst_margin(
     steps: usize,
     shore: Option<ShoreReq<'_>>,
 ) -> Margins {
-    let mut v = Vessel {
-        params: *params,
-        state: *me,
-    };
+    let mut v = Vessel::at(*params, *me);
     let commit = ((COMMIT_S / params.control_dt).ceil() as usize).clamp(1, steps);
     // the least squared distance to each predicted path; the margins from
     // them at the end (one square root a path, not one a step)
@@ -418,6 +412,8 @@ pub fn filter_near_shore(
         None => None,
     };
     let mut paths = Vec::new();
+    // how far the boat can run in the horizon
+    let reach = params.u_max * dt * steps as f64;
     for t in others {
         // what to keep: the full margin when there is room for it; never
         // less than safe_distance once there (a boat may not creep closer
@@ -445,12 +441,20 @@ pub fn filter_near_shore(
             hard: h,
             open,
         };
+        // a path that runs at most `run` from the track's position cannot
+        // come within reach of the boat if even its start is that far
+        // beyond it (the same test as below, before the path is built)
+        let far = |run: f64| (t.p - here).norm() - run - reach > r + 0.05;
+        let moving = if t.stale { 0.0 } else { t.speed };
+        if far(moving * dt * steps as f64) {
+            continue;
+        }
         let mut pred = Vec::with_capacity(steps);
         predict(t, dt, steps, &mut pred);
         paths.push(path(pred));
         // the other boat may also be about to stop (its own filter, or its
         // target reached): keep clear of that future too
-        if !t.stale && t.speed > 0.3 {
+        if !t.stale && t.speed > 0.3 && !far(t.speed * (STOP_S / 2.0 + dt)) {
             let mut pred = Vec::with_capacity(steps);
             predict_stopping(t, dt, steps, &mut pred);
             paths.push(path(pred));

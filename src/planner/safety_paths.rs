@@ -2,21 +2,8 @@
 //! over the horizon and what each must keep.
 
 use super::{STOP_S, Track};
+use crate::kinematics::small_sin_cos;
 use crate::planner::Vec2;
-
-/// The sine and cosine of a small angle (a turn over one control step) by
-/// their series, to 1e-12 below 0.2 rad; larger ones exactly.
-#[inline]
-pub(super) fn small_sin_cos(a: f64) -> (f64, f64) {
-    if a.abs() > 0.2 {
-        return a.sin_cos();
-    }
-    let a2 = a * a;
-    (
-        a * (1.0 - a2 / 6.0 * (1.0 - a2 / 20.0 * (1.0 - a2 / 42.0))),
-        1.0 - a2 / 2.0 * (1.0 - a2 / 12.0 * (1.0 - a2 / 30.0)),
-    )
-}
 
 /// Positions of a track over the horizon, one a control step: a constant
 /// turn, so the heading's direction is carried by one rotation.
@@ -40,10 +27,16 @@ pub(super) fn predict_stopping(t: &Track, dt: f64, steps: usize, out: &mut Vec<V
     let mut p = t.p;
     let (mut s, mut c) = t.heading.sin_cos();
     for k in 0..steps {
-        let u = t.speed * (1.0 - (k + 1) as f64 * dt / STOP_S).max(0.0);
-        let (sd, cd) = small_sin_cos(t.yaw_rate * dt * (u / t.speed.max(1e-9)));
+        // the share of the speed (and of the yaw rate) left: it falls
+        // linearly to 0 at STOP_S, where the boat stays
+        let f = 1.0 - (k + 1) as f64 * dt / STOP_S;
+        if f <= 0.0 {
+            out.resize(steps, p);
+            return;
+        }
+        let (sd, cd) = small_sin_cos(t.yaw_rate * dt * f);
         (s, c) = (s * cd + c * sd, c * cd - s * sd);
-        p += Vec2::new(c, s) * u * dt;
+        p += Vec2::new(c, s) * (t.speed * f * dt);
         out.push(p);
     }
 }

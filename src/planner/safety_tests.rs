@@ -195,10 +195,7 @@ fn a_boat_held_off_the_shore_can_still_turn_away_from_it() {
     };
     // the shore runs east–west at y = 30
     let distance = |q: Vec2| 30.0 - q.y;
-    let mut v = Vessel {
-        params: p,
-        state: own_state(&p, Vec2::new(0.0, 22.0), FRAC_PI_2, 1.0, 0.0),
-    };
+    let mut v = Vessel::at(p, own_state(&p, Vec2::new(0.0, 22.0), FRAC_PI_2, 1.0, 0.0));
     let mut nearest = f64::INFINITY;
     for k in 0..600 {
         // 20 s steering at a cell by the shore, then 40 s at one behind

@@ -212,3 +212,34 @@ fn close_boats_are_opened_and_stay_apart() {
         }
     }
 }
+
+#[test]
+fn a_crowd_on_a_thin_frontier_keeps_apart() {
+    // 30 boats on an area growing from 30 m to 60 m at 1 m/s with a 10 m
+    // sensor (a point of the wide suite): what is left unseen is a thin
+    // ring, and boats that joined another's target when none was left for
+    // them came within 2.76 m of each other (seed 2). One plan for all now
+    // holds such a boat instead.
+    let cfg = PlannerConfig {
+        area_initial: Extent::square(30.0),
+        area_final: Extent::square(60.0),
+        growth: 1.0,
+        d_s: 10.0,
+        d_c: 40.0,
+        ..PlannerConfig::default()
+    };
+    for seed in 1..=3 {
+        let spec = RunSpec {
+            max_time: 120.0,
+            ..RunSpec::new(Method::Central, seed, 30, cfg.clone())
+        };
+        let (r, _) = run(&spec).unwrap();
+        assert!(r.t99.is_some(), "seed {seed}: never reached 99 %");
+        assert!(
+            r.min_separation_after_opening >= cfg.safe_distance,
+            "seed {seed}: {:.2} m after the opening at {:?} s",
+            r.min_separation_after_opening,
+            r.opening_s
+        );
+    }
+}

@@ -60,6 +60,7 @@ impl Cells {
                 neighbours: &nb,
                 excluded: &excluded,
                 d_s: cx.cfg.d_s,
+                share: !self.everyone,
             };
             let chosen = cost::select(&geom, cx.area.active(), &map, &q);
             drop(map);
