@@ -86,7 +86,8 @@ pub struct VesselState {
 /// One simulated boat.
 #[derive(Clone, Copy, Debug)]
 pub struct Vessel {
-    pub params: VesselParams,
+    /// Private: [`Flow`] is derived from it once.
+    params: VesselParams,
     pub state: VesselState,
     flow: Flow,
 }
@@ -96,14 +97,12 @@ pub struct Vessel {
 /// constants, computed once a boat.
 #[derive(Clone, Copy, Debug)]
 struct Flow {
-    /// The step, and its two Simpson nodes, s.
-    h: f64,
     /// e^(−t/τ_surge), e^(−t/τ_yaw).
     es: [f64; 2],
     ey: [f64; 2],
-    /// The yaw rate's response to a speed error: r gains k·(u0 − a)·g(t)
-    /// (at the end only: the middle's yaw rate is not needed).
-    g: [f64; 2],
+    /// The yaw rate's response to a speed error at the end: r gains
+    /// k·(u0 − a)·g (the middle's yaw rate is not needed).
+    g: f64,
     /// Its integral, the heading's: ∫₀ᵗ g.
     gi: [f64; 2],
     /// ∫₀ʰ e^(−t/τ_surge) dt: the distance's.
@@ -128,10 +127,9 @@ impl Flow {
         };
         let (a, b) = (at(h / 2.0), at(h));
         Flow {
-            h,
             es: [a.0, b.0],
             ey: [a.1, b.1],
-            g: [a.2, b.2],
+            g: b.2,
             gi: [a.3, b.3],
             es_int: ts * (1.0 - b.0),
         }
@@ -146,6 +144,10 @@ impl Vessel {
             state,
             flow: Flow::of(&params),
         }
+    }
+
+    pub fn params(&self) -> &VesselParams {
+        &self.params
     }
 
     /// A boat at (x, y) moving with velocity (vx, vy) (PLANNER.md §9: speed =
@@ -197,25 +199,16 @@ impl Vessel {
     pub fn step(&mut self, desired_heading: f64, desired_speed: f64) -> f64 {
         let p = self.params;
         let s = &mut self.state;
-        // heading loop, eq 4
-        let psi_e = wrap_angle(desired_heading - s.heading);
-        let d_cmd =
-            (p.heading_kp * psi_e - p.heading_kd * s.yaw_rate).clamp(-p.rudder_max, p.rudder_max);
-        s.rudder = (s.rudder + (d_cmd - s.rudder).clamp(-p.rudder_rate, p.rudder_rate))
-            .clamp(-p.rudder_max, p.rudder_max);
-        // speed loop, eq 3
-        let u_d = desired_speed.clamp(0.0, p.u_max);
-        let e_cmd = (u_d / p.u_max + p.speed_kp * (u_d - s.speed)).clamp(0.0, p.throttle_max);
-        s.throttle = (s.throttle + (e_cmd - s.throttle).clamp(-p.throttle_rate, p.throttle_rate))
-            .clamp(0.0, p.throttle_max);
+        actuate(&p, s, desired_heading, desired_speed);
         let f = &self.flow;
+        let h = p.control_dt;
         let a = p.u_max * s.throttle;
         let k = p.yaw_gain / p.u_max * s.rudder;
         let (u0, r0) = (s.speed, s.yaw_rate);
         let (du, r_free) = (u0 - a, r0 - k * a);
         let (mut u, mut turn) = ([0.0; 2], [0.0; 2]);
         for i in 0..2 {
-            let t = f.h * (i + 1) as f64 / 2.0;
+            let t = h * (i + 1) as f64 / 2.0;
             u[i] = a + du * f.es[i];
             turn[i] = k * a * t + r_free * p.yaw_tau * (1.0 - f.ey[i]) + k * du * f.gi[i];
         }
@@ -227,14 +220,14 @@ impl Vessel {
         };
         let (c1, s1) = dir(turn[0]);
         let (c2, s2) = dir(turn[1]);
-        let w = f.h / 6.0;
+        let w = h / 6.0;
         s.x += w * (u0 * cos0 + 4.0 * u[0] * c1 + u[1] * c2);
         s.y += w * (u0 * sin0 + 4.0 * u[0] * s1 + u[1] * s2);
-        s.heading = wrap_small(s.heading + turn[1]);
+        s.heading = wrap_angle(s.heading + turn[1]);
         s.speed = u[1];
-        s.yaw_rate = k * a + r_free * f.ey[1] + k * du * f.g[1];
+        s.yaw_rate = k * a + r_free * f.ey[1] + k * du * f.g;
         // u ≥ 0 throughout (a ≥ 0, u0 ≥ 0): the distance is ∫u
-        a * f.h + du * f.es_int
+        a * h + du * f.es_int
     }
 
     /// True while the rudder is at its limit.
@@ -243,26 +236,20 @@ impl Vessel {
     }
 }
 
-/// An angle a little outside (−π, π] (a heading plus one step's turn)
-/// brought back into it; anything else by [`wrap_angle`].
-#[inline]
-fn wrap_small(a: f64) -> f64 {
-    use std::f64::consts::{PI, TAU};
-    if a > PI {
-        if a - TAU > -PI {
-            a - TAU
-        } else {
-            wrap_angle(a)
-        }
-    } else if a <= -PI {
-        if a + TAU <= PI {
-            a + TAU
-        } else {
-            wrap_angle(a)
-        }
-    } else {
-        a
-    }
+/// The heading and speed loops (eqs 3–4), once a control step: the rudder
+/// and throttle commands, saturated and rate-limited.
+fn actuate(p: &VesselParams, s: &mut VesselState, desired_heading: f64, desired_speed: f64) {
+    // heading loop, eq 4
+    let psi_e = wrap_angle(desired_heading - s.heading);
+    let d_cmd =
+        (p.heading_kp * psi_e - p.heading_kd * s.yaw_rate).clamp(-p.rudder_max, p.rudder_max);
+    s.rudder = (s.rudder + (d_cmd - s.rudder).clamp(-p.rudder_rate, p.rudder_rate))
+        .clamp(-p.rudder_max, p.rudder_max);
+    // speed loop, eq 3
+    let u_d = desired_speed.clamp(0.0, p.u_max);
+    let e_cmd = (u_d / p.u_max + p.speed_kp * (u_d - s.speed)).clamp(0.0, p.throttle_max);
+    s.throttle = (s.throttle + (e_cmd - s.throttle).clamp(-p.throttle_rate, p.throttle_rate))
+        .clamp(0.0, p.throttle_max);
 }
 
 #[cfg(test)]
@@ -292,20 +279,13 @@ mod tests {
         assert!((radius - 2.5).abs() < 0.1, "{radius}");
     }
 
-    /// Eqs 1–4 as written, integrated by explicit Euler in `n` sub-steps
-    /// of the control step: as `n` grows, what the closed form must equal.
+    /// Eqs 1–2 as written, integrated by explicit Euler in `n` sub-steps
+    /// of the control step after the same actuator update: as `n` grows,
+    /// what the closed form must equal.
     fn step_reference(v: &mut Vessel, desired_heading: f64, desired_speed: f64, n: usize) {
         let p = v.params;
         let s = &mut v.state;
-        let psi_e = wrap_angle(desired_heading - s.heading);
-        let d_cmd =
-            (p.heading_kp * psi_e - p.heading_kd * s.yaw_rate).clamp(-p.rudder_max, p.rudder_max);
-        s.rudder = (s.rudder + (d_cmd - s.rudder).clamp(-p.rudder_rate, p.rudder_rate))
-            .clamp(-p.rudder_max, p.rudder_max);
-        let u_d = desired_speed.clamp(0.0, p.u_max);
-        let e_cmd = (u_d / p.u_max + p.speed_kp * (u_d - s.speed)).clamp(0.0, p.throttle_max);
-        s.throttle = (s.throttle + (e_cmd - s.throttle).clamp(-p.throttle_rate, p.throttle_rate))
-            .clamp(0.0, p.throttle_max);
+        actuate(&p, s, desired_heading, desired_speed);
         let h = p.control_dt / n as f64;
         for _ in 0..n {
             let du = (p.u_max * s.throttle - s.speed) / p.surge_tau;

@@ -411,6 +411,8 @@ fn by_passes(
 /// search.
 pub fn select(geom: &GridGeom, active: &Bitset, map: &Bitset, q: &CellQuery) -> Option<usize> {
     let half = ((q.d_s / geom.cell).round() as usize).max(1);
+    // every pass's query has the boat's heading
+    let facing = Vec2::new(q.heading.cos(), q.heading.sin());
     by_passes(
         geom,
         active,
@@ -425,7 +427,7 @@ pub fn select(geom: &GridGeom, active: &Bitset, map: &Bitset, q: &CellQuery) -> 
                 voronoi,
                 stride,
                 half,
-                facing: Vec2::new(query.heading.cos(), query.heading.sin()),
+                facing,
             }
             .run()
         },

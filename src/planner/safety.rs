@@ -311,7 +311,7 @@ fn way_out(v: &Vessel, s: &ShoreReq<'_>) -> f64 {
         let mut w = *v;
         let mut worst = f64::INFINITY;
         for _ in 0..100 {
-            w.step(h0 + side * 0.6 * PI, 0.5 * w.params.u_max);
+            w.step(h0 + side * 0.6 * PI, 0.5 * w.params().u_max);
             worst = worst.min((s.shore.distance)(Vec2::new(w.state.x, w.state.y)) - s.keep);
             if worst <= best || side * wrap_angle(w.state.heading - h0) >= FRAC_PI_2 {
                 break;

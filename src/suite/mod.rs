@@ -57,12 +57,13 @@ pub fn scenarios(base: &PlannerConfig) -> Vec<Scenario> {
 /// / ((U_max/cell)·n)` (R cells arrive at t_last; `allowed` may stay
 /// uncovered at completion; a vessel senses at most a 2·d_s chord at once
 /// and then U_max/cell new ring cells a second).
-pub fn lb_star(r: &RunResult, cfg: &PlannerConfig, final_cells: usize) -> f64 {
+pub fn lb_star(r: &RunResult, cfg: &PlannerConfig) -> f64 {
+    let final_cells = (cfg.area_final.w / cfg.cell).round() * (cfg.area_final.h / cfg.cell).round();
     let n = r.vessels as f64;
     let (ring, t_last) = r.last_ring;
     let mut lb = r.lower_bound.max(r.growth_end);
     if ring > 0 {
-        let allowed = (1.0 - cfg.completion) * final_cells as f64;
+        let allowed = (1.0 - cfg.completion) * final_cells;
         let chord = 2.0 * cfg.d_s / cfg.cell;
         let rate = cfg.u_max / cfg.cell;
         let left = (ring as f64 - allowed - chord * n).max(0.0);
@@ -130,9 +131,7 @@ pub fn run(
     for ((p, mi), rs) in groups {
         let (si, n) = point(p);
         let cfg = &scen[si].cfg;
-        let final_cells = ((cfg.area_final.w / cfg.cell).round()
-            * (cfg.area_final.h / cfg.cell).round()) as usize;
-        let lbs: Vec<f64> = rs.iter().map(|r| lb_star(r, cfg, final_cells)).collect();
+        let lbs: Vec<f64> = rs.iter().map(|r| lb_star(r, cfg)).collect();
         let seps: Vec<f64> = rs.iter().map(|r| r.min_separation_after_opening).collect();
         let finite_seps: Vec<f64> = seps.iter().copied().filter(|s| s.is_finite()).collect();
         let share = |lim: f64| {
@@ -560,7 +559,7 @@ mod tests {
             ..RunSpec::new(Method::Central, 1, 5, cfg.clone())
         };
         let (r, _) = crate::simulate::run(&spec).unwrap();
-        let lb = lb_star(&r, &cfg, 10_000);
+        let lb = lb_star(&r, &cfg);
         // growth ends at 20 s; 396 ring cells arrive then; 100 may stay
         // uncovered; 5 boats sense 100 at once, then 20 a second
         assert_eq!(r.last_ring.0, 396);

@@ -196,12 +196,6 @@ fn median(mut xs: Vec<f64>) -> Option<f64> {
     })
 }
 
-/// Cells of a configuration's final rectangle (for a real-water point, a
-/// static area, LB* does not use it).
-fn final_cells(cfg: &PlannerConfig) -> usize {
-    ((cfg.area_final.w / cfg.cell).round() * (cfg.area_final.h / cfg.cell).round()) as usize
-}
-
 fn entry(method: Method, rs: &[RunResult], cfg: &PlannerConfig) -> Entry {
     let t = median(rs.iter().map(|r| r.t99.unwrap_or(f64::INFINITY)).collect())
         .filter(|t| t.is_finite());
@@ -225,7 +219,7 @@ fn entry(method: Method, rs: &[RunResult], cfg: &PlannerConfig) -> Entry {
         closest_m: seps.iter().copied().fold(f64::INFINITY, f64::min),
         t99_over_lb: median(
             rs.iter()
-                .filter_map(|r| Some(r.t99? / super::lb_star(r, cfg, final_cells(cfg))))
+                .filter_map(|r| Some(r.t99? / super::lb_star(r, cfg)))
                 .collect(),
         ),
         overlap: median(rs.iter().map(|r| r.overlap).collect()),
@@ -291,10 +285,9 @@ pub fn run(
         progress,
         total,
     )?;
-    let points_cfg: Vec<PlannerConfig> = pts.iter().map(|p| p.cfg.clone()).collect();
     let mut per_point: Vec<Vec<Entry>> = vec![Vec::new(); pts.len()];
     for ((pi, mi), rs) in groups {
-        per_point[pi].push(entry(methods[mi], &rs, &points_cfg[pi]));
+        per_point[pi].push(entry(methods[mi], &rs, &pts[pi].cfg));
     }
     let rows = pts
         .into_iter()

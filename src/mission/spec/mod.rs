@@ -373,7 +373,8 @@ impl Resolved {
     /// window of about 2·k_gain on a side about each boat) and skip covered
     /// words; `central`'s lanes recount their runs (lanes × rows); the
     /// safety filter, at worst (a bunched crowd, every boat rolling out all
-    /// 48 candidates), costs a rollout of 10 sub-steps a control step
+    /// 48 candidates), costs a rollout step (fitted to the Euler model's
+    /// ten sub-steps; the closed-form step is cheaper, so this errs high)
     /// against up to 9 neighbours and their stopping paths per candidate.
     pub fn tick_work_s(&self, boats: usize) -> f64 {
         let cfg = &self.cfg;
