@@ -103,6 +103,13 @@ async fn a_geojson_mission_runs_to_99_percent_and_serves_its_results() {
     assert!(report["coverage_final"].as_f64().unwrap() >= 0.99);
     assert!(report["t99"].as_f64().unwrap() >= report["growth_end_s"].as_f64().unwrap() - 0.2);
     assert!(report["path_length_total_m"].as_f64().unwrap() > 50.0);
+    // the separation invariant, live: every pair apart once the fleet has
+    // opened, to the end
+    assert!(report["opening_s"].as_f64().is_some(), "{report}");
+    assert!(
+        report["min_separation_after_opening_m"].as_f64().unwrap() >= 3.0,
+        "{report}"
+    );
     let tracks = get(http, &format!("/api/v1/missions/{id}/tracks"))
         .await
         .json();

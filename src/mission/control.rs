@@ -361,6 +361,8 @@ impl Control {
             overlap: overlap(swept, cov.covered_cells),
             min_separation_m: m.min_separation,
             min_separation_after_5s_m: m.min_separation_after_5s,
+            opening_s: m.opening.at_s,
+            min_separation_after_opening_m: m.opening.min_after,
             reselections: (0..n).map(|i| run.planner.vessel(i).reselections).sum(),
             lower_bound_s: lower_bound(
                 cfg,

@@ -163,6 +163,34 @@ impl TickStats {
     }
 }
 
+/// The opening manoeuvre ends no earlier than this, s: boats launched
+/// moving (the suite's random start velocities, up to 1.4 m/s, the
+/// paper's) need about this long to shed it (the vessel model's stop from
+/// full speed).
+pub const OPENING_FROM_S: f64 = 3.0;
+
+/// Separation from the opening on: the first moment from
+/// [`OPENING_FROM_S`] that every pair stood `safe_distance` apart, and the
+/// least pair distance since (what the separation invariant is measured
+/// by, in every suite run and every server run).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Opening {
+    pub at_s: Option<f64>,
+    pub min_after: Option<f64>,
+}
+
+impl Opening {
+    /// Notes a tick at `t` whose closest pair was `tick_min` apart.
+    pub fn note(&mut self, t: f64, tick_min: f64, safe_distance: f64) {
+        if self.at_s.is_none() && t >= OPENING_FROM_S && tick_min >= safe_distance {
+            self.at_s = Some(t);
+        }
+        if self.at_s.is_some() && tick_min.is_finite() {
+            self.min_after = Some(self.min_after.map_or(tick_min, |m| m.min(tick_min)));
+        }
+    }
+}
+
 /// Metrics of a server run so far (kept in snapshots so a restart
 /// continues them).
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
@@ -171,6 +199,8 @@ pub struct RunMetrics {
     pub path_m: Vec<f64>,
     pub min_separation: Option<f64>,
     pub min_separation_after_5s: Option<f64>,
+    #[serde(default)]
+    pub opening: Opening,
     pub seen_at_start: Option<usize>,
     pub tick: TickStats,
 }
@@ -184,18 +214,22 @@ impl RunMetrics {
         cov: &Coverage,
         complete: bool,
         positions: &[Option<(f64, f64)>],
+        safe_distance: f64,
     ) {
         if self.seen_at_start.is_none() {
             self.seen_at_start = Some(cov.covered_cells);
         }
         self.milestones.observe(t, cov.current, complete);
         let (min, min5) = (&mut self.min_separation, &mut self.min_separation_after_5s);
+        let mut tick_min = f64::INFINITY;
         pair_distances(positions, |d| {
             *min = Some(min.map_or(d, |m| m.min(d)));
+            tick_min = tick_min.min(d);
             if t >= 5.0 {
                 *min5 = Some(min5.map_or(d, |m| m.min(d)));
             }
         });
+        self.opening.note(t, tick_min, safe_distance);
     }
 }
 
@@ -222,6 +256,10 @@ pub struct RunReport {
     pub overlap: f64,
     pub min_separation_m: Option<f64>,
     pub min_separation_after_5s_m: Option<f64>,
+    /// When every pair first stood `safe_distance` apart (from 3 s on), s.
+    pub opening_s: Option<f64>,
+    /// The least pair distance since, m: the separation invariant.
+    pub min_separation_after_opening_m: Option<f64>,
     pub reselections: u64,
     pub lower_bound_s: f64,
     pub growth_end_s: f64,

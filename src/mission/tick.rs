@@ -235,8 +235,13 @@ impl RunState {
         }
         let cov = self.planner.coverage();
         let complete = self.planner.complete();
-        self.metrics
-            .observe(self.t, &cov, complete, &self.positions);
+        self.metrics.observe(
+            self.t,
+            &cov,
+            complete,
+            &self.positions,
+            self.resolved.cfg.safe_distance,
+        );
         self.metrics.tick.ticks += 1;
         if self.t - self.last_track >= TRACK_INTERVAL_S - 1e-9 {
             self.last_track = self.t;

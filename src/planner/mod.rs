@@ -12,6 +12,7 @@ pub mod central;
 pub mod config;
 pub mod field;
 pub mod grid;
+mod guard;
 pub mod lawnmower;
 pub mod methods;
 pub mod mirror;
@@ -24,7 +25,7 @@ use serde::Serialize;
 
 pub use config::{Action, ConfigError, Extent, PlannerConfig};
 use field::FieldConsts;
-use grid::{Area, WaterMap};
+use grid::Area;
 pub use methods::Method;
 use methods::{Ctx, Slot, Strategy};
 pub use mirror::{FastMaps, MapEngine};
@@ -38,87 +39,6 @@ pub const FILTER_NEAREST: usize = 9;
 /// margin keeps their targets and paths farther out; the band between is
 /// room to turn).
 pub const SHORE_KEEP: f64 = 0.5;
-/// How far along its rollout the shore matters for a boat at `o` steering
-/// at `aim`: the way there — straight, plus the turn to face it (an aim
-/// behind the boat takes a half circle of the turning radius first, which
-/// may swing it through land however near the aim is) — and a metre.
-fn reach_to(params: &crate::vessel::VesselParams, o: &Observation, aim: Vec2) -> f64 {
-    let d = aim - o.position;
-    let turn = field::wrap_angle(d.y.atan2(d.x) - o.heading_rad).abs();
-    d.norm() + 1.0 + params.u_max / params.max_yaw_rate() * turn
-}
-
-/// What the shore filter of one boat needs besides its slot.
-struct ShoreCx<'a> {
-    w: &'a WaterMap,
-    params: &'a crate::vessel::VesselParams,
-    sp: &'a safety::SafetyParams,
-    me: &'a crate::vessel::VesselState,
-    others: &'a [safety::Track],
-}
-
-impl ShoreCx<'_> {
-    /// The safety filter with the shore as an obstacle; a boat the shore
-    /// has held stopped for a while (at its aim facing the shore, in a
-    /// corner: it has no reverse) may turn out using the margin band.
-    fn filter(
-        &self,
-        slot: &mut methods::Slot,
-        t: f64,
-        o: &Observation,
-        nominal: (f64, f64),
-        aim: Vec2,
-    ) -> safety::Filtered {
-        let w = self.w;
-        let distance = |p: Vec2| w.shore_distance(p);
-        let trapped = slot.ashore_stop_since.is_some_and(|s| t - s >= TRAPPED_S);
-        let shore = safety::Shore {
-            distance: &distance,
-            keep: if trapped {
-                TRAPPED_KEEP
-            } else {
-                SHORE_KEEP.min(w.margin())
-            },
-            reach: reach_to(self.params, o, aim),
-        };
-        let run = |cmd| {
-            safety::filter_near_shore(
-                self.params,
-                self.sp,
-                self.me,
-                cmd,
-                self.others,
-                Some(&shore),
-            )
-        };
-        let mut f = run(nominal);
-        // the last stop it chose, while that still keeps the shore and the
-        // boats (holding its turns too was worse live: the autopilot's own
-        // turn to a held heading swung boats ashore)
-        let kept = slot
-            .shore_hold
-            .filter(|&(_, until)| f.changed && t < until && !trapped)
-            .filter(|&(h, _)| !run((h, 0.0)).changed);
-        match kept {
-            Some((h, _)) => {
-                f.heading = h;
-                f.speed = 0.0;
-            }
-            None => {
-                slot.shore_hold =
-                    (f.changed && f.speed < 0.05).then_some((f.heading, t + SHORE_HOLD_S));
-            }
-        }
-        let held = f.changed && f.speed < 0.05 && nominal.1 > 0.3;
-        slot.ashore_stop_since = match (held, slot.ashore_stop_since) {
-            (true, Some(s)) => Some(s),
-            (true, None) => Some(t),
-            (false, _) => None,
-        };
-        f
-    }
-}
-
 /// How long the shore filter keeps a stop it chose while that stop still
 /// keeps the shore, s.
 pub const SHORE_HOLD_S: f64 = 2.0;
@@ -203,6 +123,13 @@ pub struct Planner<E: MapEngine = FastMaps> {
     /// Whether a stop command turns the boat as it slows (see
     /// [`safety::SafetyParams::stop_turns`]); live autopilots stop straight on.
     stops_turn: bool,
+    /// Set once every pair of present boats, and their stops, have stood
+    /// `safe_distance` apart: until then boats that start nearer are moved
+    /// apart first.
+    opened: bool,
+    /// Whether every pair of present boats stood apart at this tick's
+    /// opening check.
+    apart: bool,
     /// Boats not in the observations that the filter must keep clear of
     /// (stale telemetry): last position and how far they may have gone.
     obstacles: Vec<safety::Track>,
@@ -239,6 +166,8 @@ impl<E: MapEngine> Planner<E> {
             slots: vec![Slot::default(); vessels],
             strategy: built.strategy,
             stops_turn: true,
+            opened: false,
+            apart: false,
             obstacles: Vec::new(),
             routes: vec![route::Route::default(); vessels],
             positions: vec![None; vessels],
@@ -344,6 +273,7 @@ impl<E: MapEngine> Planner<E> {
                 heading: 0.0,
                 speed: 0.0,
                 yaw_rate: 0.0,
+                decel: 0.0,
                 radius,
                 stale: true,
             }));
@@ -424,19 +354,14 @@ impl<E: MapEngine> Planner<E> {
                 self.changed[i] = self.positions[i].is_some() && total > self.added[i];
             }
         }
-        for (i, o) in obs.iter().enumerate() {
-            let s = &mut self.slots[i];
-            match o {
-                Some(o) => {
-                    s.yaw_rate = s
-                        .prev_heading
-                        .map_or(0.0, |h| field::wrap_angle(o.heading_rad - h) / self.cfg.dt);
-                    s.prev_heading = Some(o.heading_rad);
-                }
-                None => s.prev_heading = None,
-            }
+        let surge_tau = self.cfg.vessel_params().surge_tau;
+        for (s, o) in self.slots.iter_mut().zip(obs) {
+            s.observe_motion(o.as_ref(), self.cfg.dt, surge_tau);
         }
         self.plan_and_guide(t, obs);
+        if self.safety && !self.opened {
+            self.open_up(obs);
+        }
         // on water with a shore the filter always runs: for the shore
         if self.safety || self.area.water_map().is_some() {
             self.filter(t, obs);
@@ -485,89 +410,6 @@ impl<E: MapEngine> Planner<E> {
                 if let (Some(o), Some(g)) = (o, out[i]) {
                     out[i] = Some(route::through_water(w, &mut routes[i], o, g));
                 }
-            }
-        }
-    }
-
-    /// The safety filter over every present vessel's guidance, against the
-    /// others' observed motion (all from this tick: synchronous) when it is
-    /// on, and against the shore of an area that has one.
-    fn filter(&mut self, t: f64, obs: &[Option<Observation>]) {
-        let params = self.cfg.vessel_params();
-        let sp = safety::SafetyParams {
-            safe_distance: self.cfg.safe_distance,
-            margin: self.cfg.safety_margin,
-            horizon: self.cfg.safety_horizon,
-            stop_turns: self.stops_turn,
-        };
-        let reach = 2.0 * self.cfg.u_max * self.cfg.safety_horizon
-            + self.cfg.safe_distance
-            + self.cfg.safety_margin;
-        let mut others = Vec::new();
-        for i in 0..self.slots.len() {
-            let (Some(o), Some(g)) = (obs[i], self.out[i]) else {
-                continue;
-            };
-            others.clear();
-            for (j, oj) in obs.iter().enumerate() {
-                if let Some(oj) = oj
-                    && self.safety
-                    && j != i
-                    && (oj.position - o.position).norm() < reach
-                {
-                    others.push(safety::Track {
-                        p: oj.position,
-                        heading: oj.heading_rad,
-                        speed: oj.velocity.norm(),
-                        yaw_rate: self.slots[j].yaw_rate,
-                        radius: 0.0,
-                        stale: false,
-                    });
-                }
-            }
-            // the nearest few decide; a crowd of a hundred would cost a
-            // hundred rollouts' checks per candidate for nothing
-            if others.len() > FILTER_NEAREST {
-                others.sort_by(|a, b| {
-                    (a.p - o.position)
-                        .norm_squared()
-                        .total_cmp(&(b.p - o.position).norm_squared())
-                });
-                others.truncate(FILTER_NEAREST);
-            }
-            others.extend(
-                self.obstacles
-                    .iter()
-                    .filter(|t| self.safety && (t.p - o.position).norm() < reach + t.radius),
-            );
-            let me = safety::own_state(
-                &params,
-                o.position,
-                o.heading_rad,
-                o.velocity.norm(),
-                self.slots[i].yaw_rate,
-            );
-            let nominal = (g.heading_rad, g.speed_mps);
-            let f = match self.area.water_map() {
-                Some(w) => ShoreCx {
-                    w,
-                    params: &params,
-                    sp: &sp,
-                    me: &me,
-                    others: &others,
-                }
-                .filter(&mut self.slots[i], t, &o, nominal, g.target.into()),
-                None => safety::filter(&params, &sp, &me, nominal, &others),
-            };
-            if f.changed {
-                self.slots[i].interventions += 1;
-                let (sin, cos) = f.heading.sin_cos();
-                self.out[i] = Some(Guidance {
-                    velocity: [f.speed * cos, f.speed * sin],
-                    heading_rad: f.heading,
-                    speed_mps: f.speed,
-                    ..g
-                });
             }
         }
     }

@@ -196,7 +196,8 @@ mod tests {
             2.0,
             0.0,
         );
-        let f = safety::filter_near_shore(&params, &sp, &me, (me.heading, 2.0), &[], Some(&shore));
+        let f =
+            safety::filter_near_shore(&params, &sp, &me, (me.heading, 2.0), &[], Some(&shore), &[]);
         assert!(f.changed);
         let mut v = crate::vessel::Vessel::at(params, me);
         for _ in 0..60 {
@@ -224,6 +225,7 @@ mod tests {
             margin: cfg.safety_margin,
             horizon: cfg.safety_horizon,
             stop_turns: true,
+            opening: false,
         };
         (cfg.vessel_params(), sp)
     }
@@ -255,6 +257,7 @@ mod tests {
                 (to.y.atan2(to.x), 2.0),
                 &[],
                 Some(&shore),
+                &[],
             );
             v.step(f.heading, f.speed);
             seen.push(w.shore_distance(Vec2::new(v.state.x, v.state.y)));

@@ -24,11 +24,17 @@
 use super::Vec2;
 use super::field::wrap_angle;
 use crate::vessel::{Vessel, VesselParams, VesselState};
-use std::f64::consts::{FRAC_PI_2, PI};
 
 #[path = "safety_paths.rs"]
 mod paths;
 use paths::{Path, predict, predict_stopping};
+#[path = "safety_margins.rs"]
+mod margins;
+use margins::{Margins, rank, worst_margin};
+#[path = "safety_gate.rs"]
+mod gate;
+use gate::gate_margin;
+pub use gate::{GATE_STEPS, Gate, contingency, stops_apart};
 
 /// The filter's parameters (from the planner configuration).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -44,6 +50,11 @@ pub struct SafetyParams {
     /// straight on (an autopilot given a stop as a position target — its
     /// own position — holds its heading; so does one given zero velocity).
     pub stop_turns: bool,
+    /// The fleet is still opening (boats launched together): pairs nearer
+    /// than `safe_distance + margin` are opened too, so that a boat just
+    /// outside a close pair makes way (three boats stopped nose to tail,
+    /// none with room to turn, held each other for good).
+    pub opening: bool,
 }
 
 /// Another boat as the filter predicts it.
@@ -53,6 +64,10 @@ pub struct Track {
     pub heading: f64,
     pub speed: f64,
     pub yaw_rate: f64,
+    /// Its surge acceleration where it is slowing down (≤ 0; an estimate
+    /// from its telemetry), m/s²: a boat seen slowing is predicted to go on
+    /// slowing, not at its present speed for the whole horizon.
+    pub decel: f64,
     /// Extra radius (stale telemetry: how far it may have gone), m.
     pub radius: f64,
     /// True for a stale obstacle: held still at its last position.
@@ -102,6 +117,40 @@ pub fn own_state(
         yaw_rate,
         rudder,
         throttle: (u / params.u_max).min(params.throttle_max),
+    }
+}
+
+/// The state `me` (as observed) has now, when the filter rolled the boat
+/// out last tick (`dt` ago) from `prev` and it was then given `cmd`: that
+/// tick stepped through the model gives the rudder and throttle, and the
+/// yaw rate, corrected by half the heading the model missed. A boat
+/// accelerating still has its throttle up, one slowing has it down; the
+/// steady-state guess of [`own_state`] has neither, and a boat told to stop
+/// while still speeding up ran on a metre further than its rollouts said
+/// (two boats closing head-on at 4 m came to 2.1 m). A heading difference
+/// over the last tick is its yaw rate half a tick ago: at full rudder a
+/// stop's path bends some 10 cm from it. Without a previous tick (the
+/// first, a gap in telemetry) the observation and the guess stand.
+pub fn with_actuators(
+    params: &VesselParams,
+    me: VesselState,
+    last: Option<(f64, VesselState, (f64, f64))>,
+    t: f64,
+) -> VesselState {
+    let Some((at, prev, cmd)) = last else {
+        return me;
+    };
+    if (t - at - params.control_dt).abs() > 0.5 * params.control_dt {
+        return me;
+    }
+    let mut v = Vessel::at(*params, prev);
+    v.step(cmd.0, cmd.1);
+    let missed = wrap_angle(me.heading - v.state.heading);
+    VesselState {
+        rudder: v.state.rudder,
+        throttle: v.state.throttle,
+        yaw_rate: v.state.yaw_rate + 0.5 * missed / params.control_dt,
+        ..me
     }
 }
 
@@ -185,172 +234,39 @@ fn shore_req<'a>(params: &VesselParams, shore: &'a Shore<'a>, now: f64) -> Shore
     }
 }
 
+/// A boat this slow counts as still (it cannot get out of anyone's way,
+/// and no stopping path is predicted for it), m/s.
+const STILL_MPS: f64 = 0.3;
+
+/// Kept above `safe_distance` where a boat has that much room, m.
+const DRIFT_M: f64 = 0.1;
+
+/// How much nearer a pair already inside `safe_distance` may come to open
+/// (when nothing opens it without coming nearer: two boats stopped facing
+/// each other 2.9 m apart, each turning on a circle of 2.5 m), m.
+pub const OPEN_TRADE_M: f64 = 0.25;
+
+/// The same while the fleet opens, m: three boats stopped nose to tail
+/// about 3 m apart, none able to turn out without passing within 2.1 m of
+/// another (no reverse; a turning circle of 2.5 m), held each other for the
+/// whole mission.
+pub const OPENING_TRADE_M: f64 = 1.0;
+
+impl SafetyParams {
+    /// How much nearer a pair being opened may come.
+    pub fn open_trade(&self) -> f64 {
+        if self.opening {
+            OPENING_TRADE_M
+        } else {
+            OPEN_TRADE_M
+        }
+    }
+}
+
 /// How much a pair already closer than `safe_distance` must open over the
 /// horizon (against the other's prediction; both boats run the filter, so
 /// the pair opens by about twice this), m.
 pub const OPEN_M: f64 = 1.0;
-
-/// The worst margins (distance − requirement) of one rollout of `cmd`: to
-/// the other boats against both requirements (`req`, and the `hard` part of
-/// it, and at the end `open`), and to the shore.
-fn worst_margin(
-    params: &VesselParams,
-    me: &VesselState,
-    cmd: (f64, f64),
-    paths: &[Path],
-    steps: usize,
-    shore: Option<ShoreReq<'_>>,
-) -> Margins {
-    let mut v = Vessel::at(*params, *me);
-    let commit = ((COMMIT_S / params.control_dt).ceil() as usize).clamp(1, steps);
-    // the least squared distance to each predicted path; the margins from
-    // them at the end (one square root a path, not one a step)
-    let mut least = [f64::INFINITY; 2 * (crate::planner::FILTER_NEAREST + 8)];
-    let mut least_many;
-    let least: &mut [f64] = if paths.len() <= least.len() {
-        &mut least[..paths.len()]
-    } else {
-        least_many = vec![f64::INFINITY; paths.len()];
-        &mut least_many
-    };
-    let mut shore_worst = f64::INFINITY;
-    let mut way_out = f64::INFINITY;
-    let mut end = f64::INFINITY;
-    let mut prev = Vec2::new(me.x, me.y);
-    let mut travelled = 0.0;
-    for k in 0..steps {
-        v.step(cmd.0, cmd.1);
-        let p = Vec2::new(v.state.x, v.state.y);
-        travelled += (p - prev).norm();
-        prev = p;
-        for (l, pj) in least.iter_mut().zip(paths) {
-            *l = l.min((pj.pred[k] - p).norm_squared());
-        }
-        let Some(s) = shore else { continue };
-        if travelled <= s.shore.reach {
-            end = (s.shore.distance)(p);
-            shore_worst = shore_worst.min(end - s.keep);
-        }
-        if k + 1 == commit && s.contingent {
-            let (stop, way) = stop_margin(v, cmd.0, &s);
-            shore_worst = shore_worst.min(stop);
-            way_out = way;
-        }
-    }
-    if let Some(s) = shore {
-        shore_worst = shore_worst.min(end - s.open);
-    }
-    let (mut worst, mut worst_hard) = (f64::INFINITY, f64::INFINITY);
-    let mut open_worst = f64::INFINITY;
-    let end_p = Vec2::new(v.state.x, v.state.y);
-    for (l, pj) in least.iter().zip(paths) {
-        let d = l.sqrt();
-        worst = worst.min(d - pj.req);
-        worst_hard = worst_hard.min(d - pj.hard);
-        if pj.open > f64::NEG_INFINITY {
-            open_worst = open_worst.min((pj.pred[steps - 1] - end_p).norm() - pj.open);
-        }
-    }
-    Margins {
-        boats: worst,
-        boats_hard: worst_hard,
-        open: open_worst,
-        shore: shore_worst,
-        way_out,
-    }
-}
-
-/// The worst shore margin of a stop from `v`, straight on or still turning
-/// to the command's heading `h` (a boat turning away from the shore may
-/// slow down as it turns; a straight stop would run it ashore), whichever
-/// is better, and the margin of the way out where it ends (see [`way_out`]).
-fn stop_margin(v: Vessel, h: f64, s: &ShoreReq<'_>) -> (f64, f64) {
-    // on the water first, then by the worse of the two margins
-    let rank =
-        |(stop, way): (f64, f64)| (stop >= 0.0, if stop >= 0.0 { stop.min(way) } else { stop });
-    let mut best: Option<(f64, f64)> = None;
-    for h in [v.state.heading, h] {
-        // while no stop stays on the water, one already worse is given up
-        let bound = best.map_or(f64::NEG_INFINITY, |b| {
-            if b.0 < 0.0 { b.0 } else { f64::NEG_INFINITY }
-        });
-        let mut v = v;
-        let mut worst = f64::INFINITY;
-        for _ in 0..200 {
-            if v.state.speed < 0.05 || worst < bound {
-                break;
-            }
-            v.step(h, 0.0);
-            worst = worst.min((s.shore.distance)(Vec2::new(v.state.x, v.state.y)) - s.keep);
-        }
-        let way = if worst >= 0.0 {
-            way_out(&v, s)
-        } else {
-            f64::NEG_INFINITY
-        };
-        if best.is_none_or(|b| rank((worst, way)) > rank(b)) {
-            best = Some((worst, way));
-        }
-        if best.is_some_and(|b| b.0.min(b.1) >= 0.0) {
-            break;
-        }
-    }
-    best.unwrap_or((f64::NEG_INFINITY, f64::NEG_INFINITY))
-}
-
-/// The better worst shore margin of a quarter turn to either side from a
-/// boat stopped at `v`, at half speed (a speed the filter can always
-/// command): a boat with a rudder and no reverse turns on a circle of one
-/// radius whatever its speed, so one stopped facing the shore nearer than
-/// that can never leave it (live, boats sat at the edge of a 44 m square
-/// for the rest of the mission).
-fn way_out(v: &Vessel, s: &ShoreReq<'_>) -> f64 {
-    let h0 = v.state.heading;
-    let mut best = f64::NEG_INFINITY;
-    for side in [1.0, -1.0] {
-        let mut w = *v;
-        let mut worst = f64::INFINITY;
-        for _ in 0..100 {
-            w.step(h0 + side * 0.6 * PI, 0.5 * w.params().u_max);
-            worst = worst.min((s.shore.distance)(Vec2::new(w.state.x, w.state.y)) - s.keep);
-            if worst <= best || side * wrap_angle(w.state.heading - h0) >= FRAC_PI_2 {
-                break;
-            }
-        }
-        best = best.max(worst);
-    }
-    best
-}
-
-/// The worst margins of a rollout: to the other boats (keeping `req`, and
-/// keeping only its hard part), and to the shore (on the way, and stopping
-/// after it).
-#[derive(Clone, Copy, Debug)]
-struct Margins {
-    boats: f64,
-    boats_hard: f64,
-    /// At the end of the horizon, to the pairs to open.
-    open: f64,
-    shore: f64,
-    /// Where a stop after the command ends: room to turn away.
-    way_out: f64,
-}
-
-impl Margins {
-    /// Everything a command must keep to pass (and what the "nothing
-    /// passes" fallback weighs: a crowd that starts bunched opens only if
-    /// the opening counts there too).
-    fn min(self) -> f64 {
-        self.boats.min(self.shore).min(self.way_out).min(self.open)
-    }
-    /// The margins as the hard requirement counts them.
-    fn hard(self) -> Margins {
-        Margins {
-            boats: self.boats_hard,
-            ..self
-        }
-    }
-}
 
 /// Filters one command. `others` are the boats (and obstacles) near enough
 /// to matter.
@@ -361,7 +277,7 @@ pub fn filter(
     nominal: (f64, f64),
     others: &[Track],
 ) -> Filtered {
-    filter_near_shore(params, sp, me, nominal, others, None)
+    filter_near_shore(params, sp, me, nominal, others, None, &[])
 }
 
 /// [`filter`] with the shore as an obstacle too: a rollout keeps
@@ -374,6 +290,7 @@ pub fn filter_near_shore(
     nominal: (f64, f64),
     others: &[Track],
     shore: Option<&Shore<'_>>,
+    gate: &[Gate<'_>],
 ) -> Filtered {
     // what the boat does with a command: a stop that cannot turn it is a
     // stop straight on
@@ -390,7 +307,7 @@ pub fn filter_near_shore(
         speed: nominal.1,
         changed: false,
     };
-    if others.is_empty() && shore.is_none() {
+    if others.is_empty() && shore.is_none() && gate.is_empty() {
         return pass;
     }
     let dt = params.control_dt;
@@ -424,22 +341,40 @@ pub fn filter_near_shore(
         let keep = if now >= want {
             want
         } else if now >= sp.safe_distance {
-            (now - 0.2).max(sp.safe_distance)
+            // a little above safe_distance where there is room (a boat
+            // that cannot keep it exactly drifts a few millimetres a tick),
+            // never nearer than now by more than a centimetre below that
+            (now - 0.2)
+                .max(sp.safe_distance + DRIFT_M)
+                .min(now - 0.01)
+                .max(sp.safe_distance)
         } else {
             now - 0.05
         };
         let r = t.radius + keep.max(0.0);
         let h = r.min(t.radius + sp.safe_distance + HARD_GUARD);
-        let open = if !t.stale && now < sp.safe_distance {
+        let open_below = if sp.opening { want } else { sp.safe_distance };
+        let open = if !t.stale && now < open_below {
             t.radius + (now + OPEN_M).min(sp.safe_distance + HARD_GUARD)
         } else {
             f64::NEG_INFINITY
         };
-        let path = |pred| Path {
+        // what a command that opens every close pair must keep: a little
+        // less from those, and from the others no more than safe_distance
+        // and its drift allowance (a crowd around a close pair held it
+        // stopped for good, every way out a few centimetres nearer a third)
+        let trade = if open > f64::NEG_INFINITY {
+            h - sp.open_trade()
+        } else {
+            h.min(t.radius + sp.safe_distance + DRIFT_M)
+        };
+        let path = |pred, yields| Path {
             pred,
             req: r,
             hard: h,
+            trade,
             open,
+            yields,
         };
         // a path that runs at most `run` from the track's position cannot
         // come within reach of the boat if even its start is that far
@@ -449,15 +384,16 @@ pub fn filter_near_shore(
         if far(moving * dt * steps as f64) {
             continue;
         }
-        let mut pred = Vec::with_capacity(steps);
-        predict(t, dt, steps, &mut pred);
-        paths.push(path(pred));
         // the other boat may also be about to stop (its own filter, or its
         // target reached): keep clear of that future too
-        if !t.stale && t.speed > 0.3 && !far(t.speed * (STOP_S / 2.0 + dt)) {
+        let stops = !t.stale && t.speed > STILL_MPS && !far(t.speed * (STOP_S / 2.0 + dt));
+        let mut pred = Vec::with_capacity(steps);
+        predict(t, dt, steps, &mut pred);
+        paths.push(path(pred, stops));
+        if stops {
             let mut pred = Vec::with_capacity(steps);
             predict_stopping(t, dt, steps, &mut pred);
-            paths.push(path(pred));
+            paths.push(path(pred, false));
         }
     }
     // a path the boat cannot reach inside its requirement at any step, at
@@ -469,32 +405,23 @@ pub fn filter_near_shore(
             .enumerate()
             .any(|(s, q)| (q - here).norm() - params.u_max * dt * (s + 1) as f64 <= pj.req + 0.05)
     });
-    if paths.is_empty() && shore.is_none() {
+    if paths.is_empty() && shore.is_none() && gate.is_empty() {
         return pass;
     }
     let m0 = worst_margin(params, me, nominal, &paths, steps, shore);
-    if m0.min() >= 0.0 {
+    // the fleet's stops (see [`Gate`]): a command passes only if a stop
+    // begun after it keeps clear of every other boat's
+    let gated = |cmd: (f64, f64)| gate.is_empty() || gate_margin(params, me, cmd, gate) >= 0.0;
+    if m0.min() >= 0.0 && gated(nominal) {
         return pass;
     }
     let u_max = params.u_max;
     let speeds = [nominal.1, u_max / 2.0, 0.0];
-    // (cost, heading, speed) of the cheapest candidate keeping `req`, and
-    // of the cheapest keeping `hard`; else the largest worst hard margin
-    let mut best: Option<(f64, f64, f64)> = None;
-    let mut best_hard: Option<(f64, f64, f64)> = None;
-    // (keeps the shore, margin, cost, heading, speed): the shore first — a
-    // boat may pass nearer another than it should, never aground; margins
-    // within a centimetre are a tie that the preference (turn, starboard)
-    // decides
-    // among rollouts that all go nearer the shore than they may, the one
-    // that goes least near is taken, whatever it does to the boat margins;
-    // a lost way out counts as a margin, never as going ashore
-    let key = |m: Margins| {
-        let ok = m.shore >= 0.0;
-        (ok, if ok { m.min() } else { m.shore })
-    };
-    let (ok0, k0) = key(m0.hard());
-    let mut fallback = (ok0, k0, 0.0, nominal.0, nominal.1);
+    // every candidate rolled out: (cost, heading, speed, margins), the
+    // nominal first
+    let mut cands: Vec<(f64, f64, f64, Margins)> = Vec::with_capacity(3 * TURNS_DEG.len());
+    cands.push((0.0, nominal.0, nominal.1, m0));
+    let mut cheapest_pass: Option<f64> = None;
     for (si, &u) in speeds.iter().enumerate() {
         if si > 0 && speeds[..si].iter().any(|&x| (x - u).abs() < 1e-9) {
             continue;
@@ -511,38 +438,34 @@ pub fn filter_near_shore(
             let cost = dpsi.abs()
                 + 1.5 * (u - nominal.1).abs() / u_max
                 + if dpsi > 0.0 { 0.15 } else { 0.0 };
-            if best.is_some_and(|b| b.0 <= cost) {
+            if cheapest_pass.is_some_and(|c| c <= cost) {
                 continue; // cannot beat what already passes
             }
             // one rollout for both requirements (the shore part, its
             // distances and stop, is the costly part and the same)
             let ms = worst_margin(params, me, (h, u), &paths, steps, shore);
-            if ms.min() >= 0.0 {
-                best = Some((cost, h, u));
-                continue;
+            // (the gate only for what would pass: most never get that far)
+            if ms.min() >= 0.0 && gated((h, u)) {
+                cheapest_pass = Some(cheapest_pass.map_or(cost, |c: f64| c.min(cost)));
             }
-            if best_hard.is_some_and(|b| b.0 <= cost) {
-                continue;
-            }
-            let ms = ms.hard();
-            let (ok, m) = key(ms);
-            if ms.min() >= 0.0 {
-                best_hard = Some((cost, h, u));
-            } else if (ok && !fallback.0)
-                || (ok == fallback.0
-                    && (m > fallback.1 + 0.01 || (m > fallback.1 - 0.01 && cost < fallback.2)))
-            {
-                fallback = (ok, m, cost, h, u);
-            }
+            cands.push((cost, h, u, ms));
         }
     }
-    let (h, u) = match best.or(best_hard) {
-        Some((_, h, u)) => (h, u),
-        None => (fallback.3, fallback.4),
-    };
+    // a boat (nearly) still is the one the others give way to: its
+    // fallback does not dodge a mover's constant-motion path (the mover's
+    // filter sees it still and turns); a moving one counts every path
+    let still = me.speed <= STILL_MPS;
+    cands.sort_by(|a, b| rank(a.0, a.3, still).total_cmp_key(&rank(b.0, b.3, still)));
+    let chosen = cands
+        .iter()
+        .find(|c| gated((c.1, c.2)))
+        .map(|c| (c.1, c.2))
+        // none keeps clear of the fleet's stops: this boat's own stop,
+        // straight on, which the others' commands were checked against
+        .unwrap_or_else(|| does((me.heading, 0.0)));
     Filtered {
-        heading: h,
-        speed: u,
+        heading: chosen.0,
+        speed: chosen.1,
         changed: true,
     }
 }

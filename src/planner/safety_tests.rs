@@ -1,6 +1,7 @@
 //! The safety filter's tests.
 
 use super::*;
+use std::f64::consts::{FRAC_PI_2, PI};
 
 fn sp() -> SafetyParams {
     SafetyParams {
@@ -8,6 +9,7 @@ fn sp() -> SafetyParams {
         margin: 1.5,
         horizon: 4.0,
         stop_turns: true,
+        opening: false,
     }
 }
 
@@ -18,6 +20,7 @@ fn track(x: f64, y: f64, heading: f64, speed: f64) -> Track {
         heading,
         speed,
         yaw_rate: 0.0,
+        decel: 0.0,
         radius: 0.0,
         stale: false,
     }
@@ -101,6 +104,7 @@ fn encounter(
                     heading: o.heading,
                     speed: o.speed,
                     yaw_rate: o.yaw_rate,
+                    decel: 0.0,
                     radius: 0.0,
                     stale: false,
                 })
@@ -127,7 +131,6 @@ fn encounter(
 
 #[test]
 fn head_on_with_swapped_targets_both_turn_starboard_and_arrive() {
-    use std::f64::consts::PI;
     let (closest, arrived, first) = encounter(
         &[(-15.0, 0.0, 0.0, 2.0), (15.0, 0.0, PI, 2.0)],
         &[(15.0, 0.0), (-15.0, 0.0)],
@@ -142,7 +145,6 @@ fn head_on_with_swapped_targets_both_turn_starboard_and_arrive() {
 
 #[test]
 fn crossing_at_right_angles() {
-    use std::f64::consts::FRAC_PI_2;
     let (closest, arrived, _) = encounter(
         &[(-15.0, 0.0, 0.0, 2.0), (0.0, -15.0, FRAC_PI_2, 2.0)],
         &[(15.0, 0.0), (0.0, 15.0)],
@@ -217,6 +219,7 @@ fn a_boat_held_off_the_shore_can_still_turn_away_from_it() {
             (to.y.atan2(to.x), 1.0),
             &[],
             Some(&shore),
+            &[],
         );
         v.step(f.heading, f.speed);
         nearest = nearest.min(distance(Vec2::new(v.state.x, v.state.y)));
@@ -238,6 +241,7 @@ fn predictions_carried_by_rotation_follow_the_heading_step_by_step() {
         heading: 3.0,
         speed: 1.7,
         yaw_rate: 0.9,
+        decel: 0.0,
         radius: 0.0,
         stale: false,
     };
@@ -256,4 +260,63 @@ fn predictions_carried_by_rotation_follow_the_heading_step_by_step() {
         q += Vec2::new(g.cos(), g.sin()) * u * dt;
         assert!((b[k] - q).norm() < 1e-9, "step {k}: {:?} {q:?}", b[k]);
     }
+}
+
+/// The state a boat has after a few commands, observed as the planner
+/// observes it (position, heading, speed) with the yaw rate a heading
+/// difference gives, then completed from the last tick's state and command:
+/// rudder, throttle and yaw rate as the boat has them. The steady-state
+/// guess has a boat told to stop while speeding up at the throttle of its
+/// speed, not the full throttle it still has.
+#[test]
+fn the_actuators_follow_from_the_last_command() {
+    let p = VesselParams::default();
+    let mut v = Vessel::new(p, 0.0, 0.0, 0.3, 0.0);
+    let cmds = [(0.0, 2.0), (1.0, 2.0), (1.5, 0.0), (-2.0, 1.0), (0.5, 0.0)];
+    let mut est = v.state;
+    let mut last = None;
+    let mut t = 0.0;
+    for (k, &cmd) in cmds.iter().cycle().take(60).enumerate() {
+        let before = v.state.heading;
+        if k > 0 {
+            let observed = own_state(
+                &p,
+                Vec2::new(v.state.x, v.state.y),
+                v.state.heading,
+                v.state.speed,
+                wrap_angle(v.state.heading - before) / p.control_dt,
+            );
+            est = with_actuators(&p, observed, last, t);
+            assert!((est.throttle - v.state.throttle).abs() < 1e-9, "tick {k}");
+            assert!((est.rudder - v.state.rudder).abs() < 1e-9, "tick {k}");
+            assert!((est.yaw_rate - v.state.yaw_rate).abs() < 1e-6, "tick {k}");
+        }
+        last = Some((t, est, cmd));
+        v.step(cmd.0, cmd.1);
+        t += p.control_dt;
+    }
+}
+
+/// The fleet's stops decide where the predictions would let a boat on: no
+/// other boat's motion is predicted here (no tracks at all), but another's
+/// stop ends 6 m dead ahead; full speed on would leave this boat a stop
+/// that runs within 3 m of it, so the command is changed to one whose stop
+/// keeps clear.
+#[test]
+fn a_command_whose_stop_meets_another_boats_stop_is_changed() {
+    let p = VesselParams::default();
+    let me = own_state(&p, Vec2::new(0.0, 0.0), 0.0, 2.0, 0.0);
+    let theirs = [Vec2::new(6.0, 0.0)];
+    let gate = [Gate {
+        path: &theirs,
+        req: 3.05,
+    }];
+    let f = filter_near_shore(&p, &sp(), &me, (0.0, 2.0), &[], None, &gate);
+    assert!(f.changed);
+    assert!(
+        gate_margin(&p, &me, (f.heading, f.speed), &gate) >= 0.0 || f.speed == 0.0,
+        "{f:?}"
+    );
+    // without the gate the same command passes
+    assert!(!filter(&p, &sp(), &me, (0.0, 2.0), &[]).changed);
 }

@@ -181,8 +181,8 @@ fn the_shore_is_checked_through_the_turn_to_an_aim_behind() {
         velocity: Vec2::new(2.0, 0.0),
         heading_rad: 0.0,
     };
-    let ahead = super::reach_to(&params, &o, Vec2::new(4.0, 0.0));
-    let behind = super::reach_to(&params, &o, Vec2::new(-4.0, 0.0));
+    let ahead = super::guard::reach_to(&params, &o, Vec2::new(4.0, 0.0));
+    let behind = super::guard::reach_to(&params, &o, Vec2::new(-4.0, 0.0));
     assert!((ahead - 5.0).abs() < 1e-9, "{ahead}");
     assert!(
         (behind - (5.0 + radius * std::f64::consts::PI)).abs() < 1e-9,

@@ -39,11 +39,7 @@ pub enum SimulateError {
     Flag { flag: &'static str, message: String },
 }
 
-/// The opening manoeuvre ends no earlier than this, s: the boats start
-/// with the set-up's random velocities (up to 1.4 m/s, the paper's), and
-/// a pair converging at the start needs about this long to shed it (the
-/// vessel model's stop from full speed).
-pub const OPENING_FROM_S: f64 = 3.0;
+pub use crate::mission::metrics::OPENING_FROM_S;
 
 /// One headless run.
 #[derive(Clone, Debug)]
@@ -271,7 +267,7 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
     let mut path = vec![0.0; n];
     let mut min_sep = f64::INFINITY;
     let mut min_sep_5 = f64::INFINITY;
-    let (mut opened, mut min_sep_open) = (None, f64::INFINITY);
+    let mut opening = crate::mission::metrics::Opening::default();
     let mut saturated = 0u64;
     let mut control_steps = 0u64;
     let mut seen_at_start = 0usize;
@@ -317,12 +313,7 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
                 min_sep_5 = min_sep_5.min(d);
             }
         });
-        if opened.is_none() && t >= OPENING_FROM_S && tick_min >= cfg.safe_distance {
-            opened = Some(t);
-        }
-        if opened.is_some() {
-            min_sep_open = min_sep_open.min(tick_min);
-        }
+        opening.note(t, tick_min, cfg.safe_distance);
         if spec.trace {
             trace.push(TraceTick {
                 t,
@@ -373,12 +364,11 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
         overlap: overlap(swept, cov.covered_cells),
         min_separation: min_sep,
         min_separation_after_5s: min_sep_5,
-        opening_s: opened,
+        opening_s: opening.at_s,
         // a run whose boats never all stood apart: its closest approach
-        min_separation_after_opening: if opened.is_some() {
-            min_sep_open
-        } else {
-            min_sep
+        min_separation_after_opening: match opening.at_s {
+            Some(_) => opening.min_after.unwrap_or(f64::INFINITY),
+            None => min_sep,
         },
         reselections,
         rudder_saturation_share: saturated as f64 / control_steps.max(1) as f64,

@@ -243,3 +243,38 @@ fn a_crowd_on_a_thin_frontier_keeps_apart() {
         );
     }
 }
+
+#[test]
+fn the_fleets_stops_keep_every_pair_apart_after_the_opening() {
+    // 30 boats on a 1:4 area growing from 80×20 m to 160×40 m with a 5 m
+    // sensor (a point of the wide suite): a boat told to stop while still
+    // speeding up towards another ran on past what its rollouts said
+    // (central, seed 1: 2.09 m), and one boat dodged a prediction another
+    // boat's own filter was about to break (cells, seed 3: 2.75 m). Every
+    // command now leaves its boat a stop clear of every other's.
+    let cfg = PlannerConfig {
+        area_initial: Extent { w: 80.0, h: 20.0 },
+        area_final: Extent { w: 160.0, h: 40.0 },
+        growth: 1.0,
+        d_s: 5.0,
+        d_c: 40.0,
+        ..PlannerConfig::default()
+    };
+    for (method, seed) in [(Method::Central, 1), (Method::Cells, 3)] {
+        let spec = RunSpec {
+            max_time: 120.0,
+            ..RunSpec::new(method, seed, 30, cfg.clone())
+        };
+        let (r, _) = run(&spec).unwrap();
+        assert!(
+            r.opening_s.is_some(),
+            "{method:?} seed {seed}: never opened"
+        );
+        assert!(
+            r.min_separation_after_opening >= cfg.safe_distance,
+            "{method:?} seed {seed}: {:.2} m after the opening at {:?} s",
+            r.min_separation_after_opening,
+            r.opening_s
+        );
+    }
+}

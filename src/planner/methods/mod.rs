@@ -166,6 +166,15 @@ pub(crate) struct Slot {
     /// Heading at the previous tick (yaw-rate estimate for the filter).
     pub prev_heading: Option<f64>,
     pub yaw_rate: f64,
+    /// Speed at the previous tick, its smoothed rate of change, and that
+    /// as the filter predicts the boat with (slowing only), m/s, m/s².
+    pub prev_speed: Option<f64>,
+    pub accel: f64,
+    pub decel: f64,
+    /// The state the safety filter rolled this boat out from last tick, the
+    /// command it was then given, and when: the rudder and throttle that
+    /// command left are this tick's (see [`crate::planner::safety::own_state`]).
+    pub last_command: Option<(f64, crate::vessel::VesselState, (f64, f64))>,
     /// Ticks on which the safety filter changed this vessel's command.
     pub interventions: u64,
     /// Since when the shore has held the boat stopped while its method
@@ -179,7 +188,34 @@ pub(crate) struct Slot {
     pub shore_hold: Option<(f64, f64)>,
 }
 
+/// Over how long a boat's acceleration is smoothed for the filter's
+/// prediction of it, s.
+const DECEL_SMOOTH_S: f64 = 0.3;
+
 impl Slot {
+    /// The boat's yaw rate (a heading difference over the tick) and how
+    /// fast it is slowing, from this tick's observation (none: forgotten).
+    pub fn observe_motion(&mut self, o: Option<&Observation>, dt: f64, surge_tau: f64) {
+        let Some(o) = o else {
+            self.prev_heading = None;
+            self.prev_speed = None;
+            self.accel = 0.0;
+            self.decel = 0.0;
+            return;
+        };
+        self.yaw_rate = self.prev_heading.map_or(0.0, |h| {
+            crate::planner::field::wrap_angle(o.heading_rad - h) / dt
+        });
+        self.prev_heading = Some(o.heading_rad);
+        // slowing: smoothed (a speed over ground is noisy), no faster than
+        // the boat's surge lag lets it slow with the throttle shut
+        let u = o.velocity.norm();
+        let a = self.prev_speed.map_or(0.0, |v| (u - v) / dt);
+        self.accel += (dt / DECEL_SMOOTH_S).min(1.0) * (a - self.accel);
+        self.decel = self.accel.clamp(-u / surge_tau, 0.0);
+        self.prev_speed = Some(u);
+    }
+
     /// Takes the selected cell (with its centre) as the target, counting a
     /// change as a re-selection; no cell: hold.
     pub fn adopt(&mut self, chosen: Option<(usize, Vec2)>, t: f64) {

@@ -1,0 +1,131 @@
+//! The fleet's stops: the invariant that keeps every pair apart.
+//!
+//! The filter's predictions of the other boats (constant motion, or a
+//! stop) are guesses, and a crowd breaks them: each boat dodges what it
+//! predicts of the others while they dodge it. What the ground station
+//! does know is every boat's state and, once decided, its command. So
+//! every command must also leave the boat a *stop* — the command for one
+//! control step, then the throttle shut and the turn damped out — that keeps
+//! `req` from every other boat's stop: its stop begun now, or after its
+//! command of this tick where that is already decided (boats are decided
+//! one after another). If every pair's stops were apart at the last tick,
+//! each boat's stop begun now is the one it was checked with, so a stop
+//! now always passes, and the pairs' stops stay apart: whatever the
+//! predictions get wrong, no pair comes nearer than `req` while the model
+//! holds. A pair whose stops are already nearer than `safe_distance` (a
+//! start, a boat taken back from a person) keeps at least what it has.
+
+use crate::planner::Vec2;
+use crate::vessel::{Vessel, VesselParams, VesselState};
+
+/// Control steps a stop is followed for: from full speed the vessel model
+/// is within a few centimetres of where it comes to rest.
+pub const GATE_STEPS: usize = 80;
+
+/// Another boat's stop and what to keep from it.
+#[derive(Clone, Copy, Debug)]
+pub struct Gate<'a> {
+    /// Its positions, one a control step from now; it stays at the last.
+    pub path: &'a [Vec2],
+    pub req: f64,
+}
+
+/// The positions of a boat from `me` that runs `first` for one control
+/// step (`None`: not at all) and then stops, aiming each step at the
+/// heading it has (its turn damped out, never steered back), one a
+/// control step, up to [`GATE_STEPS`] and no further than where it has
+/// stopped.
+pub fn contingency(
+    params: &VesselParams,
+    me: &VesselState,
+    first: Option<(f64, f64)>,
+    out: &mut Vec<Vec2>,
+) {
+    out.clear();
+    let mut v = Vessel::at(*params, *me);
+    if let Some((h, u)) = first {
+        v.step(h, u);
+        out.push(Vec2::new(v.state.x, v.state.y));
+    }
+    while out.len() < GATE_STEPS {
+        if v.state.speed < 0.01 && v.state.throttle <= 0.0 {
+            break;
+        }
+        // each step aims at the heading it starts from: a stop begun a
+        // step later, from where this one is then, is the rest of this one
+        v.step(v.state.heading, 0.0);
+        out.push(Vec2::new(v.state.x, v.state.y));
+    }
+    if out.is_empty() {
+        out.push(Vec2::new(v.state.x, v.state.y));
+    }
+}
+
+/// The least distance between two stops, each staying at its last point.
+pub fn stops_apart(a: &[Vec2], b: &[Vec2]) -> f64 {
+    let n = a.len().max(b.len());
+    let at = |p: &[Vec2], k: usize| p[k.min(p.len() - 1)];
+    (0..n)
+        .map(|k| (at(a, k) - at(b, k)).norm_squared())
+        .fold(f64::INFINITY, f64::min)
+        .sqrt()
+}
+
+/// The worst margin of `cmd`'s stop to the gates.
+pub(super) fn gate_margin(
+    params: &VesselParams,
+    me: &VesselState,
+    cmd: (f64, f64),
+    gates: &[Gate<'_>],
+) -> f64 {
+    let mut mine = Vec::with_capacity(GATE_STEPS);
+    contingency(params, me, Some(cmd), &mut mine);
+    gates
+        .iter()
+        .map(|g| stops_apart(&mine, g.path) - g.req)
+        .fold(f64::INFINITY, f64::min)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::vessel::Vessel;
+
+    /// A boat at full speed and full rudder: the stop begun a step later,
+    /// from where the first step left it, is the rest of the stop begun
+    /// now (a stop steered back to the heading it began with is not: the
+    /// fleet's stops would not carry over from one tick to the next).
+    #[test]
+    fn a_stop_begun_a_step_later_is_the_rest_of_the_stop() {
+        let p = VesselParams::default();
+        let mut v = Vessel::new(p, 0.0, 0.0, 2.0, 0.0);
+        for _ in 0..30 {
+            let h = v.state.heading + 1.0;
+            v.step(h, 2.0);
+        }
+        assert!(v.state.yaw_rate.abs() > 0.5, "{:?}", v.state);
+        let (mut now, mut later) = (Vec::new(), Vec::new());
+        contingency(&p, &v.state, None, &mut now);
+        let mut w = v;
+        w.step(w.state.heading, 0.0);
+        contingency(&p, &w.state, None, &mut later);
+        assert!(now.len() > 10);
+        // (a stop from full speed is followed for GATE_STEPS: the later one
+        // runs a step past the end of the earlier)
+        for (k, q) in later.iter().enumerate().take(now.len() - 1) {
+            assert!((now[k + 1] - q).norm() < 1e-9, "step {k}");
+        }
+    }
+
+    #[test]
+    fn stops_of_different_lengths_compare_at_their_last_points() {
+        let a = [
+            Vec2::new(0.0, 0.0),
+            Vec2::new(1.0, 0.0),
+            Vec2::new(2.0, 0.0),
+        ];
+        let b = [Vec2::new(5.0, 0.0)];
+        assert!((stops_apart(&a, &b) - 3.0).abs() < 1e-12);
+        assert!((stops_apart(&b, &a) - 3.0).abs() < 1e-12);
+    }
+}
