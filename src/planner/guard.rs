@@ -156,12 +156,7 @@ impl<E: MapEngine> Planner<E> {
         let reach = 2.0 * self.cfg.u_max * self.cfg.safety_horizon
             + self.cfg.safe_distance
             + self.cfg.safety_margin;
-        // how far this boat's stop after any command can run: from full
-        // speed, plus the command's step
-        let full = safety::own_state(&params, Vec2::zeros(), 0.0, params.u_max, 0.0);
-        let mut run = Vec::new();
-        safety::contingency(&params, &full, Some((0.0, params.u_max)), &mut run);
-        let stop_run = run.last().map_or(0.0, |p| p.norm());
+        let stop_run = self.stop_run;
         let mut others = Vec::new();
         let n = self.slots.len();
         // every present boat's state as the filter rolls it out, and its

@@ -130,6 +130,8 @@ pub struct Planner<E: MapEngine = FastMaps> {
     /// Whether every pair of present boats stood apart at this tick's
     /// opening check.
     apart: bool,
+    /// [`safety::longest_stop`] of the configured vessel, m.
+    stop_run: f64,
     /// Boats not in the observations that the filter must keep clear of
     /// (stale telemetry): last position and how far they may have gone.
     obstacles: Vec<safety::Track>,
@@ -156,6 +158,7 @@ impl<E: MapEngine> Planner<E> {
     pub fn with_area(cfg: PlannerConfig, method: Method, area: Area, vessels: usize) -> Self {
         let built = methods::build::<E>(method, &cfg, &area, vessels);
         let maps = E::new(area.geom, vessels, built.shared_map);
+        let stop_run = safety::longest_stop(&cfg.vessel_params());
         Planner {
             field: FieldConsts::new(&cfg),
             safety: cfg.safety.unwrap_or(method.safety_by_default()),
@@ -168,6 +171,7 @@ impl<E: MapEngine> Planner<E> {
             stops_turn: true,
             opened: false,
             apart: false,
+            stop_run,
             obstacles: Vec::new(),
             routes: vec![route::Route::default(); vessels],
             positions: vec![None; vessels],

@@ -34,7 +34,7 @@ use margins::{Margins, rank, worst_margin};
 #[path = "safety_gate.rs"]
 mod gate;
 use gate::gate_margin;
-pub use gate::{GATE_STEPS, Gate, contingency, stops_apart};
+pub use gate::{GATE_STEPS, Gate, contingency, longest_stop, stops_apart};
 
 /// The filter's parameters (from the planner configuration).
 #[derive(Clone, Copy, Debug, PartialEq)]

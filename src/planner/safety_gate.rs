@@ -61,6 +61,23 @@ pub fn contingency(
     }
 }
 
+/// How far a stop after any command can run: from full speed, plus the
+/// command's step, m (a constant of the vessel).
+pub fn longest_stop(params: &VesselParams) -> f64 {
+    let full = VesselState {
+        x: 0.0,
+        y: 0.0,
+        heading: 0.0,
+        speed: params.u_max,
+        yaw_rate: 0.0,
+        rudder: 0.0,
+        throttle: params.throttle_max,
+    };
+    let mut run = Vec::new();
+    contingency(params, &full, Some((0.0, params.u_max)), &mut run);
+    run.last().map_or(0.0, |p| p.norm())
+}
+
 /// The least distance between two stops, each staying at its last point.
 pub fn stops_apart(a: &[Vec2], b: &[Vec2]) -> f64 {
     let n = a.len().max(b.len());
