@@ -171,6 +171,10 @@ pub async fn run(cfg: LoadConfig) -> Result<serde_json::Value, String> {
         "cpu_cores_used": match (cpu0, cpu1) { (Some(a), Some(b)) => Some((b - a) / secs), _ => None },
         "rss_mib": rss,
         "peak_rss_mib": hwm,
+        // a boat whose reports were dropped (a socket overflowed, the
+        // machine fell behind) is not planned for: the figures above hold
+        // for this many
+        "boats_linked_at_end": app.link.vehicles().iter().filter(|v| v.link == LinkStatus::Ok).count(),
     });
     for c in clients {
         c.abort();

@@ -20,6 +20,33 @@ use super::{EndpointConfig, EndpointHandle, Inner, Target, Tx};
 pub const MAX_TCP_CLIENTS: usize = 64;
 /// How often a `udpout` peer's name is resolved again.
 const RESOLVE_EVERY: Duration = Duration::from_secs(10);
+/// The receive buffer asked for a UDP endpoint, bytes: one socket serves
+/// every boat, and a fleet's telemetry comes in bursts (250 boats a tick
+/// apart overflowed Linux's default 208 KiB: 16 k datagrams dropped in
+/// 20 s, boats marked lost). The kernel caps it at `net.core.rmem_max`.
+pub const UDP_RECV_BUFFER: usize = 4 << 20;
+
+/// A UDP socket bound to `addr` with [`UDP_RECV_BUFFER`] asked for (what
+/// the kernel grants is logged when it is less).
+fn udp_bind(addr: SocketAddr) -> std::io::Result<UdpSocket> {
+    use socket2::{Domain, Protocol, Socket, Type};
+    let s = Socket::new(Domain::for_address(addr), Type::DGRAM, Some(Protocol::UDP))?;
+    if let Err(e) = s.set_recv_buffer_size(UDP_RECV_BUFFER) {
+        tracing::warn!(error = %e, "UDP endpoint: could not enlarge the receive buffer");
+    }
+    // Linux reports twice what it grants (the doubling covers its
+    // bookkeeping): half of that is the data it holds
+    let granted = s.recv_buffer_size().unwrap_or(0) / 2;
+    if granted < UDP_RECV_BUFFER / 2 {
+        tracing::info!(
+            granted_kib = granted / 1024,
+            "UDP endpoint: the kernel caps the receive buffer (raise net.core.rmem_max for a large fleet: bursts beyond it are dropped)"
+        );
+    }
+    s.set_nonblocking(true)?;
+    s.bind(&addr.into())?;
+    UdpSocket::from_std(s.into())
+}
 
 /// The clients of a TCP server endpoint, by address.
 #[derive(Clone, Default)]
@@ -76,7 +103,7 @@ fn handle(tx: Tx, local: Option<SocketAddr>, name: String) -> EndpointHandle {
 pub(crate) async fn open(cfg: &EndpointConfig) -> std::io::Result<(EndpointHandle, Rx)> {
     match cfg {
         EndpointConfig::UdpIn(addr) => {
-            let sock = Arc::new(UdpSocket::bind(addr).await?);
+            let sock = Arc::new(udp_bind(*addr)?);
             let local = sock.local_addr()?;
             Ok((
                 handle(Tx::Udp(sock.clone()), Some(local), format!("udpin:{local}")),
@@ -95,7 +122,7 @@ pub(crate) async fn open(cfg: &EndpointConfig) -> std::io::Result<(EndpointHandl
             } else {
                 "0.0.0.0:0".parse().expect("literal")
             };
-            let sock = Arc::new(UdpSocket::bind(bind).await?);
+            let sock = Arc::new(udp_bind(bind)?);
             let local = sock.local_addr()?;
             let h = handle(
                 Tx::Udp(sock.clone()),
@@ -292,5 +319,31 @@ pub(crate) async fn run(inner: Weak<Inner>, idx: usize, rx: Rx) {
                 return;
             }
         },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The UDP endpoint's receive buffer is as large as the kernel allows
+    /// up to [`UDP_RECV_BUFFER`] (the default 208 KiB dropped a large
+    /// fleet's bursts).
+    #[tokio::test]
+    async fn a_udp_endpoint_holds_a_fleets_burst() {
+        let cfg = EndpointConfig::UdpIn("127.0.0.1:0".parse().unwrap());
+        let (_h, rx) = open(&cfg).await.unwrap();
+        let Rx::Udp { sock, .. } = rx else {
+            panic!("not a UDP endpoint")
+        };
+        let got = socket2::SockRef::from(&*sock).recv_buffer_size().unwrap() / 2;
+        let cap = std::fs::read_to_string("/proc/sys/net/core/rmem_max")
+            .ok()
+            .and_then(|s| s.trim().parse::<usize>().ok())
+            .unwrap_or(UDP_RECV_BUFFER);
+        assert!(
+            got >= UDP_RECV_BUFFER.min(cap),
+            "receive buffer {got} bytes, the kernel allows {cap}"
+        );
     }
 }

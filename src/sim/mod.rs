@@ -313,7 +313,12 @@ async fn run_boat(
     let mut inbox: VecDeque<(Instant, Vec<u8>, SocketAddr)> = VecDeque::new();
     let mut outq: VecDeque<(Instant, Vec<u8>, SocketAddr)> = VecDeque::new();
     let period = Duration::from_secs_f64((dt / cfg.speedup).max(0.001));
-    let mut tick = tokio::time::interval(period);
+    // each boat's clock has its own phase, as real autopilots' do: a fleet
+    // started together and ticking in step sent every report in the same
+    // millisecond (250 boats overflowed the ground station's socket)
+    let phase = (f64::from(sysid) * 0.618_033_988_75).fract();
+    let mut tick =
+        tokio::time::interval_at(tokio::time::Instant::now() + period.mul_f64(phase), period);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let mut buf = vec![0u8; 4096];
     loop {
