@@ -5,7 +5,8 @@
 //! `cargo bench --bench planner` prints medians and ratios. Pass `quick` to
 //! shorten every measurement (`cargo bench --bench planner -- quick`), and
 //! `filter` to run only the ticks with the safety filter on, or a method's
-//! name (`-- cells`) to run only its filter-on ticks.
+//! name (`-- cells`) to run only its filter-on ticks; `small` with a name
+//! runs only the five-boat scene (`-- central small`, for a profiler).
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::hint::black_box;
@@ -316,8 +317,13 @@ fn main() {
         .filter_map(|a| serde_json::from_value(serde_json::Value::String(a)).ok())
         .collect();
     println!("planner tick = growth + sense + merge + target selection + control, all vessels\n");
+    // `small`: only the five-boat scenes (for profiling the tick budget)
+    let small = std::env::args().any(|a| a == "small");
     if !only.is_empty() {
         others_with_filter("(a)", 5, 50.0, s(600, 100), &only);
+        if small {
+            return;
+        }
         others_with_filter("(b)", 20, 200.0, s(600, 100), &only);
         others_with_filter("(c)", 100, 1000.0, s(300, 50), &only);
         return;

@@ -17,6 +17,10 @@ pub struct Observation {
 /// An angle wrapped to (−π, π].
 pub fn wrap_angle(a: f64) -> f64 {
     use std::f64::consts::{PI, TAU};
+    // most angles are in range already (a remainder is a division)
+    if a > -PI && a <= PI {
+        return a;
+    }
     let mut w = a.rem_euclid(TAU);
     if w > PI {
         w -= TAU;

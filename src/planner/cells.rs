@@ -171,7 +171,8 @@ impl Pass<'_> {
         ALPHA * (x - self.q.p.x).abs() + K_PREV * prev - K_GAIN
     }
 
-    fn run(&self) -> Option<(f64, usize)> {
+    /// The best among those costing at most `bound`.
+    fn run(&self, bound: f64) -> Option<(f64, usize)> {
         let (g, s) = (self.geom, self.stride);
         let last = (g.nx - 1) / s * s;
         // the least column bound is next to a kink (the boat's x, the
@@ -188,7 +189,7 @@ impl Pass<'_> {
                 }
             }
         }
-        let mut best = (f64::INFINITY, usize::MAX);
+        let mut best = (bound, usize::MAX);
         let from = ((g.fy(self.q.p.y) - 0.5)
             .round()
             .clamp(0.0, (g.ny - 1) as f64)) as usize;
@@ -371,15 +372,18 @@ impl Pass<'_> {
 /// The passes of a selection, in order — every other cell in each
 /// direction first (the gain term is smooth), every cell if that finds
 /// none; then without the Voronoi condition, then without the exclusions —
-/// and the hysteresis: the current target is kept while admissible and
-/// within [`HYST`] of the pass's best. `best(query, voronoi, stride)` is a
-/// pass's best (cost, cell), `cost_at(query, cell)` a cell's cost.
+/// and the hysteresis: the current target, while admissible in a pass, is
+/// kept unless a cell of the pass beats it by more than [`HYST`], so only
+/// those are searched for (none among every other cell: kept).
+/// `best(query, voronoi, stride, bound)` is a pass's best (cost, cell)
+/// among those costing at most `bound`, `cost_at(query, cell)` a cell's
+/// cost.
 fn by_passes(
     geom: &GridGeom,
     active: &Bitset,
     map: &Bitset,
     q: &CellQuery,
-    best: impl Fn(&CellQuery, bool, usize) -> Option<(f64, usize)>,
+    best: impl Fn(&CellQuery, bool, usize, f64) -> Option<(f64, usize)>,
     cost_at: impl Fn(&CellQuery, usize) -> f64,
 ) -> Option<usize> {
     let no_excl = CellQuery {
@@ -392,15 +396,21 @@ fn by_passes(
         &[(q, true), (q, false)]
     };
     for &(query, voronoi) in passes {
+        let keep = q
+            .current
+            .filter(|&c| admissible(geom, active, map, query, c, voronoi))
+            .map(|c| (c, cost_at(query, c)));
+        let bound = keep.map_or(f64::INFINITY, |(_, j)| j - HYST);
         for stride in [2usize, 1] {
-            if let Some((jb, cb)) = best(query, voronoi, stride) {
-                if let Some(cur) = q.current
-                    && admissible(geom, active, map, query, cur, voronoi)
-                    && cost_at(query, cur) <= jb + HYST
-                {
-                    return Some(cur);
+            match best(query, voronoi, stride, bound) {
+                Some((jb, cb)) => {
+                    return Some(match keep {
+                        Some((cur, j)) if j <= jb + HYST => cur,
+                        _ => cb,
+                    });
                 }
-                return Some(cb);
+                None if keep.is_some() => return keep.map(|(cur, _)| cur),
+                None => {}
             }
         }
     }
@@ -418,7 +428,7 @@ pub fn select(geom: &GridGeom, active: &Bitset, map: &Bitset, q: &CellQuery) -> 
         active,
         map,
         q,
-        |query, voronoi, stride| {
+        |query, voronoi, stride, bound| {
             Pass {
                 geom,
                 active,
@@ -429,7 +439,7 @@ pub fn select(geom: &GridGeom, active: &Bitset, map: &Bitset, q: &CellQuery) -> 
                 half,
                 facing,
             }
-            .run()
+            .run(bound)
         },
         |query, c| {
             let count = box_bits(geom, active.words(), map.words(), c, half, 0);

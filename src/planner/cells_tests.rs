@@ -49,7 +49,7 @@ fn select_exhaustive(
     q: &CellQuery,
 ) -> Option<usize> {
     let half = ((q.d_s / geom.cell).round() as usize).max(1);
-    let scan = |query: &CellQuery, voronoi: bool, stride: usize| {
+    let scan = |query: &CellQuery, voronoi: bool, stride: usize, bound: f64| {
         let mut best: Option<(f64, usize)> = None;
         for ix in (0..geom.nx).step_by(stride) {
             for iy in (0..geom.ny).step_by(stride) {
@@ -58,7 +58,7 @@ fn select_exhaustive(
                     continue;
                 }
                 let j = cost(geom, sat, query, c, half);
-                if best.is_none_or(|b| j < b.0) {
+                if j <= bound && best.is_none_or(|b| j < b.0) {
                     best = Some((j, c));
                 }
             }

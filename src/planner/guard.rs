@@ -29,7 +29,7 @@ struct ShoreCx<'a> {
     sp: &'a safety::SafetyParams,
     me: &'a crate::vessel::VesselState,
     others: &'a [safety::Track],
-    gate: &'a [safety::Gate<'a>],
+    gate: safety::Gates<'a>,
 }
 
 impl ShoreCx<'_> {
@@ -193,10 +193,16 @@ impl<E: MapEngine> Planner<E> {
             .collect();
         let mut stops: Vec<Vec<Vec2>> = vec![Vec::new(); n];
         for (i, me) in mes.iter().enumerate() {
+            let last = self.slots[i].last_stop.take();
             if let (Some(me), true) = (me, needs[i]) {
-                safety::contingency(&params, me, None, &mut stops[i]);
+                // the rest of last tick's stop, if the boat did what the
+                // model said (rolled out afresh if not)
+                if !last.is_some_and(|s| s.from_here(&params, me, &mut stops[i])) {
+                    safety::contingency(&params, me, None, &mut stops[i]);
+                }
             }
         }
+        let memo = safety::StopMemo::default();
         let now_stops = stops.clone();
         let mut gate_idx: Vec<(usize, f64)> = Vec::new();
         let mut stops_min = f64::INFINITY;
@@ -262,6 +268,11 @@ impl<E: MapEngine> Planner<E> {
                     req,
                 })
                 .collect();
+            memo.clear();
+            let gate = safety::Gates {
+                of: &gate,
+                memo: Some(&memo),
+            };
             let nominal = (g.heading_rad, g.speed_mps);
             let f = match self.area.water_map() {
                 Some(w) => ShoreCx {
@@ -270,10 +281,10 @@ impl<E: MapEngine> Planner<E> {
                     sp: &sp,
                     me: &me,
                     others: &others,
-                    gate: &gate,
+                    gate,
                 }
                 .filter(&mut self.slots[i], t, &o, nominal, g.target.into()),
-                None => safety::filter_near_shore(&params, &sp, &me, nominal, &others, None, &gate),
+                None => safety::filter_near_shore(&params, &sp, &me, nominal, &others, None, gate),
             };
             // what the boat does with a stop that cannot turn it
             let heading = if f.speed < 0.05 && !sp.stop_turns {
@@ -283,7 +294,12 @@ impl<E: MapEngine> Planner<E> {
             };
             self.slots[i].last_command = Some((t, me, (heading, f.speed)));
             if needs[i] {
-                safety::contingency(&params, &me, Some((heading, f.speed)), &mut stops[i]);
+                let cmd = (heading, f.speed);
+                let stop = memo
+                    .take(cmd)
+                    .unwrap_or_else(|| safety::stop_after(&params, &me, Some(cmd)));
+                stops[i].clone_from(&stop.path);
+                self.slots[i].last_stop = Some(stop);
             }
             if f.changed {
                 self.slots[i].interventions += 1;

@@ -196,8 +196,15 @@ mod tests {
             2.0,
             0.0,
         );
-        let f =
-            safety::filter_near_shore(&params, &sp, &me, (me.heading, 2.0), &[], Some(&shore), &[]);
+        let f = safety::filter_near_shore(
+            &params,
+            &sp,
+            &me,
+            (me.heading, 2.0),
+            &[],
+            Some(&shore),
+            safety::Gates::NONE,
+        );
         assert!(f.changed);
         let mut v = crate::vessel::Vessel::at(params, me);
         for _ in 0..60 {
@@ -257,7 +264,7 @@ mod tests {
                 (to.y.atan2(to.x), 2.0),
                 &[],
                 Some(&shore),
-                &[],
+                safety::Gates::NONE,
             );
             v.step(f.heading, f.speed);
             seen.push(w.shore_distance(Vec2::new(v.state.x, v.state.y)));

@@ -33,8 +33,9 @@ mod margins;
 use margins::{Margins, rank, worst_margin};
 #[path = "safety_gate.rs"]
 mod gate;
-use gate::gate_margin;
-pub use gate::{GATE_STEPS, Gate, contingency, longest_stop, stops_apart};
+pub use gate::{
+    GATE_STEPS, Gate, Gates, Stop, StopMemo, contingency, longest_stop, stop_after, stops_apart,
+};
 
 /// The filter's parameters (from the planner configuration).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -277,7 +278,7 @@ pub fn filter(
     nominal: (f64, f64),
     others: &[Track],
 ) -> Filtered {
-    filter_near_shore(params, sp, me, nominal, others, None, &[])
+    filter_near_shore(params, sp, me, nominal, others, None, Gates::NONE)
 }
 
 /// [`filter`] with the shore as an obstacle too: a rollout keeps
@@ -290,7 +291,7 @@ pub fn filter_near_shore(
     nominal: (f64, f64),
     others: &[Track],
     shore: Option<&Shore<'_>>,
-    gate: &[Gate<'_>],
+    gate: Gates<'_>,
 ) -> Filtered {
     // what the boat does with a command: a stop that cannot turn it is a
     // stop straight on
@@ -411,7 +412,7 @@ pub fn filter_near_shore(
     let m0 = worst_margin(params, me, nominal, &paths, steps, shore);
     // the fleet's stops (see [`Gate`]): a command passes only if a stop
     // begun after it keeps clear of every other boat's
-    let gated = |cmd: (f64, f64)| gate.is_empty() || gate_margin(params, me, cmd, gate) >= 0.0;
+    let gated = |cmd: (f64, f64)| gate.is_empty() || gate.margin(params, me, cmd) >= 0.0;
     if m0.min() >= 0.0 && gated(nominal) {
         return pass;
     }

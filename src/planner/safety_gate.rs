@@ -30,27 +30,34 @@ pub struct Gate<'a> {
     pub req: f64,
 }
 
+/// A stop rolled out: its positions, the state it stops from (after the
+/// command's step, if it had one) and the state at its last point.
+#[derive(Clone, Debug)]
+pub struct Stop {
+    pub path: Vec<Vec2>,
+    pub from: VesselState,
+    pub end: VesselState,
+}
+
 /// The positions of a boat from `me` that runs `first` for one control
 /// step (`None`: not at all) and then stops, aiming each step at the
 /// heading it has (its turn damped out, never steered back), one a
 /// control step, up to [`GATE_STEPS`] and no further than where it has
-/// stopped.
+/// stopped; with the state it stops from and the one it ends in.
 pub fn contingency(
     params: &VesselParams,
     me: &VesselState,
     first: Option<(f64, f64)>,
     out: &mut Vec<Vec2>,
-) {
+) -> (VesselState, VesselState) {
     out.clear();
     let mut v = Vessel::at(*params, *me);
     if let Some((h, u)) = first {
         v.step(h, u);
         out.push(Vec2::new(v.state.x, v.state.y));
     }
-    while out.len() < GATE_STEPS {
-        if v.state.speed < 0.01 && v.state.throttle <= 0.0 {
-            break;
-        }
+    let from = v.state;
+    while out.len() < GATE_STEPS && !at_rest(&v.state) {
         // each step aims at the heading it starts from: a stop begun a
         // step later, from where this one is then, is the rest of this one
         v.step(v.state.heading, 0.0);
@@ -58,6 +65,53 @@ pub fn contingency(
     }
     if out.is_empty() {
         out.push(Vec2::new(v.state.x, v.state.y));
+    }
+    (from, v.state)
+}
+
+fn at_rest(s: &VesselState) -> bool {
+    s.speed < 0.01 && s.throttle <= 0.0
+}
+
+/// [`contingency`] as a [`Stop`].
+pub fn stop_after(params: &VesselParams, me: &VesselState, first: Option<(f64, f64)>) -> Stop {
+    let mut path = Vec::with_capacity(GATE_STEPS);
+    let (from, end) = contingency(params, me, first, &mut path);
+    Stop { path, from, end }
+}
+
+impl Stop {
+    /// The stop begun now from `me`, if `me` is (to rounding) the state
+    /// this stop stops from: the rest of this one — a stop begun a step
+    /// later is the rest of the one begun now (see [`contingency`]) — with
+    /// the step it runs past the end of this one. None if `me` is elsewhere
+    /// (the boat did not do what the model said).
+    pub fn from_here(&self, params: &VesselParams, me: &VesselState, out: &mut Vec<Vec2>) -> bool {
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-9;
+        let (f, m) = (&self.from, me);
+        let same = close(f.x, m.x)
+            && close(f.y, m.y)
+            && close(crate::kinematics::wrap_angle(f.heading - m.heading), 0.0)
+            && close(f.speed, m.speed)
+            && close(f.yaw_rate, m.yaw_rate)
+            && close(f.rudder, m.rudder)
+            && close(f.throttle, m.throttle);
+        // the first point is the command's step (a stop with none has
+        // nothing to drop)
+        if !same {
+            return false;
+        }
+        out.clear();
+        out.extend_from_slice(&self.path[1..]);
+        if self.path.len() == GATE_STEPS && !at_rest(&self.end) {
+            let mut v = Vessel::at(*params, self.end);
+            v.step(v.state.heading, 0.0);
+            out.push(Vec2::new(v.state.x, v.state.y));
+        }
+        if out.is_empty() {
+            out.push(self.path[0]);
+        }
+        true
     }
 }
 
@@ -88,19 +142,69 @@ pub fn stops_apart(a: &[Vec2], b: &[Vec2]) -> f64 {
         .sqrt()
 }
 
-/// The worst margin of `cmd`'s stop to the gates.
-pub(super) fn gate_margin(
-    params: &VesselParams,
-    me: &VesselState,
-    cmd: (f64, f64),
-    gates: &[Gate<'_>],
-) -> f64 {
-    let mut mine = Vec::with_capacity(GATE_STEPS);
-    contingency(params, me, Some(cmd), &mut mine);
-    gates
-        .iter()
-        .map(|g| stops_apart(&mine, g.path) - g.req)
-        .fold(f64::INFINITY, f64::min)
+/// A command, its stop's worst margin to the gates, and the stop.
+type Rolled = ((f64, f64), f64, Stop);
+
+/// The stops one filter call rolled out, by command: a command is rolled
+/// out once however often it is checked, and the caller takes the chosen
+/// one's stop instead of rolling it out again.
+#[derive(Default)]
+pub struct StopMemo {
+    done: std::cell::RefCell<Vec<Rolled>>,
+}
+
+impl StopMemo {
+    pub fn clear(&self) {
+        self.done.borrow_mut().clear();
+    }
+
+    /// The stop after `cmd` from `me`, if this memo rolled it out.
+    pub fn take(&self, cmd: (f64, f64)) -> Option<Stop> {
+        let mut done = self.done.borrow_mut();
+        let k = done.iter().position(|e| e.0 == cmd)?;
+        Some(done.swap_remove(k).2)
+    }
+}
+
+/// The other boats' stops a boat's commands are checked against, and
+/// (where the caller wants the chosen command's stop) the memo of those
+/// rolled out.
+#[derive(Clone, Copy)]
+pub struct Gates<'a> {
+    pub of: &'a [Gate<'a>],
+    pub memo: Option<&'a StopMemo>,
+}
+
+impl Gates<'_> {
+    /// No other boat's stop to keep from.
+    pub const NONE: Gates<'static> = Gates {
+        of: &[],
+        memo: None,
+    };
+
+    pub fn is_empty(&self) -> bool {
+        self.of.is_empty()
+    }
+
+    /// The worst margin of `cmd`'s stop from `me` to the gates.
+    pub(super) fn margin(&self, params: &VesselParams, me: &VesselState, cmd: (f64, f64)) -> f64 {
+        if let Some(e) = self
+            .memo
+            .and_then(|m| m.done.borrow().iter().find(|e| e.0 == cmd).map(|e| e.1))
+        {
+            return e;
+        }
+        let stop = stop_after(params, me, Some(cmd));
+        let m = self
+            .of
+            .iter()
+            .map(|g| stops_apart(&stop.path, g.path) - g.req)
+            .fold(f64::INFINITY, f64::min);
+        if let Some(memo) = self.memo {
+            memo.done.borrow_mut().push((cmd, m, stop));
+        }
+        m
+    }
 }
 
 #[cfg(test)]
@@ -126,6 +230,22 @@ mod tests {
         let mut w = v;
         w.step(w.state.heading, 0.0);
         contingency(&p, &w.state, None, &mut later);
+        // and the same from the stop after a command: its rest, and the
+        // step past its end
+        let cmd = (v.state.heading + 0.7, 1.5);
+        let after = stop_after(&p, &v.state, Some(cmd));
+        let mut x = v;
+        x.step(cmd.0, cmd.1);
+        let (mut fresh, mut reused) = (Vec::new(), Vec::new());
+        contingency(&p, &x.state, None, &mut fresh);
+        assert!(after.from_here(&p, &x.state, &mut reused));
+        assert_eq!(fresh.len(), reused.len());
+        for (a, b) in fresh.iter().zip(&reused) {
+            assert!((a - b).norm() < 1e-9);
+        }
+        let mut elsewhere = x.state;
+        elsewhere.x += 0.01;
+        assert!(!after.from_here(&p, &elsewhere, &mut reused));
         assert!(now.len() > 10);
         // (a stop from full speed is followed for GATE_STEPS: the later one
         // runs a step past the end of the earlier)

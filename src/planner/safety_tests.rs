@@ -219,7 +219,7 @@ fn a_boat_held_off_the_shore_can_still_turn_away_from_it() {
             (to.y.atan2(to.x), 1.0),
             &[],
             Some(&shore),
-            &[],
+            Gates::NONE,
         );
         v.step(f.heading, f.speed);
         nearest = nearest.min(distance(Vec2::new(v.state.x, v.state.y)));
@@ -311,11 +311,26 @@ fn a_command_whose_stop_meets_another_boats_stop_is_changed() {
         path: &theirs,
         req: 3.05,
     }];
-    let f = filter_near_shore(&p, &sp(), &me, (0.0, 2.0), &[], None, &gate);
+    let memo = StopMemo::default();
+    let gates = Gates {
+        of: &gate,
+        memo: Some(&memo),
+    };
+    let f = filter_near_shore(&p, &sp(), &me, (0.0, 2.0), &[], None, gates);
     assert!(f.changed);
+    let fresh = Gates {
+        memo: None,
+        ..gates
+    };
     assert!(
-        gate_margin(&p, &me, (f.heading, f.speed), &gate) >= 0.0 || f.speed == 0.0,
+        fresh.margin(&p, &me, (f.heading, f.speed)) >= 0.0 || f.speed == 0.0,
         "{f:?}"
+    );
+    // the memo holds the chosen command's stop, as rolled out afresh
+    let kept = memo.take((f.heading, f.speed)).expect("rolled out");
+    assert_eq!(
+        kept.path,
+        stop_after(&p, &me, Some((f.heading, f.speed))).path
     );
     // without the gate the same command passes
     assert!(!filter(&p, &sp(), &me, (0.0, 2.0), &[]).changed);

@@ -175,6 +175,10 @@ pub(crate) struct Slot {
     /// command it was then given, and when: the rudder and throttle that
     /// command left are this tick's (see [`crate::planner::safety::own_state`]).
     pub last_command: Option<(f64, crate::vessel::VesselState, (f64, f64))>,
+    /// The stop the filter checked that command with (see
+    /// `safety_gate.rs`): this tick's stop begun now is the rest of it
+    /// when the boat did what the model said.
+    pub last_stop: Option<crate::planner::safety::Stop>,
     /// Ticks on which the safety filter changed this vessel's command.
     pub interventions: u64,
     /// Since when the shore has held the boat stopped while its method
