@@ -283,14 +283,8 @@ fn real_water(method: Method, ticks: usize) {
 
 fn whole_run(reps: usize) {
     let spec = RunSpec {
-        method: Method::Paper,
-        seed: 1,
-        vessels: 5,
-        cfg: PlannerConfig::default(),
-        init: None,
         max_time: 600.0,
-        trace: false,
-        water: None,
+        ..RunSpec::new(Method::Paper, 1, 5, PlannerConfig::default())
     };
     let mut times = Vec::new();
     let mut t99 = None;

@@ -54,6 +54,8 @@ pub struct ServeConfig {
     pub sim_prearm_s: f64,
     pub sim_current_mps: f64,
     pub sim_gust_mps: f64,
+    /// How the built-in boats' receivers err.
+    pub sim_gnss: crate::gnss::Gnss,
     /// Built-in boats start spread over a square of this side, m.
     pub sim_spread_m: f64,
 }
@@ -80,6 +82,7 @@ impl ServeConfig {
             sim_prearm_s: 0.0,
             sim_current_mps: 0.0,
             sim_gust_mps: 0.0,
+            sim_gnss: crate::gnss::Gnss::NONE,
             sim_spread_m: crate::sim::SimConfig::DEFAULT_SPREAD_M,
         }
     }
@@ -491,6 +494,7 @@ async fn built_in_boats(
     sc.current_mps = cfg.sim_current_mps;
     sc.current_to_deg = 90.0;
     sc.gust_mps = cfg.sim_gust_mps;
+    sc.gnss = cfg.sim_gnss;
     sc.spread_m = cfg.sim_spread_m;
     sc.validate().map_err(AppError::Config)?;
     sc.signing = signing;

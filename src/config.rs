@@ -97,6 +97,11 @@ pub struct ServeSettings {
     /// Built-in boats: wind gusts, standard deviation m/s.
     #[arg(long, env = "USV_GCS_SIM_GUSTS")]
     pub sim_gusts: Option<f64>,
+    /// Built-in boats: how their receivers err — `none`, `rtk`, `standard`
+    /// (1 m), `degraded` (3 m), or σ in metres with an optional correlation
+    /// time (`0.5`, `2:30`); they report it as their accuracy.
+    #[arg(long, env = "USV_GCS_SIM_GNSS")]
+    pub sim_gnss: Option<String>,
 }
 
 fn endpoints<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<EndpointSpec>, D::Error> {
@@ -174,6 +179,7 @@ impl ServeSettings {
             sim_prearm: self.sim_prearm.or(lower.sim_prearm),
             sim_current: self.sim_current.or(lower.sim_current),
             sim_gusts: self.sim_gusts.or(lower.sim_gusts),
+            sim_gnss: self.sim_gnss.or(lower.sim_gnss),
         }
     }
 
@@ -216,6 +222,9 @@ impl ServeSettings {
         cfg.sim_prearm_s = self.sim_prearm.unwrap_or(40.0);
         cfg.sim_current_mps = self.sim_current.unwrap_or(0.0);
         cfg.sim_gust_mps = self.sim_gusts.unwrap_or(0.0);
+        if let Some(g) = &self.sim_gnss {
+            cfg.sim_gnss = crate::gnss::Gnss::parse(g).map_err(|e| format!("sim_gnss: {e}"))?;
+        }
         if let Some(d) = self.retention_days {
             parse_days(&d.to_string()).map_err(|e| format!("retention_days: {e}"))?;
             cfg.retention = Some(std::time::Duration::from_secs_f64(d * 86_400.0));

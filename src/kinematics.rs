@@ -12,6 +12,9 @@ pub struct Observation {
     pub velocity: Vec2,
     /// Heading ψ, radians from east, counter-clockwise.
     pub heading_rad: f64,
+    /// The position's accuracy, per-axis 1σ, m (0: exact, as a
+    /// simulation's truth).
+    pub accuracy_m: f64,
 }
 
 /// An angle wrapped to (−π, π].

@@ -14,6 +14,7 @@ pub mod api;
 pub mod app;
 pub mod config;
 pub mod geo;
+pub mod gnss;
 pub mod kinematics;
 pub mod link;
 pub mod load;

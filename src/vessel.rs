@@ -177,6 +177,7 @@ impl Vessel {
             position: Vec2::new(self.state.x, self.state.y),
             velocity: Vec2::new(vx, vy),
             heading_rad: self.state.heading,
+            accuracy_m: 0.0,
         }
     }
 

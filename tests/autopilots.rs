@@ -88,7 +88,9 @@ async fn a_lost_boat_does_not_stall_the_mission_silently() {
 
 /// Defects 2 and 4: with `"guidance": "velocity"` the setpoints carry no
 /// yaw (type_mask 3527), so a boat heading south drives forwards, not in
-/// reverse; with either guidance style the setpoints stay inside the area
+/// reverse; with either guidance style the look-ahead setpoints stay
+/// inside the area (a stop is the boat's own position; under a loaded
+/// machine one came 0.18 m outside with its boat)
 /// and the tracks within a few metres of it (they were 5–7 m out); the
 /// mission completes.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -114,7 +116,12 @@ async fn guidance_drives_forwards_and_stays_in_the_area() {
                 let (x, y) = b.local();
                 worst = worst.max((x.abs() - 20.0).max(y.abs() - 20.0));
                 reversed = reversed.max(b.with(|b| b.reverse_mps));
-                if let Some((e, n)) = b.with(|b| b.position_target()) {
+                // (a stop is the boat's own position wherever it is, issue
+                // 14: one whose momentum carried it past the edge is held
+                // there, a metre or two away, not sent back at speed)
+                if let Some((e, n)) = b.with(|b| b.position_target())
+                    && (e - x).hypot(n - y) > 3.0
+                {
                     target_out = target_out.max((e.abs() - 20.0).max(n.abs() - 20.0));
                 }
             }

@@ -155,6 +155,116 @@ async fn a_geojson_mission_runs_to_99_percent_and_serves_its_results() {
     srv.app.stop().await;
 }
 
+/// Honest coverage, live: boats whose receivers err by 2 m (a plain GNSS
+/// under poor sky, wandering over a minute, reported as their accuracy)
+/// run a mission to completion; what the sensors really saw along the boats'
+/// true tracks is at least what the ground station claimed, less 0.5 %,
+/// and the report's path length (of the filtered tracks) is within 5 % of
+/// the true one. Before, every cell near a reported position counted as
+/// seen and 2 m of white noise cost nothing, and the jitter was summed as
+/// distance (14–19× the true path). Taking the reports at face value
+/// (`coverage_k` 0) fails the first check here.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn with_position_error_the_claimed_coverage_was_really_seen() {
+    const K: f64 = 5.0;
+    let srv = server(K).await;
+    let http = srv.app.http_addr;
+    let mut cfg = usv_gcs::sim::SimConfig::new(5, srv.app.mavlink_addr.unwrap());
+    cfg.speedup = K;
+    cfg.gnss = usv_gcs::gnss::Gnss {
+        sigma_m: 2.0,
+        tau_s: 60.0,
+    };
+    cfg.keep_track = true;
+    let sim = usv_gcs::sim::SimFleet::spawn(cfg).await.unwrap();
+    all_ready(&srv.app, 5).await;
+    let link = srv.app.link.clone();
+    wait_for("the boats' accuracy", 10.0, || {
+        link.vehicles().iter().all(|v| v.accuracy_m == Some(2.0))
+    })
+    .await;
+    // a static 30 m square about the boats' origin: the mission's frame is
+    // the boats' own
+    let spec = json!({"name": "noisy", "origin": {"lat": 22.5, "lon": 113.9},
+        "area": {"type": "rectangle", "initial": 30, "final": 30, "growth": 0.0}});
+    let id = create_mission(http, &spec).await;
+    let from: Vec<usize> = sim
+        .boats
+        .iter()
+        .map(|b| b.with(|b| b.true_track().len()))
+        .collect();
+    let r = post(http, &format!("/api/v1/missions/{id}/start"), &json!({})).await;
+    assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
+    let deadline = std::time::Instant::now() + Duration::from_secs(180);
+    while mission_state(http, id).await["state"] != "completed" {
+        assert!(std::time::Instant::now() < deadline, "never completed");
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let tracks: Vec<Vec<(f64, f64)>> = sim
+        .boats
+        .iter()
+        .zip(&from)
+        .map(|(b, &k)| b.with(|b| b.true_track()[k..].to_vec()))
+        .collect();
+    let report = get(http, &format!("/api/v1/missions/{id}/report"))
+        .await
+        .json();
+    assert_eq!(report["completed"], true, "{report}");
+    assert_eq!(report["plan_accuracy_m"], 2.0, "{report}");
+    let claimed = report["coverage_final"].as_f64().unwrap();
+    // the truth: 0.5 m cells of the square within d_s (5 m) of a true
+    // position, at every control step
+    let (cell, half, ds2) = (0.5, 15.0, 25.0);
+    let n = (2.0 * half / cell) as usize;
+    let mut seen = vec![false; n * n];
+    for p in tracks.iter().flatten() {
+        let (ix0, ix1) = (
+            ((p.0 - 5.0 + half) / cell).floor().max(0.0) as usize,
+            (((p.0 + 5.0 + half) / cell).ceil() as usize).min(n),
+        );
+        let (iy0, iy1) = (
+            ((p.1 - 5.0 + half) / cell).floor().max(0.0) as usize,
+            (((p.1 + 5.0 + half) / cell).ceil() as usize).min(n),
+        );
+        for ix in ix0..ix1 {
+            for iy in iy0..iy1 {
+                let (cx, cy) = (
+                    -half + (ix as f64 + 0.5) * cell,
+                    -half + (iy as f64 + 0.5) * cell,
+                );
+                if (cx - p.0).powi(2) + (cy - p.1).powi(2) <= ds2 {
+                    seen[ix * n + iy] = true;
+                }
+            }
+        }
+    }
+    let truth = seen.iter().filter(|&&s| s).count() as f64 / seen.len() as f64;
+    assert!(
+        truth >= claimed - 0.005,
+        "claimed {claimed:.4}, really seen {truth:.4}"
+    );
+    let true_path: f64 = tracks
+        .iter()
+        .map(|t| {
+            t.windows(2)
+                .map(|w| (w[1].0 - w[0].0).hypot(w[1].1 - w[0].1))
+                .sum::<f64>()
+        })
+        .sum();
+    let path = report["path_length_total_m"].as_f64().unwrap();
+    assert!(
+        (path - true_path).abs() <= 0.05 * true_path,
+        "reported path {path:.0} m, true {true_path:.0} m"
+    );
+    // the report says what its figures are worth
+    assert_eq!(report["coverage_k"], 1.5, "{report}");
+    assert!(
+        report["separation_uncertainty_m"].as_f64().unwrap() > 2.0,
+        "{report}"
+    );
+    assert_eq!(report["accuracy_m"]["1"], 2.0, "{report}");
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_mission_survives_a_server_restart() {
     let dir = tempfile::tempdir().unwrap();

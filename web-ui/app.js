@@ -235,11 +235,16 @@ function renderFleet() {
   const tb = $('#fleet tbody');
   const vs = [...S.fleet.values()].sort((a, b) => a.id - b.id);
   const out = new Map(vs.map((v) => [v.id, releasedIn(v.id)]));
-  const key = JSON.stringify(vs.map((v) => [v.id, v.mode, v.armed, v.link, Math.round(v.age), v.spd, v.bat, v.volt, v.fix, v.sats, v.ready, v.why, v.stale, out.get(v.id)]));
+  const key = JSON.stringify(vs.map((v) => [v.id, v.mode, v.armed, v.link, Math.round(v.age), v.spd, v.bat, v.volt, v.fix, v.sats, v.acc, v.ready, v.why, v.stale, out.get(v.id)]));
   if (tb.dataset.key === key) return;
   tb.dataset.key = key;
   tb.replaceChildren(...vs.map((v) => {
-    const gps = v.fix == null ? '–' : v.fix >= 3 ? `3D ${v.sats ?? ''}` : v.fix === 2 ? '2D' : 'no fix';
+    const fix = v.fix == null ? '–' : v.fix >= 3 ? `3D ${v.sats ?? ''}` : v.fix === 2 ? '2D' : 'no fix';
+    // how well it knows where it is: what the water it claims is worth
+    const acc = v.acc == null ? ' ±?' : ` ±${Number(v.acc) < 0.1 ? Number(v.acc).toFixed(2) : Number(v.acc).toFixed(1)} m`;
+    const gpsTitle = v.acc == null
+      ? 'the receiver does not report its accuracy: the planner assumes a plain receiver\'s and claims less water'
+      : 'position accuracy (1σ) as the receiver reports it; a boat claims water as seen only within its sensor range less 1.5 times this (coverage_k)';
     const btn = (act, label, title, data = {}) => h('button', { data: { act, ...data }, title }, label);
     // a lost boat's values are the last ones heard, not its state now
     const last = (x) => (v.stale ? `(${x})` : x);
@@ -256,7 +261,7 @@ function renderFleet() {
     h('td', {}, `${v.link} ${Number(v.age).toFixed(0)}s`),
     h('td', {}, v.spd == null ? '–' : last(`${Number(v.spd).toFixed(1)} m/s`)),
     h('td', {}, `${v.bat == null ? '–' : v.bat + ' %'}${v.volt ? ' ' + Number(v.volt).toFixed(1) + ' V' : ''}`),
-    h('td', {}, gps), ready, acts);
+    h('td', { title: gpsTitle, class: v.acc != null && Number(v.acc) >= 1 ? 'warn' : '' }, fix + (v.fix >= 3 ? acc : '')), ready, acts);
     return row;
   }));
 }
@@ -457,6 +462,12 @@ function draw() {
     // boats with heading arrows
     for (const { v, p } of boats) {
       const [px, py] = toPx(...p);
+      // where it may really be: a ring of twice its reported accuracy
+      const r2 = 2 * Number(v.acc) * S.view.scale;
+      if (v.acc != null && r2 > 3) {
+        ctx.strokeStyle = '#c0392b88'; ctx.lineWidth = 1;
+        ctx.beginPath(); ctx.arc(px, py, r2, 0, 2 * Math.PI); ctx.stroke();
+      }
       const h = ((v.hdg ?? 0) * Math.PI) / 180;
       ctx.save(); ctx.translate(px, py); ctx.rotate(h);
       ctx.fillStyle = v.link === 'lost' ? '#999' : v.armed ? '#e67e22' : '#34495e';

@@ -31,9 +31,14 @@ pub struct SimArgs {
     /// Latency added in each direction, ms.
     #[arg(long, default_value_t = 0)]
     latency: u64,
-    /// Standard deviation of reported positions, m.
-    #[arg(long, default_value_t = 0.0)]
-    gps_noise: f64,
+    /// How the receivers err: `none`, `rtk` (2 cm), `standard` (1 m),
+    /// `degraded` (3 m), or σ in metres with an optional correlation time
+    /// (`0.5`, `2:30`): a slowly wandering error, as an EKF's output has.
+    #[arg(long, default_value = "none", value_parser = usv_gcs::gnss::Gnss::parse)]
+    gnss: usv_gcs::gnss::Gnss,
+    /// The receivers' error σ in metres (the same as `--gnss σ`).
+    #[arg(long, conflicts_with = "gnss")]
+    gps_noise: Option<f64>,
     /// System id of the first boat.
     #[arg(long, default_value_t = 1)]
     first_sysid: u8,
@@ -80,7 +85,10 @@ pub fn run(a: SimArgs) -> Result<(), Failure> {
     cfg.seed = a.seed;
     cfg.loss_pct = a.loss;
     cfg.latency_ms = a.latency;
-    cfg.gps_noise_m = a.gps_noise;
+    cfg.gnss = match a.gps_noise {
+        Some(s) => usv_gcs::gnss::Gnss::parse(&s.to_string()).map_err(usage)?,
+        None => a.gnss,
+    };
     cfg.first_sysid = a.first_sysid;
     cfg.prearm_s = a.prearm;
     cfg.current_mps = a.current;

@@ -46,7 +46,10 @@ pub struct SimulateArgs {
     /// (every method on 52 fixed points of fleets 1–30, squares, 1:4
     /// rectangles, real water, d_s 3–10 m, d_c 5–40 m, growth 0–2 m/s,
     /// 3 seeds: the live default's margin at each point).
-    #[arg(long, value_parser = ["standard", "water", "wide"])]
+    /// Or `noise` (every method, n ∈ {3, 5}, static 50 m and growing
+    /// 30→50 m at 0.5 m/s, position error σ = 0, 0.5, 2 m, 10 seeds:
+    /// claimed against true coverage).
+    #[arg(long, value_parser = ["standard", "water", "wide", "noise"])]
     suite: Option<String>,
     /// Where the suite writes its files (standard: suite.md, suite.json,
     /// t99.svg, coverage.svg; water: water.md, water.json; wide: wide.md,
@@ -71,6 +74,12 @@ pub struct SimulateArgs {
     /// Write a per-tick trace: JSON lines, or CSV if FILE ends in .csv.
     #[arg(long, value_name = "FILE")]
     trace: Option<PathBuf>,
+    /// How the boats' receivers err: `none`, `rtk`, `standard` (1 m),
+    /// `degraded` (3 m), or σ in metres with an optional correlation time
+    /// (`0.5`, `2:30`). The planner is told the estimates and claims
+    /// coverage for their accuracy; the table adds the true coverage.
+    #[arg(long, default_value = "none", value_parser = usv_gcs::gnss::Gnss::parse)]
+    gnss: usv_gcs::gnss::Gnss,
 }
 
 #[derive(Clone)]
@@ -170,8 +179,25 @@ fn wide_suite_cmd(a: &SimulateArgs, base: &PlannerConfig) -> Result<(), Failure>
     write_suite(&out_dir, "wide", &r.markdown(), json, runs, r.wall_s)
 }
 
+/// `--suite noise`: noise.md and noise.json in the output directory.
+fn noise_suite_cmd(a: &SimulateArgs, base: &PlannerConfig) -> Result<(), Failure> {
+    let (out_dir, seeds, bar) = suite_setup(a, 10)?;
+    let r = usv_gcs::suite::noise::run(
+        base,
+        &Method::ALL,
+        seeds,
+        || bar.inc(1),
+        |n| bar.set_length(n as u64),
+    )?;
+    bar.finish_and_clear();
+    let runs = r.cells.iter().map(|c| c.runs).sum();
+    let json = serde_json::to_string_pretty(&r);
+    write_suite(&out_dir, "noise", &r.markdown(), json, runs, r.wall_s)
+}
+
 fn suite_cmd(a: &SimulateArgs, base: &PlannerConfig) -> Result<(), Failure> {
     match a.suite.as_deref() {
+        Some("noise") => return noise_suite_cmd(a, base),
         Some("water") => return water_suite_cmd(a),
         Some("wide") => return wide_suite_cmd(a, base),
         _ => {}
@@ -252,6 +278,7 @@ pub fn run(a: SimulateArgs) -> Result<(), Failure> {
                 max_time,
                 trace,
                 water: water.clone(),
+                gnss: a.gnss,
             })
         })
         .collect();

@@ -52,6 +52,9 @@ pub struct VehicleState {
     /// GPS_FIX_TYPE number (0 none … 3 3D, 4 DGPS, 5/6 RTK).
     pub gps_fix: Option<u8>,
     pub satellites: Option<u8>,
+    /// The receiver's horizontal accuracy (GPS_RAW_INT.h_acc; taken as a
+    /// per-axis 1σ), m; None when it does not say.
+    pub accuracy_m: Option<f64>,
     pub link: LinkStatus,
     /// Seconds since the last HEARTBEAT, at the time of the snapshot.
     pub heartbeat_age_s: f64,
@@ -213,6 +216,8 @@ pub struct VehicleView {
     pub heartbeat_age_s: f64,
     /// The autopilot's pre-arm state (None: it does not say).
     pub armable: Option<bool>,
+    /// The receiver's horizontal accuracy, m (None: it does not say).
+    pub accuracy_m: Option<f64>,
 }
 
 impl VehicleView {
@@ -245,6 +250,7 @@ impl VehicleState {
                 .saturating_duration_since(self.last_heartbeat)
                 .as_secs_f64(),
             armable: self.readiness.armable,
+            accuracy_m: self.accuracy_m,
         }
     }
 }
@@ -428,6 +434,7 @@ impl Fleet {
                             battery_remaining_pct: None,
                             gps_fix: None,
                             satellites: None,
+                            accuracy_m: None,
                             link: LinkStatus::Ok,
                             heartbeat_age_s: 0.0,
                             packets_received: 1,
@@ -517,6 +524,11 @@ impl Fleet {
                 if g.satellites_visible != u8::MAX {
                     v.satellites = Some(g.satellites_visible);
                 }
+                // h_acc is a MAVLink 2 extension: 0 from an autopilot that
+                // does not fill it (or a MAVLink 1 frame) means unknown;
+                // no fix, no accuracy
+                v.accuracy_m = (g.h_acc > 0 && g.fix_type as u8 >= 3)
+                    .then(|| (f64::from(g.h_acc) / 1000.0).min(1000.0));
             }
             MavMessage::VFR_HUD(h) => {
                 v.groundspeed_mps = Some(h.groundspeed as f64);

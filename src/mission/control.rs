@@ -372,6 +372,17 @@ impl Control {
             ),
             growth_end_s: run.planner.area().growth_end(),
             tick: m.tick.clone(),
+            coverage_k: cfg.coverage_k,
+            plan_accuracy_m: cfg.plan_accuracy_m,
+            accuracy_m: run
+                .sysids
+                .iter()
+                .zip(&m.accuracy_m)
+                .map(|(s, a)| (s.to_string(), *a))
+                .collect(),
+            separation_uncertainty_m: 2.0
+                * std::f64::consts::SQRT_2
+                * m.accuracy_m.iter().copied().fold(0.0, f64::max),
         }
     }
 

@@ -333,3 +333,37 @@ pub fn near_enough(
         far.join("; ")
     )))
 }
+
+/// The swath a mission plans with follows from how well its boats know
+/// where they are (honest coverage, `planner::claim_radius`): unless the
+/// mission sets `plan_accuracy_m`, the median of its boats' reported
+/// accuracy (`default_accuracy_m` for a boat that reports none). A fleet
+/// too inaccurate for its sensor to claim anything is refused.
+pub(super) fn plan_for_accuracy(
+    resolved: &mut Resolved,
+    fleet: &Fleet,
+    sysids: &[u8],
+) -> Result<(), MissionError> {
+    if resolved.spec.planner.contains_key("plan_accuracy_m") {
+        return Ok(());
+    }
+    let cfg = &mut resolved.cfg;
+    // the boats that say how accurate they are (one whose GPS_RAW_INT has
+    // not come yet, or never fills h_acc, says nothing of the others; its
+    // own claims are still shrunk for the default); none: the default
+    let heard: Vec<VehicleView> = sysids.iter().filter_map(|&s| fleet.view(s)).collect();
+    if heard.is_empty() {
+        return Ok(());
+    }
+    let mut acc: Vec<f64> = heard.iter().filter_map(|v| v.accuracy_m).collect();
+    if acc.is_empty() {
+        acc.push(cfg.default_accuracy_m);
+    }
+    acc.sort_by(f64::total_cmp);
+    cfg.plan_accuracy_m = acc[acc.len() / 2].min(100.0);
+    cfg.validate().map_err(|e| {
+        MissionError::Vessel(format!(
+            "the boats' positions are too uncertain for this mission: {e}"
+        ))
+    })
+}

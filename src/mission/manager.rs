@@ -17,8 +17,6 @@ use super::events::{EventBus, MissionEvent, Outcome, Published};
 use super::fence;
 use super::fleet::Fleet;
 use super::live::{Live, LiveLog, LiveMeta, MissionStatus};
-use super::metrics::RunMetrics;
-use super::snapshot::decode_maps;
 use super::spec::{MissionSpec, Resolved};
 use super::tick::{Restored, RunState};
 use crate::link::rover;
@@ -222,12 +220,13 @@ impl Missions {
             .apply(Lifecycle::Start)
             .map_err(|c| MissionError::Conflict(c.message(id)))?;
         let spec = spec_of(&row.spec)?;
-        let resolved = spec.resolve()?;
+        let mut resolved = spec.resolve()?;
         let sysids = engage::fleet_for(self.fleet(), &self.claimed(), &spec)?;
         let sysids = engage::near_enough(self.fleet(), &resolved, sysids, opts.partial)?;
         resolved.check_tick(sysids.len(), self.inner.speedup)?;
         let fleet = self.fleet();
         let sysids = engage::wait_ready(fleet, self.bus(), id, &sysids, opts).await?;
+        engage::plan_for_accuracy(&mut resolved, fleet, &sysids)?;
         let before = engage::states(fleet, &sysids);
         let sysids = engage::engage(fleet, &sysids, opts.partial).await?;
         let fenced = fence::set(fleet, &resolved, &sysids).await;
@@ -495,12 +494,21 @@ impl Missions {
             .ok_or_else(|| MissionError::Internal(format!("mission {id} has no run")))?;
         self.stop_recovering(id);
         let spec = spec_of(&row.spec)?;
-        let resolved = spec.resolve()?;
+        let mut resolved = spec.resolve()?;
         let sysids: Vec<u8> = serde_json::from_str(&run.vessels)
             .map_err(|e| MissionError::Internal(e.to_string()))?;
         resolved.check_tick(sysids.len(), self.inner.speedup)?;
         let snapshot = store.latest_snapshot(run.id).await?;
-        let (planner, mut from) = restored(&resolved, sysids.len(), snapshot)?;
+        // the swath the run was planned with (its maps were built for it:
+        // another accuracy can make another layout), else the boats' now
+        match snapshot
+            .as_ref()
+            .and_then(|s| super::snapshot::planned_accuracy(&s.state))
+        {
+            Some(a) => resolved.cfg.plan_accuracy_m = a,
+            None => engage::plan_for_accuracy(&mut resolved, self.fleet(), &sysids)?,
+        }
+        let (planner, mut from) = super::snapshot::restored(&resolved, sysids.len(), snapshot)?;
         let (present, released) = self.found_on_resume(&sysids);
         if present.is_empty() {
             return Err(MissionError::Conflict(
@@ -563,35 +571,6 @@ impl Missions {
         }
         (present, released)
     }
-}
-
-/// A run's planner as its last snapshot left it (maps, area, metrics), or
-/// new when it has none.
-fn restored(
-    resolved: &Resolved,
-    boats: usize,
-    snapshot: Option<crate::store::SnapshotRow>,
-) -> Result<(Planner<FastMaps>, Restored), MissionError> {
-    let cfg = resolved.cfg.clone();
-    let mut planner: Planner<FastMaps> =
-        Planner::with_area(cfg, resolved.spec.method, resolved.area(), boats);
-    let Some(s) = snapshot else {
-        return Ok((planner, Restored::start()));
-    };
-    let (maps, swept, cover) = decode_maps(&s.maps, planner.area().geom.cells())?;
-    planner
-        .maps_mut()
-        .load(maps, swept)
-        .map_err(MissionError::Internal)?;
-    planner.advance_area(s.mission_time);
-    let metrics: RunMetrics = serde_json::from_str(&s.state).unwrap_or_default();
-    let from = Restored {
-        t: s.mission_time,
-        metrics,
-        cover_time: Some(cover),
-        ..Restored::default()
-    };
-    Ok((planner, from))
 }
 
 #[cfg(test)]

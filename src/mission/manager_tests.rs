@@ -36,6 +36,7 @@ impl FakeFleet {
                     position_age_s: 0.1,
                     heartbeat_age_s: 0.1,
                     armable: Some(true),
+                    accuracy_m: None,
                 };
                 (s, v)
             })

@@ -113,6 +113,63 @@ pub fn pair_distances(points: &[Option<(f64, f64)>], mut f: impl FnMut(f64)) {
     }
 }
 
+/// How fast a filtered track follows the reports, s.
+pub const TRACK_FILTER_TAU_S: f64 = 1.0;
+
+/// A boat's track as a navigation engineer filters it for distances: each
+/// report's position blended into the prediction from the last estimate at
+/// the reported velocity (an α filter with a constant-velocity model;
+/// weight `dt / (dt + TRACK_FILTER_TAU_S)`). A report's jitter (a raw
+/// receiver's noise, the 1 cm steps of the coordinates, a radio's late
+/// frame) moves the estimate a tenth as much, so it is not summed as
+/// distance; the estimator's slow error passes through, as it must (the
+/// filter cannot know it).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TrackFilter {
+    at: Option<[f64; 2]>,
+    t: f64,
+}
+
+impl TrackFilter {
+    /// The estimate after a report at `z` with velocity `v` at time `t`
+    /// (s), and how far it moved.
+    pub fn update(&mut self, t: f64, z: [f64; 2], v: [f64; 2]) -> ([f64; 2], f64) {
+        let dt = (t - self.t).clamp(0.0, 10.0);
+        self.t = t;
+        let Some(p) = self.at else {
+            self.at = Some(z);
+            return (z, 0.0);
+        };
+        let pred = [p[0] + v[0] * dt, p[1] + v[1] * dt];
+        let g = if dt > 0.0 {
+            dt / (dt + TRACK_FILTER_TAU_S)
+        } else {
+            0.0
+        };
+        let mut e = [
+            pred[0] + g * (z[0] - pred[0]),
+            pred[1] + g * (z[1] - pred[1]),
+        ];
+        // a report far from the prediction (a jump, a boat moved by hand, a
+        // long gap) restarts the track there
+        if (z[0] - e[0]).hypot(z[1] - e[1]) > 20.0 {
+            e = z;
+        }
+        self.at = Some(e);
+        (e, (e[0] - p[0]).hypot(e[1] - p[1]))
+    }
+
+    /// The estimate now.
+    pub fn at(&self) -> Option<[f64; 2]> {
+        self.at
+    }
+
+    /// Forgets the track (the boat went away).
+    pub fn reset(&mut self) {
+        self.at = None;
+    }
+}
+
 /// T_lb = (C·A_final − A_seen_at_start) / (n·2·d_s·U_max), s: no fleet can
 /// finish sooner than sweeping what is left at full speed without overlap.
 pub fn lower_bound(cfg: &PlannerConfig, final_cells: usize, seen_at_start: usize, n: usize) -> f64 {
@@ -203,6 +260,14 @@ pub struct RunMetrics {
     pub opening: Opening,
     pub seen_at_start: Option<usize>,
     pub tick: TickStats,
+    /// Per boat, the worst position accuracy it reported (or was assumed
+    /// to have), m.
+    #[serde(default)]
+    pub accuracy_m: Vec<f64>,
+    /// The accuracy the run's swath was planned for (kept so a resume plans
+    /// the same layout its maps were built with), m.
+    #[serde(default)]
+    pub plan_accuracy_m: Option<f64>,
 }
 
 impl RunMetrics {
@@ -264,6 +329,19 @@ pub struct RunReport {
     pub lower_bound_s: f64,
     pub growth_end_s: f64,
     pub tick: TickStats,
+    /// What the figures are worth under position error. Coverage is
+    /// claimed within d_s − `coverage_k`·σ of each reported position (σ
+    /// the boat's reported accuracy); the methods planned their swath for
+    /// `plan_accuracy_m`.
+    pub coverage_k: f64,
+    pub plan_accuracy_m: f64,
+    /// Per boat (by system id), the worst accuracy it reported (or was
+    /// assumed to have), per-axis 1σ, m.
+    pub accuracy_m: BTreeMap<String, f64>,
+    /// Path lengths and separations are of the filtered tracks; a
+    /// separation is uncertain by this much (2·√2 times the worst
+    /// accuracy: two boats' errors, 95 %), m.
+    pub separation_uncertainty_m: f64,
 }
 
 #[cfg(test)]

@@ -20,6 +20,7 @@ pub mod live;
 pub mod manager;
 pub mod metrics;
 pub mod recovery;
+mod setpoint;
 pub mod snapshot;
 pub mod spec;
 pub mod tick;

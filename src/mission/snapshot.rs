@@ -140,3 +140,46 @@ pub fn stored_coverage(
         mission_time: t,
     })
 }
+
+/// A run's planner as its last snapshot left it (maps, area, metrics), or
+/// new when it has none.
+pub(super) fn restored(
+    resolved: &Resolved,
+    boats: usize,
+    snapshot: Option<SnapshotRow>,
+) -> Result<
+    (
+        crate::planner::Planner<crate::planner::FastMaps>,
+        super::tick::Restored,
+    ),
+    MissionError,
+> {
+    let cfg = resolved.cfg.clone();
+    let mut planner: crate::planner::Planner<crate::planner::FastMaps> =
+        crate::planner::Planner::with_area(cfg, resolved.spec.method, resolved.area(), boats);
+    let Some(s) = snapshot else {
+        return Ok((planner, super::tick::Restored::start()));
+    };
+    let (maps, swept, cover) = decode_maps(&s.maps, planner.area().geom.cells())?;
+    planner
+        .maps_mut()
+        .load(maps, swept)
+        .map_err(MissionError::Internal)?;
+    planner.advance_area(s.mission_time);
+    let metrics: super::metrics::RunMetrics = serde_json::from_str(&s.state).unwrap_or_default();
+    let from = super::tick::Restored {
+        t: s.mission_time,
+        metrics,
+        cover_time: Some(cover),
+        ..super::tick::Restored::default()
+    };
+    Ok((planner, from))
+}
+
+/// The plan accuracy a run's snapshot state was made with (None: a
+/// snapshot from before it was kept).
+pub(super) fn planned_accuracy(state: &str) -> Option<f64> {
+    serde_json::from_str::<super::metrics::RunMetrics>(state)
+        .ok()?
+        .plan_accuracy_m
+}

@@ -10,6 +10,8 @@ use crate::geo::{LatLon, compass_to_enu, enu_to_compass};
 use crate::link::{Setpoint, VehicleView, rover};
 use crate::planner::{Coverage, FastMaps, Guidance, Observation, Planner, Vec2};
 
+pub use super::setpoint::setpoint;
+
 /// Mission time between coverage snapshots, s.
 pub const SNAPSHOT_INTERVAL_S: f64 = 2.0;
 /// Mission time between track points, s.
@@ -115,6 +117,10 @@ pub struct RunState {
     /// Each boat's last fresh observation (path length, the stale-boat
     /// obstacle).
     last_obs: Vec<Option<Observation>>,
+    /// Per boat: its filtered track (path length and separation are of
+    /// it, not of the reports' jitter) and where it is on it.
+    filters: Vec<super::metrics::TrackFilter>,
+    filtered: Vec<Option<(f64, f64)>>,
     /// Per boat: the guided speed last sent and its mission time.
     speed_sent: Vec<Option<(f32, f64)>>,
     last_track: f64,
@@ -149,6 +155,10 @@ impl RunState {
             fences,
         } = from;
         metrics.path_m.resize(n, 0.0);
+        metrics.accuracy_m.resize(n, 0.0);
+        metrics
+            .plan_accuracy_m
+            .get_or_insert(resolved.cfg.plan_accuracy_m);
         released.resize(n, None);
         RunState {
             resolved,
@@ -163,6 +173,8 @@ impl RunState {
             fences,
             positions: vec![None; n],
             last_obs: vec![None; n],
+            filters: vec![Default::default(); n],
+            filtered: vec![None; n],
             speed_sent: vec![None; n],
             last_track: f64::NEG_INFINITY,
             last_snapshot: t,
@@ -239,7 +251,7 @@ impl RunState {
             self.t,
             &cov,
             complete,
-            &self.positions,
+            &self.filtered,
             self.resolved.cfg.safe_distance,
         );
         self.metrics.tick.ticks += 1;
@@ -314,10 +326,17 @@ impl RunState {
                 .filter(|v| !released && v.link_ok() && v.position_age_s <= STALE_POSITION_S)
                 .and_then(|v| observation(&self.resolved, v));
             self.positions[i] = o.map(|o| (o.position.x, o.position.y));
+            self.filtered[i] = None;
             if let Some(now) = o {
-                if let Some(prev) = self.last_obs[i] {
-                    self.metrics.path_m[i] += (now.position - prev.position).norm();
-                }
+                let (p, moved) = self.filters[i].update(
+                    self.t,
+                    [now.position.x, now.position.y],
+                    [now.velocity.x, now.velocity.y],
+                );
+                self.metrics.path_m[i] += moved;
+                self.filtered[i] = Some((p[0], p[1]));
+                let worst = &mut self.metrics.accuracy_m[i];
+                *worst = worst.max(now.accuracy_m);
                 self.last_obs[i] = o;
             }
             obs.push(o);
@@ -454,6 +473,11 @@ impl RunState {
 
 /// The planner's observation of a boat from its view (local frame).
 fn observation(resolved: &Resolved, v: &VehicleView) -> Option<Observation> {
+    // how well it knows where it is: what it reports, else the default
+    let accuracy_m = v
+        .accuracy_m
+        .unwrap_or(resolved.cfg.default_accuracy_m)
+        .clamp(0.0, 1000.0);
     let p = v.position?;
     let (e, n) = resolved.frame.to_local(p);
     let vel = Vec2::new(v.velocity_east_mps, v.velocity_north_mps);
@@ -465,134 +489,8 @@ fn observation(resolved: &Resolved, v: &VehicleView) -> Option<Observation> {
         position: Vec2::new(e, n),
         velocity: vel,
         heading_rad: heading,
+        accuracy_m,
     })
-}
-
-/// The setpoint for one boat from its guidance (MAVLINK.md): a look-ahead
-/// point along the desired velocity (the boat's own position to stop), or
-/// velocity + yaw.
-pub fn setpoint(resolved: &Resolved, g: &Guidance, o: Observation) -> Setpoint {
-    let frame = resolved.frame;
-    let (sin, cos) = g.heading_rad.sin_cos();
-    let ahead = if g.holding || g.speed_mps < 0.05 {
-        0.0
-    } else {
-        // beyond the autopilot's arrival radius (WP_RADIUS, 2 m on Rover):
-        // a nearer point reads as reached and the boat stops for good
-        (g.speed_mps * LOOKAHEAD_S).max(MIN_LOOKAHEAD_M)
-    };
-    // a stop is the boat's own position, wherever it is: any other point
-    // is a destination the autopilot drives to (one behind the boat it
-    // turns round to, at the last speed it was given); the look-ahead point
-    // never leaves the mission's final area: at the edge it is pulled back
-    // to the last point inside
-    let p = if ahead == 0.0 {
-        o.position
-    } else {
-        inside_area(
-            resolved,
-            o.position,
-            o.position + Vec2::new(cos, sin) * ahead,
-        )
-    };
-    match resolved.spec.guidance {
-        GuidanceStyle::Position => Setpoint::Position(frame.to_global(p.x, p.y)),
-        GuidanceStyle::Velocity => {
-            // the velocity that reaches the (kept-inside) point in the look-ahead
-            let v = (p - o.position) / LOOKAHEAD_S;
-            let k = if v.norm() > g.speed_mps && v.norm() > 0.0 {
-                g.speed_mps / v.norm()
-            } else {
-                1.0
-            };
-            Setpoint::Velocity {
-                north: v.y * k,
-                east: v.x * k,
-            }
-        }
-    }
-}
-
-/// `to` if it is on the final area's water; else the farthest point on it on
-/// the way from `from`, or — for a boat already outside (a turn carried it
-/// past the edge) — the nearest point of the area's edge, so no setpoint
-/// leads out of the area. (Keeping the hull itself off the edge, against
-/// its momentum, is the planner's job: a margin for its targets and lanes.)
-fn inside_area(resolved: &Resolved, from: Vec2, to: Vec2) -> Vec2 {
-    // on water, the point keeps half the shore margin from the shore: the
-    // autopilot runs on past a point it reaches (its stopping distance, a
-    // metre or two at full speed), and a point on the outline sent boats
-    // onto their own fence
-    let keep = if resolved.water.is_some() {
-        (0.5 * resolved.shore_margin()).max(crate::planner::SHORE_KEEP)
-    } else {
-        0.0
-    };
-    let inside = |p: Vec2| {
-        resolved.on_water(p) && (keep == 0.0 || (resolved.nearest_edge(p) - p).norm() >= keep)
-    };
-    if inside(to) {
-        return to;
-    }
-    if !inside(from) {
-        // a boat nearer the shore than the keep (or past it): the point
-        // that keeps the keep nearest its aim, else nearest itself — the
-        // shore itself was the setpoint, and the boat drove onto it
-        if keep > 0.0 {
-            for p in [to, from] {
-                if let Some(q) = off_the_shore(resolved, p, from, keep, inside) {
-                    return q;
-                }
-            }
-            if resolved.on_water(from) {
-                return from;
-            }
-        }
-        return resolved.nearest_edge(to);
-    }
-    // bisection: 20 halvings of a few metres is well under a centimetre
-    let (mut a, mut b) = (0.0, 1.0);
-    for _ in 0..20 {
-        let m = 0.5 * (a + b);
-        if inside(from + (to - from) * m) {
-            a = m;
-        } else {
-            b = m;
-        }
-    }
-    from + (to - from) * a
-}
-
-/// A point inside the water from the shore point nearest `p`, on the side
-/// of the water: `keep` (and a little) in, or deeper until it is the
-/// look-ahead from the boat at `from` (a nearer point reads as reached on
-/// the autopilot, and the boat stopped at the shore for good).
-fn off_the_shore(
-    resolved: &Resolved,
-    p: Vec2,
-    from: Vec2,
-    keep: f64,
-    inside: impl Fn(Vec2) -> bool,
-) -> Option<Vec2> {
-    let edge = resolved.nearest_edge(p);
-    let inward = if resolved.on_water(p) {
-        p - edge
-    } else {
-        edge - p
-    };
-    let dir = inward.try_normalize(1e-9)?;
-    let mut best = None;
-    for k in 0..8 {
-        let q = edge + dir * (keep + 0.05 + 0.5 * k as f64);
-        if !inside(q) {
-            break;
-        }
-        best = Some(q);
-        if (q - from).norm() >= MIN_LOOKAHEAD_M {
-            break;
-        }
-    }
-    best
 }
 
 #[cfg(test)]

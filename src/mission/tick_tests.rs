@@ -38,6 +38,8 @@ fn boat(r: &Resolved, sysid: u8, e: f64, n: f64, mode: u32) -> Option<VehicleVie
         position_age_s: 0.1,
         heartbeat_age_s: 0.1,
         armable: Some(true),
+        // an RTK receiver's
+        accuracy_m: Some(0.02),
     })
 }
 
@@ -51,6 +53,7 @@ fn setpoints_stay_inside_the_area() {
             position: Vec2::new(23.0, 0.0),
             velocity: Vec2::new(2.0, 0.0),
             heading_rad: 0.0,
+            accuracy_m: 0.0,
         };
         let g = Guidance {
             velocity: [2.0, 0.0],
@@ -211,6 +214,30 @@ fn a_stall_is_reported_once() {
     assert!(left > 0);
 }
 
+/// Honest coverage: a boat that does not report its accuracy is taken to
+/// be a plain receiver's (`default_accuracy_m`, 2 m) and claims only
+/// within d_s − 1.5·2 m = 2 m of where it says it is: the 6 m square an
+/// RTK boat sees whole from its centre is not complete, and one that says
+/// 1 m claims between the two.
+#[test]
+fn a_boat_claims_what_its_accuracy_allows() {
+    let r = mission(6.0, GuidanceStyle::Position, None);
+    let covered = |acc: Option<f64>| {
+        let mut run = run_of(r.clone(), vec![1]);
+        let mut b = boat(&r, 1, 0.0, 0.0, rover::GUIDED);
+        if let Some(v) = b.as_mut() {
+            v.accuracy_m = acc;
+        }
+        let out = run.tick(&[b]);
+        (out.end.is_some(), run.planner.coverage().covered_cells)
+    };
+    let (rtk_done, rtk) = covered(Some(0.02));
+    let (one_done, one) = covered(Some(1.0));
+    let (none_done, none) = covered(None);
+    assert!(rtk_done && !one_done && !none_done);
+    assert!(rtk > one && one > none && none > 0, "{rtk} {one} {none}");
+}
+
 /// A small area the boat sees whole: complete on the first tick.
 #[test]
 fn a_run_completes_when_the_area_is_covered() {
@@ -286,6 +313,7 @@ fn a_boat_near_the_shore_is_led_off_it() {
         position: p,
         velocity: Vec2::new(0.5, 0.0),
         heading_rad: 0.0,
+        accuracy_m: 0.0,
     };
     for speed_mps in [0.5, 2.0] {
         let g = Guidance {
@@ -322,6 +350,7 @@ fn a_stop_by_the_shore_is_the_boats_own_position() {
         position: p,
         velocity: Vec2::new(0.3, 0.0),
         heading_rad: 0.0,
+        accuracy_m: 0.0,
     };
     for holding in [false, true] {
         let g = Guidance {

@@ -142,6 +142,19 @@ pub struct PlannerConfig {
     pub safety_margin: f64,
     /// How far ahead the filter predicts, s.
     pub safety_horizon: f64,
+    /// Honest coverage: a boat claims cells within d_s less this many of
+    /// its position's standard deviations (see `planner::claim_radius`).
+    pub coverage_k: f64,
+    /// The position accuracy (per-axis 1σ, m) the methods plan their swath
+    /// for: a live mission takes the fleet's reported accuracy at its
+    /// start, `simulate` its error model's.
+    pub plan_accuracy_m: f64,
+    /// The accuracy assumed of a boat that reports none (GPS_RAW_INT
+    /// without h_acc), m: a plain receiver's, on the safe side.
+    pub default_accuracy_m: f64,
+    /// The safety filter keeps `safe_distance` plus this many of a pair's
+    /// relative position standard deviation, √(σ_i² + σ_j²).
+    pub separation_k: f64,
 }
 
 impl Default for PlannerConfig {
@@ -179,6 +192,10 @@ impl Default for PlannerConfig {
             safe_distance: 3.0,
             safety_margin: 1.5,
             safety_horizon: 6.0,
+            coverage_k: 1.5,
+            plan_accuracy_m: 0.0,
+            default_accuracy_m: 2.0,
+            separation_k: 1.0,
         }
     }
 }
@@ -338,6 +355,29 @@ impl PlannerConfig {
             "in (0, 1]",
         )?;
         within("safe_distance", self.safe_distance, 0.0, 100.0, " m")?;
+        within("coverage_k", self.coverage_k, 0.0, 5.0, "")?;
+        within("plan_accuracy_m", self.plan_accuracy_m, 0.0, 100.0, " m")?;
+        within(
+            "default_accuracy_m",
+            self.default_accuracy_m,
+            0.0,
+            100.0,
+            " m",
+        )?;
+        within("separation_k", self.separation_k, 0.0, 5.0, "")?;
+        if crate::planner::claim_radius(self.d_s, self.coverage_k, self.plan_accuracy_m) < self.cell
+        {
+            return Err(ConfigError::new(
+                "plan_accuracy_m",
+                format!(
+                    "{} m: with d_s {} m and coverage_k {} no cell could be claimed as seen (the accuracy must be better than {:.2} m)",
+                    self.plan_accuracy_m,
+                    self.d_s,
+                    self.coverage_k,
+                    (self.d_s - self.cell) / self.coverage_k.max(1e-9)
+                ),
+            ));
+        }
         within("safety_margin", self.safety_margin, 0.0, 100.0, " m")?;
         check(
             "safety_horizon",

@@ -180,7 +180,16 @@ impl<E: MapEngine> Planner<E> {
             })
             .collect();
         // only boats with another whose stop could meet theirs need one
-        let pair_reach = 2.0 * stop_run + sp.safe_distance + GATE_GUARD_M + 0.1;
+        let worst = obs
+            .iter()
+            .flatten()
+            .map(|o| o.accuracy_m)
+            .fold(0.0, f64::max);
+        let pair_reach = 2.0 * stop_run
+            + sp.safe_distance
+            + GATE_GUARD_M
+            + 0.1
+            + self.cfg.separation_k * worst * std::f64::consts::SQRT_2;
         let needs: Vec<bool> = (0..n)
             .map(|i| {
                 self.safety
@@ -218,14 +227,16 @@ impl<E: MapEngine> Planner<E> {
                     continue;
                 }
                 let d = (oj.position - o.position).norm();
-                if d < reach {
+                // what the pair's position errors may hide of the distance
+                let unsure = self.cfg.separation_k * o.accuracy_m.hypot(oj.accuracy_m);
+                if d < reach + unsure {
                     others.push(safety::Track {
                         p: oj.position,
                         heading: oj.heading_rad,
                         speed: oj.velocity.norm(),
                         yaw_rate: mes[j].map_or(self.slots[j].yaw_rate, |m| m.yaw_rate),
                         decel: self.slots[j].decel,
-                        radius: 0.0,
+                        radius: unsure,
                         stale: false,
                     });
                 }
@@ -233,8 +244,11 @@ impl<E: MapEngine> Planner<E> {
                 if needs[i] && needs[j] && d < pair_reach {
                     let apart = safety::stops_apart(&now_stops[i], &now_stops[j]);
                     stops_min = stops_min.min(apart);
-                    let req = if apart >= sp.safe_distance + GATE_GUARD_M {
-                        sp.safe_distance + GATE_GUARD_M
+                    // (the pair's position errors widen what they keep;
+                    // a pair already nearer keeps what it has)
+                    let keep = sp.safe_distance + GATE_GUARD_M + unsure;
+                    let req = if apart >= keep {
+                        keep
                     } else if self.opened {
                         // no nearer than now (the model missed a little)
                         apart - 0.01

@@ -26,9 +26,17 @@ pub trait MapEngine: Send + Sync {
         Self: Sized;
 
     /// Sensing (eq 7): every vessel with a position marks the active cells
-    /// within `d_s` of it in its own map. `added[i]` receives the number of
-    /// cells newly marked in vessel i's map by its own sensor.
-    fn sense(&mut self, area: &Area, positions: &[Option<Vec2>], d_s: f64, added: &mut [usize]);
+    /// within `radius[i]` of it (the sensor's range less what its position
+    /// error may take: see `Planner::claim_radius`) in its own map.
+    /// `added[i]` receives the number of cells newly marked in vessel i's
+    /// map by its own sensor.
+    fn sense(
+        &mut self,
+        area: &Area,
+        positions: &[Option<Vec2>],
+        radius: &[f64],
+        added: &mut [usize],
+    );
 
     /// The synchronous one-hop union (eq 8): `M_i ← M_i ∪ ⋃_{j ∈ N_i} M_j`
     /// over the maps as they were after this tick's sensing. `neighbours[i]`
@@ -182,12 +190,16 @@ impl MapEngine for FastMaps {
     }
 
     // Long on purpose: the hot loop of sensing (every boat's footprint, word by word), kept whole for the compiler; the naive oracle pins it.
-    fn sense(&mut self, area: &Area, positions: &[Option<Vec2>], d_s: f64, added: &mut [usize]) {
+    fn sense(
+        &mut self,
+        area: &Area,
+        positions: &[Option<Vec2>],
+        radius: &[f64],
+        added: &mut [usize],
+    ) {
         let g = self.geom;
         let b = area.bounds();
         let active = area.active().words();
-        let ds2 = d_s * d_s;
-        let reach = d_s / g.cell;
         for d in &mut self.dirty_sense {
             d.clear();
         }
@@ -195,6 +207,12 @@ impl MapEngine for FastMaps {
         for (i, pos) in positions.iter().enumerate() {
             added[i] = 0;
             let Some(p) = *pos else { continue };
+            let d_s = radius[i];
+            if d_s <= 0.0 {
+                continue;
+            }
+            let ds2 = d_s * d_s;
+            let reach = d_s / g.cell;
             let m = self.map_of(i);
             let fx = g.fx(p.x) - 0.5;
             let c0 = ((fx - reach).floor() - 1.0).max(b.ix0 as f64);
@@ -405,8 +423,10 @@ mod tests {
             let mut ch_f = vec![false; 4];
             let mut ch_n = vec![false; 4];
             for pos in &steps {
-                fast.sense(&a, pos, 5.0, &mut added_f);
-                naive.sense(&a, pos, 5.0, &mut added_n);
+                // boats claim different radii (their accuracy), one nothing
+                let radius = [5.0, 3.3, 0.0, 4.1];
+                fast.sense(&a, pos, &radius, &mut added_f);
+                naive.sense(&a, pos, &radius, &mut added_n);
                 prop_assert_eq!(&added_f, &added_n);
                 let before = snapshot(&naive, 4, cells);
                 let nb = neighbours_of(pos, d_c);
@@ -441,10 +461,10 @@ mod tests {
             let mut added = vec![0; 3];
             let mut ch = vec![false; 3];
             let mut m = FastMaps::new(a.geom, 3, false);
-            m.sense(&a, &pos, 5.0, &mut added);
+            m.sense(&a, &pos, &[5.0; 8][..pos.len()], &mut added);
             m.merge(&nb, &mut ch);
             let once = snapshot(&m, 3, cells);
-            m.sense(&a, &[None, None, None], 5.0, &mut added);
+            m.sense(&a, &[None, None, None], &[5.0; 3], &mut added);
             m.merge(&nb, &mut ch);
             // one-hop: a second merge may spread two hops, but never
             // changes a pair that is mutually in range only
@@ -458,7 +478,7 @@ mod tests {
             let rpos: Vec<_> = pos.iter().rev().cloned().collect();
             let rnb = neighbours_of(&rpos, d_c);
             let mut r = FastMaps::new(a.geom, 3, false);
-            r.sense(&a, &rpos, 5.0, &mut added);
+            r.sense(&a, &rpos, &[5.0; 8][..rpos.len()], &mut added);
             r.merge(&rnb, &mut ch);
             let rev = snapshot(&r, 3, cells);
             for i in 0..3 {
@@ -474,7 +494,7 @@ mod tests {
         let pos = [Some(Vec2::new(-10.0, 0.0)), Some(Vec2::new(10.0, 0.0))];
         let mut added = vec![0; 2];
         let mut ch = vec![false; 2];
-        m.sense(&a, &pos, 5.0, &mut added);
+        m.sense(&a, &pos, &[5.0; 8][..pos.len()], &mut added);
         assert!(added[0] > 0 && added[0] == added[1]);
         // 20 m apart: not neighbours (‖p_j − p_i‖ < d_c is strict)
         m.merge(&neighbours_of(&pos, 20.0), &mut ch);

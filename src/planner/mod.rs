@@ -110,6 +110,16 @@ pub struct Coverage {
     pub area_final: bool,
 }
 
+/// How far from its reported position a boat with a sensor of range `d_s`
+/// may claim water as seen when its position is known to `accuracy_m`
+/// (per-axis 1σ): the footprint shrunk by `k`·σ, so a claimed cell is
+/// inside the true footprint unless the error along the way to it exceeds
+/// kσ (one-sided, 97.7 % at k = 2 for each claim); 0 when nothing can be
+/// claimed.
+pub fn claim_radius(d_s: f64, k: f64, accuracy_m: f64) -> f64 {
+    (d_s - k * accuracy_m.max(0.0)).max(0.0)
+}
+
 /// The planner; `E` is the map engine ([`FastMaps`] unless testing).
 pub struct Planner<E: MapEngine = FastMaps> {
     cfg: PlannerConfig,
@@ -132,6 +142,10 @@ pub struct Planner<E: MapEngine = FastMaps> {
     apart: bool,
     /// [`safety::longest_stop`] of the configured vessel, m.
     stop_run: f64,
+    /// The sensor's range d_s as configured, m (`cfg.d_s` is what the
+    /// methods plan with: the range less what the fleet's expected
+    /// position error takes, see [`claim_radius`]).
+    sensor_ds: f64,
     /// Boats not in the observations that the filter must keep clear of
     /// (stale telemetry): last position and how far they may have gone.
     obstacles: Vec<safety::Track>,
@@ -139,6 +153,7 @@ pub struct Planner<E: MapEngine = FastMaps> {
     routes: Vec<route::Route>,
     // per-tick scratch, kept to avoid allocating every tick
     positions: Vec<Option<Vec2>>,
+    radius: Vec<f64>,
     neighbours: Vec<Vec<usize>>,
     added: Vec<usize>,
     changed: Vec<bool>,
@@ -156,6 +171,11 @@ impl<E: MapEngine> Planner<E> {
 
     /// A planner over a prepared area (the configuration must be valid).
     pub fn with_area(cfg: PlannerConfig, method: Method, area: Area, vessels: usize) -> Self {
+        let sensor_ds = cfg.d_s;
+        let mut cfg = cfg;
+        // the swath the methods plan with: what a boat can claim at the
+        // accuracy expected (never under a cell)
+        cfg.d_s = claim_radius(sensor_ds, cfg.coverage_k, cfg.plan_accuracy_m).max(cfg.cell);
         let built = methods::build::<E>(method, &cfg, &area, vessels);
         let maps = E::new(area.geom, vessels, built.shared_map);
         let stop_run = safety::longest_stop(&cfg.vessel_params());
@@ -172,9 +192,11 @@ impl<E: MapEngine> Planner<E> {
             opened: false,
             apart: false,
             stop_run,
+            sensor_ds,
             obstacles: Vec::new(),
             routes: vec![route::Route::default(); vessels],
             positions: vec![None; vessels],
+            radius: vec![0.0; vessels],
             neighbours: vec![Vec::new(); vessels],
             added: vec![0; vessels],
             changed: vec![false; vessels],
@@ -326,9 +348,15 @@ impl<E: MapEngine> Planner<E> {
             }
             s.present = o.is_some();
         }
-        // sense
+        // sense: what each boat may claim given how well it knows where
+        // it is
+        for (r, o) in self.radius.iter_mut().zip(obs) {
+            *r = o.map_or(0.0, |o| {
+                claim_radius(self.sensor_ds, self.cfg.coverage_k, o.accuracy_m)
+            });
+        }
         self.maps
-            .sense(&self.area, &self.positions, self.cfg.d_s, &mut self.added);
+            .sense(&self.area, &self.positions, &self.radius, &mut self.added);
         // neighbours (eq 5): symmetric, sorted
         for nb in &mut self.neighbours {
             nb.clear();

@@ -33,11 +33,20 @@ impl MapEngine for NaiveMaps {
         }
     }
 
-    fn sense(&mut self, area: &Area, positions: &[Option<Vec2>], d_s: f64, added: &mut [usize]) {
-        let ds2 = d_s * d_s;
+    fn sense(
+        &mut self,
+        area: &Area,
+        positions: &[Option<Vec2>],
+        radius: &[f64],
+        added: &mut [usize],
+    ) {
         for (i, pos) in positions.iter().enumerate() {
             added[i] = 0;
             let Some(p) = *pos else { continue };
+            if radius[i] <= 0.0 {
+                continue;
+            }
+            let ds2 = radius[i] * radius[i];
             let m = self.map_of(i);
             for c in 0..self.geom.cells() {
                 if area.is_active(c) && sensed(self.geom.centre(c), p, ds2) {

@@ -144,6 +144,7 @@ mod tests {
             position: at,
             velocity: Vec2::new(0.0, -2.0),
             heading_rad: -std::f64::consts::FRAC_PI_2,
+            accuracy_m: 0.0,
         }
     }
 

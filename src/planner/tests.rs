@@ -76,6 +76,7 @@ fn lost_vessel_keeps_its_cells_and_rejoins() {
             position: Vec2::new(x, 0.0),
             velocity: Vec2::zeros(),
             heading_rad: 0.0,
+            accuracy_m: 0.0,
         })
     };
     p.step(0.0, &[at(-10.0), at(10.0)]);
@@ -104,6 +105,7 @@ fn timeout_bans_the_target_and_reselects() {
         position: Vec2::new(0.1, 0.2),
         velocity: Vec2::zeros(),
         heading_rad: 0.0,
+        accuracy_m: 0.0,
     })];
     p.step(0.0, &still);
     let first = p.vessel(0).target.unwrap();
@@ -135,6 +137,7 @@ fn conflicting_targets_resolve_to_the_closer_vessel() {
         position: Vec2::new(-12.0, y),
         velocity: Vec2::new(1.0, 0.0),
         heading_rad: 0.0,
+        accuracy_m: 0.0,
     };
     for k in 0..5 {
         p.step(k as f64 * 0.1, &[Some(obs(0.0)), Some(obs(1.0))]);
@@ -159,6 +162,7 @@ fn holds_when_own_map_is_complete() {
             position: Vec2::zeros(),
             velocity: Vec2::new(1.0, 0.0),
             heading_rad: 0.3,
+            accuracy_m: 0.0,
         })],
     )[0]
     .unwrap();
@@ -180,6 +184,7 @@ fn the_shore_is_checked_through_the_turn_to_an_aim_behind() {
         position: Vec2::new(0.0, 0.0),
         velocity: Vec2::new(2.0, 0.0),
         heading_rad: 0.0,
+        accuracy_m: 0.0,
     };
     let ahead = super::guard::reach_to(&params, &o, Vec2::new(4.0, 0.0));
     let behind = super::guard::reach_to(&params, &o, Vec2::new(-4.0, 0.0));

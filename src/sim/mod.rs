@@ -39,8 +39,10 @@ pub struct SimConfig {
     pub loss_pct: f64,
     /// Delay added in each direction, ms.
     pub latency_ms: u64,
-    /// Standard deviation of reported positions, m.
-    pub gps_noise_m: f64,
+    /// How the boats' receivers err (see [`crate::gnss`]).
+    pub gnss: crate::gnss::Gnss,
+    /// The boats keep their true tracks (tests compare claims with them).
+    pub keep_track: bool,
     /// System id of the first boat (the others follow).
     pub first_sysid: u8,
     /// Boats start spread over a square of this side around the origin, m.
@@ -79,7 +81,8 @@ impl SimConfig {
             seed: 1,
             loss_pct: 0.0,
             latency_ms: 0,
-            gps_noise_m: 0.0,
+            gnss: crate::gnss::Gnss::NONE,
+            keep_track: false,
             first_sysid: 1,
             spread_m: Self::DEFAULT_SPREAD_M,
             boot_s: 1.0,
@@ -121,12 +124,7 @@ impl SimConfig {
                 self.origin.lat, self.origin.lon
             ));
         }
-        if !(self.gps_noise_m.is_finite() && (0.0..=100.0).contains(&self.gps_noise_m)) {
-            return Err(format!(
-                "--gps-noise {}: must be in [0, 100] m",
-                self.gps_noise_m
-            ));
-        }
+        self.gnss.validate().map_err(|e| format!("--gnss: {e}"))?;
         if !(self.prearm_s.is_finite() && (0.0..=600.0).contains(&self.prearm_s)) {
             return Err(format!("--prearm {}: must be in [0, 600] s", self.prearm_s));
         }
@@ -232,7 +230,8 @@ impl SimFleet {
             bc.east = uni(-cfg.spread_m / 2.0, cfg.spread_m / 2.0);
             bc.north = uni(-cfg.spread_m / 2.0, cfg.spread_m / 2.0);
             bc.heading = uni(-std::f64::consts::PI, std::f64::consts::PI);
-            bc.gps_noise_m = cfg.gps_noise_m;
+            bc.gnss = cfg.gnss;
+            bc.keep_track = cfg.keep_track;
             bc.boot_s = cfg.boot_s;
             bc.gps_fix_s = cfg.gps_fix_s;
             bc.prearm_s = cfg.prearm_s;

@@ -40,6 +40,10 @@ pub enum SimulateError {
 }
 
 pub use crate::mission::metrics::OPENING_FROM_S;
+pub use truth::Honesty;
+use truth::Truth;
+
+mod truth;
 
 /// One headless run.
 #[derive(Clone, Debug)]
@@ -58,6 +62,9 @@ pub struct RunSpec {
     /// its outline to count what is outside. None: the configuration's
     /// rectangle.
     pub water: Option<std::sync::Arc<Water>>,
+    /// How the boats' receivers err (`crate::gnss`): the planner is told
+    /// the estimate, the metrics are of the truth.
+    pub gnss: crate::gnss::Gnss,
 }
 
 impl RunSpec {
@@ -73,6 +80,7 @@ impl RunSpec {
             max_time: 600.0,
             trace: false,
             water: None,
+            gnss: crate::gnss::Gnss::NONE,
         }
     }
 }
@@ -197,6 +205,9 @@ pub struct RunResult {
     /// Real water: how much of the fleet's time was outside the outline.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub outside_water: Option<OutsideWater>,
+    /// Position error: what the receivers' σ was, and the truth beside the
+    /// claims (with no error the truth is the claim).
+    pub honesty: Honesty,
 }
 
 /// Vessel positions outside the water, over a run.
@@ -248,6 +259,17 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
             init.len()
         )));
     }
+    // the swath is planned for the receivers' accuracy unless set
+    let planned;
+    let cfg = if spec.gnss.sigma_m > 0.0 && cfg.plan_accuracy_m == 0.0 {
+        planned = PlannerConfig {
+            plan_accuracy_m: spec.gnss.sigma_m,
+            ..cfg.clone()
+        };
+        &planned
+    } else {
+        cfg
+    };
     let mut planner: Planner<FastMaps> = match water {
         Some(w) => {
             cfg.validate()?;
@@ -255,6 +277,7 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
         }
         None => Planner::new(cfg.clone(), spec.method, n)?,
     };
+    let mut truth = Truth::new(spec, &planner, n);
     let (mut outside_ticks, mut vessel_ticks, mut outside_max) = (0u64, 0u64, 0.0f64);
     let mut closest = f64::INFINITY;
     let params = cfg.vessel_params();
@@ -279,9 +302,7 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
     let max_ticks = (spec.max_time / cfg.dt).ceil() as u64;
     for k in 0..=max_ticks {
         t = k as f64 * cfg.dt;
-        for (o, b) in obs.iter_mut().zip(&boats) {
-            *o = Some(b.observation());
-        }
+        truth.observe(t, &boats, &mut obs, cfg.dt);
         if let Some(w) = water {
             for b in &boats {
                 let d = w.outside_by(b.state.x, b.state.y);
@@ -303,6 +324,7 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
         }
         let complete = planner.complete();
         milestones.observe(t, cov.current, complete);
+        truth.note(t, &boats, &planner, cfg, complete);
         points.clear();
         points.extend(boats.iter().map(|b| Some((b.state.x, b.state.y))));
         let mut tick_min = f64::INFINITY;
@@ -382,6 +404,7 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
             max_m: outside_max,
             closest_m: closest,
         }),
+        honesty: truth.result(&planner),
     };
     Ok((result, trace))
 }

@@ -66,6 +66,12 @@ pub struct MethodSummary {
     /// Real water: the closest approach to the water's edge (m).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub closest_to_shore_m: Option<Stat>,
+    /// Position error: the true coverage when completion was declared, the
+    /// time to true completion, the path from the filtered reports.
+    pub true_at_t99: Option<Stat>,
+    pub true_t99: Option<Stat>,
+    pub reported_path_m: Option<Stat>,
+    pub sigma_m: f64,
 }
 
 /// Summarises results per method, in the order the methods first appear.
@@ -115,6 +121,10 @@ pub fn summarize(results: &[RunResult]) -> Vec<MethodSummary> {
                         .filter_map(|r| r.outside_water.map(|o| o.closest_m))
                         .filter(|d| d.is_finite()),
                 ),
+                true_at_t99: Stat::of(rs.iter().filter_map(|r| r.honesty.true_at_t99)),
+                true_t99: Stat::of(rs.iter().filter_map(|r| r.honesty.true_t99)),
+                reported_path_m: stat(&|r| r.honesty.reported_path_m),
+                sigma_m: rs.first().map_or(0.0, |r| r.honesty.sigma_m),
             }
         })
         .collect()
@@ -194,6 +204,15 @@ pub fn table(summaries: &[MethodSummary]) -> String {
         });
         add("closest to the shore [m]", &|s| {
             fmt_stat(&s.closest_to_shore_m, 1.0, 1)
+        });
+    }
+    if summaries.iter().any(|s| s.sigma_m > 0.0) {
+        add("true coverage at declared 99 % [%]", &|s| {
+            fmt_stat(&s.true_at_t99, 100.0, 2)
+        });
+        add("time to true 99 % [s]", &|s| fmt_stat(&s.true_t99, 1.0, 1));
+        add("path length, reported (filtered) [m]", &|s| {
+            fmt_stat(&s.reported_path_m, 1.0, 0)
         });
     }
     let w0 = rows.iter().map(|r| r.0.chars().count()).max().unwrap_or(0);

@@ -60,6 +60,7 @@ fn a_run_is_deterministic_and_completes() {
         max_time: 400.0,
         trace: false,
         water: None,
+        gnss: crate::gnss::Gnss::NONE,
     };
     let (a, _) = run(&spec).unwrap();
     let (b, _) = run(&spec).unwrap();
@@ -276,5 +277,44 @@ fn the_fleets_stops_keep_every_pair_apart_after_the_opening() {
             r.min_separation_after_opening,
             r.opening_s
         );
+    }
+}
+
+/// Honest coverage: with receivers that err by 2 m (wandering, as an EKF's
+/// output does), what the planner declares 99 % covered was really inside
+/// a sensor's footprint along the true tracks, less 0.5 % at most; taking
+/// the reported positions at face value (coverage_k = 0, the old rule)
+/// declares 99 % with only 96–98 % really seen. The path from the filtered
+/// reports is within 5 % of the true one.
+#[test]
+fn with_position_error_what_is_declared_covered_was_seen() {
+    for k in [1.5, 0.0] {
+        for seed in 1..=3 {
+            let cfg = PlannerConfig {
+                area_initial: crate::planner::Extent::square(50.0),
+                area_final: crate::planner::Extent::square(50.0),
+                growth: 0.0,
+                coverage_k: k,
+                ..PlannerConfig::default()
+            };
+            let spec = RunSpec {
+                gnss: crate::gnss::Gnss {
+                    sigma_m: 2.0,
+                    tau_s: 60.0,
+                },
+                max_time: 1200.0,
+                ..RunSpec::new(Method::Central, seed, 5, cfg)
+            };
+            let (r, _) = run(&spec).unwrap();
+            let h = r.honesty;
+            let (truth, claim) = (h.true_at_t99.unwrap(), h.claimed_at_t99.unwrap());
+            if k > 0.0 {
+                assert!(truth >= claim - 0.005, "seed {seed}: {h:?}");
+                let err = (h.reported_path_m - r.path_length_total).abs() / r.path_length_total;
+                assert!(err < 0.05, "seed {seed}: path off by {:.1} %", err * 100.0);
+            } else {
+                assert!(truth < claim - 0.005, "face value, seed {seed}: {h:?}");
+            }
+        }
     }
 }

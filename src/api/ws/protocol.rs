@@ -51,6 +51,9 @@ pub struct CompactVessel {
     pub volt: Option<f64>,
     pub fix: Option<u8>,
     pub sats: Option<u8>,
+    /// The receiver's horizontal accuracy, per-axis 1σ, m (absent: it does
+    /// not say; the planner then assumes `default_accuracy_m`).
+    pub acc: Option<f64>,
     /// Pre-arm checks passing (absent: the autopilot does not say).
     pub ready: Option<bool>,
     pub why: String,
@@ -73,6 +76,7 @@ impl CompactVessel {
             volt: v.battery_voltage_v.map(|x| round(x, 1)),
             fix: v.gps_fix,
             sats: v.satellites,
+            acc: v.accuracy_m.map(|a| round(a, 2)),
             ready: v.readiness.armable,
             why: v.readiness.why_not(),
             stale: v.stale,

@@ -20,7 +20,7 @@ use telemetry::text;
 use mavlink::Message;
 use mavlink::dialects::ardupilotmega::*;
 use rand_chacha::ChaCha8Rng;
-use rand_chacha::rand_core::{RngCore, SeedableRng};
+use rand_chacha::rand_core::SeedableRng;
 
 use crate::geo::{LatLon, LocalFrame, compass_to_enu, enu_to_compass};
 use crate::link::rover;
@@ -30,6 +30,9 @@ use crate::vessel::{Vessel, VesselParams};
 pub const VELOCITY_TARGET_TIMEOUT_S: f64 = 3.0;
 /// Force-arm magic number of MAV_CMD_COMPONENT_ARM_DISARM param2.
 const FORCE_ARM: f32 = 21196.0;
+
+/// The most points of a true track a boat keeps (about 2.8 h at 10 Hz).
+pub const TRACK_POINTS: usize = 100_000;
 
 /// How one boat starts.
 #[derive(Clone, Debug)]
@@ -45,8 +48,10 @@ pub struct BoatConfig {
     pub boot_s: f64,
     /// Simulated seconds until GPS fix (no position and no arming before).
     pub gps_fix_s: f64,
-    /// Standard deviation of the reported position, m.
-    pub gps_noise_m: f64,
+    /// How its receiver errs (see [`crate::gnss`]).
+    pub gnss: crate::gnss::Gnss,
+    /// Keep the true track (see [`Boat::true_track`]).
+    pub keep_track: bool,
     pub seed: u64,
     pub vessel: VesselParams,
     /// WP_SPEED: speed to position targets, m/s.
@@ -71,7 +76,8 @@ impl BoatConfig {
             heading: 0.0,
             boot_s: 1.0,
             gps_fix_s: 2.0,
-            gps_noise_m: 0.0,
+            gnss: crate::gnss::Gnss::NONE,
+            keep_track: false,
             seed: sysid as u64,
             vessel: VesselParams::default(),
             cruise_mps: 2.0,
@@ -143,6 +149,9 @@ pub struct Boat {
     params: Vec<(String, f32)>,
     outbox: Vec<MavMessage>,
     rng: ChaCha8Rng,
+    /// The receiver's error now, and the true track kept.
+    gnss: crate::gnss::GnssError,
+    track: Vec<(f64, f64)>,
     battery_used_mah: f64,
     /// Guidance setpoints accepted (in GUIDED).
     pub setpoints_received: u64,
@@ -231,6 +240,8 @@ impl Boat {
         Boat {
             frame: LocalFrame::new(cfg.origin),
             rng: ChaCha8Rng::seed_from_u64(cfg.seed),
+            gnss: crate::gnss::GnssError::new(cfg.gnss, cfg.seed),
+            track: Vec::new(),
             vessel,
             t: 0.0,
             mode: rover::INITIALISING,
@@ -320,22 +331,40 @@ impl Boat {
     }
 
     fn gauss(&mut self) -> f64 {
-        let u1 = ((self.rng.next_u64() >> 11) as f64 + 1.0) / (1u64 << 53) as f64;
-        let u2 = (self.rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+        crate::gnss::gauss(&mut self.rng)
     }
 
-    /// Reported position (with GPS noise), or None before the fix.
-    fn reported(&mut self) -> Option<LatLon> {
+    /// The estimated position (the EKF's: truth and the receiver's
+    /// wandering error), or None before the fix.
+    fn reported(&self) -> Option<LatLon> {
         if !self.gps_ok() {
             return None;
         }
-        let (mut e, mut n) = self.local();
-        if self.cfg.gps_noise_m > 0.0 {
-            e += self.cfg.gps_noise_m * self.gauss();
-            n += self.cfg.gps_noise_m * self.gauss();
-        }
-        Some(self.frame.to_global(e, n))
+        let (e, n) = self.local();
+        let o = self.gnss.offset();
+        Some(self.frame.to_global(e + o.x, n + o.y))
+    }
+
+    /// The raw receiver's position (the estimate's error and a report's
+    /// white jitter), or None before the fix.
+    fn raw_position(&mut self) -> Option<LatLon> {
+        let (e, n) = self.local();
+        let o = self.gnss.offset() + self.gnss.jitter();
+        self.gps_ok()
+            .then(|| self.frame.to_global(e + o.x, n + o.y))
+    }
+
+    /// The horizontal accuracy the receiver reports (per-axis 1σ), m: the
+    /// model's, no better than a centimetre.
+    pub fn accuracy_m(&self) -> f64 {
+        self.cfg.gnss.sigma_m.max(0.01)
+    }
+
+    /// The true track so far, a point a control step, if the boat keeps it
+    /// ([`BoatConfig::keep_track`]; at most [`TRACK_POINTS`]): a test's
+    /// truth to compare the ground station's claims with.
+    pub fn true_track(&self) -> &[(f64, f64)] {
+        &self.track
     }
 
     // ---------------------------------------------------------------- time
@@ -377,6 +406,7 @@ impl Boat {
         self.reverse_mps = 0.0;
         let (heading, speed) = self.guidance();
         self.vessel.step(heading, speed);
+        self.gnss.step(dt);
         // what the hull's own model does not move: reversing, current, wind
         if self.cfg.gust_mps > 0.0 {
             let k = dt / 20.0;
@@ -394,6 +424,9 @@ impl Boat {
         // battery: 20 A at full throttle, 0.5 A idle
         let amps = 0.5 + 19.5 * self.vessel.state.throttle;
         self.battery_used_mah += amps * dt / 3.6;
+        if self.cfg.keep_track && self.track.len() < TRACK_POINTS {
+            self.track.push(self.local());
+        }
         self.telemetry();
     }
 

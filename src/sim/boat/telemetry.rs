@@ -84,6 +84,9 @@ impl Boat {
         let s = self.vessel.state;
         let compass = enu_to_compass(s.heading);
         let (ve, vn) = self.ground_velocity();
+        // the estimate's velocity errs as its position does
+        let rate = self.gnss.rate();
+        let (ve, vn) = (ve + rate.x, vn + rate.y);
         Some(match id {
             33 => {
                 let (lat, lon) = self.reported().map_or((0, 0), |p| p.to_e7());
@@ -136,13 +139,16 @@ impl Boat {
             }
             24 => {
                 let fix = self.gps_ok();
-                let (lat, lon) = self.reported().map_or((0, 0), |p| p.to_e7());
+                let (lat, lon) = self.raw_position().map_or((0, 0), |p| p.to_e7());
+                // HDOP from the receiver's accuracy (about 1.5 m a unit of
+                // HDOP for a plain receiver's ranging error), ×100
+                let hdop = (self.accuracy_m() / 1.5).clamp(0.5, 20.0);
                 MavMessage::GPS_RAW_INT(GPS_RAW_INT_DATA {
                     time_usec: (self.t * 1e6) as u64,
                     lat,
                     lon,
                     alt: 0,
-                    eph: if fix { 90 } else { u16::MAX },
+                    eph: if fix { (hdop * 100.0) as u16 } else { u16::MAX },
                     epv: if fix { 120 } else { u16::MAX },
                     vel: (s.speed * 100.0) as u16,
                     cog: ((compass.to_degrees() * 100.0).round() as u32 % 36_000) as u16,
@@ -152,6 +158,19 @@ impl Boat {
                         GpsFixType::GPS_FIX_TYPE_NO_FIX
                     },
                     satellites_visible: if fix { 12 } else { 0 },
+                    // ArduPilot's GPS_RAW_INT extensions: the receiver's
+                    // horizontal and speed accuracy, mm and mm/s
+                    h_acc: if fix {
+                        (self.accuracy_m() * 1000.0).round() as u32
+                    } else {
+                        0
+                    },
+                    v_acc: if fix {
+                        (self.accuracy_m() * 1500.0).round() as u32
+                    } else {
+                        0
+                    },
+                    vel_acc: if fix { 100 } else { 0 },
                     ..Default::default()
                 })
             }

@@ -441,3 +441,68 @@ fn message_intervals_follow_requests() {
             .any(|m| matches!(m, MavMessage::GLOBAL_POSITION_INT(_)))
     );
 }
+
+/// A receiver that errs as an EKF's output does: GLOBAL_POSITION_INT
+/// wanders slowly about the truth (consecutive reports a step apart differ
+/// by centimetres, not metres, as the white noise the simulator had gave),
+/// GPS_RAW_INT carries the accuracy ArduPilot reports (h_acc, mm) and its
+/// raw position a jitter on top; the true track is kept when asked.
+#[test]
+fn the_receiver_errs_smoothly_and_says_how_much() {
+    let mut cfg = BoatConfig::new(1, LatLon::new(22.5, 113.9));
+    cfg.gnss = crate::gnss::Gnss {
+        sigma_m: 2.0,
+        tau_s: 60.0,
+    };
+    cfg.keep_track = true;
+    let mut b = Boat::new(cfg);
+    run(&mut b, 3.0);
+    b.drain();
+    let frame = LocalFrame::new(LatLon::new(22.5, 113.9));
+    let (mut fused, mut raw) = (Vec::new(), Vec::new());
+    let mut h_acc = None;
+    for _ in 0..300 {
+        b.step();
+        let truth = b.local();
+        for m in b.drain() {
+            match m {
+                MavMessage::GLOBAL_POSITION_INT(p) => {
+                    let (e, n) =
+                        frame.to_local(LatLon::new(p.lat as f64 / 1e7, p.lon as f64 / 1e7));
+                    fused.push((e - truth.0, n - truth.1));
+                }
+                MavMessage::GPS_RAW_INT(g) => {
+                    let (e, n) =
+                        frame.to_local(LatLon::new(g.lat as f64 / 1e7, g.lon as f64 / 1e7));
+                    raw.push((e - truth.0, n - truth.1));
+                    h_acc = Some(g.h_acc);
+                }
+                _ => {}
+            }
+        }
+    }
+    assert_eq!(h_acc, Some(2000));
+    assert!(
+        fused.len() > 20 && raw.len() > 10,
+        "{} {}",
+        fused.len(),
+        raw.len()
+    );
+    let steps: f64 = fused
+        .windows(2)
+        .map(|w| (w[1].0 - w[0].0).hypot(w[1].1 - w[0].1))
+        .fold(0.0, f64::max);
+    assert!(
+        steps < 0.1,
+        "the estimate jumped {steps:.2} m between reports"
+    );
+    // the error is there (a metre or so), and the raw fixes scatter about it
+    let mean = fused.iter().map(|e| e.0.hypot(e.1)).sum::<f64>() / fused.len() as f64;
+    assert!(mean > 0.05, "no error: {mean:.3} m");
+    let raw_steps = raw
+        .windows(2)
+        .map(|w| (w[1].0 - w[0].0).hypot(w[1].1 - w[0].1))
+        .fold(0.0, f64::max);
+    assert!(raw_steps > steps, "{raw_steps} {steps}");
+    assert!(b.true_track().len() >= 330);
+}
