@@ -143,56 +143,60 @@ fn write_suite(
     Ok(())
 }
 
+/// A suite's progress callbacks, as its `run` takes them.
+type Progress<'a> = (&'a (dyn Fn() + Sync), &'a mut dyn FnMut(usize));
+
+/// Runs a suite with a progress bar (`default_seeds` unless `--seeds`),
+/// then writes NAME.md and NAME.json into the output directory.
+fn suite_files<R: serde::Serialize>(
+    a: &SimulateArgs,
+    name: &str,
+    default_seeds: u64,
+    run: impl FnOnce(u64, Progress<'_>) -> Result<R, usv_gcs::simulate::SimulateError>,
+    figures: impl Fn(&R) -> (String, usize, f64),
+) -> Result<(), Failure> {
+    let (out_dir, seeds, bar) = suite_setup(a, default_seeds)?;
+    let r = run(seeds, (&|| bar.inc(1), &mut |n| bar.set_length(n as u64)))?;
+    bar.finish_and_clear();
+    let (md, runs, wall_s) = figures(&r);
+    let json = serde_json::to_string_pretty(&r);
+    write_suite(&out_dir, name, &md, json, runs, wall_s)
+}
+
 /// `--suite water`: water.md and water.json in the output directory.
 fn water_suite_cmd(a: &SimulateArgs) -> Result<(), Failure> {
-    let (out_dir, seeds, bar) = suite_setup(a, 8)?;
-    let r = usv_gcs::suite::water::run(
-        &Method::ALL,
-        seeds,
-        || bar.inc(1),
-        |n| bar.set_length(n as u64),
-    )?;
-    bar.finish_and_clear();
-    let runs = r.cells.iter().map(|c| c.runs).sum();
-    let json = serde_json::to_string_pretty(&r);
-    write_suite(&out_dir, "water", &r.markdown(), json, runs, r.wall_s)
+    suite_files(
+        a,
+        "water",
+        8,
+        |seeds, (inc, len)| usv_gcs::suite::water::run(&Method::ALL, seeds, inc, len),
+        |r| (r.markdown(), r.cells.iter().map(|c| c.runs).sum(), r.wall_s),
+    )
 }
 
 /// `--suite wide`: wide.md and wide.json in the output directory.
 fn wide_suite_cmd(a: &SimulateArgs, base: &PlannerConfig) -> Result<(), Failure> {
-    let (out_dir, seeds, bar) = suite_setup(a, 3)?;
-    let r = usv_gcs::suite::wide::run(
-        base,
-        &Method::ALL,
-        seeds,
-        || bar.inc(1),
-        |n| bar.set_length(n as u64),
-    )?;
-    bar.finish_and_clear();
-    let runs = r
-        .rows
-        .iter()
-        .flat_map(|row| &row.entries)
-        .map(|e| e.runs)
-        .sum();
-    let json = serde_json::to_string_pretty(&r);
-    write_suite(&out_dir, "wide", &r.markdown(), json, runs, r.wall_s)
+    suite_files(
+        a,
+        "wide",
+        3,
+        |seeds, (inc, len)| usv_gcs::suite::wide::run(base, &Method::ALL, seeds, inc, len),
+        |r| {
+            let runs = r.rows.iter().flat_map(|row| &row.entries).map(|e| e.runs);
+            (r.markdown(), runs.sum(), r.wall_s)
+        },
+    )
 }
 
 /// `--suite noise`: noise.md and noise.json in the output directory.
 fn noise_suite_cmd(a: &SimulateArgs, base: &PlannerConfig) -> Result<(), Failure> {
-    let (out_dir, seeds, bar) = suite_setup(a, 10)?;
-    let r = usv_gcs::suite::noise::run(
-        base,
-        &Method::ALL,
-        seeds,
-        || bar.inc(1),
-        |n| bar.set_length(n as u64),
-    )?;
-    bar.finish_and_clear();
-    let runs = r.cells.iter().map(|c| c.runs).sum();
-    let json = serde_json::to_string_pretty(&r);
-    write_suite(&out_dir, "noise", &r.markdown(), json, runs, r.wall_s)
+    suite_files(
+        a,
+        "noise",
+        10,
+        |seeds, (inc, len)| usv_gcs::suite::noise::run(base, &Method::ALL, seeds, inc, len),
+        |r| (r.markdown(), r.cells.iter().map(|c| c.runs).sum(), r.wall_s),
+    )
 }
 
 fn suite_cmd(a: &SimulateArgs, base: &PlannerConfig) -> Result<(), Failure> {
