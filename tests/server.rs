@@ -263,6 +263,27 @@ async fn with_position_error_the_claimed_coverage_was_really_seen() {
         "{report}"
     );
     assert_eq!(report["accuracy_m"]["1"], 2.0, "{report}");
+    // the path's stated uncertainty (its two estimates, the filtered track
+    // and the odometer from the reported speeds, apart) is within 5 % too
+    let unsure = report["path_length_uncertainty_m"].as_f64().unwrap();
+    assert!(unsure <= 0.05 * true_path, "{report}");
+    // and where its claims were least sure: counted in the report, listed
+    // in the coverage export
+    let low = report["low_confidence_cells"].as_u64().unwrap();
+    let rle = get(http, &format!("/api/v1/missions/{id}/coverage"))
+        .await
+        .json();
+    assert_eq!(rle["low_confidence_cells"].as_u64(), Some(low), "{rle}");
+    assert_eq!(rle["low_confidence_below"], 0.95);
+    let runs: u64 = rle["low_confidence_runs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .skip(1)
+        .step_by(2)
+        .map(|r| r.as_u64().unwrap())
+        .sum();
+    assert_eq!(runs, low, "{rle}");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

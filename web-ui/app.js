@@ -125,16 +125,22 @@ function addMission(entry) {
   const meta = entry.meta;
   const n = meta.nx * meta.ny;
   const times = new Float32Array(n).fill(NaN);
-  const live = { meta, status: entry.status, times, history: entry.history || [], image: null, dirty: true };
+  // how sure each cell's claim was (NaN: unknown)
+  const conf = new Float32Array(n).fill(NaN);
+  const live = { meta, status: entry.status, times, conf, history: entry.history || [], image: null, dirty: true };
   S.live.set(meta.id, live);
   S.frame = makeFrame(meta.origin.lat, meta.origin.lon);
   S.trails.clear();
   if (!S.view.fitted) fitTo(meta);
-  applyCells(live, entry.cells, entry.times);
+  applyCells(live, entry.cells, entry.times, entry.conf);
 }
 
-function applyCells(live, cells, times) {
-  for (let i = 0; i < cells.length; i++) live.times[cells[i]] = times[i];
+function applyCells(live, cells, times, conf) {
+  for (let i = 0; i < cells.length; i++) {
+    live.times[cells[i]] = times[i];
+    const c = conf && conf[i];
+    if (c != null) live.conf[cells[i]] = Number(c);
+  }
   if (cells.length) live.dirty = true;
 }
 
@@ -160,7 +166,7 @@ function onTick(m) {
     const live = S.live.get(a.id);
     if (!live) continue;
     live.status = a.status;
-    applyCells(live, a.cells, a.times);
+    applyCells(live, a.cells, a.times, a.conf);
     live.history.push(...a.history);
   }
   for (const id of [...S.live.keys()]) if (!seen.has(id)) S.live.delete(id);
@@ -385,6 +391,9 @@ function fitTo(meta) {
 const toPx = (x, y) => [map.width / 2 + (x - S.view.cx) * S.view.scale, map.height / 2 - (y - S.view.cy) * S.view.scale];
 const toM = (px, py) => [S.view.cx + (px - map.width / 2) / S.view.scale, S.view.cy - (py - map.height / 2) / S.view.scale];
 
+// below this a cell's claim is drawn as low confidence (the server's LOW_CONFIDENCE)
+const LOW_CONFIDENCE = 0.95;
+
 function coverageImage(live) {
   const { nx, ny } = live.meta;
   if (!live.image) { live.image = document.createElement('canvas'); live.image.width = nx; live.image.height = ny; }
@@ -397,6 +406,11 @@ function coverageImage(live) {
       const t = live.times[ix * ny + iy];
       if (Number.isNaN(t)) continue;
       const f = Math.min(1, t / tMax), o = ((ny - 1 - iy) * nx + ix) * 4;
+      if (live.conf[ix * ny + iy] < LOW_CONFIDENCE) {
+        // claimed with low confidence: at the edge of an uncertain footprint
+        img.data[o] = 230; img.data[o + 1] = 126; img.data[o + 2] = 34; img.data[o + 3] = 235;
+        continue;
+      }
       img.data[o] = light[0] + (dark[0] - light[0]) * f;
       img.data[o + 1] = light[1] + (dark[1] - light[1]) * f;
       img.data[o + 2] = light[2] + (dark[2] - light[2]) * f;

@@ -11,7 +11,8 @@ const MAX_SIDE: u32 = 4096;
 
 /// The coverage as a PNG: north up, one cell = `scale` pixels; cells outside
 /// the area transparent, uncovered cells pale, covered cells shaded from
-/// light (early) to dark (late), like the paper's figures.
+/// light (early) to dark (late), like the paper's figures; cells claimed
+/// with low confidence (below `LOW_CONFIDENCE`) amber.
 pub fn coverage_png(v: &CoverageView, scale: Option<u32>) -> Result<Vec<u8>, String> {
     let (nx, ny) = (v.geom.nx as u32, v.geom.ny as u32);
     let scale = scale.unwrap_or_else(|| (512 / nx.max(ny).max(1)).clamp(1, 8));
@@ -34,7 +35,11 @@ pub fn coverage_png(v: &CoverageView, scale: Option<u32>) -> Result<Vec<u8>, Str
         for ix in 0..nx {
             let idx = v.geom.index(ix as usize, iy as usize);
             let t = v.cover_time[idx];
-            let c: [u8; 4] = if t.is_finite() {
+            let low = v.confidence[idx] < crate::mission::tick::LOW_CONFIDENCE;
+            let c: [u8; 4] = if t.is_finite() && low {
+                // claimed, but with low confidence (NaN, unknown, is not)
+                [230, 126, 34, 255]
+            } else if t.is_finite() {
                 let f = (t / t_max).clamp(0.0, 1.0);
                 let mix = |k: usize| (light[k] + (dark[k] - light[k]) * f) as u8;
                 [mix(0), mix(1), mix(2), 255]
@@ -85,6 +90,10 @@ fn runs(len: usize, bit: impl Fn(usize) -> bool) -> Vec<usize> {
 pub fn coverage_rle(v: &CoverageView, r: &Resolved) -> Value {
     let cells = v.geom.cells();
     let covered = v.cover_time.iter().filter(|t| t.is_finite()).count();
+    let is_low = |i: usize| {
+        v.cover_time[i].is_finite() && v.confidence[i] < crate::mission::tick::LOW_CONFIDENCE
+    };
+    let low = (0..cells).filter(|&i| is_low(i)).count();
     json!({
         "nx": v.geom.nx,
         "ny": v.geom.ny,
@@ -97,6 +106,11 @@ pub fn coverage_rle(v: &CoverageView, r: &Resolved) -> Value {
         "covered_cells": covered,
         "active_cells": v.active.count_ones(),
         "covered_runs": runs(cells, |i| v.cover_time[i].is_finite()),
+        // claims below the threshold: the edge of an uncertain footprint
+        // no later pass made surer (unknown confidence is not low)
+        "low_confidence_below": (f64::from(crate::mission::tick::LOW_CONFIDENCE) * 1e4).round() / 1e4,
+        "low_confidence_cells": low,
+        "low_confidence_runs": runs(cells, is_low),
         "active_runs": runs(cells, |i| v.active.get(i)),
     })
 }

@@ -178,6 +178,7 @@ impl Control {
             log.times
                 .extend(std::iter::repeat_n(out.t as f32, out.new_cells.len()));
             log.cells.extend(out.new_cells);
+            log.confidence.extend(out.new_confidence);
             log.history.extend(out.history);
         }
         for p in out.tracks {
@@ -210,7 +211,7 @@ impl Control {
             mission_time: t,
             covered: cov.covered_cells as i64,
             active: cov.active_cells as i64,
-            maps: encode_maps(&all, &swept, &self.run.cover_time),
+            maps: encode_maps(&all, &swept, &self.run.cover_time, &self.run.confidence),
             state: serde_json::to_string(&self.run.metrics).unwrap_or_default(),
         }));
     }
@@ -380,6 +381,17 @@ impl Control {
                 .zip(&m.accuracy_m)
                 .map(|(s, a)| (s.to_string(), *a))
                 .collect(),
+            low_confidence_cells: run
+                .confidence
+                .iter()
+                .filter(|c| **c < super::tick::LOW_CONFIDENCE)
+                .count(),
+            path_length_uncertainty_m: m
+                .path_m
+                .iter()
+                .zip(&m.odometer_m)
+                .map(|(p, o)| (p - o).abs())
+                .sum(),
             separation_uncertainty_m: 2.0
                 * std::f64::consts::SQRT_2
                 * m.accuracy_m.iter().copied().fold(0.0, f64::max),

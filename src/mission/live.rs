@@ -55,6 +55,8 @@ pub struct MissionStatus {
 pub struct LiveLog {
     pub cells: Vec<u32>,
     pub times: Vec<f32>,
+    /// How sure each cell's claim was (see `RunState::confidence`).
+    pub confidence: Vec<f32>,
     /// [mission time s, covered % of the final area, covered % of the current area]
     pub history: Vec<[f64; 3]>,
 }
@@ -96,7 +98,7 @@ pub struct Live {
 impl LiveLog {
     /// A log rebuilt from cover times (a resume): cells in the order they
     /// were covered.
-    pub fn from_cover_times(cover_time: &[f32]) -> LiveLog {
+    pub fn from_cover_times(cover_time: &[f32], confidence: Option<&[f32]>) -> LiveLog {
         let mut cells: Vec<(f32, u32)> = cover_time
             .iter()
             .enumerate()
@@ -107,6 +109,14 @@ impl LiveLog {
         LiveLog {
             times: cells.iter().map(|c| c.0).collect(),
             cells: cells.iter().map(|c| c.1).collect(),
+            confidence: cells
+                .iter()
+                .map(|c| {
+                    confidence
+                        .and_then(|k| k.get(c.1 as usize).copied())
+                        .unwrap_or(f32::NAN)
+                })
+                .collect(),
             history: Vec::new(),
         }
     }

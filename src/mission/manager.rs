@@ -314,7 +314,7 @@ impl Missions {
         };
         let shared = Arc::new(resolved.clone());
         let log = match &from.cover_time {
-            Some(ct) => LiveLog::from_cover_times(ct),
+            Some(ct) => LiveLog::from_cover_times(ct, from.confidence.as_deref()),
             None => LiveLog::default(),
         };
         let log = Arc::new(std::sync::RwLock::new(log));

@@ -128,6 +128,8 @@ pub const TRACK_FILTER_TAU_S: f64 = 1.0;
 pub struct TrackFilter {
     at: Option<[f64; 2]>,
     t: f64,
+    /// The time between the last two reports, s (0 after the first).
+    dt: f64,
 }
 
 impl TrackFilter {
@@ -138,8 +140,10 @@ impl TrackFilter {
         self.t = t;
         let Some(p) = self.at else {
             self.at = Some(z);
+            self.dt = 0.0;
             return (z, 0.0);
         };
+        self.dt = dt;
         let pred = [p[0] + v[0] * dt, p[1] + v[1] * dt];
         let g = if dt > 0.0 {
             dt / (dt + TRACK_FILTER_TAU_S)
@@ -157,6 +161,13 @@ impl TrackFilter {
         }
         self.at = Some(e);
         (e, (e[0] - p[0]).hypot(e[1] - p[1]))
+    }
+
+    /// The time the last report came after the one before it, s: with its
+    /// speed, an odometer's step (an independent estimate of the distance,
+    /// from the estimator's velocity, not its positions).
+    pub fn dt(&self) -> f64 {
+        self.dt
     }
 
     /// The estimate now.
@@ -268,6 +279,10 @@ pub struct RunMetrics {
     /// the same layout its maps were built with), m.
     #[serde(default)]
     pub plan_accuracy_m: Option<f64>,
+    /// Per boat, the distance from its reported speed over time, m (the
+    /// odometer the path length is checked against).
+    #[serde(default)]
+    pub odometer_m: Vec<f64>,
 }
 
 impl RunMetrics {
@@ -342,6 +357,12 @@ pub struct RunReport {
     /// separation is uncertain by this much (2·√2 times the worst
     /// accuracy: two boats' errors, 95 %), m.
     pub separation_uncertainty_m: f64,
+    /// Covered cells whose claim was below `LOW_CONFIDENCE` (the coverage
+    /// export lists them).
+    pub low_confidence_cells: usize,
+    /// How far the path lengths may be off: the filtered tracks' lengths
+    /// against the odometer's (speed over time), summed over the boats, m.
+    pub path_length_uncertainty_m: f64,
 }
 
 #[cfg(test)]

@@ -18,12 +18,20 @@ pub struct CoverageView {
     pub active: Bitset,
     /// Mission time each cell was first covered (NaN: not covered).
     pub cover_time: Vec<f32>,
+    /// How sure each covered cell's claim was (NaN: unknown).
+    pub confidence: Vec<f32>,
     pub mission_time: f64,
 }
 
 /// Encodes maps for a snapshot: deflate of [n_maps u32, n_swept u32, cells
-/// u64, map words…, swept words…, cover times f32…], little-endian.
-pub fn encode_maps(maps: &[&Bitset], swept: &[&Bitset], cover_time: &[f32]) -> Vec<u8> {
+/// u64, map words…, swept words…, cover times f32…, claim confidence f32…],
+/// little-endian (snapshots from before the confidence end at the times).
+pub fn encode_maps(
+    maps: &[&Bitset],
+    swept: &[&Bitset],
+    cover_time: &[f32],
+    confidence: &[f32],
+) -> Vec<u8> {
     let cells = cover_time.len() as u64;
     let mut raw = Vec::new();
     raw.extend((maps.len() as u32).to_le_bytes());
@@ -34,7 +42,7 @@ pub fn encode_maps(maps: &[&Bitset], swept: &[&Bitset], cover_time: &[f32]) -> V
             raw.extend(w.to_le_bytes());
         }
     }
-    for c in cover_time {
+    for c in cover_time.iter().chain(confidence) {
         raw.extend(c.to_le_bytes());
     }
     let mut enc = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::fast());
@@ -42,8 +50,9 @@ pub fn encode_maps(maps: &[&Bitset], swept: &[&Bitset], cover_time: &[f32]) -> V
     enc.finish().unwrap_or_default()
 }
 
-/// Maps restored from a snapshot: per-vessel maps, swept maps, cover times.
-pub type SavedMaps = (Vec<Bitset>, Vec<Bitset>, Vec<f32>);
+/// Maps restored from a snapshot: per-vessel maps, swept maps, cover times,
+/// claim confidence (NaN where unknown).
+pub type SavedMaps = (Vec<Bitset>, Vec<Bitset>, Vec<f32>, Vec<f32>);
 
 /// The inverse of [`encode_maps`].
 pub fn decode_maps(blob: &[u8], cells: usize) -> Result<SavedMaps, MissionError> {
@@ -63,7 +72,8 @@ pub fn decode_maps(blob: &[u8], cells: usize) -> Result<SavedMaps, MissionError>
     }
     let words = cells.div_ceil(64);
     let need = 16 + (nm + ns) * words * 8 + cells * 4;
-    if raw.len() != need {
+    let with_confidence = raw.len() == need + cells * 4;
+    if raw.len() != need && !with_confidence {
         return Err(bad("wrong length"));
     }
     let mut off = 16;
@@ -81,11 +91,18 @@ pub fn decode_maps(blob: &[u8], cells: usize) -> Result<SavedMaps, MissionError>
     };
     let maps = take(nm);
     let swept = take(ns);
-    let cover = raw[off..]
-        .chunks_exact(4)
-        .map(|b| f32::from_le_bytes(b.try_into().unwrap_or_default()))
-        .collect();
-    Ok((maps, swept, cover))
+    let floats = |r: &[u8]| -> Vec<f32> {
+        r.chunks_exact(4)
+            .map(|b| f32::from_le_bytes(b.try_into().unwrap_or_default()))
+            .collect()
+    };
+    let cover = floats(&raw[off..off + cells * 4]);
+    let confidence = if with_confidence {
+        floats(&raw[off + cells * 4..])
+    } else {
+        vec![f32::NAN; cells]
+    };
+    Ok((maps, swept, cover, confidence))
 }
 
 /// Builds an active mission's coverage at mission time `t` from its shared
@@ -98,14 +115,16 @@ pub fn live_coverage(resolved: &Resolved, t: f64, log: &RwLock<LiveLog>) -> Cove
     area.update(t);
     let cells = area.geom.cells();
     let mut cover_time = vec![f32::NAN; cells];
+    let mut confidence = vec![f32::NAN; cells];
     let n = log.read().unwrap_or_else(|p| p.into_inner()).cells.len();
     let mut off = 0;
     while off < n {
         let g = log.read().unwrap_or_else(|p| p.into_inner());
         let end = (off + SLICE).min(n);
-        for (&c, &tc) in g.cells[off..end].iter().zip(&g.times[off..end]) {
+        for (k, (&c, &tc)) in g.cells[off..end].iter().zip(&g.times[off..end]).enumerate() {
             if let Some(slot) = cover_time.get_mut(c as usize) {
                 *slot = tc;
+                confidence[c as usize] = g.confidence.get(off + k).copied().unwrap_or(f32::NAN);
             }
         }
         off = end;
@@ -114,6 +133,7 @@ pub fn live_coverage(resolved: &Resolved, t: f64, log: &RwLock<LiveLog>) -> Cove
         geom: area.geom,
         active: area.active().clone(),
         cover_time,
+        confidence,
         mission_time: t,
     }
 }
@@ -125,18 +145,19 @@ pub fn stored_coverage(
 ) -> Result<CoverageView, MissionError> {
     let mut area: Area = resolved.area();
     let cells = area.geom.cells();
-    let (t, cover) = match snap {
+    let (t, cover, confidence) = match snap {
         Some(s) => {
-            let (_, _, cover) = decode_maps(&s.maps, cells)?;
-            (s.mission_time, cover)
+            let (_, _, cover, confidence) = decode_maps(&s.maps, cells)?;
+            (s.mission_time, cover, confidence)
         }
-        None => (0.0, vec![f32::NAN; cells]),
+        None => (0.0, vec![f32::NAN; cells], vec![f32::NAN; cells]),
     };
     area.update(t);
     Ok(CoverageView {
         geom: area.geom,
         active: area.active().clone(),
         cover_time: cover,
+        confidence,
         mission_time: t,
     })
 }
@@ -160,7 +181,7 @@ pub(super) fn restored(
     let Some(s) = snapshot else {
         return Ok((planner, super::tick::Restored::start()));
     };
-    let (maps, swept, cover) = decode_maps(&s.maps, planner.area().geom.cells())?;
+    let (maps, swept, cover, confidence) = decode_maps(&s.maps, planner.area().geom.cells())?;
     planner
         .maps_mut()
         .load(maps, swept)
@@ -171,6 +192,7 @@ pub(super) fn restored(
         t: s.mission_time,
         metrics,
         cover_time: Some(cover),
+        confidence: Some(confidence),
         ..super::tick::Restored::default()
     };
     Ok((planner, from))

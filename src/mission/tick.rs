@@ -64,6 +64,8 @@ pub struct TickOut {
     pub speeds: Vec<(u8, f32)>,
     /// Cells first covered on this tick.
     pub new_cells: Vec<u32>,
+    /// How sure each new cell's claim was (see [`RunState::confidence`]).
+    pub new_confidence: Vec<f32>,
     /// Every [`TRACK_INTERVAL_S`]: a point per boat seen, and the coverage
     /// (mission time, % of the final area, % of the current area).
     pub tracks: Vec<TrackPoint>,
@@ -83,6 +85,9 @@ pub struct Restored {
     pub metrics: RunMetrics,
     /// Mission time each cell was first covered, if known.
     pub cover_time: Option<Vec<f32>>,
+    /// How sure the claim of each cell was, if known (see
+    /// [`RunState::confidence`]).
+    pub confidence: Option<Vec<f32>>,
     /// Per boat: out of the mission, and why.
     pub released: Vec<Option<String>>,
     /// The boats' own fences, put back when the run ends.
@@ -107,6 +112,12 @@ pub struct RunState {
     pub metrics: RunMetrics,
     /// Mission time each cell was first covered (NaN: not yet).
     pub cover_time: Vec<f32>,
+    /// How sure each covered cell's claim was: the probability, given the
+    /// reported accuracy of the boat best placed to see it when it was
+    /// claimed, that the cell was inside its sensor's footprint,
+    /// Φ((d_s − distance)/σ) (NaN: not covered, or from a snapshot made
+    /// before it was kept).
+    pub confidence: Vec<f32>,
     pub paused: bool,
     /// Per boat: out of the mission, and why (someone else has it).
     pub released: Vec<Option<String>>,
@@ -151,11 +162,13 @@ impl RunState {
             t,
             mut metrics,
             cover_time,
+            confidence,
             mut released,
             fences,
         } = from;
         metrics.path_m.resize(n, 0.0);
         metrics.accuracy_m.resize(n, 0.0);
+        metrics.odometer_m.resize(n, 0.0);
         metrics
             .plan_accuracy_m
             .get_or_insert(resolved.cfg.plan_accuracy_m);
@@ -168,6 +181,7 @@ impl RunState {
             t,
             metrics,
             cover_time: cover_time.unwrap_or_else(|| vec![f32::NAN; cells]),
+            confidence: confidence.unwrap_or_else(|| vec![f32::NAN; cells]),
             paused: false,
             released,
             fences,
@@ -229,7 +243,7 @@ impl RunState {
         let (obs, obstacles) = self.observe(views);
         self.planner.set_obstacles(&obstacles);
         let guidance: Vec<Option<Guidance>> = self.planner.step(self.t, &obs).to_vec();
-        self.collect_new_cells(&mut out);
+        self.collect_new_cells(&mut out, &obs);
         for (i, g) in guidance.iter().enumerate() {
             let (Some(g), Some(o)) = (g, obs[i]) else {
                 continue;
@@ -334,6 +348,7 @@ impl RunState {
                     [now.velocity.x, now.velocity.y],
                 );
                 self.metrics.path_m[i] += moved;
+                self.metrics.odometer_m[i] += now.velocity.norm() * self.filters[i].dt();
                 self.filtered[i] = Some((p[0], p[1]));
                 let worst = &mut self.metrics.accuracy_m[i];
                 *worst = worst.max(now.accuracy_m);
@@ -344,16 +359,27 @@ impl RunState {
         (obs, obstacles)
     }
 
-    /// Cells the fleet covered this tick: stamped with its time, and listed.
-    fn collect_new_cells(&mut self, out: &mut TickOut) {
-        let cells = self.planner.area().geom.cells();
+    /// Cells the fleet covered this tick: stamped with its time and how
+    /// sure the claim was, and listed.
+    fn collect_new_cells(&mut self, out: &mut TickOut, obs: &[Option<Observation>]) {
+        let geom = self.planner.area().geom;
+        let cells = geom.cells();
+        let d_s = self.resolved.cfg.d_s;
         for &(w, bits) in self.planner.maps().union_added() {
             let mut b = bits;
             while b != 0 {
                 let idx = w as usize * 64 + b.trailing_zeros() as usize;
                 if idx < cells {
+                    let c = geom.centre(idx);
+                    let conf = obs
+                        .iter()
+                        .flatten()
+                        .map(|o| claim_confidence(d_s, (c - o.position).norm(), o.accuracy_m))
+                        .fold(0.0f64, f64::max) as f32;
                     self.cover_time[idx] = self.t as f32;
+                    self.confidence[idx] = conf;
                     out.new_cells.push(idx as u32);
+                    out.new_confidence.push(conf);
                 }
                 b &= b - 1;
             }
@@ -472,6 +498,40 @@ impl RunState {
 }
 
 /// The planner's observation of a boat from its view (local frame).
+/// Below this a covered cell's claim counts as low confidence (the
+/// dashboard marks it, the exports list it): a claim at the edge of an
+/// uncertain footprint that no later pass made surer.
+pub const LOW_CONFIDENCE: f32 = 0.95;
+
+/// The probability that a cell `distance` from a reported position known
+/// to `sigma` (per-axis 1σ) was inside a sensor footprint of `d_s`: the
+/// error along the way to it, one-sided, Φ((d_s − distance)/σ); certain or
+/// not at all for an exact position.
+pub fn claim_confidence(d_s: f64, distance: f64, sigma: f64) -> f64 {
+    let margin = d_s - distance;
+    if sigma <= 1e-9 {
+        return if margin >= 0.0 { 1.0 } else { 0.0 };
+    }
+    normal_cdf(margin / sigma)
+}
+
+/// Φ(x), the standard normal distribution (Abramowitz & Stegun 7.1.26 for
+/// erf, error under 1.5e-7).
+fn normal_cdf(x: f64) -> f64 {
+    let z = x.abs() / std::f64::consts::SQRT_2;
+    let t = 1.0 / (1.0 + 0.327_591_1 * z);
+    let poly = t
+        * (0.254_829_592
+            + t * (-0.284_496_736
+                + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
+    let erf = 1.0 - poly * (-z * z).exp();
+    if x >= 0.0 {
+        0.5 * (1.0 + erf)
+    } else {
+        0.5 * (1.0 - erf)
+    }
+}
+
 fn observation(resolved: &Resolved, v: &VehicleView) -> Option<Observation> {
     // how well it knows where it is: what it reports, else the default
     let accuracy_m = v

@@ -238,6 +238,48 @@ fn a_boat_claims_what_its_accuracy_allows() {
     assert!(rtk > one && one > none && none > 0, "{rtk} {one} {none}");
 }
 
+/// How sure each claim was: an RTK boat's claims are all sure; a boat known
+/// to 2 m claims within 2 m (d_s 5 − 1.5·2), each with Φ((5 − d)/2) ≥ 93 %,
+/// those in the footprint's outer half-metre under `LOW_CONFIDENCE`; the
+/// snapshot keeps the confidence and a snapshot from before it reads as
+/// unknown.
+#[test]
+fn each_claim_carries_how_sure_it_was() {
+    assert!((claim_confidence(5.0, 5.0, 2.0) - 0.5).abs() < 1e-6);
+    assert!((claim_confidence(5.0, 2.0, 2.0) - 0.933_193).abs() < 1e-5);
+    assert!((claim_confidence(5.0, 7.0, 2.0) - 0.158_655).abs() < 1e-5);
+    assert_eq!(claim_confidence(5.0, 4.9, 0.0), 1.0);
+    let r = mission(30.0, GuidanceStyle::Position, None);
+    let conf = |acc: f64| {
+        let mut run = run_of(r.clone(), vec![1]);
+        let mut b = boat(&r, 1, 0.0, 0.0, rover::GUIDED);
+        if let Some(v) = b.as_mut() {
+            v.accuracy_m = Some(acc);
+        }
+        let out = run.tick(&[b]);
+        assert_eq!(out.new_cells.len(), out.new_confidence.len());
+        (out.new_confidence, run)
+    };
+    let (rtk, _) = conf(0.02);
+    assert!(rtk.iter().all(|&c| c >= LOW_CONFIDENCE), "{rtk:?}");
+    let (gnss, run) = conf(2.0);
+    assert!(gnss.iter().all(|&c| c >= 0.933), "{gnss:?}");
+    let low = gnss.iter().filter(|&&c| c < LOW_CONFIDENCE).count();
+    assert!(low > 0 && low < gnss.len(), "{low} of {}", gnss.len());
+    // kept through a snapshot; an old one's reads as unknown
+    let geom = run.planner.area().geom;
+    let maps = crate::planner::grid::Bitset::new(geom.cells());
+    let blob =
+        super::super::snapshot::encode_maps(&[&maps], &[&maps], &run.cover_time, &run.confidence);
+    let (_, _, cover, back) = super::super::snapshot::decode_maps(&blob, geom.cells()).unwrap();
+    assert_eq!(cover.len(), back.len());
+    let same = |a: f32, b: f32| a == b || (a.is_nan() && b.is_nan());
+    assert!(back.iter().zip(&run.confidence).all(|(a, b)| same(*a, *b)));
+    let old = super::super::snapshot::encode_maps(&[&maps], &[&maps], &run.cover_time, &[]);
+    let (_, _, _, unknown) = super::super::snapshot::decode_maps(&old, geom.cells()).unwrap();
+    assert!(unknown.iter().all(|c| c.is_nan()));
+}
+
 /// A small area the boat sees whole: complete on the first tick.
 #[test]
 fn a_run_completes_when_the_area_is_covered() {

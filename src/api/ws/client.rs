@@ -149,6 +149,7 @@ async fn command(s: &AppState, who: &Who, a: WsAction) -> ApiResult<Value> {
 struct Since {
     cells: Vec<u32>,
     times: Vec<f64>,
+    conf: Vec<Option<f64>>,
     history: Vec<[f64; 3]>,
     /// The offsets to ask from next time.
     next: (usize, usize),
@@ -170,16 +171,24 @@ fn log_since(log: &RwLock<LiveLog>, c0: usize, h0: usize) -> Since {
     let mut off = c0.min(n);
     let mut cells = Vec::with_capacity(n - off);
     let mut times = Vec::with_capacity(n - off);
+    let mut conf = Vec::with_capacity(n - off);
     while off < n {
         let g = read();
         let end = (off + SLICE).min(n);
         cells.extend_from_slice(&g.cells[off..end]);
         times.extend(g.times[off..end].iter().map(|t| round(*t as f64, 1)));
+        conf.extend((off..end).map(|k| {
+            g.confidence
+                .get(k)
+                .filter(|c| c.is_finite())
+                .map(|c| round(*c as f64, 3))
+        }));
         off = end;
     }
     Since {
         cells,
         times,
+        conf,
         history,
         next,
     }
@@ -249,6 +258,7 @@ async fn snapshot(
             status,
             cells: d.cells,
             times: d.times,
+            conf: d.conf,
             history: d.history,
         });
     }
@@ -283,6 +293,7 @@ async fn tick(
             status: CompactStatus::of(&status.borrow()),
             cells: d.cells,
             times: d.times,
+            conf: d.conf,
             history: d.history,
             meta: entry.is_none().then_some(meta),
         });

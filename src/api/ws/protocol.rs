@@ -184,6 +184,9 @@ pub struct ActiveSnapshot {
     pub status: MissionStatus,
     pub cells: Vec<u32>,
     pub times: Vec<f64>,
+    /// How sure each cell's claim was (null: unknown): the probability,
+    /// given the reported accuracy, that it was inside a footprint.
+    pub conf: Vec<Option<f64>>,
     /// [mission time s, % of the final area, % of the current area] at 1 Hz.
     pub history: Vec<[f64; 3]>,
 }
@@ -195,6 +198,9 @@ pub struct ActiveTick {
     pub status: CompactStatus,
     pub cells: Vec<u32>,
     pub times: Vec<f64>,
+    /// How sure each cell's claim was (null: unknown): the probability,
+    /// given the reported accuracy, that it was inside a footprint.
+    pub conf: Vec<Option<f64>>,
     pub history: Vec<[f64; 3]>,
     /// A mission that started since the snapshot: its facts, once.
     #[serde(skip_serializing_if = "Option::is_none")]
