@@ -173,12 +173,18 @@ impl Control {
         for (sysid, v) in out.speeds {
             self.deps.fleet.send_guided_speed(sysid, v);
         }
-        if !out.new_cells.is_empty() || out.history.is_some() {
+        if !out.new_cells.is_empty() || !out.firmed.is_empty() || out.history.is_some() {
             let mut log = self.log.write().unwrap_or_else(|p| p.into_inner());
             log.times
                 .extend(std::iter::repeat_n(out.t as f32, out.new_cells.len()));
             log.cells.extend(out.new_cells);
             log.confidence.extend(out.new_confidence);
+            // a cell made sure is listed again with its first cover time
+            for (c, t, k) in out.firmed {
+                log.cells.push(c);
+                log.times.push(t);
+                log.confidence.push(k);
+            }
             log.history.extend(out.history);
         }
         for p in out.tracks {

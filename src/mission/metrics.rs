@@ -365,6 +365,40 @@ pub struct RunReport {
     pub path_length_uncertainty_m: f64,
 }
 
+/// Below this a covered cell's claim counts as low confidence (the
+/// dashboard marks it, the exports list it): a claim at the edge of an
+/// uncertain footprint that no later pass made surer.
+pub const LOW_CONFIDENCE: f32 = 0.95;
+
+/// The probability that a cell `distance` from a reported position known
+/// to `sigma` (per-axis 1σ) was inside a sensor footprint of `d_s`: the
+/// error along the way to it, one-sided, Φ((d_s − distance)/σ); certain or
+/// not at all for an exact position.
+pub fn claim_confidence(d_s: f64, distance: f64, sigma: f64) -> f64 {
+    let margin = d_s - distance;
+    if sigma <= 1e-9 {
+        return if margin >= 0.0 { 1.0 } else { 0.0 };
+    }
+    normal_cdf(margin / sigma)
+}
+
+/// Φ(x), the standard normal distribution (Abramowitz & Stegun 7.1.26 for
+/// erf, error under 1.5e-7).
+fn normal_cdf(x: f64) -> f64 {
+    let z = x.abs() / std::f64::consts::SQRT_2;
+    let t = 1.0 / (1.0 + 0.327_591_1 * z);
+    let poly = t
+        * (0.254_829_592
+            + t * (-0.284_496_736
+                + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
+    let erf = 1.0 - poly * (-z * z).exp();
+    if x >= 0.0 {
+        0.5 * (1.0 + erf)
+    } else {
+        0.5 * (1.0 - erf)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -10,6 +10,7 @@ use crate::geo::{LatLon, compass_to_enu, enu_to_compass};
 use crate::link::{Setpoint, VehicleView, rover};
 use crate::planner::{Coverage, FastMaps, Guidance, Observation, Planner, Vec2};
 
+pub use super::metrics::{LOW_CONFIDENCE, claim_confidence};
 pub use super::setpoint::setpoint;
 
 /// Mission time between coverage snapshots, s.
@@ -66,6 +67,9 @@ pub struct TickOut {
     pub new_cells: Vec<u32>,
     /// How sure each new cell's claim was (see [`RunState::confidence`]).
     pub new_confidence: Vec<f32>,
+    /// Cells a better look made sure this tick: cell, its cover time, its
+    /// confidence now.
+    pub firmed: Vec<(u32, f32, f32)>,
     /// Every [`TRACK_INTERVAL_S`]: a point per boat seen, and the coverage
     /// (mission time, % of the final area, % of the current area).
     pub tracks: Vec<TrackPoint>,
@@ -384,6 +388,47 @@ impl RunState {
                 b &= b - 1;
             }
         }
+        self.firm_up(out, obs);
+    }
+
+    /// A later, better-placed look makes a low-confidence claim surer:
+    /// within each boat's claim radius, covered cells still under
+    /// [`LOW_CONFIDENCE`] take the confidence of this look if it is higher;
+    /// those that pass it are listed again (a viewer redraws them).
+    fn firm_up(&mut self, out: &mut TickOut, obs: &[Option<Observation>]) {
+        let geom = self.planner.area().geom;
+        let cfg = &self.resolved.cfg;
+        for o in obs.iter().flatten() {
+            let r = crate::planner::claim_radius(cfg.d_s, cfg.coverage_k, o.accuracy_m);
+            if r <= 0.0 {
+                continue;
+            }
+            let span = |f: f64, n: usize| {
+                let lo = (f - r / geom.cell - 1.0).floor().max(0.0) as usize;
+                let hi = ((f + r / geom.cell).ceil().max(0.0) as usize).min(n);
+                lo..hi
+            };
+            for ix in span(geom.fx(o.position.x), geom.nx) {
+                for iy in span(geom.fy(o.position.y), geom.ny) {
+                    let idx = geom.index(ix, iy);
+                    let was = self.confidence[idx];
+                    if was.is_nan() || was >= LOW_CONFIDENCE {
+                        continue; // sure already, not covered, or unknown
+                    }
+                    let d = (geom.centre(idx) - o.position).norm();
+                    if d > r {
+                        continue;
+                    }
+                    let now = claim_confidence(cfg.d_s, d, o.accuracy_m) as f32;
+                    if now > was {
+                        self.confidence[idx] = now;
+                        if now >= LOW_CONFIDENCE {
+                            out.firmed.push((idx as u32, self.cover_time[idx], now));
+                        }
+                    }
+                }
+            }
+        }
     }
 
     fn track_points(&self, obs: &[Option<Observation>]) -> Vec<TrackPoint> {
@@ -498,40 +543,6 @@ impl RunState {
 }
 
 /// The planner's observation of a boat from its view (local frame).
-/// Below this a covered cell's claim counts as low confidence (the
-/// dashboard marks it, the exports list it): a claim at the edge of an
-/// uncertain footprint that no later pass made surer.
-pub const LOW_CONFIDENCE: f32 = 0.95;
-
-/// The probability that a cell `distance` from a reported position known
-/// to `sigma` (per-axis 1σ) was inside a sensor footprint of `d_s`: the
-/// error along the way to it, one-sided, Φ((d_s − distance)/σ); certain or
-/// not at all for an exact position.
-pub fn claim_confidence(d_s: f64, distance: f64, sigma: f64) -> f64 {
-    let margin = d_s - distance;
-    if sigma <= 1e-9 {
-        return if margin >= 0.0 { 1.0 } else { 0.0 };
-    }
-    normal_cdf(margin / sigma)
-}
-
-/// Φ(x), the standard normal distribution (Abramowitz & Stegun 7.1.26 for
-/// erf, error under 1.5e-7).
-fn normal_cdf(x: f64) -> f64 {
-    let z = x.abs() / std::f64::consts::SQRT_2;
-    let t = 1.0 / (1.0 + 0.327_591_1 * z);
-    let poly = t
-        * (0.254_829_592
-            + t * (-0.284_496_736
-                + t * (1.421_413_741 + t * (-1.453_152_027 + t * 1.061_405_429))));
-    let erf = 1.0 - poly * (-z * z).exp();
-    if x >= 0.0 {
-        0.5 * (1.0 + erf)
-    } else {
-        0.5 * (1.0 - erf)
-    }
-}
-
 fn observation(resolved: &Resolved, v: &VehicleView) -> Option<Observation> {
     // how well it knows where it is: what it reports, else the default
     let accuracy_m = v

@@ -262,10 +262,23 @@ fn each_claim_carries_how_sure_it_was() {
     };
     let (rtk, _) = conf(0.02);
     assert!(rtk.iter().all(|&c| c >= LOW_CONFIDENCE), "{rtk:?}");
-    let (gnss, run) = conf(2.0);
+    let (gnss, mut run) = conf(2.0);
     assert!(gnss.iter().all(|&c| c >= 0.933), "{gnss:?}");
     let low = gnss.iter().filter(|&&c| c < LOW_CONFIDENCE).count();
     assert!(low > 0 && low < gnss.len(), "{low} of {}", gnss.len());
+    // a later look from nearer makes an edge claim sure, listed again with
+    // its first cover time
+    let mut b = boat(&r, 1, 1.0, 0.0, rover::GUIDED);
+    if let Some(v) = b.as_mut() {
+        v.accuracy_m = Some(2.0);
+    }
+    let out = run.tick(&[b]);
+    assert!(!out.firmed.is_empty());
+    assert!(
+        out.firmed
+            .iter()
+            .all(|&(_, t, k)| t == 0.0 && k >= LOW_CONFIDENCE)
+    );
     // kept through a snapshot; an old one's reads as unknown
     let geom = run.planner.area().geom;
     let maps = crate::planner::grid::Bitset::new(geom.cells());
