@@ -58,6 +58,12 @@ pub struct ServeConfig {
     pub sim_gnss: crate::gnss::Gnss,
     /// Built-in boats start spread over a square of this side, m.
     pub sim_spread_m: f64,
+    /// Built-in boats' battery capacity, mAh (None: BATT_CAPACITY's 10 000).
+    pub sim_battery_mah: Option<f64>,
+    /// The low-battery alarm.
+    pub battery: crate::mission::battery::BatteryPolicy,
+    /// The map's background tiles, if any.
+    pub tiles: Option<crate::api::tiles::TileSource>,
 }
 
 impl ServeConfig {
@@ -84,6 +90,9 @@ impl ServeConfig {
             sim_gust_mps: 0.0,
             sim_gnss: crate::gnss::Gnss::NONE,
             sim_spread_m: crate::sim::SimConfig::DEFAULT_SPREAD_M,
+            sim_battery_mah: None,
+            battery: Default::default(),
+            tiles: None,
         }
     }
 }
@@ -242,19 +251,17 @@ impl App {
         recover_and_seed(&missions, &store, &cfg).await?;
         let tasks = TaskTracker::new();
         let stop = CancellationToken::new();
-        tasks.spawn(prune_every_ten_minutes(
-            store.clone(),
-            cfg.retention,
-            stop.clone(),
-        ));
-        let bus = missions.bus().clone();
-        tasks.spawn(record_link_events(
-            link.clone(),
-            store.clone(),
-            bus,
-            stop.clone(),
-        ));
+        background(&tasks, &cfg, &link, &store, &missions, &stop);
+        let tiles = match &cfg.tiles {
+            Some(t) => Some(
+                crate::api::tiles::Tiles::open(t)
+                    .await
+                    .map_err(AppError::Config)?,
+            ),
+            None => None,
+        };
         let state = AppState {
+            tiles,
             link: link.clone(),
             store: store.clone(),
             missions: missions.clone(),
@@ -409,6 +416,35 @@ async fn prune_every_ten_minutes(
 
 /// Remembers every vessel heard, and records the link events of note
 /// (loss, conflicts, refusals, moves) outside any mission, until `stop`.
+/// The server's own background tasks: pruning, the vessel registry and
+/// link-event log, the battery alarm.
+fn background(
+    tasks: &TaskTracker,
+    cfg: &ServeConfig,
+    link: &Link,
+    store: &Store,
+    missions: &Missions,
+    stop: &CancellationToken,
+) {
+    tasks.spawn(prune_every_ten_minutes(
+        store.clone(),
+        cfg.retention,
+        stop.clone(),
+    ));
+    tasks.spawn(record_link_events(
+        link.clone(),
+        store.clone(),
+        missions.bus().clone(),
+        stop.clone(),
+    ));
+    tasks.spawn(crate::mission::battery::watch(
+        link.clone(),
+        missions.clone(),
+        cfg.battery,
+        stop.clone(),
+    ));
+}
+
 async fn record_link_events(link: Link, store: Store, bus: EventBus, stop: CancellationToken) {
     let mut ev = link.subscribe();
     loop {
@@ -496,6 +532,9 @@ async fn built_in_boats(
     sc.gust_mps = cfg.sim_gust_mps;
     sc.gnss = cfg.sim_gnss;
     sc.spread_m = cfg.sim_spread_m;
+    if let Some(mah) = cfg.sim_battery_mah {
+        sc.params.push(("BATT_CAPACITY".into(), mah as f32));
+    }
     sc.validate().map_err(AppError::Config)?;
     sc.signing = signing;
     Ok(Some(SimFleet::spawn(sc).await.map_err(AppError::Sim)?))

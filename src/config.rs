@@ -102,6 +102,27 @@ pub struct ServeSettings {
     /// time (`0.5`, `2:30`); they report it as their accuracy.
     #[arg(long, env = "USV_GCS_SIM_GNSS")]
     pub sim_gnss: Option<String>,
+    /// Built-in boats: battery capacity, mAh (default 10 000, as
+    /// BATT_CAPACITY); a small one rehearses a low battery.
+    #[arg(long, env = "USV_GCS_SIM_BATTERY_MAH")]
+    pub sim_battery_mah: Option<f64>,
+    /// Battery alarm: a boat at or under this remaining charge, percent, is
+    /// an event and a banner (default 25; 0: no alarm).
+    #[arg(long, env = "USV_GCS_BATTERY_LOW")]
+    pub battery_low: Option<f64>,
+    /// On the battery alarm, also take the boat out of its mission and send
+    /// it home (RTL).
+    #[arg(long, env = "USV_GCS_BATTERY_RTL")]
+    pub battery_rtl: bool,
+    /// Map background: a tile URL template (https://…/{z}/{x}/{y}.png) the
+    /// browser loads, or an MBTiles file (path ending .mbtiles) the server
+    /// serves at /tiles/{z}/{x}/{y} for lakes without internet. Default: no
+    /// tiles, the mission's own water outline is the map.
+    #[arg(long, env = "USV_GCS_TILES")]
+    pub tiles: Option<String>,
+    /// Attribution shown under the tiles (their licence usually requires one).
+    #[arg(long, env = "USV_GCS_TILES_ATTRIBUTION")]
+    pub tiles_attribution: Option<String>,
 }
 
 fn endpoints<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<EndpointSpec>, D::Error> {
@@ -180,6 +201,11 @@ impl ServeSettings {
             sim_current: self.sim_current.or(lower.sim_current),
             sim_gusts: self.sim_gusts.or(lower.sim_gusts),
             sim_gnss: self.sim_gnss.or(lower.sim_gnss),
+            sim_battery_mah: self.sim_battery_mah.or(lower.sim_battery_mah),
+            battery_low: self.battery_low.or(lower.battery_low),
+            battery_rtl: self.battery_rtl || lower.battery_rtl,
+            tiles: self.tiles.or(lower.tiles),
+            tiles_attribution: self.tiles_attribution.or(lower.tiles_attribution),
         }
     }
 
@@ -228,6 +254,26 @@ impl ServeSettings {
         if let Some(d) = self.retention_days {
             parse_days(&d.to_string()).map_err(|e| format!("retention_days: {e}"))?;
             cfg.retention = Some(std::time::Duration::from_secs_f64(d * 86_400.0));
+        }
+        if let Some(mah) = self.sim_battery_mah {
+            if !(mah.is_finite() && (1.0..=1_000_000.0).contains(&mah)) {
+                return Err(format!("sim_battery_mah {mah}: must be in [1, 1000000]"));
+            }
+            cfg.sim_battery_mah = Some(mah);
+        }
+        let low = self.battery_low.unwrap_or(25.0);
+        if !(low.is_finite() && (0.0..=100.0).contains(&low)) {
+            return Err(format!("battery_low {low}: must be a percentage"));
+        }
+        cfg.battery = crate::mission::battery::BatteryPolicy {
+            low_pct: low,
+            rtl: self.battery_rtl,
+        };
+        if let Some(t) = self.tiles {
+            cfg.tiles = Some(crate::api::tiles::TileSource::parse(
+                &t,
+                self.tiles_attribution.unwrap_or_default(),
+            )?);
         }
         cfg.hosts.hosts = self.allow_host;
         cfg.hosts.origins = self.allow_origin;

@@ -13,13 +13,16 @@
 pub mod auth;
 pub mod error;
 pub mod extract;
+pub mod fleet;
 pub mod guard;
 pub mod heavy;
 pub mod metrics;
 pub mod missions;
+mod raster;
 mod render;
 pub mod results;
 pub mod system;
+pub mod tiles;
 pub mod vessels;
 pub mod ws;
 
@@ -57,6 +60,8 @@ pub const MAX_BODY: usize = 1 << 20;
 /// What every handler gets.
 #[derive(Clone)]
 pub struct AppState {
+    /// The map's background, if the server was given one.
+    pub tiles: Option<tiles::Tiles>,
     pub link: Link,
     pub store: Store,
     pub missions: Missions,
@@ -157,6 +162,8 @@ fn api() -> (Router<Arc<AppState>>, utoipa::openapi::OpenApi) {
         .merge(system::router())
         .merge(metrics::router())
         .merge(vessels::router())
+        .merge(fleet::router())
+        .merge(tiles::router())
         .merge(missions::router())
         .merge(results::router())
         .routes(routes!(ws::client::ws))
@@ -223,6 +230,7 @@ pub fn router(state: AppState) -> Router {
                 )
             }),
         )
+        .route("/tiles/{z}/{x}/{y}", get(tiles::tile))
         .nest("/api/v1", api)
         .layer(DefaultBodyLimit::max(MAX_BODY))
         .layer(RequestBodyLimitLayer::new(MAX_BODY * 4))

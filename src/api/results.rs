@@ -31,6 +31,8 @@ pub fn router() -> OpenApiRouter<Arc<AppState>> {
     OpenApiRouter::new()
         .routes(routes!(coverage_png))
         .routes(routes!(coverage_rle))
+        .routes(routes!(coverage_tif))
+        .routes(routes!(coverage_cells))
         .routes(routes!(tracks_geojson))
         .routes(routes!(tracks_gpx))
         .routes(routes!(events))
@@ -144,6 +146,38 @@ async fn coverage_rle(State(s): S, MissionId(id): MissionId) -> ApiResult<Respon
             "application/json",
             json_bytes(&render::coverage_rle(view, resolved))?,
         ))
+    })
+    .await
+}
+
+/// Coverage as a GeoTIFF in WGS 84 (EPSG:4326), one pixel a cell, the
+/// colours of coverage.png: GIS software places it without help.
+#[utoipa::path(get, path = "/missions/{id}/coverage.tif", tag = "results",
+    params(("id" = i64, Path, description = "mission id")),
+    responses((status = 200, description = "GeoTIFF", content_type = "image/tiff", body = Vec<u8>),
+        (status = 404, body = ErrorBody)))]
+async fn coverage_tif(State(s): S, MissionId(id): MissionId) -> ApiResult<Response> {
+    coverage_job(&s, id, "tif", 0, |view, resolved, _| {
+        Ok((
+            "image/tiff",
+            super::raster::coverage_geotiff(view, &resolved.frame),
+        ))
+    })
+    .await
+}
+
+/// The covered cells as GeoJSON polygons (a run of cells up a grid column
+/// each), with cover times and the least claim confidence.
+#[utoipa::path(get, path = "/missions/{id}/coverage.geojson", tag = "results",
+    params(("id" = i64, Path, description = "mission id")),
+    responses((status = 200, description = "GeoJSON FeatureCollection", content_type = "application/geo+json", body = Object),
+        (status = 404, body = ErrorBody), (status = 422, body = ErrorBody)))]
+async fn coverage_cells(State(s): S, MissionId(id): MissionId) -> ApiResult<Response> {
+    coverage_job(&s, id, "cells", 0, |view, resolved, _| {
+        let v = super::raster::covered_cells_geojson(view, &resolved.frame).map_err(|e| {
+            ApiError::new(axum::http::StatusCode::UNPROCESSABLE_ENTITY, "too_large", e)
+        })?;
+        Ok(("application/geo+json", json_bytes(&v)?))
     })
     .await
 }

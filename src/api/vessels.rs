@@ -73,6 +73,15 @@ pub(crate) fn operator_event(
         .publish(Published::global(Some(sysid), event));
 }
 
+/// Takes a boat out of the running mission it is in before an operator's
+/// command the mission would otherwise undo; the event says which mission.
+pub(crate) async fn take_out(s: &AppState, who: &Who, id: u8, why: &str) -> ApiResult<()> {
+    if let Some(mission) = s.missions.take_out(id, why).await? {
+        tracing::info!(who = %who, sysid = id, mission, reason = why, "boat taken out of its mission");
+    }
+    Ok(())
+}
+
 /// A mode: a Rover mode name ("GUIDED") or number (15).
 #[derive(Deserialize, ToSchema)]
 #[serde(deny_unknown_fields)]
@@ -114,6 +123,12 @@ pub(crate) async fn set_mode(
         _ => None,
     }
     .ok_or_else(|| ApiError::invalid(format!("mode {mode}: not a Rover mode name or number")))?;
+    // a boat an operator sends elsewhere leaves its mission first: the
+    // mission must not take it back (GUIDED is the mission's own mode)
+    if number != rover::GUIDED {
+        let label = rover::name(number).unwrap_or("another mode");
+        take_out(s, who, id, &format!("operator: {label}")).await?;
+    }
     s.link.set_mode(id, number).await?;
     operator_event(s, who, id, "mode", Some(json!(rover::name(number))));
     Ok(Json(known(s, id)?))
@@ -145,6 +160,9 @@ pub(crate) async fn set_armed(
     arm: bool,
 ) -> ApiResult<Json<VehicleState>> {
     known(s, id)?;
+    if !arm {
+        take_out(s, who, id, "operator: disarm").await?;
+    }
     s.link.arm(id, arm).await?;
     operator_event(s, who, id, if arm { "arm" } else { "disarm" }, None);
     Ok(Json(known(s, id)?))
@@ -202,6 +220,7 @@ async fn vessel_goto(
     if !(speed.is_finite() && (0.0..=20.0).contains(&speed)) {
         return Err(ApiError::invalid("speed_mps must be in [0, 20]"));
     }
+    take_out(&s, &who, id, "operator: go-to").await?;
     s.link.reposition(id, p, speed).await?;
     let detail = json!({"lat": g.lat, "lon": g.lon, "speed_mps": speed});
     operator_event(&s, &who, id, "goto", Some(detail));

@@ -35,6 +35,9 @@ pub enum Cmd {
     Abort(Answer),
     /// An operator put this boat back in the mission (it was engaged).
     Rejoin(u8, Answer),
+    /// An operator took this boat out (go-to, HOLD, RTL, a low battery):
+    /// no more setpoints to it until it is rejoined.
+    TakeOut(u8, String, Answer),
 }
 
 /// What a loop talks to.
@@ -137,6 +140,7 @@ impl Control {
                         Cmd::Pause(reply) => (reply, self.pause().await),
                         Cmd::Resume(reply) => (reply, self.resume().await),
                         Cmd::Rejoin(sysid, reply) => (reply, self.rejoin(sysid)),
+                        Cmd::TakeOut(sysid, why, reply) => (reply, self.take_out(sysid, why)),
                         Cmd::Abort(reply) => { let _ = reply.send(Ok(())); break End::Aborted; }
                     };
                     // the answer shows the state the command left
@@ -249,6 +253,31 @@ impl Control {
         };
         if self.run.rejoin(i) {
             self.publish(Some(sysid), MissionEvent::VesselRejoined {}, self.run.t);
+        }
+        Ok(())
+    }
+
+    /// Takes a boat out of the mission for an operator's command; the
+    /// planner re-allocates its work among the rest at the next tick.
+    fn take_out(&mut self, sysid: u8, why: String) -> Result<(), MissionError> {
+        let Some(i) = self.run.index(sysid) else {
+            return Err(MissionError::Conflict(format!(
+                "vessel {sysid} is not in mission {}",
+                self.id
+            )));
+        };
+        if self.run.released[i].is_none() {
+            let mode = self
+                .deps
+                .fleet
+                .view(sysid)
+                .and_then(|v| rover::name(v.mode));
+            self.run.released[i] = Some(why.clone());
+            let event = MissionEvent::VesselReleased {
+                reason: why,
+                mode: mode.map(str::to_string),
+            };
+            self.publish(Some(sysid), event, self.run.t);
         }
         Ok(())
     }

@@ -86,6 +86,13 @@ pub enum MissionEvent {
         #[serde(skip_serializing_if = "Vec::is_empty")]
         refused: Vec<String>,
     },
+    /// A boat's battery is at or under the alarm level (once per crossing).
+    BatteryLow {
+        remaining_pct: i8,
+        threshold_pct: f64,
+        /// Taken out of its mission and sent home (`--battery-rtl`).
+        sent_home: bool,
+    },
     /// A command to a boat failed.
     Error {
         action: String,

@@ -573,6 +573,9 @@ impl Missions {
     }
 }
 
+#[path = "manager_operator.rs"]
+mod operator;
+
 #[cfg(test)]
 #[path = "manager_tests.rs"]
 mod tests;

@@ -11,6 +11,7 @@
 //! - [`metrics`], [`live`], [`snapshot`]: run metrics and report, what live
 //!   viewers see, stored maps and the coverage views made from them.
 
+pub mod battery;
 pub mod control;
 pub mod engage;
 pub mod events;

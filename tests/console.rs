@@ -1,0 +1,371 @@
+//! What the operator console asks of the server (issue "The operator
+//! console"): a go-to, HOLD or RTL takes a boat out of its mission until
+//! the operator rejoins it (nothing acknowledged is then undone); "stop
+//! all" holds every boat and pauses the mission; a low battery is an event
+//! and, when asked, sends the boat home; coverage downloads that GIS
+//! software places (checked with GDAL's own gdalinfo); an MBTiles file
+//! served as the map's background.
+
+mod common;
+
+use std::net::SocketAddr;
+use std::time::Duration;
+
+use common::*;
+use serde_json::{Value, json};
+use usv_gcs::app::App;
+use usv_gcs::geo::LatLon;
+use usv_gcs::link::rover;
+use usv_gcs::sim::{SimConfig, SimFleet};
+
+const K: f64 = 10.0;
+
+async fn events(http: SocketAddr, id: i64) -> Vec<Value> {
+    get(http, &format!("/api/v1/missions/{id}/events?limit=5000"))
+        .await
+        .json()
+        .as_array()
+        .unwrap()
+        .clone()
+}
+
+fn square(side: f64) -> Value {
+    json!({"name": "square", "origin": {"lat": 22.5, "lon": 113.9},
+        "area": {"type": "rectangle", "initial": side, "final": side, "growth": 0}})
+}
+
+async fn running(srv: &Server, n: usize, side: f64) -> (SimFleet, i64) {
+    let http = srv.app.http_addr;
+    let sim = boats(&srv.app, n, K).await;
+    ready(&srv.app, n).await;
+    let id = create_mission(http, &square(side)).await;
+    start_mission(http, id).await;
+    let missions = srv.app.missions.clone();
+    wait_for("mission time past 2 s", 20.0, || {
+        missions.status(id).is_some_and(|s| s.mission_time > 2.0)
+    })
+    .await;
+    (sim, id)
+}
+
+fn metres(a: LatLon, b: LatLon) -> f64 {
+    let (e, n) = usv_gcs::geo::LocalFrame::new(a).to_local(b);
+    e.hypot(n)
+}
+
+/// The issue's reproduction: a go-to during a mission was acknowledged and
+/// 5 s later the mission's setpoints had taken the boat back. Now it
+/// leaves the mission (status and an event), gets there, and only a rejoin
+/// brings the mission's setpoints back.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_goto_takes_the_boat_out_of_its_mission_until_rejoined() {
+    let srv = server(K).await;
+    let http = srv.app.http_addr;
+    let (sim, id) = running(&srv, 3, 60.0).await;
+    let b2 = sim.boat(2).unwrap().clone();
+    let here = b2.position();
+    let there = usv_gcs::geo::LocalFrame::new(here).to_global(-25.0, -25.0);
+    let r = post(
+        http,
+        "/api/v1/vessels/2/goto",
+        &json!({"lat": there.lat, "lon": there.lon}),
+    )
+    .await;
+    assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
+    let st = srv.app.missions.status(id).unwrap();
+    let why = st.vessels[1].released.clone();
+    assert_eq!(why.as_deref(), Some("operator: go-to"), "{:?}", st.vessels);
+    let ev = events(http, id).await;
+    assert!(
+        ev.iter().any(|e| e["kind"] == "vessel_released"
+            && e["sysid"] == 2
+            && e["detail"]["reason"] == "operator: go-to"),
+        "{ev:?}"
+    );
+    // no mission setpoint after the go-to; the boat gets to the point
+    let before = b2.with(|b| b.setpoints_received);
+    wait_for("boat 2 at its go-to point", 30.0, || {
+        metres(b2.position(), there) < 4.0
+    })
+    .await;
+    assert_eq!(b2.with(|b| b.setpoints_received), before);
+    assert_eq!(b2.mode(), rover::GUIDED);
+    // the other two go on with the mission
+    let b1 = sim.boat(1).unwrap().clone();
+    let other = b1.with(|b| b.setpoints_received);
+    wait_for("boat 1 still driven", 10.0, || {
+        b1.with(|b| b.setpoints_received) > other + 5
+    })
+    .await;
+    // HOLD on a boat in the mission takes it out too, with its reason
+    let r = post(http, "/api/v1/vessels/3/mode", &json!({"mode": "HOLD"})).await;
+    assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
+    let st = srv.app.missions.status(id).unwrap();
+    assert_eq!(st.vessels[2].released.as_deref(), Some("operator: HOLD"));
+    // the operator puts boat 2 back
+    let r = post(
+        http,
+        &format!("/api/v1/missions/{id}/vessels/2/rejoin"),
+        &json!({}),
+    )
+    .await;
+    assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
+    wait_for("boat 2 driven again", 10.0, || {
+        b2.with(|b| b.setpoints_received) > before + 5
+    })
+    .await;
+    srv.app.stop().await;
+}
+
+/// "Stop all": every boat HOLDs, the mission pauses; a resume drives them
+/// on (they never left the mission). "RTL all" sends every boat home and
+/// takes it out.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn stop_all_holds_every_boat_and_pauses_and_rtl_all_sends_them_home() {
+    let srv = server(K).await;
+    let http = srv.app.http_addr;
+    let (sim, id) = running(&srv, 3, 60.0).await;
+    let r = post(http, "/api/v1/fleet/stop", &json!({})).await;
+    assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
+    let out = r.json();
+    assert_eq!(out["paused"], json!([id]), "{out}");
+    assert_eq!(out["done"], json!([1, 2, 3]), "{out}");
+    for i in 1..=3 {
+        assert_eq!(sim.boat(i).unwrap().mode(), rover::HOLD);
+    }
+    let st = srv.app.missions.status(id).unwrap();
+    assert_eq!(st.state, usv_gcs::vocab::MissionState::Paused);
+    assert!(st.vessels.iter().all(|v| v.released.is_none()));
+    let r = post(http, &format!("/api/v1/missions/{id}/resume"), &json!({})).await;
+    assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
+    for i in 1..=3 {
+        assert_eq!(sim.boat(i).unwrap().mode(), rover::GUIDED);
+    }
+    let r = post(http, "/api/v1/fleet/rtl", &json!({})).await;
+    assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
+    for i in 1..=3 {
+        assert_eq!(sim.boat(i).unwrap().mode(), rover::RTL);
+    }
+    let st = srv.app.missions.status(id).unwrap();
+    assert!(
+        st.vessels
+            .iter()
+            .all(|v| v.released.as_deref() == Some("operator: RTL all")),
+        "{:?}",
+        st.vessels
+    );
+    srv.app.stop().await;
+}
+
+/// A boat whose battery runs low is an event in its mission, once; with
+/// `battery_rtl` it is taken out and sent home while the others go on.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_low_battery_is_an_event_and_sends_the_boat_home_when_asked() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = config(dir.path().join("t.db"), "127.0.0.1:0".parse().unwrap(), K);
+    cfg.battery.low_pct = 60.0;
+    cfg.battery.rtl = true;
+    let app = App::start(cfg).await.unwrap();
+    let http = app.http_addr;
+    let mut sc = SimConfig::new(1, app.mavlink_addr.unwrap());
+    sc.speedup = K;
+    // a small battery: 20 A at full throttle empties 40 mAh in about 7 s
+    sc.params.push(("BATT_CAPACITY".into(), 40.0));
+    let _low = SimFleet::spawn(sc).await.unwrap();
+    let mut sc = SimConfig::new(1, app.mavlink_addr.unwrap());
+    sc.speedup = K;
+    sc.first_sysid = 2;
+    let _ok = SimFleet::spawn(sc).await.unwrap();
+    ready(&app, 2).await;
+    let id = create_mission(http, &square(60.0)).await;
+    start_mission(http, id).await;
+    let mut found = Vec::new();
+    for _ in 0..400 {
+        found = events(http, id)
+            .await
+            .into_iter()
+            .filter(|e| e["kind"] == "battery_low")
+            .collect();
+        if !found.is_empty() {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    assert_eq!(found.len(), 1, "{found:?}");
+    assert_eq!(found[0]["sysid"], 1);
+    assert_eq!(found[0]["detail"]["sent_home"], true, "{found:?}");
+    let link = app.link.clone();
+    wait_for("boat 1 in RTL", 5.0, || {
+        link.vehicle(1).is_some_and(|v| v.mode == rover::RTL)
+    })
+    .await;
+    let st = app.missions.status(id).unwrap();
+    assert!(
+        st.vessels[0]
+            .released
+            .as_deref()
+            .unwrap()
+            .starts_with("battery low")
+    );
+    assert!(st.vessels[1].released.is_none());
+    // once per crossing: still one event a while later
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    let n = events(http, id)
+        .await
+        .iter()
+        .filter(|e| e["kind"] == "battery_low")
+        .count();
+    assert_eq!(n, 1);
+    app.stop().await;
+}
+
+/// The coverage as a GeoTIFF that GDAL reads as WGS 84 with the area's
+/// corners where they are, and the covered cells as GeoJSON polygons.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn coverage_downloads_are_placed_by_gis_software() {
+    let srv = server(K).await;
+    let http = srv.app.http_addr;
+    let (_sim, id) = running(&srv, 3, 40.0).await;
+    let missions = srv.app.missions.clone();
+    wait_for("some coverage", 20.0, || {
+        missions
+            .status(id)
+            .is_some_and(|s| s.coverage.of_final > 0.1)
+    })
+    .await;
+    let r = post(http, &format!("/api/v1/missions/{id}/abort"), &json!({})).await;
+    assert_eq!(r.status, 200);
+    let cells = get(http, &format!("/api/v1/missions/{id}/coverage.geojson")).await;
+    assert_eq!(cells.status, 200);
+    assert_eq!(cells.header("content-type"), Some("application/geo+json"));
+    let fc = cells.json();
+    let features = fc["features"].as_array().unwrap();
+    assert!(!features.is_empty());
+    for f in features {
+        for c in f["geometry"]["coordinates"][0].as_array().unwrap() {
+            let p = LatLon::new(c[1].as_f64().unwrap(), c[0].as_f64().unwrap());
+            // every covered cell is inside the 40 m square (its grid's margin aside)
+            assert!(metres(LatLon::new(22.5, 113.9), p) < 40.0, "{c}");
+        }
+    }
+    let rle = get(http, &format!("/api/v1/missions/{id}/coverage"))
+        .await
+        .json();
+    let tif = get(http, &format!("/api/v1/missions/{id}/coverage.tif")).await;
+    assert_eq!(tif.status, 200);
+    assert_eq!(tif.header("content-type"), Some("image/tiff"));
+    let path = srv.dir.path().join("coverage.tif");
+    std::fs::write(&path, &tif.body).unwrap();
+    let Some(info) = gdalinfo(&path) else {
+        srv.app.stop().await;
+        return;
+    };
+    let size = &info["size"];
+    assert_eq!(size[0], rle["nx"], "{info}");
+    assert_eq!(size[1], rle["ny"], "{info}");
+    let wkt = info["coordinateSystem"]["wkt"].as_str().unwrap_or_default();
+    assert!(wkt.contains("WGS 84") && wkt.contains("4326"), "{wkt}");
+    assert_eq!(info["bands"].as_array().unwrap().len(), 4);
+    // the corners as GDAL computes them, against the grid's own
+    let frame = usv_gcs::geo::LocalFrame::new(LatLon::new(22.5, 113.9));
+    let (x0, y0) = (rle["x0_m"].as_f64().unwrap(), rle["y0_m"].as_f64().unwrap());
+    let cell = rle["cell_m"].as_f64().unwrap();
+    let (nx, ny) = (rle["nx"].as_f64().unwrap(), rle["ny"].as_f64().unwrap());
+    for (name, x, y) in [
+        ("upperLeft", x0, y0 + ny * cell),
+        ("lowerRight", x0 + nx * cell, y0),
+    ] {
+        let c = &info["cornerCoordinates"][name];
+        let gdal = LatLon::new(c[1].as_f64().unwrap(), c[0].as_f64().unwrap());
+        let ours = frame.to_global(x, y);
+        assert!(metres(ours, gdal) < 0.05, "{name}: {c} vs {ours:?}");
+    }
+    srv.app.stop().await;
+}
+
+/// `gdalinfo -json` of a file, or None when GDAL is not installed (and the
+/// test run does not require it: `tests/run` installs gdal-bin).
+fn gdalinfo(path: &std::path::Path) -> Option<Value> {
+    match std::process::Command::new("gdalinfo")
+        .arg("-json")
+        .arg(path)
+        .output()
+    {
+        Ok(o) => {
+            assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+            Some(serde_json::from_slice(&o.stdout).unwrap())
+        }
+        Err(e) => {
+            assert!(
+                std::env::var_os("USV_GCS_REQUIRE_PEERS").is_none(),
+                "gdalinfo: {e} (tests/run installs gdal-bin)"
+            );
+            eprintln!("skipped: gdalinfo not installed");
+            None
+        }
+    }
+}
+
+/// An MBTiles file (made here, as the README's recipe makes one) is the
+/// map's background: `/api/v1/map` names it, `/tiles/{z}/{x}/{y}` serves
+/// its tiles north-up (MBTiles rows count from the south), and what it
+/// lacks or cannot be is a 404.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_mbtiles_file_is_the_maps_background() {
+    use sqlx::Connection;
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("lake.mbtiles");
+    let opts = sqlx::sqlite::SqliteConnectOptions::new()
+        .filename(&file)
+        .create_if_missing(true);
+    let mut db = sqlx::SqliteConnection::connect_with(&opts).await.unwrap();
+    for q in [
+        "CREATE TABLE metadata (name TEXT, value TEXT)",
+        "CREATE TABLE tiles (zoom_level INTEGER, tile_column INTEGER, tile_row INTEGER, tile_data BLOB)",
+        "INSERT INTO metadata VALUES ('format', 'png'), ('minzoom', '1'), ('maxzoom', '3'), ('bounds', '113.8,22.4,114.0,22.6'), ('attribution', '© test')",
+    ] {
+        sqlx::query(q).execute(&mut db).await.unwrap();
+    }
+    // z 1, the north-west tile: x 0, y 0 — row 1 counted from the south
+    sqlx::query("INSERT INTO tiles VALUES (1, 0, 1, ?)")
+        .bind(&b"\x89PNG north-west"[..])
+        .execute(&mut db)
+        .await
+        .unwrap();
+    db.close().await.unwrap();
+    let mut cfg = config(dir.path().join("t.db"), "127.0.0.1:0".parse().unwrap(), K);
+    cfg.tiles = Some(
+        usv_gcs::api::tiles::TileSource::parse(file.to_str().unwrap(), String::new()).unwrap(),
+    );
+    let app = App::start(cfg).await.unwrap();
+    let http = app.http_addr;
+    let map = get(http, "/api/v1/map").await.json();
+    assert_eq!(map["tiles"], "/tiles/{z}/{x}/{y}", "{map}");
+    assert_eq!(map["attribution"], "© test");
+    assert_eq!(map["min_zoom"], 1);
+    assert_eq!(map["max_zoom"], 3);
+    assert_eq!(map["bounds"], json!([113.8, 22.4, 114.0, 22.6]));
+    // the tile route carries no token, as an <img> cannot
+    let t = request_as(http, "GET", "/tiles/1/0/0.png", None, None).await;
+    assert_eq!(t.status, 200);
+    assert_eq!(t.header("content-type"), Some("image/png"));
+    assert_eq!(t.body, b"\x89PNG north-west");
+    for missing in [
+        "/tiles/1/0/1",
+        "/tiles/1/2/0",
+        "/tiles/30/0/0",
+        "/tiles/99999999999/0/0",
+        "/tiles/a/b/c",
+        "/tiles/-1/0/0",
+    ] {
+        let r = request_as(http, "GET", missing, None, None).await;
+        assert_eq!(r.status, 404, "{missing}");
+    }
+    app.stop().await;
+    // a missing file or a database without tiles is refused at the start
+    let mut cfg = config(dir.path().join("t2.db"), "127.0.0.1:0".parse().unwrap(), K);
+    cfg.tiles = Some(
+        usv_gcs::api::tiles::TileSource::parse("/nonexistent/x.mbtiles", String::new()).unwrap(),
+    );
+    assert!(App::start(cfg).await.is_err());
+}
