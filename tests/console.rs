@@ -248,6 +248,7 @@ async fn coverage_downloads_are_placed_by_gis_software() {
             assert!(metres(LatLon::new(22.5, 113.9), p) < 40.0, "{c}");
         }
     }
+    after_the_end(http, id).await;
     let rle = get(http, &format!("/api/v1/missions/{id}/coverage"))
         .await
         .json();
@@ -368,4 +369,149 @@ async fn an_mbtiles_file_is_the_maps_background() {
         usv_gcs::api::tiles::TileSource::parse("/nonexistent/x.mbtiles", String::new()).unwrap(),
     );
     assert!(App::start(cfg).await.is_err());
+}
+
+/// Before a start: the draft rehearsed from where the boats are (the
+/// planner headless, a few runs, the lawnmower beside it); a draft whose
+/// area is far from the boats is refused naming them, as its start would
+/// be; a running mission is not rehearsed.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_draft_is_rehearsed_from_where_its_boats_are() {
+    let srv = server(K).await;
+    let http = srv.app.http_addr;
+    let _sim = boats(&srv.app, 3, K).await;
+    ready(&srv.app, 3).await;
+    let id = create_mission(http, &growing_spec("rehearsed")).await;
+    let r = post(http, &format!("/api/v1/missions/{id}/estimate"), &json!({})).await;
+    assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
+    let e = r.json();
+    assert_eq!(e["boats"], json!([1, 2, 3]), "{e}");
+    let plan = &e["plan"];
+    assert_eq!(plan["completed"], 3, "{plan}");
+    let t99 = plan["t99_s"]["median"].as_f64().unwrap();
+    assert!(t99 > 20.0 && t99 < 600.0, "{t99}");
+    assert!(plan["t99_s"]["min"].as_f64().unwrap() <= t99);
+    assert_eq!(plan["path_m"].as_array().unwrap().len(), 3);
+    let curve = plan["curve"].as_array().unwrap();
+    // a sample each whole second up to the median run's end
+    assert!(curve.len() as f64 >= t99.floor(), "{plan}");
+    assert!(curve.last().unwrap().as_f64().unwrap() >= 95.0, "{plan}");
+    assert_eq!(e["lawnmower"]["method"], "lawnmower", "{e}");
+    assert!(e["lawnmower"]["t99_s"]["median"].as_f64().is_some());
+    // nothing was started or stored by it
+    let m = get(http, &format!("/api/v1/missions/{id}")).await.json();
+    assert_eq!(m["state"], "draft");
+    // an area 40 km from the boats: refused, naming every boat
+    let mut far = growing_spec("far away");
+    far["origin"] = json!({"lat": 22.86, "lon": 113.9});
+    let far_id = create_mission(http, &far).await;
+    let r = post(
+        http,
+        &format!("/api/v1/missions/{far_id}/estimate"),
+        &json!({}),
+    )
+    .await;
+    assert_eq!(r.status, 409);
+    let msg = r.error_message();
+    assert!(
+        msg.contains("vessel 1 is 3") && msg.contains("vessel 3"),
+        "{msg}"
+    );
+    start_mission(http, id).await;
+    let r = post(http, &format!("/api/v1/missions/{id}/estimate"), &json!({})).await;
+    assert_eq!(r.status, 409);
+    srv.app.stop().await;
+}
+
+/// An ended mission stays viewable (its replay: area, cells in cover order
+/// with their times, every boat's track), can be archived out of the list
+/// and back, and deleted with all it recorded.
+async fn after_the_end(http: SocketAddr, id: i64) {
+    let r = get(http, &format!("/api/v1/missions/{id}/replay")).await;
+    assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
+    let rp = r.json();
+    assert_eq!(rp["meta"]["id"], id);
+    assert_eq!(rp["state"], "aborted");
+    let times: Vec<f64> = rp["times"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t.as_f64().unwrap())
+        .collect();
+    assert!(!times.is_empty());
+    assert!(
+        times.windows(2).all(|w| w[0] <= w[1]),
+        "cells in the order they were covered"
+    );
+    assert_eq!(rp["cells"].as_array().unwrap().len(), times.len());
+    let tracks = rp["tracks"].as_array().unwrap();
+    assert_eq!(tracks.len(), 3, "{tracks:?}");
+    for t in tracks {
+        assert!(t["t"].as_array().unwrap().len() >= 2, "{t}");
+        assert_eq!(
+            t["t"].as_array().unwrap().len(),
+            t["lat"].as_array().unwrap().len()
+        );
+    }
+    let listed = |v: &Value| v.as_array().unwrap().iter().any(|m| m["id"] == id);
+    let r = post(http, &format!("/api/v1/missions/{id}/archive"), &json!({})).await;
+    assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
+    assert!(r.json()["archived_ms"].is_i64());
+    assert!(!listed(&get(http, "/api/v1/missions").await.json()));
+    assert!(listed(
+        &get(http, "/api/v1/missions?archived=true").await.json()
+    ));
+    let r = post(
+        http,
+        &format!("/api/v1/missions/{id}/unarchive"),
+        &json!({}),
+    )
+    .await;
+    assert_eq!(r.status, 200);
+    assert!(listed(&get(http, "/api/v1/missions").await.json()));
+}
+
+/// Deleting: a running mission refuses; an ended one goes with its
+/// events; a draft can be deleted as before.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_ended_mission_is_deleted_with_what_it_recorded_a_running_one_is_not() {
+    let srv = server(K).await;
+    let http = srv.app.http_addr;
+    let (_sim, id) = running(&srv, 2, 40.0).await;
+    let r = request(http, "DELETE", &format!("/api/v1/missions/{id}"), None).await;
+    assert_eq!(r.status, 409, "{}", String::from_utf8_lossy(&r.body));
+    let r = post(http, &format!("/api/v1/missions/{id}/archive"), &json!({})).await;
+    assert_eq!(r.status, 409, "a running mission is not archived");
+    let r = post(http, &format!("/api/v1/missions/{id}/abort"), &json!({})).await;
+    assert_eq!(r.status, 200);
+    assert!(!events(http, id).await.is_empty());
+    let r = request(http, "DELETE", &format!("/api/v1/missions/{id}"), None).await;
+    assert_eq!(r.status, 204, "{}", String::from_utf8_lossy(&r.body));
+    assert_eq!(
+        get(http, &format!("/api/v1/missions/{id}")).await.status,
+        404
+    );
+    assert_eq!(
+        get(http, &format!("/api/v1/missions/{id}/events"))
+            .await
+            .status,
+        404
+    );
+    srv.app.stop().await;
+    // nothing of it is left in the file
+    let db = sqlx::SqlitePool::connect(&format!(
+        "sqlite://{}",
+        srv.dir.path().join("test.db").display()
+    ))
+    .await
+    .unwrap();
+    for table in ["events", "runs"] {
+        let q = format!("SELECT COUNT(*) FROM {table} WHERE mission_id = ?");
+        let rows: i64 = sqlx::query_scalar(&q)
+            .bind(id)
+            .fetch_one(&db)
+            .await
+            .unwrap();
+        assert_eq!(rows, 0, "{table}");
+    }
 }

@@ -59,6 +59,9 @@ pub struct MissionView {
     pub error: Option<String>,
     pub created_ms: i64,
     pub updated_ms: i64,
+    /// When an operator archived it (absent: not archived).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub archived_ms: Option<i64>,
     pub method: Option<Method>,
     /// Running or paused: the loop's status now.
     pub status: Option<MissionStatus>,
@@ -102,6 +105,7 @@ pub(crate) async fn mission_view(
         error: row.error.clone(),
         created_ms: row.created_ms,
         updated_ms: row.updated_ms,
+        archived_ms: row.archived_ms,
         method: spec
             .get("method")
             .and_then(|m| serde_json::from_value(m.clone()).ok()),
@@ -156,13 +160,26 @@ pub(crate) async fn mission_view(
     Ok(v)
 }
 
-/// Every mission with its state.
-#[utoipa::path(get, path = "/missions", tag = "missions",
+/// Which missions a list shows.
+#[derive(Deserialize, IntoParams)]
+#[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
+pub struct ListQuery {
+    /// Also the archived ones (default: left out).
+    #[serde(default)]
+    archived: bool,
+}
+
+/// Every mission with its state (archived ones only when asked).
+#[utoipa::path(get, path = "/missions", tag = "missions", params(ListQuery),
     responses((status = 200, body = Vec<MissionView>)))]
-async fn missions(State(s): S) -> ApiResult<Json<Vec<MissionView>>> {
+async fn missions(State(s): S, Q(q): Q<ListQuery>) -> ApiResult<Json<Vec<MissionView>>> {
     let rows = s.store.missions().await?;
     let mut out = Vec::with_capacity(rows.len());
-    for r in &rows {
+    for r in rows
+        .iter()
+        .filter(|r| q.archived || r.archived_ms.is_none())
+    {
         out.push(mission_view(&s, r, false).await?);
     }
     Ok(Json(out))
@@ -283,20 +300,26 @@ async fn update_mission(
     Ok(Json(mission_view(&s, &row, true).await?))
 }
 
-/// Delete a draft.
+/// Delete a draft, or an ended mission with all it recorded (runs,
+/// snapshots, tracks, events).
 #[utoipa::path(delete, path = "/missions/{id}", tag = "missions",
     params(("id" = i64, Path, description = "mission id")),
     responses((status = 204, description = "deleted"), (status = 404, body = ErrorBody),
         (status = 409, body = ErrorBody)))]
 async fn delete_mission(State(s): S, who: Who, MissionId(id): MissionId) -> ApiResult<StatusCode> {
     let row = mission_row(&s, id).await?;
-    if row.state != MissionState::Draft || !s.store.delete_draft(id).await? {
+    let deleted = match row.state {
+        MissionState::Draft => s.store.delete_draft(id).await?,
+        st if st.is_terminal() => s.store.delete_ended(id).await?,
+        _ => false,
+    };
+    if !deleted {
         return Err(ApiError::conflict(format!(
-            "mission {id} is {}, only a draft can be deleted",
+            "mission {id} is {}: only a draft or an ended mission can be deleted",
             row.state
         )));
     }
-    tracing::info!(who = %who, mission = id, "draft deleted");
+    tracing::info!(who = %who, mission = id, state = %row.state, "mission deleted");
     s.missions
         .bus()
         .announce(Published::mission(id, MissionEvent::Deleted));

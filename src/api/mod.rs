@@ -16,8 +16,10 @@ pub mod extract;
 pub mod fleet;
 pub mod guard;
 pub mod heavy;
+pub mod history;
 pub mod metrics;
 pub mod missions;
+pub mod plan;
 mod raster;
 mod render;
 pub mod results;
@@ -165,6 +167,8 @@ fn api() -> (Router<Arc<AppState>>, utoipa::openapi::OpenApi) {
         .merge(fleet::router())
         .merge(tiles::router())
         .merge(missions::router())
+        .merge(plan::router())
+        .merge(history::router())
         .merge(results::router())
         .routes(routes!(ws::client::ws))
         .split_for_parts()

@@ -40,9 +40,9 @@ pub fn router() -> OpenApiRouter<Arc<AppState>> {
 }
 
 /// The body of a heavy answer, made once off the async workers.
-type Rendered = (&'static str, Vec<u8>);
+pub(super) type Rendered = (&'static str, Vec<u8>);
 
-fn rendered(r: Arc<Rendered>) -> Response {
+pub(super) fn rendered(r: Arc<Rendered>) -> Response {
     (
         [(header::CONTENT_TYPE, HeaderValue::from_static(r.0))],
         Bytes::from(r.1.clone()),

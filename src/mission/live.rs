@@ -2,6 +2,7 @@
 //! `watch`), the cells as they are covered (an append-only log viewers read
 //! from an offset), and the fixed facts they need once.
 
+use crate::planner::grid::GridGeom;
 use std::sync::{Arc, RwLock};
 
 use serde::Serialize;
@@ -85,6 +86,31 @@ pub struct LiveMeta {
     /// The boundary of navigable water (the water less the shore margin),
     /// closed `[lon, lat]` rings.
     pub navigable: Vec<Vec<[f64; 2]>>,
+}
+
+impl LiveMeta {
+    /// What a viewer needs of a mission planned on `geom`.
+    pub fn of(id: i64, resolved: &super::spec::Resolved, geom: GridGeom) -> LiveMeta {
+        let method = resolved.spec.method;
+        LiveMeta {
+            id,
+            name: resolved.spec.name.clone(),
+            origin: resolved.frame.origin,
+            nx: geom.nx,
+            ny: geom.ny,
+            cell_m: geom.cell,
+            x0_m: geom.x0,
+            y0_m: geom.y0,
+            outline: resolved.outline(),
+            d_c_m: resolved.cfg.d_c,
+            d_s_m: resolved.cfg.d_s,
+            method,
+            safety: resolved.cfg.safety.unwrap_or(method.safety_by_default()),
+            completion: resolved.cfg.completion,
+            keep_out: resolved.keep_out_outlines(),
+            navigable: resolved.navigable_outlines(),
+        }
+    }
 }
 
 /// One active mission as a viewer sees it.

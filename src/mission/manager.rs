@@ -294,24 +294,7 @@ impl Missions {
         from: Restored,
     ) {
         let geom = planner.area().geom;
-        let meta = LiveMeta {
-            id,
-            name: resolved.spec.name.clone(),
-            origin: resolved.frame.origin,
-            nx: geom.nx,
-            ny: geom.ny,
-            cell_m: geom.cell,
-            x0_m: geom.x0,
-            y0_m: geom.y0,
-            outline: resolved.outline(),
-            d_c_m: resolved.cfg.d_c,
-            d_s_m: resolved.cfg.d_s,
-            method: resolved.spec.method,
-            safety: planner.safety(),
-            completion: resolved.cfg.completion,
-            keep_out: resolved.keep_out_outlines(),
-            navigable: resolved.navigable_outlines(),
-        };
+        let meta = LiveMeta::of(id, &resolved, geom);
         let shared = Arc::new(resolved.clone());
         let log = match &from.cover_time {
             Some(ct) => LiveLog::from_cover_times(ct, from.confidence.as_deref()),

@@ -49,4 +49,16 @@ impl Missions {
         ids.sort_unstable();
         ids.first().copied()
     }
+
+    /// The boats a start of `spec` would take now, with their positions.
+    pub fn start_positions(
+        &self,
+        spec: &crate::mission::spec::MissionSpec,
+    ) -> Result<Vec<(u8, crate::geo::LatLon)>, MissionError> {
+        let ids = crate::mission::engage::fleet_for(self.fleet(), &self.claimed(), spec)?;
+        Ok(ids
+            .into_iter()
+            .filter_map(|s| Some((s, self.fleet().view(s)?.position?)))
+            .collect())
+    }
 }

@@ -43,6 +43,7 @@ pub use crate::mission::metrics::OPENING_FROM_S;
 pub use truth::Honesty;
 use truth::Truth;
 
+pub mod estimate;
 mod truth;
 
 /// One headless run.
@@ -198,6 +199,10 @@ pub struct RunResult {
     /// Coverage of the current area, percent, at every whole second.
     #[serde(skip)]
     pub coverage_curve: Vec<f32>,
+    /// Coverage of the final area, percent, at every whole second (as the
+    /// live mission's chart shows it).
+    #[serde(skip)]
+    pub final_curve: Vec<f32>,
     /// Cells of the final area's outermost ring (those that arrive last),
     /// and when they arrive, s: for the last-ring bound of BEYOND.md.
     #[serde(skip)]
@@ -297,6 +302,7 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
     let mut trace = Vec::new();
     let mut points = Vec::with_capacity(n);
     let mut curve = Vec::new();
+    let mut final_curve = Vec::new();
     let mut t = 0.0;
     let per_second = (1.0 / cfg.dt).round().max(1.0) as u64;
     let max_ticks = (spec.max_time / cfg.dt).ceil() as u64;
@@ -321,6 +327,7 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
         }
         if k % per_second == 0 {
             curve.push((cov.current * 100.0) as f32);
+            final_curve.push((cov.of_final * 100.0) as f32);
         }
         let complete = planner.complete();
         milestones.observe(t, cov.current, complete);
@@ -398,6 +405,7 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
         growth_end: planner.area().growth_end(),
         init,
         coverage_curve: curve,
+        final_curve,
         last_ring: last_ring(planner.area()),
         outside_water: water.map(|_| OutsideWater {
             share: outside_ticks as f64 / vessel_ticks.max(1) as f64,

@@ -41,6 +41,7 @@ impl Store {
             error: None,
             created_ms: now,
             updated_ms: now,
+            archived_ms: None,
         })
     }
 
@@ -65,6 +66,33 @@ impl Store {
             .bind(id)
             .execute(&self.pool)
             .await?;
+        Ok(r.rows_affected() == 1)
+    }
+
+    /// Deletes an ended mission (completed, aborted or failed) with all it
+    /// recorded (runs, snapshots, tracks and events go with it); whether
+    /// it did.
+    pub async fn delete_ended(&self, id: i64) -> Result<bool, StoreError> {
+        self.flush().await?;
+        let r = sqlx::query(
+            "DELETE FROM missions WHERE id = ? AND state IN ('completed', 'aborted', 'failed')",
+        )
+        .bind(id)
+        .execute(&self.pool)
+        .await?;
+        Ok(r.rows_affected() == 1)
+    }
+
+    /// Archives (or with `false` restores) an ended mission; whether it did.
+    pub async fn archive(&self, id: i64, archived: bool) -> Result<bool, StoreError> {
+        let at = archived.then(now_ms);
+        let r = sqlx::query(
+            "UPDATE missions SET archived_ms = ? WHERE id = ? AND state IN ('completed', 'aborted', 'failed')",
+        )
+        .bind(at)
+        .bind(id)
+        .execute(&self.pool)
+        .await?;
         Ok(r.rows_affected() == 1)
     }
 
@@ -100,6 +128,7 @@ impl Store {
             error: r.get("error"),
             created_ms: r.get("created_ms"),
             updated_ms: r.get("updated_ms"),
+            archived_ms: r.get("archived_ms"),
         }
     }
 

@@ -13,6 +13,8 @@ pub struct MissionRow {
     pub error: Option<String>,
     pub created_ms: i64,
     pub updated_ms: i64,
+    /// When an operator archived it (None: not archived).
+    pub archived_ms: Option<i64>,
 }
 
 #[derive(Clone, Debug, Serialize)]

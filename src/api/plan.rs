@@ -1,0 +1,50 @@
+//! Planning before a start: the rehearsal estimate of a draft.
+
+use std::sync::Arc;
+
+use axum::Json;
+use axum::extract::State;
+use utoipa_axum::router::OpenApiRouter;
+use utoipa_axum::routes;
+
+use super::AppState;
+use super::error::{ApiError, ApiResult, ErrorBody};
+use super::extract::MissionId;
+use super::missions::mission_row;
+use crate::mission::spec_of;
+use crate::simulate::estimate::{Estimate, estimate};
+use crate::vocab::MissionState;
+
+type S = State<Arc<AppState>>;
+
+pub fn router() -> OpenApiRouter<Arc<AppState>> {
+    OpenApiRouter::new().routes(routes!(estimate_mission))
+}
+
+/// Rehearse a draft from where its boats are now: the same planner run
+/// headless a few times, with the expected time to 99 %, each boat's path
+/// and the coverage curve, the lawnmower's beside it; refused (409) as a
+/// start would be when a boat is too far from the area.
+#[utoipa::path(post, path = "/missions/{id}/estimate", tag = "missions",
+    params(("id" = i64, Path, description = "mission id")),
+    responses((status = 200, body = Estimate), (status = 404, body = ErrorBody),
+        (status = 409, body = ErrorBody)))]
+async fn estimate_mission(State(s): S, MissionId(id): MissionId) -> ApiResult<Json<Estimate>> {
+    let row = mission_row(&s, id).await?;
+    if row.state != MissionState::Draft {
+        return Err(ApiError::conflict(format!(
+            "mission {id} is {}: only a draft is rehearsed",
+            row.state
+        )));
+    }
+    let spec = spec_of(&row.spec)?;
+    let resolved = spec.resolve()?;
+    let boats = s.missions.start_positions(&spec)?;
+    let out = s
+        .heavy
+        .run(None, async { Ok(()) }, move |()| {
+            Ok(estimate(&resolved, &boats)?)
+        })
+        .await?;
+    Ok(Json((*out).clone()))
+}
