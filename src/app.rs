@@ -260,7 +260,15 @@ impl App {
             ),
             None => None,
         };
+        let tiles_from = match &cfg.tiles {
+            Some(crate::api::tiles::TileSource::Url { template, .. }) => {
+                crate::api::tiles::img_origin(template)
+            }
+            _ => None,
+        };
         let state = AppState {
+            battery_low_pct: cfg.battery.low_pct,
+            csp: crate::api::guard::csp(tiles_from.as_deref()),
             tiles,
             link: link.clone(),
             store: store.clone(),

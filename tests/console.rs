@@ -308,7 +308,7 @@ fn gdalinfo(path: &std::path::Path) -> Option<Value> {
 }
 
 /// An MBTiles file (made here, as the README's recipe makes one) is the
-/// map's background: `/api/v1/map` names it, `/tiles/{z}/{x}/{y}` serves
+/// map's background: `/api/v1/console` names it, `/tiles/{z}/{x}/{y}` serves
 /// its tiles north-up (MBTiles rows count from the south), and what it
 /// lacks or cannot be is a 404.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -340,7 +340,9 @@ async fn an_mbtiles_file_is_the_maps_background() {
     );
     let app = App::start(cfg).await.unwrap();
     let http = app.http_addr;
-    let map = get(http, "/api/v1/map").await.json();
+    let info = get(http, "/api/v1/console").await.json();
+    assert_eq!(info["battery_low_pct"], 25.0);
+    let map = &info["map"];
     assert_eq!(map["tiles"], "/tiles/{z}/{x}/{y}", "{map}");
     assert_eq!(map["attribution"], "© test");
     assert_eq!(map["min_zoom"], 1);
@@ -351,8 +353,10 @@ async fn an_mbtiles_file_is_the_maps_background() {
     assert_eq!(t.status, 200);
     assert_eq!(t.header("content-type"), Some("image/png"));
     assert_eq!(t.body, b"\x89PNG north-west");
+    // a tile the file lacks is empty; what is no tile is not found
+    let r = request_as(http, "GET", "/tiles/1/0/1", None, None).await;
+    assert_eq!(r.status, 204);
     for missing in [
-        "/tiles/1/0/1",
         "/tiles/1/2/0",
         "/tiles/30/0/0",
         "/tiles/99999999999/0/0",
@@ -514,4 +518,68 @@ async fn an_ended_mission_is_deleted_with_what_it_recorded_a_running_one_is_not(
             .unwrap();
         assert_eq!(rows, 0, "{table}");
     }
+}
+
+/// A boat taken out by a go-to stays out across a server restart: the
+/// restart does not LOITER it, and the resume does not take it back; the
+/// others are engaged again.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_boat_taken_out_stays_out_across_a_restart() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("restart.db");
+    let app = App::start(config(db.clone(), "127.0.0.1:0".parse().unwrap(), K))
+        .await
+        .unwrap();
+    let mav = app.mavlink_addr.unwrap();
+    let sim = boats(&app, 3, K).await;
+    ready(&app, 3).await;
+    let id = create_mission(app.http_addr, &square(60.0)).await;
+    start_mission(app.http_addr, id).await;
+    let b2 = sim.boat(2).unwrap().clone();
+    let there = usv_gcs::geo::LocalFrame::new(b2.position()).to_global(-20.0, 0.0);
+    let r = post(
+        app.http_addr,
+        "/api/v1/vessels/2/goto",
+        &json!({"lat": there.lat, "lon": there.lon}),
+    )
+    .await;
+    assert_eq!(r.status, 200);
+    app.store.flush().await.unwrap();
+    app.crash().await;
+    let deadline = std::time::Instant::now() + Duration::from_secs(15);
+    let app = loop {
+        match App::start(config(db.clone(), mav, K)).await {
+            Ok(a) => break a,
+            Err(e) => {
+                assert!(std::time::Instant::now() < deadline, "restart: {e}");
+                tokio::time::sleep(Duration::from_millis(100)).await;
+            }
+        }
+    };
+    wait_for("the mission's boats LOITER after the restart", 20.0, || {
+        [1, 3]
+            .iter()
+            .all(|&i| sim.boat(i).unwrap().mode() == rover::LOITER)
+    })
+    .await;
+    assert_eq!(b2.mode(), rover::GUIDED, "the go-to boat is left alone");
+    let r = post(
+        app.http_addr,
+        &format!("/api/v1/missions/{id}/resume"),
+        &json!({}),
+    )
+    .await;
+    assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));
+    let st = app.missions.status(id).unwrap();
+    assert_eq!(st.vessels[1].released.as_deref(), Some("operator: go-to"));
+    assert!(st.vessels[0].released.is_none() && st.vessels[2].released.is_none());
+    let before = b2.with(|b| b.setpoints_received);
+    let b1 = sim.boat(1).unwrap().clone();
+    let other = b1.with(|b| b.setpoints_received);
+    wait_for("boat 1 driven again", 10.0, || {
+        b1.with(|b| b.setpoints_received) > other + 5
+    })
+    .await;
+    assert_eq!(b2.with(|b| b.setpoints_received), before);
+    app.stop().await;
 }

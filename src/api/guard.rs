@@ -107,13 +107,22 @@ pub async fn check(State(s): State<Arc<AppState>>, req: Request, next: Next) -> 
 }
 
 /// Adds the security headers to every response.
-pub async fn headers(req: Request, next: Next) -> Response {
+/// The policy, with a tile server's origin allowed for images when the
+/// map's background comes from one.
+pub fn csp(tiles_from: Option<&str>) -> HeaderValue {
+    match tiles_from {
+        Some(o) => {
+            HeaderValue::from_str(&CSP.replace("img-src 'self'", &format!("img-src 'self' {o}")))
+                .unwrap_or(HeaderValue::from_static(CSP))
+        }
+        None => HeaderValue::from_static(CSP),
+    }
+}
+
+pub async fn headers(State(s): State<Arc<AppState>>, req: Request, next: Next) -> Response {
     let mut r = next.run(req).await;
     let h = r.headers_mut();
-    h.insert(
-        header::CONTENT_SECURITY_POLICY,
-        HeaderValue::from_static(CSP),
-    );
+    h.insert(header::CONTENT_SECURITY_POLICY, s.csp.clone());
     h.insert(
         header::X_CONTENT_TYPE_OPTIONS,
         HeaderValue::from_static("nosniff"),

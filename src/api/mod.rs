@@ -17,6 +17,7 @@ pub mod fleet;
 pub mod guard;
 pub mod heavy;
 pub mod history;
+mod legend;
 pub mod metrics;
 pub mod missions;
 pub mod plan;
@@ -64,6 +65,10 @@ pub const MAX_BODY: usize = 1 << 20;
 pub struct AppState {
     /// The map's background, if the server was given one.
     pub tiles: Option<tiles::Tiles>,
+    /// The low-battery alarm's level, percent.
+    pub battery_low_pct: f64,
+    /// The Content-Security-Policy every answer carries.
+    pub csp: HeaderValue,
     pub link: Link,
     pub store: Store,
     pub missions: Missions,
@@ -206,34 +211,14 @@ pub fn router(state: AppState) -> Router {
         state.clone(),
         auth::require,
     ));
-    Router::new()
-        .route(
-            "/",
-            get(|| async {
-                static_file(
-                    "text/html; charset=utf-8",
-                    include_str!("../../web-ui/index.html"),
-                )
-            }),
-        )
-        .route(
-            "/app.js",
-            get(|| async {
-                static_file(
-                    "text/javascript; charset=utf-8",
-                    include_str!("../../web-ui/app.js"),
-                )
-            }),
-        )
-        .route(
-            "/style.css",
-            get(|| async {
-                static_file(
-                    "text/css; charset=utf-8",
-                    include_str!("../../web-ui/style.css"),
-                )
-            }),
-        )
+    let mut router = Router::new();
+    for &(path, content_type, body) in STATIC_FILES {
+        router = router.route(
+            path,
+            get(move || async move { static_file(content_type, body) }),
+        );
+    }
+    router
         .route("/tiles/{z}/{x}/{y}", get(tiles::tile))
         .nest("/api/v1", api)
         .layer(DefaultBodyLimit::max(MAX_BODY))
@@ -247,7 +232,10 @@ pub fn router(state: AppState) -> Router {
             state.clone(),
             guard::check,
         ))
-        .layer(axum::middleware::from_fn(guard::headers))
+        .layer(axum::middleware::from_fn_with_state(
+            state.clone(),
+            guard::headers,
+        ))
         // a span per request (method, path) at info: the lines a handler
         // logs carry it, and JSON logs name the request
         .layer(
@@ -257,7 +245,53 @@ pub fn router(state: AppState) -> Router {
         .with_state(state)
 }
 
-/// The dashboard's files are compiled into the binary: nothing to find at run time.
+/// The dashboard's files (and the map library, vendored with its licence
+/// under web-ui/vendor), compiled into the binary: nothing to find, and
+/// nothing fetched from the network, at run time.
+const STATIC_FILES: &[(&str, &str, &str)] = &[
+    (
+        "/",
+        "text/html; charset=utf-8",
+        include_str!("../../web-ui/index.html"),
+    ),
+    (
+        "/app.js",
+        "text/javascript; charset=utf-8",
+        include_str!("../../web-ui/app.js"),
+    ),
+    (
+        "/map.js",
+        "text/javascript; charset=utf-8",
+        include_str!("../../web-ui/map.js"),
+    ),
+    (
+        "/plan.js",
+        "text/javascript; charset=utf-8",
+        include_str!("../../web-ui/plan.js"),
+    ),
+    (
+        "/style.css",
+        "text/css; charset=utf-8",
+        include_str!("../../web-ui/style.css"),
+    ),
+    (
+        "/favicon.svg",
+        "image/svg+xml",
+        include_str!("../../web-ui/favicon.svg"),
+    ),
+    (
+        "/vendor/leaflet.js",
+        "text/javascript; charset=utf-8",
+        include_str!("../../web-ui/vendor/leaflet/leaflet.js"),
+    ),
+    (
+        "/vendor/leaflet.css",
+        "text/css; charset=utf-8",
+        include_str!("../../web-ui/vendor/leaflet/leaflet.css"),
+    ),
+];
+
+/// A file of the dashboard.
 fn static_file(content_type: &'static str, body: &'static str) -> Response {
     (
         [

@@ -31,15 +31,22 @@ fn degrees(v: &CoverageView, frame: &LocalFrame) -> (f64, f64, f64, f64) {
     (west, north, dlon, dlat)
 }
 
-/// The colour of a cell, as the PNG's (RGBA).
-fn colour(v: &CoverageView, idx: usize, t_max: f32) -> [u8; 4] {
+/// The shade of a cell covered first, and of one covered last.
+pub const EARLY: [u8; 4] = [198, 219, 239, 255];
+pub const LATE: [u8; 4] = [8, 48, 107, 255];
+
+/// The colour of a cell (RGBA), in the PNG and the GeoTIFF alike: claimed
+/// with low confidence amber (unknown confidence is not low), covered
+/// shaded from early to late, in the area pale, outside transparent.
+pub fn colour(v: &CoverageView, idx: usize, t_max: f32) -> [u8; 4] {
     let t = v.cover_time[idx];
     if t.is_finite() && v.confidence[idx] < LOW_CONFIDENCE {
         [230, 126, 34, 255]
     } else if t.is_finite() {
         let f = (t / t_max).clamp(0.0, 1.0);
-        let mix = |a: f32, b: f32| (a + (b - a) * f) as u8;
-        [mix(198.0, 8.0), mix(219.0, 48.0), mix(239.0, 107.0), 255]
+        let mix =
+            |k: usize| (f32::from(EARLY[k]) + (f32::from(LATE[k]) - f32::from(EARLY[k])) * f) as u8;
+        [mix(0), mix(1), mix(2), 255]
     } else if v.active.get(idx) {
         [250, 246, 232, 255]
     } else {

@@ -12,7 +12,9 @@ const MAX_SIDE: u32 = 4096;
 /// The coverage as a PNG: north up, one cell = `scale` pixels; cells outside
 /// the area transparent, uncovered cells pale, covered cells shaded from
 /// light (early) to dark (late), like the paper's figures; cells claimed
-/// with low confidence (below `LOW_CONFIDENCE`) amber.
+/// with low confidence (below `LOW_CONFIDENCE`) amber; under it a strip
+/// with the legend, a scale bar and north (for GIS, coverage.tif is the
+/// georeferenced one).
 pub fn coverage_png(v: &CoverageView, scale: Option<u32>) -> Result<Vec<u8>, String> {
     let (nx, ny) = (v.geom.nx as u32, v.geom.ny as u32);
     let scale = scale.unwrap_or_else(|| (512 / nx.max(ny).max(1)).clamp(1, 8));
@@ -28,42 +30,31 @@ pub fn coverage_png(v: &CoverageView, scale: Option<u32>) -> Result<Vec<u8>, Str
         .filter(|t| t.is_finite())
         .fold(0.0f32, |a, &b| a.max(b))
         .max(1e-3);
-    let light = [198.0, 219.0, 239.0];
-    let dark = [8.0, 48.0, 107.0];
-    let mut px = vec![0u8; (w * h * 4) as usize];
+    // the cells, then the legend and scale strip below them
+    let cw = w.max(super::legend::MIN_WIDTH);
+    let mut canvas = super::legend::Canvas::new(cw, h + super::legend::HEIGHT, [0, 0, 0, 0]);
     for iy in 0..ny {
         for ix in 0..nx {
-            let idx = v.geom.index(ix as usize, iy as usize);
-            let t = v.cover_time[idx];
-            let low = v.confidence[idx] < crate::mission::tick::LOW_CONFIDENCE;
-            let c: [u8; 4] = if t.is_finite() && low {
-                // claimed, but with low confidence (NaN, unknown, is not)
-                [230, 126, 34, 255]
-            } else if t.is_finite() {
-                let f = (t / t_max).clamp(0.0, 1.0);
-                let mix = |k: usize| (light[k] + (dark[k] - light[k]) * f) as u8;
-                [mix(0), mix(1), mix(2), 255]
-            } else if v.active.get(idx) {
-                [250, 246, 232, 255]
-            } else {
-                [0, 0, 0, 0]
-            };
-            let row0 = (ny - 1 - iy) * scale;
-            for dy in 0..scale {
-                for dx in 0..scale {
-                    let o = (((row0 + dy) * w + ix * scale + dx) * 4) as usize;
-                    px[o..o + 4].copy_from_slice(&c);
-                }
-            }
+            let c = super::raster::colour(v, v.geom.index(ix as usize, iy as usize), t_max);
+            canvas.rect(ix * scale, (ny - 1 - iy) * scale, scale, scale, c);
         }
     }
+    let m_per_px = v.geom.cell / f64::from(scale);
+    super::legend::draw(
+        &mut canvas,
+        h,
+        t_max,
+        m_per_px,
+        super::raster::EARLY,
+        super::raster::LATE,
+    );
     let mut out = Vec::new();
     {
-        let mut enc = png::Encoder::new(&mut out, w, h);
+        let mut enc = png::Encoder::new(&mut out, canvas.w, canvas.h);
         enc.set_color(png::ColorType::Rgba);
         enc.set_depth(png::BitDepth::Eight);
         let mut wr = enc.write_header().map_err(|e| e.to_string())?;
-        wr.write_image_data(&px).map_err(|e| e.to_string())?;
+        wr.write_image_data(&canvas.px).map_err(|e| e.to_string())?;
     }
     Ok(out)
 }

@@ -27,6 +27,8 @@ pub struct Health {
     pub status: String,
     pub version: String,
     pub uptime_s: f64,
+    /// Reads are open without the token (`--public-reads`); commands need it.
+    pub public_reads: bool,
     /// Vehicles heard.
     pub vehicles: usize,
     pub store: StoreHealth,
@@ -44,6 +46,7 @@ async fn health(State(s): S) -> Json<Health> {
         status: if h.ok { "ok" } else { "degraded" }.into(),
         version: env!("CARGO_PKG_VERSION").into(),
         uptime_s: s.started.elapsed().as_secs_f64(),
+        public_reads: s.access.public_reads,
         vehicles: s.link.vehicles().len(),
         store: h,
         link: serde_json::to_value(s.link.stats()).unwrap_or_default(),

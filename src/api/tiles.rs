@@ -2,7 +2,7 @@
 //! an MBTiles file (SQLite, the format of the MBTiles 1.3 specification)
 //! served here at `/tiles/{z}/{x}/{y}` for a lake without internet. The
 //! tile route is open like the dashboard's own files (an `<img>` cannot
-//! carry the token); `/api/v1/map` tells the dashboard what there is.
+//! carry the token); `/api/v1/console` tells the dashboard what there is.
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -48,7 +48,7 @@ impl TileSource {
             });
         }
         let web = s.starts_with("https://") || s.starts_with("http://");
-        if web && ["{z}", "{x}", "{y}"].iter().all(|k| s.contains(k)) {
+        if web && ["{z}", "{x}", "{y}"].iter().all(|k| s.contains(k)) && img_origin(s).is_some() {
             return Ok(TileSource::Url {
                 template: s.to_string(),
                 attribution,
@@ -58,6 +58,18 @@ impl TileSource {
             "tiles {s:?}: expected an http(s) URL template with {{z}}, {{x}} and {{y}}, or an .mbtiles file"
         ))
     }
+}
+
+/// The origin a tile URL template loads from, as a Content-Security-Policy
+/// source (`{s}` subdomains as `*.`); None for a host that is not plainly
+/// a host name (nothing else may reach the header).
+pub fn img_origin(template: &str) -> Option<String> {
+    let (scheme, rest) = template.split_once("://")?;
+    let host = rest.split('/').next()?;
+    let host = host.replace("{s}.", "*.").replace("{s}", "*");
+    let plain = |c: char| c.is_ascii_alphanumeric() || ".-:*".contains(c);
+    (!host.is_empty() && host.chars().all(plain) && !host.starts_with(':'))
+        .then(|| format!("{scheme}://{host}"))
 }
 
 /// The background as the dashboard needs it.
@@ -165,23 +177,37 @@ pub fn router() -> OpenApiRouter<Arc<AppState>> {
     OpenApiRouter::new().routes(routes!(map_info))
 }
 
-/// The map background the server was given (none: the mission's own water
-/// outline is the map).
-#[utoipa::path(get, path = "/map", tag = "system",
-    responses((status = 200, body = MapInfo)))]
-async fn map_info(State(s): S) -> Json<MapInfo> {
-    Json(s.tiles.as_ref().map(|t| t.info.clone()).unwrap_or(MapInfo {
+/// What the console needs to know of the server's settings.
+#[derive(Clone, Debug, Serialize, ToSchema)]
+pub struct ConsoleInfo {
+    pub map: MapInfo,
+    /// The low-battery alarm's level, percent (0: no alarm).
+    pub battery_low_pct: f64,
+}
+
+/// The console's settings: the map background the server was given (no
+/// tiles: the mission's own water outline is the map) and the battery
+/// alarm's level.
+#[utoipa::path(get, path = "/console", tag = "system",
+    responses((status = 200, body = ConsoleInfo)))]
+async fn map_info(State(s): S) -> Json<ConsoleInfo> {
+    let map = s.tiles.as_ref().map(|t| t.info.clone()).unwrap_or(MapInfo {
         tiles: None,
         attribution: String::new(),
         min_zoom: 0,
         max_zoom: 22,
         bounds: None,
-    }))
+    });
+    Json(ConsoleInfo {
+        map,
+        battery_low_pct: s.battery_low_pct,
+    })
 }
 
 /// `GET /tiles/{z}/{x}/{y}` (a `.png` or other suffix on y is allowed): a
-/// tile of the MBTiles file; 404 where it has none. Indices are checked
-/// against the zoom before the file is asked.
+/// tile of the MBTiles file; 204 (an empty tile, as tile servers answer)
+/// where a file made for one lake has none; 404 for what is no tile.
+/// Indices are checked against the zoom before the file is asked.
 pub async fn tile(State(s): S, Path((z, x, y)): Path<(String, String, String)>) -> Response {
     let none = || StatusCode::NOT_FOUND.into_response();
     let Some((pool, format)) = s.tiles.as_ref().and_then(|t| t.mbtiles.as_ref()) else {
@@ -219,7 +245,7 @@ pub async fn tile(State(s): S, Path((z, x, y)): Path<(String, String, String)>) 
             )
                 .into_response()
         }
-        Ok(None) => none(),
+        Ok(None) => StatusCode::NO_CONTENT.into_response(),
         Err(e) => {
             tracing::warn!(error = %e, "tile read failed");
             StatusCode::INTERNAL_SERVER_ERROR.into_response()
@@ -239,5 +265,11 @@ mod tests {
         assert!(matches!(f, TileSource::MbTiles { .. }));
         assert!(TileSource::parse("https://t.example/tiles.png", String::new()).is_err());
         assert!(TileSource::parse("javascript:{z}{x}{y}", String::new()).is_err());
+        // nothing but a host name reaches the policy header
+        assert!(TileSource::parse("https://a.b;script-src *;/{z}/{x}/{y}", String::new()).is_err());
+        assert_eq!(
+            img_origin("https://{s}.tile.example.org/{z}/{x}/{y}.png").as_deref(),
+            Some("https://*.tile.example.org")
+        );
     }
 }

@@ -492,7 +492,17 @@ impl Missions {
             None => engage::plan_for_accuracy(&mut resolved, self.fleet(), &sysids)?,
         }
         let (planner, mut from) = super::snapshot::restored(&resolved, sysids.len(), snapshot)?;
-        let (present, released) = self.found_on_resume(&sysids);
+        let (mut present, mut released) = self.found_on_resume(&sysids);
+        // a boat an operator took out (a go-to, HOLD) stays out across a
+        // restart: only a rejoin puts it back
+        for (sysid, why) in store.out_of_run(run.id).await? {
+            if let Some(i) = sysids.iter().position(|&s| s == sysid)
+                && released[i].is_none()
+            {
+                released[i] = Some(why);
+                present.retain(|&s| s != sysid);
+            }
+        }
         if present.is_empty() {
             return Err(MissionError::Conflict(
                 "none of the mission's boats is connected (and ours)".into(),

@@ -29,7 +29,11 @@ impl Missions {
                     store
                         .set_run_state(run.id, MissionState::Interrupted)
                         .await?;
-                    let sysids: Vec<u8> = serde_json::from_str(&run.vessels).unwrap_or_default();
+                    let mut sysids: Vec<u8> =
+                        serde_json::from_str(&run.vessels).unwrap_or_default();
+                    // a boat an operator had taken out is theirs: left alone
+                    let out = store.out_of_run(run.id).await?;
+                    sysids.retain(|s| !out.iter().any(|(o, _)| o == s));
                     let task = tokio::spawn(loiter_as_heard(self.fleet().clone(), sysids));
                     // a resume or an abort ends it: it must never LOITER a
                     // boat the resumed mission has just engaged

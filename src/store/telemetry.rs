@@ -48,6 +48,34 @@ impl Store {
             .collect())
     }
 
+    /// The boats a run's events leave out of it: for each boat whose last
+    /// `vessel_released` came after its last `vessel_rejoined`, the reason.
+    pub async fn out_of_run(&self, run_id: i64) -> Result<Vec<(u8, String)>, StoreError> {
+        self.flush().await?;
+        let rows = sqlx::query(
+            "SELECT sysid, kind, detail FROM events WHERE run_id = ? AND sysid IS NOT NULL AND kind IN ('vessel_released', 'vessel_rejoined') ORDER BY id",
+        )
+        .bind(run_id)
+        .fetch_all(&self.pool)
+        .await?;
+        let mut out: Vec<(u8, String)> = Vec::new();
+        for r in rows {
+            let Ok(sysid) = u8::try_from(r.get::<i64, _>("sysid")) else {
+                continue;
+            };
+            out.retain(|(s, _)| *s != sysid);
+            if r.get::<String, _>("kind") == "vessel_released" {
+                let detail: String = r.get("detail");
+                let reason = serde_json::from_str::<serde_json::Value>(&detail)
+                    .ok()
+                    .and_then(|d| d["reason"].as_str().map(str::to_string))
+                    .unwrap_or_else(|| "taken out".into());
+                out.push((sysid, reason));
+            }
+        }
+        Ok(out)
+    }
+
     pub async fn events(
         &self,
         mission_id: Option<i64>,

@@ -203,6 +203,7 @@ async fn missions_list(s: &AppState) -> MissionList {
                     name: r.name.clone(),
                     state: s.missions.status(r.id).map_or(r.state, |l| l.state),
                     error: r.error.clone(),
+                    archived_ms: r.archived_ms,
                     method: serde_json::from_str::<Value>(&r.spec)
                         .ok()
                         .and_then(|v| serde_json::from_value(v.get("method")?.clone()).ok()),

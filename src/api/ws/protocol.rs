@@ -166,6 +166,9 @@ pub struct MissionBrief {
     pub state: MissionState,
     pub error: Option<String>,
     pub method: Option<Method>,
+    /// When an operator archived it (absent: not archived).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub archived_ms: Option<i64>,
 }
 
 /// The mission list, or why it could not be read.
