@@ -73,6 +73,9 @@ async fn snapshot_then_ticks_with_coverage_deltas() {
     // measure a client for 10 s of the running mission, 5 boats, real time
     let start = Instant::now();
     let (mut bytes, mut frames, mut cells, mut meta) = (0usize, 0usize, 0usize, false);
+    // how often each cell came: once when covered, and once more if a
+    // later, better look firmed up an unsure claim (its new confidence)
+    let mut sent: std::collections::HashMap<u64, u32> = Default::default();
     while start.elapsed() < Duration::from_secs(10) {
         let (v, n) = next().await;
         bytes += n;
@@ -84,6 +87,9 @@ async fn snapshot_then_ticks_with_coverage_deltas() {
             if m["id"] == id {
                 meta |= m["meta"].is_object();
                 cells += m["cells"].as_array().unwrap().len();
+                for c in m["cells"].as_array().unwrap() {
+                    *sent.entry(c.as_u64().unwrap()).or_default() += 1;
+                }
                 assert_eq!(
                     m["cells"].as_array().unwrap().len(),
                     m["times"].as_array().unwrap().len()
@@ -101,8 +107,14 @@ async fn snapshot_then_ticks_with_coverage_deltas() {
     assert!(frames > 50, "about 10 ticks a second");
     let covered = srv.app.missions.status(id).unwrap().coverage.covered_cells;
     assert!(
-        cells > 1000 && cells <= covered,
-        "deltas carry newly covered cells only ({cells} of {covered})"
+        sent.len() > 1000 && sent.len() <= covered,
+        "deltas carry newly covered cells only ({} of {covered})",
+        sent.len()
+    );
+    let most = sent.values().max().copied().unwrap_or(0);
+    assert!(
+        most <= 2,
+        "a cell came {most} times: once covered, at most once firmed up"
     );
     assert!(bytes / frames < 4000, "{} bytes a frame", bytes / frames);
     srv.app.stop().await;

@@ -342,7 +342,7 @@ function renderMissions() {
   const rows = S.missions.slice().reverse().filter((m) => showArchived || !m.archived_ms);
   tb.replaceChildren(...rows.map((m) => {
     let acts = [];
-    if (m.state === 'draft') acts = [btn(m.id, 'estimate', 'estimate', 'rehearse it from where the boats are'), btn(m.id, 'start', 'start'), btn(m.id, 'delete', 'delete')];
+    if (m.state === 'draft') acts = [btn(m.id, 'estimate', 'estimate', 'rehearse it from where the boats are'), btn(m.id, 'edit', 'edit', 'move its corners and keep-out zones on the map (a polygon area)'), btn(m.id, 'start', 'start'), btn(m.id, 'delete', 'delete')];
     else if (m.state === 'running') acts = [btn(m.id, 'pause', 'pause'), btn(m.id, 'abort', 'abort')];
     else if (m.state === 'paused' || m.state === 'interrupted') acts = [btn(m.id, 'resume', 'resume'), btn(m.id, 'abort', 'abort')];
     else {
@@ -379,6 +379,12 @@ $('#missions').addEventListener('click', async (e) => {
   try {
     if (act === 'estimate') { const est = await estimate(ctx, id); if (est) S.estimates.set(Number(id), est); return; }
     if (act === 'view') { await replay.open(id); return; }
+    if (act === 'edit') {
+      const m = await call('GET', `/missions/${Number(id)}`);
+      if (!m.spec || m.spec.area.type !== 'polygon') { toast(`mission ${id} is a rectangle: edit its numbers (PUT), or draw a polygon`); return; }
+      draw.edit(Number(id), m.spec);
+      return;
+    }
     if (act === 'delete') await call('DELETE', `/missions/${id}`);
     else await call('POST', `/missions/${id}/${act}`);
     if (act === 'archive' || act === 'unarchive') { S.missions = await call('GET', `/missions${$('#showarchived').checked ? '?archived=true' : ''}`); renderMissions(); }

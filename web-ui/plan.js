@@ -20,6 +20,7 @@ export function drawer(ctx) {
   const { map, $ } = ctx;
   const lmap = map.leaflet;
   let rings = null; // [[latlng...], ...]: [0] the outline, then keep-outs
+  let editing = null; // {id, spec}: a draft whose area is being edited
   let layer = null, markers = [];
   const buttons = ['#drawhole', '#drawundo', '#drawdone', '#drawcancel'];
   const show = (on) => {
@@ -53,7 +54,8 @@ export function drawer(ctx) {
   const onClick = (e) => { if (!rings) return; rings[rings.length - 1].push(e.latlng); redraw(); };
   lmap.on('click', onClick);
   const stop = () => {
-    rings = null; show(false);
+    rings = null; editing = null; show(false);
+    $('#drawdone').textContent = 'create';
     if (layer) { lmap.removeLayer(layer); layer = null; }
     for (const mk of markers) lmap.removeLayer(mk);
     markers = [];
@@ -66,6 +68,16 @@ export function drawer(ctx) {
     if (!rings || rings[0].length < 3) { ctx.toast('an area needs at least 3 corners'); return; }
     const ring = (r) => { const c = r.map((p) => [p.lng, p.lat]); c.push(c[0]); return c; };
     const keep = rings.slice(1).filter((r) => r.length >= 3).map((r) => ({ type: 'polygon', coordinates: ring(r) }));
+    if (editing) {
+      // the draft keeps all else it says; its circles stay as they were
+      const spec = structuredClone(editing.spec);
+      const circles = (spec.area.keep_out || []).filter((k) => k.type === 'circle');
+      spec.area.coordinates = ring(rings[0]);
+      spec.area.keep_out = [...keep, ...circles];
+      const id = editing.id;
+      try { await ctx.call('PUT', `/missions/${Number(id)}`, spec); ctx.toast(`mission ${id}: area saved`, true); stop(); } catch { /* toast shown */ }
+      return;
+    }
     const f = $('#newmission').elements;
     const spec = {
       name: f.namedItem('name').value || 'Drawn area',
@@ -74,7 +86,17 @@ export function drawer(ctx) {
     };
     try { const m = await ctx.call('POST', '/missions', spec); ctx.toast(`mission ${m.id} created from the drawn area`, true); stop(); } catch { /* toast shown */ }
   });
-  return { active: () => rings != null };
+  // a polygon draft's outline and keep-out polygons, to move and save back
+  const edit = (id, spec) => {
+    const open = (r) => { const c = r.slice(); const [a, b] = [c[0], c[c.length - 1]]; if (c.length > 1 && a[0] === b[0] && a[1] === b[1]) c.pop(); return c.map(([lon, lat]) => L.latLng(lat, lon)); };
+    rings = [open(spec.area.coordinates), ...(spec.area.keep_out || []).filter((k) => k.type === 'polygon').map((k) => open(k.coordinates))];
+    editing = { id, spec };
+    show(true);
+    $('#drawdone').textContent = 'save';
+    redraw();
+    lmap.fitBounds(L.latLngBounds(rings[0]), { padding: [40, 40] });
+  };
+  return { active: () => rings != null, edit };
 }
 
 // ---------------------------------------------------------------- estimate

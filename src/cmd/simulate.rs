@@ -283,6 +283,7 @@ pub fn run(a: SimulateArgs) -> Result<(), Failure> {
                 trace,
                 water: water.clone(),
                 gnss: a.gnss,
+                deadline: None,
             })
         })
         .collect();

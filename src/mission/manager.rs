@@ -492,17 +492,7 @@ impl Missions {
             None => engage::plan_for_accuracy(&mut resolved, self.fleet(), &sysids)?,
         }
         let (planner, mut from) = super::snapshot::restored(&resolved, sysids.len(), snapshot)?;
-        let (mut present, mut released) = self.found_on_resume(&sysids);
-        // a boat an operator took out (a go-to, HOLD) stays out across a
-        // restart: only a rejoin puts it back
-        for (sysid, why) in store.out_of_run(run.id).await? {
-            if let Some(i) = sysids.iter().position(|&s| s == sysid)
-                && released[i].is_none()
-            {
-                released[i] = Some(why);
-                present.retain(|&s| s != sysid);
-            }
-        }
+        let (present, released) = self.found_on_resume(run.id, &sysids).await?;
         if present.is_empty() {
             return Err(MissionError::Conflict(
                 "none of the mission's boats is connected (and ours)".into(),
@@ -545,11 +535,22 @@ impl Missions {
 
     /// The boats of a resumed mission heard again: one in LOITER (which we
     /// set at the restart) or GUIDED is engaged; one found in another mode
-    /// was taken over meanwhile and stays out until an operator rejoins it.
-    fn found_on_resume(&self, sysids: &[u8]) -> (Vec<u8>, Vec<Option<String>>) {
+    /// was taken over meanwhile, and one the run's events say an operator
+    /// took out (a go-to, HOLD) is still out: each stays out until an
+    /// operator rejoins it.
+    async fn found_on_resume(
+        &self,
+        run_id: i64,
+        sysids: &[u8],
+    ) -> Result<(Vec<u8>, Vec<Option<String>>), MissionError> {
+        let out = self.store().out_of_run(run_id).await?;
         let mut released = vec![None; sysids.len()];
         let mut present = Vec::new();
         for (i, &s) in sysids.iter().enumerate() {
+            if let Some((_, why)) = out.iter().find(|(o, _)| *o == s) {
+                released[i] = Some(why.clone());
+                continue;
+            }
             let Some(v) = self.fleet().view(s).filter(|v| v.link_ok()) else {
                 continue;
             };
@@ -562,7 +563,7 @@ impl Missions {
                 ));
             }
         }
-        (present, released)
+        Ok((present, released))
     }
 }
 

@@ -21,6 +21,8 @@ use crate::planner::Method;
 pub const RUNS: usize = 3;
 /// Simulated time a rehearsal may take, s.
 pub const MAX_TIME_S: f64 = 3_600.0;
+/// Computing time a rehearsal may take, all its runs together.
+pub const BUDGET: std::time::Duration = std::time::Duration::from_secs(30);
 /// Boats farther than this from the area are named in a warning, m.
 pub const FAR_M: f64 = 100.0;
 
@@ -84,6 +86,67 @@ pub fn estimate(resolved: &Resolved, boats: &[(u8, LatLon)]) -> Result<Estimate,
             "no boat is connected with a position".into(),
         ));
     }
+    let (distance_m, mut warnings) = distances(resolved, boats)?;
+    let starts: Vec<(f64, f64)> = boats
+        .iter()
+        .map(|&(_, p)| resolved.frame.to_local(p))
+        .collect();
+    let water = Water::of(resolved).map(std::sync::Arc::new);
+    let method = resolved.spec.method;
+    // a huge area or fleet must not hold a worker for minutes: the runs
+    // share a budget, and what it cut short is said
+    let deadline = std::time::Instant::now() + BUDGET;
+    let rehearse = |m: Method| -> Result<Rehearsal, MissionError> {
+        let mut results = Vec::with_capacity(RUNS);
+        for seed in 0..RUNS as u64 {
+            let mut spec = RunSpec::new(m, seed, boats.len(), resolved.cfg.clone());
+            spec.init = Some(jittered(&starts, seed));
+            spec.max_time = MAX_TIME_S;
+            spec.water = water.clone();
+            spec.deadline = Some(deadline);
+            let (r, _) =
+                super::run(&spec).map_err(|e| MissionError::Internal(format!("rehearsal: {e}")))?;
+            results.push(r);
+        }
+        Ok(summarise(m, results))
+    };
+    let plan = rehearse(method)?;
+    // the lawnmower knows no keep-out zones or islands: it is the
+    // baseline for open water only
+    let lawnmower = if method != Method::Lawnmower && resolved.water.is_none() {
+        Some(rehearse(Method::Lawnmower)?)
+    } else {
+        None
+    };
+    if std::time::Instant::now() > deadline {
+        warnings.push(format!(
+            "the rehearsal was cut short after {} s of computing: a large area or fleet; its figures are partial",
+            BUDGET.as_secs()
+        ));
+    }
+    if plan.completed < plan.runs {
+        warnings.push(format!(
+            "{} of {} rehearsals did not reach 99 % within {:.0} min",
+            plan.runs - plan.completed,
+            plan.runs,
+            MAX_TIME_S / 60.0
+        ));
+    }
+    Ok(Estimate {
+        boats: boats.iter().map(|b| b.0).collect(),
+        distance_m,
+        plan,
+        lawnmower,
+        warnings,
+    })
+}
+
+/// How far each boat is from the area; refused for one too far (as the
+/// start would be), a warning for one merely far.
+fn distances(
+    resolved: &Resolved,
+    boats: &[(u8, LatLon)],
+) -> Result<(Vec<f64>, Vec<String>), MissionError> {
     let limit = resolved.max_distance_m();
     let distance_m: Vec<f64> = boats
         .iter()
@@ -102,7 +165,7 @@ pub fn estimate(resolved: &Resolved, boats: &[(u8, LatLon)]) -> Result<Estimate,
             limit / 1000.0
         )));
     }
-    let mut warnings: Vec<String> = boats
+    let warnings: Vec<String> = boats
         .iter()
         .zip(&distance_m)
         .filter(|(_, d)| **d > FAR_M)
@@ -110,48 +173,7 @@ pub fn estimate(resolved: &Resolved, boats: &[(u8, LatLon)]) -> Result<Estimate,
             format!("vessel {s} is {d:.0} m from the area: its transit is in the estimate")
         })
         .collect();
-    let starts: Vec<(f64, f64)> = boats
-        .iter()
-        .map(|&(_, p)| resolved.frame.to_local(p))
-        .collect();
-    let water = Water::of(resolved).map(std::sync::Arc::new);
-    let method = resolved.spec.method;
-    let rehearse = |m: Method| -> Result<Rehearsal, MissionError> {
-        let mut results = Vec::with_capacity(RUNS);
-        for seed in 0..RUNS as u64 {
-            let mut spec = RunSpec::new(m, seed, boats.len(), resolved.cfg.clone());
-            spec.init = Some(jittered(&starts, seed));
-            spec.max_time = MAX_TIME_S;
-            spec.water = water.clone();
-            let (r, _) =
-                super::run(&spec).map_err(|e| MissionError::Internal(format!("rehearsal: {e}")))?;
-            results.push(r);
-        }
-        Ok(summarise(m, results))
-    };
-    let plan = rehearse(method)?;
-    // the lawnmower knows no keep-out zones or islands: it is the
-    // baseline for open water only
-    let lawnmower = if method != Method::Lawnmower && resolved.water.is_none() {
-        Some(rehearse(Method::Lawnmower)?)
-    } else {
-        None
-    };
-    if plan.completed < plan.runs {
-        warnings.push(format!(
-            "{} of {} rehearsals did not reach 99 % within {:.0} min",
-            plan.runs - plan.completed,
-            plan.runs,
-            MAX_TIME_S / 60.0
-        ));
-    }
-    Ok(Estimate {
-        boats: boats.iter().map(|b| b.0).collect(),
-        distance_m,
-        plan,
-        lawnmower,
-        warnings,
-    })
+    Ok((distance_m, warnings))
 }
 
 /// The starts, each moved up to a metre and a half (none for seed 0).

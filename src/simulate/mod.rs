@@ -66,6 +66,9 @@ pub struct RunSpec {
     /// How the boats' receivers err (`crate::gnss`): the planner is told
     /// the estimate, the metrics are of the truth.
     pub gnss: crate::gnss::Gnss,
+    /// Stop computing at this moment (the run ends there, incomplete if it
+    /// had not finished): a bound on the work a request may ask for.
+    pub deadline: Option<std::time::Instant>,
 }
 
 impl RunSpec {
@@ -82,6 +85,7 @@ impl RunSpec {
             trace: false,
             water: None,
             gnss: crate::gnss::Gnss::NONE,
+            deadline: None,
         }
     }
 }
@@ -307,6 +311,9 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
     let per_second = (1.0 / cfg.dt).round().max(1.0) as u64;
     let max_ticks = (spec.max_time / cfg.dt).ceil() as u64;
     for k in 0..=max_ticks {
+        if k % 256 == 0 && spec.deadline.is_some_and(|d| std::time::Instant::now() > d) {
+            break;
+        }
         t = k as f64 * cfg.dt;
         truth.observe(t, &boats, &mut obs, cfg.dt);
         if let Some(w) = water {

@@ -61,6 +61,7 @@ fn a_run_is_deterministic_and_completes() {
         trace: false,
         water: None,
         gnss: crate::gnss::Gnss::NONE,
+        deadline: None,
     };
     let (a, _) = run(&spec).unwrap();
     let (b, _) = run(&spec).unwrap();

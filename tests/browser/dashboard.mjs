@@ -111,6 +111,21 @@ try {
   const spec = await page.evaluate(async (i) => (await window.usvConsole.call('GET', `/missions/${i}`)).spec, id);
   check('the drawn draft has the outline and the keep-out zone', spec.area.type === 'polygon' && spec.area.coordinates.length === 5 && spec.area.keep_out.length === 1, JSON.stringify(spec.area));
 
+  // edit it on the map: drag a corner, save
+  await row.locator('button[data-act=edit]').click();
+  const vtx = page.locator('.leaflet-marker-pane .vertex').first();
+  await vtx.waitFor({ timeout: 10000 });
+  const vb = await vtx.boundingBox();
+  await page.mouse.move(vb.x + vb.width / 2, vb.y + vb.height / 2);
+  await page.mouse.down();
+  await page.mouse.move(vb.x + vb.width / 2 - 30, vb.y + vb.height / 2 + 20, { steps: 5 });
+  await page.mouse.up();
+  await page.click('#drawdone');
+  const moved = await until('the edited corner saved', async () => {
+    const sp = await page.evaluate(async (i) => (await window.usvConsole.call('GET', `/missions/${i}`)).spec, id);
+    return sp.area.coordinates[0][0] !== spec.area.coordinates[0][0] && sp.area.keep_out.length === 1 ? sp : false;
+  }, 10000).catch(() => false);
+  check('a draft\'s area is edited on the map (a corner dragged and saved)', moved !== false);
   // the rehearsal estimate
   await row.locator('button[data-act=estimate]').click();
   const est = await until('the estimate', async () => { const t = await page.locator('#estimate').innerText(); return /to 99 %: \d\d:\d\d/.test(t) ? t : false; }, 60000).catch(() => '');
@@ -212,7 +227,16 @@ try {
         replay: rb.width > 0 && rb.left >= 0 && rb.right <= window.innerWidth };
     });
     check(`at ${w}×${hgt} the map is usable, nothing overflows, STOP ALL and the replay bar are in view`, fit.over <= 0 && fit.mw >= w * 0.9 * (w < 900 ? 1 : 0.5) && fit.mh >= 300 && fit.stop && fit.replay, JSON.stringify(fit));
-    if (name === 'phone') await page.screenshot({ path: join(root, 'docs', 'console-phone.png') });
+    if (name === 'phone') {
+      await page.screenshot({ path: join(root, 'docs', 'console-phone.png') });
+      // the controls work by touch-sized clicks here too: STOP ALL, a boat's hold
+      await page.click('#stopall');
+      const t = await until('the stop-all answer', async () => { const x = await page.locator('#toast').innerText(); return /STOP ALL: 5 boats holding/.test(x) ? x : false; }, 10000).catch(() => '');
+      check('STOP ALL works at phone size', t !== '', t);
+      await page.locator('#fleet tbody tr[data-id="1"] button[data-act=GUIDED]').click();
+      const g = await until('boat 1 GUIDED', async () => ((await page.locator('#fleet tbody tr[data-id="1"]').innerText()).includes('GUIDED') ? true : false), 10000).catch(() => false);
+      check('a boat\'s mode button works at phone size', g);
+    }
   }
   check('the console breaks no rule of its own policy', cspViolations.length === 0, cspViolations.join('; '));
   check('no script errors on the page', errors.length === 0, errors.join('; '));
