@@ -23,12 +23,7 @@ async fn mission(http: SocketAddr, id: i64) -> Value {
 }
 
 async fn events(http: SocketAddr, id: i64) -> Vec<Value> {
-    get(http, &format!("/api/v1/missions/{id}/events?limit=5000"))
-        .await
-        .json()
-        .as_array()
-        .unwrap()
-        .clone()
+    mission_events(http, id).await
 }
 
 fn square(side: f64) -> Value {

@@ -21,12 +21,7 @@ use usv_gcs::sim::{SimConfig, SimFleet};
 const K: f64 = 10.0;
 
 async fn events(http: SocketAddr, id: i64) -> Vec<Value> {
-    get(http, &format!("/api/v1/missions/{id}/events?limit=5000"))
-        .await
-        .json()
-        .as_array()
-        .unwrap()
-        .clone()
+    mission_events(http, id).await
 }
 
 fn square(side: f64) -> Value {
@@ -546,16 +541,7 @@ async fn a_boat_taken_out_stays_out_across_a_restart() {
     assert_eq!(r.status, 200);
     app.store.flush().await.unwrap();
     app.crash().await;
-    let deadline = std::time::Instant::now() + Duration::from_secs(15);
-    let app = loop {
-        match App::start(config(db.clone(), mav, K)).await {
-            Ok(a) => break a,
-            Err(e) => {
-                assert!(std::time::Instant::now() < deadline, "restart: {e}");
-                tokio::time::sleep(Duration::from_millis(100)).await;
-            }
-        }
-    };
+    let app = restart(&db, mav, K).await;
     wait_for("the mission's boats LOITER after the restart", 20.0, || {
         [1, 3]
             .iter()

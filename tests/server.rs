@@ -314,18 +314,8 @@ async fn a_mission_survives_a_server_restart() {
         .expect("a snapshot");
     drop((missions, store)); // the test's handles would keep the old link's socket open
     app.crash().await;
-    // the same database and MAVLink port; the boats never stopped. The old
-    // socket closes once its last task has wound down: retry the bind.
-    let deadline = std::time::Instant::now() + Duration::from_secs(15);
-    let app = loop {
-        match App::start(config(db.clone(), mav, K)).await {
-            Ok(a) => break a,
-            Err(e) => {
-                assert!(std::time::Instant::now() < deadline, "restart: {e}");
-                tokio::time::sleep(Duration::from_millis(100)).await;
-            }
-        }
-    };
+    // the same database and MAVLink port; the boats never stopped
+    let app = restart(&db, mav, K).await;
     assert_eq!(
         mission_state(app.http_addr, id).await["state"],
         "interrupted"

@@ -41,7 +41,8 @@ export function drawer(ctx) {
         // circle markers cannot be dragged: a marker with a small icon can
         const handle = L.marker(p, { draggable: true, icon: L.divIcon({ className: 'vertex', iconSize: [12, 12] }), keyboard: false });
         handle.on('drag', (e) => { r[pi] = e.latlng; mk.setLatLng(e.latlng); });
-        handle.on('dragend', redraw);
+        // the release of a drag is no click that adds a corner
+        handle.on('dragend', () => { draggedAt = performance.now(); redraw(); });
         markers.push(handle.addTo(lmap));
         layer.addLayer(mk);
       });
@@ -51,7 +52,11 @@ export function drawer(ctx) {
       ? `keep-out ${k}: ${rings[k].length} corners — click inside the outline; "create" when done`
       : `${n} corner${n === 1 ? '' : 's'} — click the map to add, drag to move${n >= 3 ? '; "create" to upload' : ''}`;
   };
-  const onClick = (e) => { if (!rings) return; rings[rings.length - 1].push(e.latlng); redraw(); };
+  let draggedAt = -1e9;
+  const onClick = (e) => {
+    if (!rings || performance.now() - draggedAt < 300) return;
+    rings[rings.length - 1].push(e.latlng); redraw();
+  };
   lmap.on('click', onClick);
   const stop = () => {
     rings = null; editing = null; show(false);
@@ -93,8 +98,8 @@ export function drawer(ctx) {
     editing = { id, spec };
     show(true);
     $('#drawdone').textContent = 'save';
+    lmap.fitBounds(L.latLngBounds(rings[0]), { padding: [40, 40], animate: false });
     redraw();
-    lmap.fitBounds(L.latLngBounds(rings[0]), { padding: [40, 40] });
   };
   return { active: () => rings != null, edit };
 }

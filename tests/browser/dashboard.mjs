@@ -125,7 +125,9 @@ try {
     const sp = await page.evaluate(async (i) => (await window.usvConsole.call('GET', `/missions/${i}`)).spec, id);
     return sp.area.coordinates[0][0] !== spec.area.coordinates[0][0] && sp.area.keep_out.length === 1 ? sp : false;
   }, 10000).catch(() => false);
-  check('a draft\'s area is edited on the map (a corner dragged and saved)', moved !== false);
+  check('a draft\'s area is edited on the map (a corner dragged and saved)', moved !== false,
+    `toast: ${await page.locator('#toast').innerText()} | hint: ${await page.locator('#drawhint').innerText()}`);
+  if (moved === false) await page.click('#drawcancel').catch(() => {});
   // the rehearsal estimate
   await row.locator('button[data-act=estimate]').click();
   const est = await until('the estimate', async () => { const t = await page.locator('#estimate').innerText(); return /to 99 %: \d\d:\d\d/.test(t) ? t : false; }, 60000).catch(() => '');

@@ -44,6 +44,32 @@ pub async fn server(speedup: f64) -> Server {
     Server { app, dir }
 }
 
+/// A server started again on the same database and MAVLink port after a
+/// stop or crash. The old socket closes once its last task has wound down:
+/// the bind is retried for up to 15 s.
+pub async fn restart(db: &std::path::Path, mavlink: SocketAddr, speedup: f64) -> App {
+    let deadline = Instant::now() + Duration::from_secs(15);
+    loop {
+        match App::start(config(db.to_path_buf(), mavlink, speedup)).await {
+            Ok(a) => return a,
+            Err(e) => {
+                assert!(Instant::now() < deadline, "restart: {e}");
+                tokio::time::sleep(Duration::from_millis(100)).await;
+            }
+        }
+    }
+}
+
+/// A mission's events (up to 5000).
+pub async fn mission_events(http: SocketAddr, id: i64) -> Vec<Value> {
+    get(http, &format!("/api/v1/missions/{id}/events?limit=5000"))
+        .await
+        .json()
+        .as_array()
+        .unwrap()
+        .clone()
+}
+
 /// Simulated boats sending to the server.
 pub async fn boats(s: &App, n: usize, speedup: f64) -> SimFleet {
     let mut cfg = SimConfig::new(n, s.mavlink_addr.unwrap());
