@@ -177,7 +177,8 @@ export function createMap(container, info) {
         let b = boats.get(v.id);
         const key = `${v.link}|${v.armed}|${Math.round(v.hdg ?? 0)}`;
         if (!b) {
-          b = { marker: L.marker([v.lat, v.lon], { icon: boatIcon(v), keyboard: false }).addTo(map), ring: null, key };
+          // a click on a boat reaches the map too (a go-to there is meant)
+          b = { marker: L.marker([v.lat, v.lon], { icon: boatIcon(v), keyboard: false, bubblingMouseEvents: true }).addTo(map), ring: null, key };
           b.marker.bindTooltip(`boat ${Number(v.id)}`, { direction: 'top' });
           boats.set(v.id, b);
         }

@@ -147,9 +147,16 @@ try {
   // a go-to takes boat 2 out of the mission; a rejoin brings it back
   const boatRow = page.locator('#fleet tbody tr[data-id="2"]');
   await boatRow.locator('button[data-act=goto]').click();
-  await clickAt(LAT - d * 0.5, LON - e * 0.5);
+  // a point of the area away from every boat (nothing on the map over it)
+  const spot = await page.evaluate(([c, dd, ee]) => {
+    const boats = [...window.usvState.fleet.values()];
+    const far = (p) => Math.min(...boats.map((b) => Math.hypot((b.lat - p[0]) / dd, (b.lon - p[1]) / ee)));
+    const cands = [[-0.5, -0.5], [-0.5, 0.5], [0.5, -0.5], [-0.5, 0], [0, -0.5], [0, 0.5]].map(([a, b]) => [c[0] + a * dd, c[1] + b * ee]);
+    return cands.sort((p, q) => far(q) - far(p))[0];
+  }, [[LAT, LON], d, e]);
+  await clickAt(spot[0], spot[1]);
   const out = await until('boat 2 out of the mission', async () => ((await boatRow.innerText()).includes('out: operator: go-to') ? true : false), 10000).catch(() => false);
-  check('a go-to takes the boat out of its mission, shown on its row', out);
+  check('a go-to takes the boat out of its mission, shown on its row', out, `toast: ${await page.locator('#toast').innerText()}`);
   const evs = await page.locator('#events').innerText();
   check('the go-to is an event', /vessel_released #2 \(operator: go-to\)/.test(evs), evs.slice(0, 300));
   await boatRow.locator('button[data-act=rejoin]').click();
