@@ -260,12 +260,7 @@ impl App {
             ),
             None => None,
         };
-        let tiles_from = match &cfg.tiles {
-            Some(crate::api::tiles::TileSource::Url { template, .. }) => {
-                crate::api::tiles::img_origin(template)
-            }
-            _ => None,
-        };
+        let tiles_from = cfg.tiles.as_ref().and_then(|t| t.img_origin());
         let state = AppState {
             battery_low_pct: cfg.battery.low_pct,
             csp: crate::api::guard::csp(tiles_from.as_deref()),

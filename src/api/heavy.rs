@@ -31,6 +31,18 @@ pub struct Key {
     pub arg: u32,
 }
 
+impl Key {
+    /// `what` of this version of the mission `row`, with `arg`.
+    pub fn of(what: &'static str, row: &crate::store::MissionRow, arg: u32) -> Key {
+        Key {
+            what,
+            mission: row.id,
+            version: row.updated_ms,
+            arg,
+        }
+    }
+}
+
 type Entry = (Key, Arc<dyn Any + Send + Sync>);
 
 pub struct Heavy {

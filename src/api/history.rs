@@ -78,12 +78,7 @@ async fn unarchive(
         (status = 404, body = ErrorBody), (status = 422, body = ErrorBody)))]
 async fn replay(State(s): S, MissionId(id): MissionId) -> ApiResult<Response> {
     let row = mission_row(&s, id).await?;
-    let key = (!s.missions.is_active(id)).then_some(heavy::Key {
-        what: "replay",
-        mission: id,
-        version: row.updated_ms,
-        arg: 0,
-    });
+    let key = (!s.missions.is_active(id)).then(|| heavy::Key::of("replay", &row, 0));
     let store = s.store.clone();
     let out = s
         .heavy

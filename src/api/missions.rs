@@ -122,12 +122,7 @@ pub(crate) async fn mission_view(
     v.spec = Some(spec);
     // resolving a large outline is work: once per version, off the workers
     let text = row.spec.clone();
-    let key = heavy::Key {
-        what: "resolved",
-        mission: row.id,
-        version: row.updated_ms,
-        arg: 0,
-    };
+    let key = heavy::Key::of("resolved", row, 0);
     let resolved = s
         .heavy
         .run(Some(key), async { Ok(()) }, move |_| {

@@ -35,6 +35,16 @@ fn degrees(v: &CoverageView, frame: &LocalFrame) -> (f64, f64, f64, f64) {
 pub const EARLY: [u8; 4] = [198, 219, 239, 255];
 pub const LATE: [u8; 4] = [8, 48, 107, 255];
 
+/// The latest cover time of the view (at least 1 ms): the late end of the
+/// colour ramp.
+pub fn last_cover(v: &CoverageView) -> f32 {
+    v.cover_time
+        .iter()
+        .filter(|t| t.is_finite())
+        .fold(0.0f32, |a, &b| a.max(b))
+        .max(1e-3)
+}
+
 /// The colour of a cell (RGBA), in the PNG and the GeoTIFF alike: claimed
 /// with low confidence amber (unknown confidence is not low), covered
 /// shaded from early to late, in the area pale, outside transparent.
@@ -59,12 +69,7 @@ pub fn colour(v: &CoverageView, idx: usize, t_max: f32) -> [u8; 4] {
 /// for WGS 84 and its tie point and pixel scale.
 pub fn coverage_geotiff(v: &CoverageView, frame: &LocalFrame) -> Vec<u8> {
     let (nx, ny) = (v.geom.nx, v.geom.ny);
-    let t_max = v
-        .cover_time
-        .iter()
-        .filter(|t| t.is_finite())
-        .fold(0.0f32, |a, &b| a.max(b))
-        .max(1e-3);
+    let t_max = last_cover(v);
     let mut px = Vec::with_capacity(nx * ny * 4);
     for row in 0..ny {
         let iy = ny - 1 - row;

@@ -24,12 +24,7 @@ pub fn coverage_png(v: &CoverageView, scale: Option<u32>) -> Result<Vec<u8>, Str
             "{w}×{h} px is over {MAX_SIDE} px a side; ask a smaller scale"
         ));
     }
-    let t_max = v
-        .cover_time
-        .iter()
-        .filter(|t| t.is_finite())
-        .fold(0.0f32, |a, &b| a.max(b))
-        .max(1e-3);
+    let t_max = super::raster::last_cover(v);
     // the cells, then the legend and scale strip below them
     let cw = w.max(super::legend::MIN_WIDTH);
     let mut canvas = super::legend::Canvas::new(cw, h + super::legend::HEIGHT, [0, 0, 0, 0]);

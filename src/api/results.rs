@@ -72,12 +72,7 @@ async fn coverage_job(
 ) -> ApiResult<Response> {
     let row = mission_row(s, id).await?;
     let live = s.missions.live_of(id);
-    let key = live.is_none().then_some(heavy::Key {
-        what,
-        mission: id,
-        version: row.updated_ms,
-        arg,
-    });
+    let key = live.is_none().then(|| heavy::Key::of(what, &row, arg));
     let store = s.store.clone();
     let out = s
         .heavy
@@ -191,12 +186,7 @@ async fn tracks_job(
     render: fn(&MissionRow, &[TrackRow]) -> ApiResult<Rendered>,
 ) -> ApiResult<Response> {
     let row = mission_row(s, id).await?;
-    let key = (!s.missions.is_active(id)).then_some(heavy::Key {
-        what,
-        mission: id,
-        version: row.updated_ms,
-        arg: 0,
-    });
+    let key = (!s.missions.is_active(id)).then(|| heavy::Key::of(what, &row, 0));
     let store = s.store.clone();
     let out = s
         .heavy

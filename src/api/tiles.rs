@@ -60,6 +60,16 @@ impl TileSource {
     }
 }
 
+impl TileSource {
+    /// The origin the page must allow images from (a URL source only).
+    pub fn img_origin(&self) -> Option<String> {
+        match self {
+            TileSource::Url { template, .. } => img_origin(template),
+            TileSource::MbTiles { .. } => None,
+        }
+    }
+}
+
 /// The origin a tile URL template loads from, as a Content-Security-Policy
 /// source (`{s}` subdomains as `*.`); None for a host that is not plainly
 /// a host name (nothing else may reach the header).

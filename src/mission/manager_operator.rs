@@ -12,18 +12,13 @@ impl Missions {
     /// RTL): the mission stops sending it setpoints and says so (an event),
     /// until the operator rejoins it. The mission it left, if any.
     pub async fn take_out(&self, sysid: u8, why: &str) -> Result<Option<i64>, MissionError> {
-        let ids: Vec<i64> = lock(&self.inner.active)
-            .iter()
-            .filter(|(_, h)| h.sysids.contains(&sysid))
-            .map(|(&id, _)| id)
-            .collect();
-        let mut left = None;
-        for id in ids {
-            let why = why.to_string();
-            self.command(id, |tx| Cmd::TakeOut(sysid, why, tx)).await?;
-            left = Some(id);
-        }
-        Ok(left)
+        // a start refuses a boat another active mission has: at most one
+        let Some(id) = self.mission_of(sysid) else {
+            return Ok(None);
+        };
+        let why = why.to_string();
+        self.command(id, |tx| Cmd::TakeOut(sysid, why, tx)).await?;
+        Ok(Some(id))
     }
 
     /// The running (not paused) missions.
@@ -40,14 +35,11 @@ impl Missions {
 
     /// The active mission (running or paused) a boat is in.
     pub fn mission_of(&self, sysid: u8) -> Option<i64> {
-        let active = lock(&self.inner.active);
-        let mut ids: Vec<i64> = active
+        lock(&self.inner.active)
             .iter()
             .filter(|(_, h)| h.sysids.contains(&sysid))
             .map(|(&id, _)| id)
-            .collect();
-        ids.sort_unstable();
-        ids.first().copied()
+            .min()
     }
 
     /// The boats a start of `spec` would take now, with their positions.
