@@ -70,13 +70,21 @@ async fn a_goto_takes_the_boat_out_of_its_mission_until_rejoined() {
     let st = srv.app.missions.status(id).unwrap();
     let why = st.vessels[1].released.clone();
     assert_eq!(why.as_deref(), Some("operator: go-to"), "{:?}", st.vessels);
-    let ev = events(http, id).await;
-    assert!(
-        ev.iter().any(|e| e["kind"] == "vessel_released"
+    // the event is stored through the write queue: polled for
+    let is_it = |e: &Value| {
+        e["kind"] == "vessel_released"
             && e["sysid"] == 2
-            && e["detail"]["reason"] == "operator: go-to"),
-        "{ev:?}"
-    );
+            && e["detail"]["reason"] == "operator: go-to"
+    };
+    let mut ev = Vec::new();
+    for _ in 0..100 {
+        ev = events(http, id).await;
+        if ev.iter().any(is_it) {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    assert!(ev.iter().any(is_it), "{ev:?}");
     // no mission setpoint after the go-to; the boat gets to the point
     let before = b2.with(|b| b.setpoints_received);
     wait_for("boat 2 at its go-to point", 30.0, || {
