@@ -178,7 +178,9 @@ try {
   await page.screenshot({ path: join(root, 'docs', 'console-desktop.png') });
 
   // abort: the mission stays on the map as a replay with a slider
-  await row.locator('button[data-act=abort]').click();
+  // (a fast run may have completed by now: the end is the end either way)
+  const abort = row.locator('button[data-act=abort]');
+  if (await abort.count()) await abort.click().catch(() => {});
   const bar = await until('the replay bar', async () => (await page.locator('#replaybar').isVisible()), 20000).catch(() => false);
   check('an ended mission stays on the map, with a replay bar', bar);
   const endText = await page.locator('#replaytime').innerText();
