@@ -446,6 +446,23 @@ fn background(
         cfg.battery,
         stop.clone(),
     ));
+    // what runs owe boats (their own fences), tried whenever they are heard
+    let keeper = missions.clone();
+    let until = stop.clone();
+    tasks.spawn(async move {
+        tokio::select! {
+            _ = keeper.keep_promises() => {}
+            _ = until.cancelled() => {}
+        }
+    });
+    // stored missions validated after the boats are safe (resolving a
+    // large one takes seconds: on blocking threads, never before serving)
+    let checker = missions.clone();
+    tasks.spawn(async move {
+        if let Err(e) = checker.validate_stored().await {
+            tracing::error!(error = %e, "validating the stored missions failed");
+        }
+    });
 }
 
 async fn record_link_events(link: Link, store: Store, bus: EventBus, stop: CancellationToken) {

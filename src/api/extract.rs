@@ -37,6 +37,20 @@ impl<S: Send + Sync> FromRequestParts<S> for MissionId {
     }
 }
 
+/// `{id}` of an obligation route.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ObligationId(pub i64);
+
+impl<S: Send + Sync> FromRequestParts<S> for ObligationId {
+    type Rejection = ApiError;
+    async fn from_request_parts(parts: &mut Parts, _: &S) -> Result<Self, ApiError> {
+        let raw = param(parts, "id").await?;
+        raw.parse()
+            .map(ObligationId)
+            .map_err(|_| ApiError::not_found(format!("obligation {raw:?} is not an id")))
+    }
+}
+
 /// `{sysid}` of a vessel route.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct SysId(pub u8);

@@ -14,9 +14,11 @@ use utoipa_axum::router::OpenApiRouter;
 use utoipa_axum::routes;
 
 use super::error::{ApiResult, ErrorBody};
-use super::vessels::{operator_event, take_out};
+use super::extract::ObligationId;
+use super::vessels::operator_event;
 use super::{AppState, Who};
-use crate::link::{LinkStatus, rover};
+use crate::link::rover;
+use crate::store::ObligationRow;
 
 type S = State<Arc<AppState>>;
 
@@ -24,6 +26,8 @@ pub fn router() -> OpenApiRouter<Arc<AppState>> {
     OpenApiRouter::new()
         .routes(routes!(stop_all))
         .routes(routes!(rtl_all))
+        .routes(routes!(obligations))
+        .routes(routes!(waive))
 }
 
 /// One boat the command could not reach, and why.
@@ -44,88 +48,70 @@ pub struct FleetOutcome {
     pub failed: Vec<Refused>,
 }
 
-/// Stop all: pause every running mission, then HOLD every boat heard. The
-/// boats stay in their missions: a resume engages them again.
+/// Stop all: every boat heard is sent HOLD at once and every mission loop
+/// stops sending before anything else is done (no mission loop, request,
+/// heavy job or store write is waited on: the answer comes within 2 s);
+/// then the running missions are paused. The boats stay in their missions:
+/// a resume engages them again.
 #[utoipa::path(post, path = "/fleet/stop", tag = "vessels",
     responses((status = 200, body = FleetOutcome), (status = 409, body = ErrorBody)))]
 async fn stop_all(State(s): S, who: Who) -> ApiResult<Json<FleetOutcome>> {
-    let paused = pause_running(&s).await;
-    let (done, failed) = every_boat(&s, rover::HOLD).await;
-    tracing::warn!(who = %who, ?paused, ?done, "stop all");
-    for &id in &done {
-        operator_event(&s, &who, id, "stop_all", Some(json!({"paused": paused})));
+    let out = s.missions.stop_all(rover::HOLD, None).await;
+    tracing::warn!(who = %who, paused = ?out.paused, done = ?out.done, "stop all");
+    for &id in &out.done {
+        let detail = Some(json!({"paused": out.paused}));
+        operator_event(&s, &who, id, "stop_all", detail);
     }
-    Ok(Json(FleetOutcome {
-        paused,
-        done,
-        failed,
-    }))
+    Ok(Json(outcome(out)))
 }
 
-/// RTL all: pause every running mission, take every boat out of it and
-/// send it home (RTL); each comes back to its mission only by a rejoin.
+/// RTL all: as stop all, with RTL; every boat is taken out of its mission
+/// and comes back to it only by a rejoin.
 #[utoipa::path(post, path = "/fleet/rtl", tag = "vessels",
     responses((status = 200, body = FleetOutcome), (status = 409, body = ErrorBody)))]
 async fn rtl_all(State(s): S, who: Who) -> ApiResult<Json<FleetOutcome>> {
-    let paused = pause_running(&s).await;
-    for v in s.link.vehicles() {
-        take_out(&s, &who, v.system_id, "operator: RTL all").await?;
-    }
-    let (done, failed) = every_boat(&s, rover::RTL).await;
-    tracing::warn!(who = %who, ?paused, ?done, "RTL all");
-    for &id in &done {
+    let out = s
+        .missions
+        .stop_all(rover::RTL, Some("operator: RTL all"))
+        .await;
+    tracing::warn!(who = %who, paused = ?out.paused, done = ?out.done, "RTL all");
+    for &id in &out.done {
         operator_event(&s, &who, id, "rtl_all", None);
     }
-    Ok(Json(FleetOutcome {
-        paused,
-        done,
-        failed,
-    }))
+    Ok(Json(outcome(out)))
 }
 
-async fn pause_running(s: &AppState) -> Vec<i64> {
-    let mut paused = Vec::new();
-    for id in s.missions.running() {
-        // a mission that ended meanwhile is simply not paused
-        if s.missions.pause(id).await.is_ok() {
-            paused.push(id);
-        }
+fn outcome(out: crate::mission::manager::FleetStop) -> FleetOutcome {
+    FleetOutcome {
+        paused: out.paused,
+        done: out.done,
+        failed: out
+            .failed
+            .into_iter()
+            .map(|(sysid, error)| Refused { sysid, error })
+            .collect(),
     }
-    paused
 }
 
-/// Sets `mode` on every boat heard, all at once (each waits for its own
-/// HEARTBEAT); a lost boat is reported, not waited for.
-async fn every_boat(s: &AppState, mode: u32) -> (Vec<u8>, Vec<Refused>) {
-    let boats = s.link.vehicles();
-    let tries = boats
-        .iter()
-        .filter(|v| v.link != LinkStatus::Lost)
-        .map(|v| {
-            let link = s.link.clone();
-            let id = v.system_id;
-            async move { (id, link.set_mode(id, mode).await) }
-        });
-    let results = futures_util::future::join_all(tries).await;
-    let mut done = Vec::new();
-    let mut failed: Vec<Refused> = boats
-        .iter()
-        .filter(|v| v.link == LinkStatus::Lost)
-        .map(|v| Refused {
-            sysid: v.system_id,
-            error: "link lost".into(),
-        })
-        .collect();
-    for (id, r) in results {
-        match r {
-            Ok(()) => done.push(id),
-            Err(e) => failed.push(Refused {
-                sysid: id,
-                error: e.to_string(),
-            }),
-        }
-    }
-    done.sort_unstable();
-    failed.sort_by_key(|r| r.sysid);
-    (done, failed)
+/// What runs still owe boats (their own geofence back, after a mission set
+/// ours and could not put theirs back): tried again whenever the boat is
+/// heard and in no mission; a mission that owes one cannot be deleted.
+#[utoipa::path(get, path = "/obligations", tag = "vessels",
+    responses((status = 200, body = Vec<ObligationRow>)))]
+async fn obligations(State(s): S) -> ApiResult<Json<Vec<ObligationRow>>> {
+    Ok(Json(s.missions.obligations().await?))
+}
+
+/// Give up an obligation: we will not put that boat's own fence back (the
+/// operator has seen to it); its mission can be deleted then.
+#[utoipa::path(post, path = "/obligations/{id}/waive", tag = "vessels",
+    params(("id" = i64, Path, description = "obligation id")),
+    responses((status = 200, body = ObligationRow), (status = 409, body = ErrorBody)))]
+async fn waive(
+    State(s): S,
+    who: Who,
+    ObligationId(id): ObligationId,
+) -> ApiResult<Json<ObligationRow>> {
+    let o = s.missions.waive(id, &who.to_string()).await?;
+    Ok(Json(o))
 }

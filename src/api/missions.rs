@@ -278,9 +278,11 @@ async fn update_mission(
         )));
     }
     let spec = validated_spec(&s, b, opts).await?;
+    // refused at once while a start of it is under way (it runs the
+    // version it checked, and only that)
     if !s
-        .store
-        .update_draft(id, &spec.name, &stored_text(&spec)?)
+        .missions
+        .edit_draft(id, &spec.name, &stored_text(&spec)?)
         .await?
     {
         return Err(ApiError::conflict(format!(
@@ -303,11 +305,7 @@ async fn update_mission(
         (status = 409, body = ErrorBody)))]
 async fn delete_mission(State(s): S, who: Who, MissionId(id): MissionId) -> ApiResult<StatusCode> {
     let row = mission_row(&s, id).await?;
-    let deleted = match row.state {
-        MissionState::Draft => s.store.delete_draft(id).await?,
-        st if st.is_terminal() => s.store.delete_ended(id).await?,
-        _ => false,
-    };
+    let deleted = s.missions.delete(id, row.state).await?;
     if !deleted {
         return Err(ApiError::conflict(format!(
             "mission {id} is {}: only a draft or an ended mission can be deleted",

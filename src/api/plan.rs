@@ -38,11 +38,12 @@ async fn estimate_mission(State(s): S, MissionId(id): MissionId) -> ApiResult<Js
         )));
     }
     let spec = spec_of(&row.spec)?;
-    let resolved = spec.resolve()?;
     let boats = s.missions.start_positions(&spec)?;
+    // resolved on the heavy pool's thread, never on a request worker
     let out = s
         .heavy
         .run(None, async { Ok(()) }, move |()| {
+            let resolved = spec.resolve()?;
             Ok(estimate(&resolved, &boats)?)
         })
         .await?;

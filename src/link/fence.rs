@@ -403,7 +403,18 @@ impl Link {
             mission_type: MavMissionType::MAV_MISSION_TYPE_FENCE,
             ..Default::default()
         });
+        // a vehicle may ask for an item again (a lost item), but not for
+        // ever: every item its tries, and the count's tries (I4)
+        let tries = self.config().command_tries.max(1) as usize;
+        let most = (count + 1) * tries;
+        let mut answered = 0usize;
         loop {
+            answered += 1;
+            if answered > most {
+                return Err(s.error(format!(
+                    "the vehicle asked for {answered} items of {count}: more than {tries} tries each; given up"
+                )));
+            }
             let asked = s
                 .exchange(&msg, |r| match r {
                     MavMessage::MISSION_ACK(_) => Some(Ok(None)),

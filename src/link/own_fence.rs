@@ -94,12 +94,15 @@ impl Link {
     }
 
     /// Puts back the fence the boat had ([`Link::own_fence`]): ours off,
-    /// its items (or none) uploaded and checked, enabled as it was.
+    /// cleared, its items (if any) uploaded and read back, enabled as it
+    /// was.
     pub async fn restore_fence(&self, sysid: u8, own: &OwnFence) -> Result<(), CommandError> {
         self.enable_fence(sysid, false).await?;
-        if own.items.is_empty() {
-            self.clear_fence(sysid).await?;
-        } else {
+        // cleared first, always: ArduRover 4.5.7 accepts a circle-only
+        // fence uploaded over a polygon one and keeps no fence at all; the
+        // read-back of put_fence checks the result either way
+        self.clear_fence(sysid).await?;
+        if !own.items.is_empty() {
             self.put_fence(sysid, &own.items).await?;
         }
         if own.enabled {

@@ -6,6 +6,7 @@
 //! rejoin, abort) and records link events about its boats. It returns how
 //! the run ended; the manager that spawned it forgets it then.
 
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, RwLock};
 use std::time::Duration;
 
@@ -59,6 +60,9 @@ pub struct Control {
     lateness: Vec<f64>,
     /// Whether planning has been reported taking longer than its tick.
     overrun_told: bool,
+    /// STOP ALL's flag: while set, no tick runs and nothing is sent; a
+    /// pause records it, a resume clears it.
+    halt: Arc<AtomicBool>,
 }
 
 impl Control {
@@ -69,6 +73,7 @@ impl Control {
         run: RunState,
         deps: Deps,
         log: Arc<RwLock<LiveLog>>,
+        halt: Arc<AtomicBool>,
     ) -> (Control, watch::Receiver<MissionStatus>) {
         let views = vec![None; run.sysids.len()];
         let mut run = run;
@@ -84,6 +89,7 @@ impl Control {
             views,
             lateness: Vec::new(),
             overrun_told: false,
+            halt,
         };
         (c, rx)
     }
@@ -126,6 +132,11 @@ impl Control {
                         self.lateness.remove(0);
                     }
                     self.lateness.push(late.as_secs_f64() * 1000.0);
+                    if self.halted() {
+                        // STOP ALL: its boats are HOLDing; nothing is sent
+                        // and nothing is noticed until the pause is recorded
+                        continue;
+                    }
                     self.deps.fleet.views(&self.run.sysids, &mut self.views);
                     let began = std::time::Instant::now();
                     let out = self.run.tick(&self.views);
@@ -156,6 +167,19 @@ impl Control {
                         // it is still GUIDED and armed it goes on; if anyone
                         // changed it meanwhile, the tick takes it out
                         self.publish(Some(sysid), event, self.run.t);
+                        // … but one back while its mission is stopped is
+                        // stopped too: the pause or STOP ALL missed it
+                        let stopped = self.run.paused || self.halted();
+                        if stopped
+                            && matches!(e, crate::link::LinkEvent::Regained { .. })
+                            && self.ours().contains(&sysid)
+                        {
+                            let fleet = self.deps.fleet.clone();
+                            let mode = self.parking_mode();
+                            tokio::spawn(async move {
+                                engage::park(&fleet, &[sysid], mode).await;
+                            });
+                        }
                     }
                 }
             }
@@ -293,14 +317,34 @@ impl Control {
             .collect()
     }
 
-    /// LOITER for every boat still in the mission.
-    async fn loiter_ours(&self) {
-        for (s, e) in engage::loiter(&self.deps.fleet, &self.ours()).await {
+    fn halted(&self) -> bool {
+        self.halt.load(Ordering::SeqCst)
+    }
+
+    /// LOITER for every boat still in the mission (HOLD after a STOP ALL:
+    /// what the operator asked for stays).
+    /// Returns the boats it could not reach, with the mode they are owed.
+    async fn loiter_ours(&self) -> Vec<(u8, u32)> {
+        let mode = self.parking_mode();
+        let action = rover::name(mode).unwrap_or("LOITER");
+        let mut missed = Vec::new();
+        for (s, e) in engage::park(&self.deps.fleet, &self.ours(), mode).await {
             let error = MissionEvent::Error {
-                action: "LOITER".into(),
+                action: action.into(),
                 error: e.to_string(),
             };
             self.publish(Some(s), error, self.run.t);
+            missed.push((s, mode));
+        }
+        missed
+    }
+
+    /// Where a boat of this mission stops: HOLD after STOP ALL, else LOITER.
+    fn parking_mode(&self) -> u32 {
+        if self.halted() {
+            rover::HOLD
+        } else {
+            rover::LOITER
         }
     }
 
@@ -318,12 +362,17 @@ impl Control {
             .apply(Lifecycle::Pause)
             .map_err(|c| MissionError::Conflict(c.message(self.id)))?;
         self.run.paused = true;
+        // a boat it misses is stopped when it is heard again (run's events)
         self.loiter_ours().await;
         self.record(MissionState::Running, to, MissionEvent::Paused {})
             .await
     }
 
     async fn resume(&mut self) -> Result<(), MissionError> {
+        if !self.run.paused && self.halted() {
+            // halted by STOP ALL, its pause not recorded yet: record it
+            self.pause().await?;
+        }
         if !self.run.paused {
             return Err(MissionError::Conflict(format!(
                 "mission {} is running, not paused",
@@ -341,7 +390,8 @@ impl Control {
                     .is_some_and(|v| v.link == LinkStatus::Ok)
             })
             .collect();
-        engage::engage(&self.deps.fleet, &present, false).await?;
+        engage::engage(&self.deps.fleet, &present, false, None).await?;
+        self.halt.store(false, Ordering::SeqCst);
         self.run.paused = false;
         let resumed = MissionEvent::Resumed {
             from_snapshot_at: None,
@@ -436,8 +486,25 @@ impl Control {
     /// The end of a run: boats LOITER, a last snapshot, the report and the
     /// state stored, a last status.
     async fn finish(&mut self, end: &End) {
-        self.loiter_ours().await;
-        fence::restore(&self.deps.fleet, &self.run.fences).await;
+        // a boat the end could not reach is owed its LOITER when it is
+        // heard again (I2, I5): written down before the loop lets it go
+        let missed: Vec<(u8, String)> = self
+            .loiter_ours()
+            .await
+            .into_iter()
+            .map(|(s, mode)| (s, serde_json::json!([mode, true]).to_string()))
+            .collect();
+        if !missed.is_empty()
+            && let Err(e) = self.deps.store.owe("mode", self.id, &missed).await
+        {
+            tracing::error!(mission = self.id, error = %e, "boats the end missed could not be written down");
+        }
+        let failed = fence::restore(&self.deps.fleet, &self.run.fences).await;
+        let deps = &self.deps;
+        let run = Some(self.run_id);
+        let boats: Vec<u8> = self.run.fences.iter().map(|k| k.sysid).collect();
+        let (store, bus) = (&deps.store, &deps.bus);
+        super::promises::settle(store, bus, self.id, run, "fence", &boats, &failed).await;
         self.snapshot(self.run.t);
         let (st, error) = match end {
             End::Completed => (MissionState::Completed, None),

@@ -4,7 +4,9 @@
 //! how a boat was found when a start fails; and the wait for boats to be
 //! ready to arm.
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
+
+use tokio::time::Instant;
 
 use super::MissionError;
 use super::events::{EventBus, MissionEvent, Published, Waiting};
@@ -19,6 +21,13 @@ pub const ENGAGE_ROUNDS: usize = 6;
 pub const DEFAULT_START_WAIT_S: f64 = 45.0;
 /// The longest wait a start may ask for, s (a request times out at 60 s).
 pub const MAX_START_WAIT_S: f64 = 50.0;
+/// How long a boat must have been armable without a break before a start
+/// counts it ready, s: ArduPilot's pre-arm bit flips on and off while its
+/// EKF settles (I7).
+pub const READY_HOLD_S: f64 = 3.0;
+/// Between tries to arm a boat whose autopilot refused for a reason that
+/// clears by itself, s.
+const ARM_RETRY_S: f64 = 1.0;
 
 /// How a start goes.
 #[derive(Clone, Copy, Debug)]
@@ -63,24 +72,36 @@ async fn retried(rounds: usize, attempt: impl Fn() -> Reply) -> Result<(), Comma
 /// fails is put back as it was found (disarmed if it was, its old mode);
 /// with `partial` the others go on, otherwise they are put back too and the
 /// error names every boat that failed and why. Returns the boats engaged.
-pub async fn engage(fleet: &Fleet, sysids: &[u8], partial: bool) -> Result<Vec<u8>, MissionError> {
+///
+/// With `until`, an autopilot's refusal to arm (its pre-arm checks, "Arm:
+/// AHRS…", an EKF still settling) is tried again every second until then:
+/// such reasons clear by themselves (I7).
+pub async fn engage(
+    fleet: &Fleet,
+    sysids: &[u8],
+    partial: bool,
+    until: Option<Instant>,
+) -> Result<Vec<u8>, MissionError> {
     let before = states(fleet, sysids);
-    let tasks: Vec<_> = sysids
-        .iter()
-        .map(|&s| {
-            let fleet = fleet.clone();
-            tokio::spawn(async move {
-                retried(ENGAGE_ROUNDS, || fleet.set_mode(s, rover::GUIDED)).await?;
-                retried(ENGAGE_ROUNDS, || fleet.arm(s, true)).await
-            })
-        })
-        .collect();
+    // joined, not spawned: a start cut short by its budget stops them all
+    let results = futures_util::future::join_all(sysids.iter().map(|&s| async move {
+        retried(ENGAGE_ROUNDS, || fleet.set_mode(s, rover::GUIDED)).await?;
+        loop {
+            let r = retried(ENGAGE_ROUNDS, || fleet.arm(s, true)).await;
+            let again = matches!(r, Err(CommandError::Denied { .. }))
+                && until.is_some_and(|u| Instant::now() + Duration::from_secs_f64(ARM_RETRY_S) < u);
+            if !again {
+                break r;
+            }
+            tokio::time::sleep(Duration::from_secs_f64(ARM_RETRY_S)).await;
+        }
+    }))
+    .await;
     let mut failed = Vec::new();
     let mut engaged = Vec::new();
-    for (&s, t) in sysids.iter().zip(tasks) {
-        match t.await {
-            Ok(Ok(())) => engaged.push(s),
-            Ok(Err(e)) => failed.push(format!("vessel {s}: {e}")),
+    for (&s, r) in sysids.iter().zip(results) {
+        match r {
+            Ok(()) => engaged.push(s),
             Err(e) => failed.push(format!("vessel {s}: {e}")),
         }
     }
@@ -112,12 +133,17 @@ pub async fn engage(fleet: &Fleet, sysids: &[u8], partial: bool) -> Result<Vec<u
 /// silent boat, and a restart's recovery asks again as boats are heard.
 /// Returns the boats that did not confirm, and why.
 pub async fn loiter(fleet: &Fleet, sysids: &[u8]) -> Vec<(u8, CommandError)> {
+    park(fleet, sysids, rover::LOITER).await
+}
+
+/// [`loiter`] with another stopping mode (HOLD after a STOP ALL).
+pub async fn park(fleet: &Fleet, sysids: &[u8], mode: u32) -> Vec<(u8, CommandError)> {
     // joined, not spawned: aborting the caller (a resume ending a
     // recovery) stops every LOITER still being retried
     let results = futures_util::future::join_all(
         sysids
             .iter()
-            .map(|&s| async move { (s, retried(1, || fleet.set_mode(s, rover::LOITER)).await) }),
+            .map(|&s| async move { (s, retried(1, || fleet.set_mode(s, mode)).await) }),
     )
     .await;
     results
@@ -136,23 +162,43 @@ pub fn states(fleet: &Fleet, sysids: &[u8]) -> Vec<Before> {
 
 /// Puts boats back as they were: disarmed if they were, then their old
 /// mode (a boat not known before is told to LOITER).
-pub async fn restore(fleet: &Fleet, boats: &[Before]) {
-    futures_util::future::join_all(boats.iter().map(|&(s, before)| async move {
-        let (mode, armed) = before.unwrap_or((rover::LOITER, true));
-        let now = fleet.view(s);
-        if !armed
-            && now.is_some_and(|v| v.armed)
-            && let Err(e) = fleet.arm(s, false).await
-        {
-            tracing::warn!(sysid = s, error = %e, "could not disarm a boat after a failed start");
-        }
-        if now.is_some_and(|v| v.mode != mode)
-            && let Err(e) = fleet.set_mode(s, mode).await
-        {
-            tracing::warn!(sysid = s, error = %e, "could not put a boat back in its mode after a failed start");
-        }
-    }))
+pub async fn restore(fleet: &Fleet, boats: &[Before]) -> Vec<(u8, String)> {
+    let results = futures_util::future::join_all(
+        boats
+            .iter()
+            .map(|&(s, before)| async move { (s, restore_one(fleet, s, before).await) }),
+    )
     .await;
+    results
+        .into_iter()
+        .filter_map(|(s, r)| r.err().map(|e| (s, e)))
+        .collect()
+}
+
+/// One boat back as it was found (see [`restore`]); why not, if it is not.
+pub async fn restore_one(fleet: &Fleet, s: u8, before: Option<(u32, bool)>) -> Result<(), String> {
+    let (mode, armed) = before.unwrap_or((rover::LOITER, true));
+    let Some(now) = fleet.view(s) else {
+        return Err(format!("vessel {s} is not heard"));
+    };
+    let mut failed = Vec::new();
+    if !armed && now.armed {
+        if let Err(e) = fleet.arm(s, false).await {
+            tracing::warn!(sysid = s, error = %e, "could not disarm a boat after a failed start");
+            failed.push(e.to_string());
+        }
+    }
+    if now.mode != mode {
+        if let Err(e) = fleet.set_mode(s, mode).await {
+            tracing::warn!(sysid = s, error = %e, "could not put a boat back in its mode after a failed start");
+            failed.push(e.to_string());
+        }
+    }
+    if failed.is_empty() {
+        Ok(())
+    } else {
+        Err(failed.join("; "))
+    }
 }
 
 /// Why a boat is not ready to arm, or None when it is (heard, with a
@@ -193,17 +239,35 @@ pub async fn wait_ready(
     opts: StartOptions,
 ) -> Result<Vec<u8>, MissionError> {
     let started = Instant::now();
-    let deadline = started + Duration::from_secs_f64(opts.wait_s.clamp(0.0, MAX_START_WAIT_S));
+    let wait = opts.wait_s.clamp(0.0, MAX_START_WAIT_S);
+    let deadline = started + Duration::from_secs_f64(wait);
+    // armable must hold this long (a start with no wait takes what is now)
+    let hold = Duration::from_secs_f64(READY_HOLD_S.min(wait));
+    let mut ready_since: Vec<Option<Instant>> = vec![None; sysids.len()];
     let mut next_report = started;
     loop {
+        let now = Instant::now();
         let waiting: Vec<Waiting> = sysids
             .iter()
-            .filter_map(|&s| not_ready(fleet, s).map(|why| Waiting { sysid: s, why }))
+            .zip(ready_since.iter_mut())
+            .filter_map(|(&s, since)| {
+                let Some(why) = not_ready(fleet, s) else {
+                    let at = *since.get_or_insert(now);
+                    if now.duration_since(at) >= hold {
+                        return None;
+                    }
+                    return Some(Waiting {
+                        sysid: s,
+                        why: "armable, waiting for it to stay so".into(),
+                    });
+                };
+                *since = None;
+                Some(Waiting { sysid: s, why })
+            })
             .collect();
         if waiting.is_empty() {
             return Ok(sysids.to_vec());
         }
-        let now = Instant::now();
         if now >= deadline {
             return at_deadline(id, sysids, &waiting, opts);
         }

@@ -86,6 +86,22 @@ pub enum MissionEvent {
         #[serde(skip_serializing_if = "Vec::is_empty")]
         refused: Vec<String>,
     },
+    /// A boat's own geofence is not back after the mission that set ours
+    /// (the boat did not answer, refused, or read back wrong): kept as an
+    /// obligation and tried again whenever the boat is heard.
+    FenceNotRestored {
+        error: String,
+        tries: i64,
+    },
+    /// A boat's own geofence is back, after `tries` tries.
+    FenceRestored {
+        tries: i64,
+    },
+    /// An operator gave up on putting a boat's own fence back.
+    ObligationWaived {
+        obligation: i64,
+        by: String,
+    },
     /// A boat's battery is at or under the alarm level (once per crossing).
     BatteryLow {
         remaining_pct: i8,

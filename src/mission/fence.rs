@@ -4,6 +4,9 @@
 //! gets its own back as it was. What was kept is stored with the run, so
 //! a restart does not lose it.
 
+use std::sync::Mutex;
+use std::time::Duration;
+
 use serde::{Deserialize, Serialize};
 
 use super::fleet::Fleet;
@@ -12,6 +15,62 @@ use crate::geo::{LatLon, LocalFrame};
 use crate::link::fence::FenceItem;
 use crate::link::own_fence::OwnFence;
 use crate::planner::Vec2;
+
+/// The longest a fence exchange with one boat may take for each of its
+/// elements, s: three tries of a one-second acknowledgement, for the
+/// transfer and for its read-back.
+const PER_ITEM_S: f64 = 2.0 * 3.0 * 1.0;
+/// Every fence exchange gets at least this long, s …
+const MIN_EXCHANGE_S: f64 = 10.0;
+/// … and never longer than this, s, whatever the boat does (a vehicle that
+/// asks for item 0 again after every item would keep a transfer going
+/// for ever; I4).
+pub const MAX_EXCHANGE_S: f64 = 45.0;
+
+/// How long a start waits for a boat that refused our fence to have its
+/// own back, s (what is not back by then is an open obligation).
+const RESTORE_AT_ONCE_S: f64 = 8.0;
+
+/// The deadline of one fence exchange (read, set or restore) of `items`
+/// elements.
+pub fn deadline(items: usize) -> Duration {
+    Duration::from_secs_f64((MIN_EXCHANGE_S + items as f64 * PER_ITEM_S).min(MAX_EXCHANGE_S))
+}
+
+/// `f`, or a timeout error naming the boat and the exchange.
+async fn bounded<T>(
+    s: u8,
+    what: &str,
+    items: usize,
+    f: impl Future<Output = Result<T, crate::link::CommandError>>,
+) -> Result<T, String> {
+    let d = deadline(items);
+    match tokio::time::timeout(d, f).await {
+        Ok(r) => r.map_err(|e| e.to_string()),
+        Err(_) => {
+            tracing::warn!(
+                sysid = s,
+                what,
+                deadline_s = d.as_secs_f64(),
+                "fence exchange cut off at its deadline"
+            );
+            Err(format!(
+                "fence {what} with vehicle {s}: not done within {:.0} s, cut off",
+                d.as_secs_f64()
+            ))
+        }
+    }
+}
+
+fn count(items: &[FenceItem]) -> usize {
+    items
+        .iter()
+        .map(|i| match i {
+            FenceItem::Inclusion { vertices } | FenceItem::Exclusion { vertices } => vertices.len(),
+            _ => 1,
+        })
+        .sum()
+}
 
 /// One boat's fence as it was before the mission set ours.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -90,13 +149,14 @@ fn circle_conflict(own: &OwnFence, items: &[FenceItem], at: LatLon) -> Option<St
     })
 }
 
-/// One boat: its own fence read, ours set (its own put back if setting
-/// ours failed half-way).
-async fn fence_one(
+/// One boat's own fence, to be put back later: what is owed to it from an
+/// earlier run (its fence now may be ours), else read from it.
+async fn own_of(
     fleet: &Fleet,
     resolved: &Resolved,
-    items: Vec<FenceItem>,
+    items: &[FenceItem],
     s: u8,
+    owed: Option<&OwnFence>,
 ) -> Result<OwnFence, String> {
     let at = fleet
         .view(s)
@@ -108,43 +168,108 @@ async fn fence_one(
         .ok_or_else(|| {
             "outside the water: an inclusion fence would breach at once; bring it into the water first".to_string()
         })?;
-    let own = fleet
-        .own_fence(s)
+    let own = match owed {
+        Some(o) => o.clone(),
+        None => bounded(
+            s,
+            "read",
+            crate::link::fence::MAX_FENCE_ITEMS,
+            fleet.own_fence(s),
+        )
         .await
-        .map_err(|e| format!("its own fence could not be read to be put back later: {e}"))?;
-    if let Some(why) = circle_conflict(&own, &items, at) {
+        .map_err(|e| format!("its own fence could not be read to be put back later: {e}"))?,
+    };
+    if let Some(why) = circle_conflict(&own, items, at) {
         return Err(why);
-    }
-    if let Err(e) = fleet.set_fence(s, items).await {
-        if let Err(back) = fleet.restore_fence(s, own).await {
-            tracing::warn!(sysid = s, error = %back, "own fence not put back");
-        }
-        return Err(e.to_string());
     }
     Ok(own)
 }
 
-/// Our fence on `sysids`, all at once. A boat outside the water is not
-/// touched (an inclusion fence enabled around a boat outside it breaches
-/// at once: ArduPilot would take its breach action at the start).
-pub async fn set(fleet: &Fleet, resolved: &Resolved, sysids: &[u8]) -> Fenced {
-    let Some(items) = items(resolved) else {
-        return Fenced::default();
-    };
-    let count = items.len();
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// Puts one boat's own fence back, within its deadline.
+pub async fn restore_one(fleet: &Fleet, s: u8, own: OwnFence) -> Result<(), String> {
+    let n = count(&own.items);
+    bounded(s, "restore", n, fleet.restore_fence(s, own)).await
+}
+
+/// The first half of setting our fence: every boat's own fence, all at
+/// once (from `owed` where an earlier run still owes it), so that it can
+/// be written down as owed before ours is sent. None: the mission sets no
+/// fence. A boat outside the water is refused (an inclusion fence enabled
+/// around a boat outside it breaches at once: ArduPilot would take its
+/// breach action at the start).
+pub async fn read_own(
+    fleet: &Fleet,
+    resolved: &Resolved,
+    sysids: &[u8],
+    owed: &[Kept],
+) -> Option<(Vec<Kept>, Fenced)> {
+    let items = items(resolved)?;
     let results = futures_util::future::join_all(sysids.iter().map(|&s| {
-        let items = items.clone();
-        async move { (s, fence_one(fleet, resolved, items, s).await) }
+        let items = &items;
+        let owed = owed.iter().find(|k| k.sysid == s).map(|k| &k.own);
+        async move { (s, own_of(fleet, resolved, items, s, owed).await) }
     }))
     .await;
+    let mut kept = Vec::new();
     let mut out = Fenced {
-        items: count,
+        items: items.len(),
         ..Fenced::default()
     };
     for (sysid, r) in results {
         match r {
-            Ok(own) => out.kept.push(Kept { sysid, own }),
+            Ok(own) => kept.push(Kept { sysid, own }),
             Err(e) => out.refused.push((sysid, e)),
+        }
+    }
+    Some((kept, out))
+}
+
+/// The second half: ours on every boat of `kept` (whose own fence is
+/// owed), all at once. A boat that does not take it gets its own back at
+/// once; `touched` keeps the boats whose own is not back (ours or part of
+/// it may be on them).
+pub async fn put_ours(
+    fleet: &Fleet,
+    resolved: &Resolved,
+    kept: Vec<Kept>,
+    mut out: Fenced,
+    touched: &Mutex<Vec<Kept>>,
+) -> Fenced {
+    let Some(items) = items(resolved) else {
+        return out;
+    };
+    lock(touched).extend(kept.iter().cloned());
+    let n = count(&items);
+    let results = futures_util::future::join_all(kept.into_iter().map(|k| {
+        let items = items.clone();
+        async move {
+            let r = bounded(k.sysid, "upload", n, fleet.set_fence(k.sysid, items)).await;
+            if let Err(e) = &r {
+                // briefly: what is not back is owed, and the keeper goes on
+                let back = restore_one(fleet, k.sysid, k.own.clone());
+                let back = tokio::time::timeout(Duration::from_secs_f64(RESTORE_AT_ONCE_S), back);
+                let back = back.await.unwrap_or_else(|_| {
+                    Err(format!("not put back within {RESTORE_AT_ONCE_S} s"))
+                });
+                match back {
+                    Ok(()) => lock(touched).retain(|t| t.sysid != k.sysid),
+                    Err(back) => {
+                        tracing::warn!(sysid = k.sysid, error = %back, set = %e, "own fence not put back")
+                    }
+                }
+            }
+            (k, r)
+        }
+    }))
+    .await;
+    for (k, r) in results {
+        match r {
+            Ok(()) => out.kept.push(k),
+            Err(e) => out.refused.push((k.sysid, e)),
         }
     }
     out
@@ -162,15 +287,22 @@ pub fn refusals(refused: &[(u8, String)]) -> String {
     )
 }
 
-/// Every boat's own fence back, all at once (one try each: a boat not
-/// heard keeps ours, and the log says so).
-pub async fn restore(fleet: &Fleet, kept: &[Kept]) {
-    futures_util::future::join_all(kept.iter().map(|k| async move {
-        if let Err(e) = fleet.restore_fence(k.sysid, k.own.clone()).await {
-            tracing::warn!(sysid = k.sysid, error = %e, "own fence not put back");
-        }
-    }))
+/// Every boat's own fence back, all at once, each within its deadline.
+/// Returns the boats whose own fence is not back, and why.
+pub async fn restore(fleet: &Fleet, kept: &[Kept]) -> Vec<(u8, String)> {
+    let results = futures_util::future::join_all(
+        kept.iter()
+            .map(|k| async move { (k.sysid, restore_one(fleet, k.sysid, k.own.clone()).await) }),
+    )
     .await;
+    results
+        .into_iter()
+        .filter_map(|(s, r)| {
+            r.err()
+                .inspect(|e| tracing::warn!(sysid = s, error = %e, "own fence not put back"))
+                .map(|e| (s, e))
+        })
+        .collect()
 }
 
 /// The kept fences as stored with a run.

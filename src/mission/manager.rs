@@ -4,6 +4,7 @@
 //! the loop itself knows nothing of the registry).
 
 use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 
 use tokio::sync::{mpsc, oneshot};
@@ -16,6 +17,7 @@ use super::engage::{self, StartOptions};
 use super::events::{EventBus, MissionEvent, Outcome, Published};
 use super::fence;
 use super::fleet::Fleet;
+use super::lease::{Claim, Leases};
 use super::live::{Live, LiveLog, LiveMeta, MissionStatus};
 use super::spec::{MissionSpec, Resolved};
 use super::tick::{Restored, RunState};
@@ -32,6 +34,9 @@ struct Handle {
     resolved: Arc<Resolved>,
     task: Option<JoinHandle<()>>,
     run_id: i64,
+    /// Set by STOP ALL: the loop sends nothing until it is paused and
+    /// resumed (read by the loop every tick, never waited for).
+    halt: Arc<AtomicBool>,
 }
 
 type Registry = Arc<Mutex<HashMap<i64, Handle>>>;
@@ -53,6 +58,11 @@ struct Inner {
     /// heard after a restart.
     recovering: Mutex<HashMap<i64, JoinHandle<()>>>,
     active: Registry,
+    /// Which mission owns which boat, and which mission is being changed.
+    leases: Arc<Leases>,
+    /// Counts STOP ALLs and RTL alls: a start or resume that began before
+    /// one does not drive its boats after it.
+    stop_epoch: Arc<AtomicU64>,
 }
 
 fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
@@ -84,6 +94,8 @@ impl Missions {
                 tlog_dir,
                 recovering: Mutex::new(HashMap::new()),
                 active: Arc::new(Mutex::new(HashMap::new())),
+                leases: Arc::new(Leases::default()),
+                stop_epoch: Arc::new(AtomicU64::new(0)),
             }),
         }
     }
@@ -161,12 +173,29 @@ impl Missions {
         })
     }
 
-    /// Boats in any active mission.
+    /// Boats in any mission's lease (active, or starting).
     fn claimed(&self) -> Vec<u8> {
+        self.inner.leases.leased()
+    }
+
+    /// The leases of the boats and the missions being changed.
+    pub fn leases(&self) -> &Arc<Leases> {
+        &self.inner.leases
+    }
+
+    /// Every active mission and the boats its loop drives (for the
+    /// invariant checks of the simulation tests).
+    #[cfg(test)]
+    pub(super) fn active_boats(&self) -> Vec<(i64, Vec<u8>)> {
         lock(&self.inner.active)
-            .values()
-            .flat_map(|h| h.sysids.clone())
+            .iter()
+            .map(|(&id, h)| (id, h.sysids.clone()))
             .collect()
+    }
+
+    /// How many STOP ALLs there have been.
+    pub(super) fn stop_epoch(&self) -> u64 {
+        self.inner.stop_epoch.load(Ordering::SeqCst)
     }
 
     /// Keeps the LOITER-on-hearing task of an interrupted mission until a
@@ -182,7 +211,7 @@ impl Missions {
         }
     }
 
-    async fn row(&self, id: i64) -> Result<MissionRow, MissionError> {
+    pub(super) async fn row(&self, id: i64) -> Result<MissionRow, MissionError> {
         self.store()
             .mission(id)
             .await?
@@ -204,87 +233,11 @@ impl Missions {
         }
     }
 
-    /// Starts a draft mission: waits up to `opts.wait_s` for its boats to be
-    /// armable (reporting progress and who holds it back), then engages
-    /// them; with `opts.partial`, it goes with the boats that are ready and
-    /// answer (the others are left, or put back, as they were).
-    #[tracing::instrument(name = "start", skip(self, opts), fields(mission = id))]
-    pub async fn start(&self, id: i64, opts: StartOptions) -> Result<(), MissionError> {
-        let row = self.row(id).await?;
-        if self.is_active(id) {
-            return Err(MissionError::Conflict(format!(
-                "mission {id} is running, only a draft can be started"
-            )));
-        }
-        row.state
-            .apply(Lifecycle::Start)
-            .map_err(|c| MissionError::Conflict(c.message(id)))?;
-        let spec = spec_of(&row.spec)?;
-        let mut resolved = spec.resolve()?;
-        let sysids = engage::fleet_for(self.fleet(), &self.claimed(), &spec)?;
-        let sysids = engage::near_enough(self.fleet(), &resolved, sysids, opts.partial)?;
-        resolved.check_tick(sysids.len(), self.inner.speedup)?;
-        let fleet = self.fleet();
-        let sysids = engage::wait_ready(fleet, self.bus(), id, &sysids, opts).await?;
-        engage::plan_for_accuracy(&mut resolved, fleet, &sysids)?;
-        let before = engage::states(fleet, &sysids);
-        let sysids = engage::engage(fleet, &sysids, opts.partial).await?;
-        let fenced = fence::set(fleet, &resolved, &sysids).await;
-        if fence::required(&resolved) && !fenced.refused.is_empty() {
-            fence::restore(fleet, &fenced.kept).await;
-            engage::restore(fleet, &before).await;
-            return Err(MissionError::Vessel(fence::refusals(&fenced.refused)));
-        }
-        // the boats are engaged: if the start cannot be recorded (a full
-        // disk, a concurrent change), they are put back as they were
-        let vessels = serde_json::to_string(&sysids).unwrap_or_default();
-        let kept = fence::to_json(&fenced.kept);
-        let run_id = match self.store().start_run(id, &vessels, &kept).await {
-            Ok(Some(run)) => run,
-            failed => {
-                fence::restore(fleet, &fenced.kept).await;
-                engage::restore(fleet, &before).await;
-                return Err(match failed {
-                    Err(e) => e.into(),
-                    _ => MissionError::Conflict(format!("mission {id} changed state meanwhile")),
-                });
-            }
-        };
-        let started = MissionEvent::Started {
-            vessels: sysids.clone(),
-            method: spec.method,
-        };
-        self.bus()
-            .publish(Published::mission(id, started).in_run(run_id, None));
-        if fenced.items > 0 {
-            let event = MissionEvent::Fence {
-                vessels: fenced.vessels(),
-                items: fenced.items,
-                refused: fenced
-                    .refused
-                    .iter()
-                    .map(|(s, e)| format!("vessel {s}: {e}"))
-                    .collect(),
-            };
-            self.bus()
-                .publish(Published::mission(id, event).in_run(run_id, None));
-        }
-        let planner = Planner::with_area(
-            resolved.cfg.clone(),
-            spec.method,
-            resolved.area(),
-            sysids.len(),
-        );
-        let from = Restored {
-            fences: fenced.kept,
-            ..Restored::start()
-        };
-        self.spawn_loop(id, run_id, resolved, planner, sysids, from);
-        tracing::info!(mission = id, run = run_id, "mission started");
-        Ok(())
-    }
-
-    fn spawn_loop(
+    /// Runs a mission's control loop over the boats its `claim` holds
+    /// (kept until the loop has ended and put them back). A STOP ALL since
+    /// `epoch` (when the start or resume began) starts it halted and paused.
+    #[allow(clippy::too_many_arguments)]
+    pub(super) fn spawn_loop(
         &self,
         id: i64,
         run_id: i64,
@@ -292,6 +245,8 @@ impl Missions {
         planner: Planner<FastMaps>,
         sysids: Vec<u8>,
         from: Restored,
+        claim: Claim,
+        epoch: u64,
     ) {
         let geom = planner.area().geom;
         let meta = LiveMeta::of(id, &resolved, geom);
@@ -318,24 +273,41 @@ impl Missions {
                 Err(e) => tracing::warn!(mission = id, error = %e, "could not open the run's tlog"),
             }
         }
-        let (control, status) = Control::new(id, run_id, run, deps.clone(), log.clone());
+        let halt = Arc::new(AtomicBool::new(false));
+        let (control, status) =
+            Control::new(id, run_id, run, deps.clone(), log.clone(), halt.clone());
         let (cmd_tx, cmd_rx) = mpsc::channel(16);
         let live = Live { meta, status, log };
         let handle = Handle {
             live,
-            cmd: cmd_tx,
+            cmd: cmd_tx.clone(),
             sysids,
             resolved: shared,
             task: None,
             run_id,
+            halt: halt.clone(),
         };
-        lock(&self.inner.active).insert(id, handle);
+        {
+            // under the registry's lock, as STOP ALL halts every loop in it
+            let mut active = lock(&self.inner.active);
+            if self.stop_epoch() != epoch {
+                halt.store(true, Ordering::SeqCst);
+                let (tx, _) = oneshot::channel();
+                let _ = cmd_tx.try_send(Cmd::Pause(tx));
+                tracing::warn!(mission = id, "STOP ALL while it started: it begins paused");
+            }
+            active.insert(id, handle);
+        }
+        claim.keep();
         let registry = self.inner.active.clone();
+        let leases = self.inner.leases.clone();
         let span = tracing::info_span!("mission", id, run = run_id);
         let task = self.inner.rt.spawn(
             async move {
                 control.run(cmd_rx).await;
                 lock(&registry).remove(&id);
+                // the run has put its boats back: they are free now
+                leases.release(id);
                 deps.fleet.close_run_log(id);
             }
             .instrument(span),
@@ -356,6 +328,7 @@ impl Missions {
             }
             self.fleet().close_run_log(id);
             engage::loiter(self.fleet(), &h.sysids).await;
+            self.inner.leases.release(id);
             let from = [MissionState::Running, MissionState::Paused];
             let why = Some("the server was stopped");
             let _ = store
@@ -376,10 +349,14 @@ impl Missions {
     /// Stops every loop at once without touching boats or states, as a
     /// crash would (tests use it to rehearse a crash).
     pub fn kill(&self) {
-        for (_, h) in lock(&self.inner.active).drain() {
+        for (id, h) in lock(&self.inner.active).drain() {
             if let Some(t) = h.task {
                 t.abort();
             }
+            self.inner.leases.release(id);
+        }
+        for (_, t) in lock(&self.inner.recovering).drain() {
+            t.abort();
         }
     }
 
@@ -423,7 +400,7 @@ impl Missions {
             )));
         }
         if !paused {
-            engage::engage(self.fleet(), &[sysid], false).await?;
+            engage::engage(self.fleet(), &[sysid], false, None).await?;
         }
         self.command(id, |tx| Cmd::Rejoin(sysid, tx)).await
     }
@@ -431,9 +408,11 @@ impl Missions {
     pub async fn abort(&self, id: i64) -> Result<(), MissionError> {
         if !self.is_active(id) {
             // an interrupted mission can be aborted without its loop
+            let _busy = self.inner.leases.begin(id, "being aborted")?;
             let row = self.row(id).await?;
             if row.state == MissionState::Interrupted {
-                self.stop_recovering(id);
+                // its recovery goes on: a boat not yet heard is LOITERed
+                // when it is (unless a mission has leased it by then)
                 let store = self.store();
                 store
                     .transition(
@@ -445,7 +424,12 @@ impl Missions {
                     .await?;
                 if let Some(run) = store.latest_run(id).await? {
                     store.end_run(run.id, MissionState::Aborted, "{}").await?;
-                    fence::restore(self.fleet(), &fence::from_json(run.fences.as_deref())).await;
+                    let kept = fence::from_json(run.fences.as_deref());
+                    let failed = fence::restore(self.fleet(), &kept).await;
+                    let bus = self.bus();
+                    let boats: Vec<u8> = kept.iter().map(|k| k.sysid).collect();
+                    let run = Some(run.id);
+                    super::promises::settle(store, bus, id, run, "fence", &boats, &failed).await;
                 }
                 let event = MissionEvent::Aborted(Outcome::default());
                 self.bus().publish(Published::mission(id, event));
@@ -461,6 +445,8 @@ impl Missions {
         if self.is_active(id) {
             return self.command(id, Cmd::Resume).await;
         }
+        let _busy = self.inner.leases.begin(id, "resuming")?;
+        let epoch = self.stop_epoch();
         let row = self.row(id).await?;
         if row.state != MissionState::Interrupted {
             let c = row.state.apply(Lifecycle::Resume).err();
@@ -475,12 +461,15 @@ impl Missions {
             .latest_run(id)
             .await?
             .ok_or_else(|| MissionError::Internal(format!("mission {id} has no run")))?;
-        self.stop_recovering(id);
         let spec = spec_of(&row.spec)?;
-        let mut resolved = spec.resolve()?;
+        let mut resolved = super::spec::resolve_off_thread(&spec).await?;
         let sysids: Vec<u8> = serde_json::from_str(&run.vessels)
             .map_err(|e| MissionError::Internal(e.to_string()))?;
         resolved.check_tick(sysids.len(), self.inner.speedup)?;
+        // its boats, all of them (taken-out ones stay its own), before any
+        // command: a boat another mission has now refuses the resume
+        let claim = self.inner.leases.claim(id, &sysids)?;
+        self.stop_recovering(id);
         let snapshot = store.latest_snapshot(run.id).await?;
         // the swath the run was planned with (its maps were built for it:
         // another accuracy can make another layout), else the boats' now
@@ -500,7 +489,10 @@ impl Missions {
         }
         let fleet = self.fleet();
         let before = engage::states(fleet, &present);
-        engage::engage(fleet, &present, false).await?;
+        if self.stop_epoch() != epoch {
+            return Err(super::start::stopped());
+        }
+        engage::engage(fleet, &present, false, None).await?;
         match store.resume_run(id, run.id).await {
             Ok(true) => {}
             failed => {
@@ -528,7 +520,7 @@ impl Missions {
         }
         from.released = released;
         from.fences = fence::from_json(run.fences.as_deref());
-        self.spawn_loop(id, run.id, resolved, planner, sysids, from);
+        self.spawn_loop(id, run.id, resolved, planner, sysids, from, claim, epoch);
         tracing::info!(mission = id, run = run.id, "mission resumed");
         Ok(())
     }
@@ -569,6 +561,7 @@ impl Missions {
 
 #[path = "manager_operator.rs"]
 mod operator;
+pub use operator::{FleetStop, STOP_CONFIRM_S};
 
 #[cfg(test)]
 #[path = "manager_tests.rs"]

@@ -13,17 +13,22 @@
 
 pub mod battery;
 pub mod control;
+#[cfg(test)]
+mod dst;
 pub mod engage;
 pub mod events;
 pub mod fence;
 pub mod fleet;
+pub mod lease;
 pub mod live;
 pub mod manager;
 pub mod metrics;
+pub mod promises;
 pub mod recovery;
 mod setpoint;
 pub mod snapshot;
 pub mod spec;
+mod start;
 pub mod tick;
 
 use thiserror::Error;
@@ -32,6 +37,7 @@ use crate::store::StoreError;
 
 pub use engage::{DEFAULT_START_WAIT_S, MAX_START_WAIT_S, StartOptions};
 pub use manager::{Missions, spec_of};
+pub use start::START_BUDGET_S;
 
 #[derive(Debug, Error)]
 pub enum MissionError {

@@ -47,7 +47,9 @@ impl Store {
 
     /// Replaces a draft's spec; false if the mission is not a draft (or absent).
     pub async fn update_draft(&self, id: i64, name: &str, spec: &str) -> Result<bool, StoreError> {
-        let r = sqlx::query("UPDATE missions SET name = ?, spec = ?, updated_ms = ? WHERE id = ? AND state = 'draft'")
+        // updated_ms only grows: a start compares it to know it runs the
+        // version it checked, even when two changes share a millisecond
+        let r = sqlx::query("UPDATE missions SET name = ?, spec = ?, updated_ms = MAX(?, updated_ms + 1) WHERE id = ? AND state = 'draft'")
             .bind(name)
             .bind(spec)
             .bind(now_ms())
@@ -74,8 +76,10 @@ impl Store {
     /// it did.
     pub async fn delete_ended(&self, id: i64) -> Result<bool, StoreError> {
         self.flush().await?;
+        // not while one of its runs owes a boat its own fence (I5)
         let r = sqlx::query(
-            "DELETE FROM missions WHERE id = ? AND state IN ('completed', 'aborted', 'failed')",
+            "DELETE FROM missions WHERE id = ? AND state IN ('completed', 'aborted', 'failed') \
+             AND NOT EXISTS (SELECT 1 FROM obligations o WHERE o.mission_id = missions.id AND o.met_ms IS NULL AND o.waived_ms IS NULL)",
         )
         .bind(id)
         .execute(&self.pool)
@@ -172,14 +176,26 @@ impl Store {
     /// Starts a run: the mission goes from `draft` to `running` and its run
     /// is inserted (with the boats' own fences to put back at its end),
     /// together or not at all. None: the mission was no longer a draft.
+    ///
+    /// `version` is the `updated_ms` of the draft the start checked: a
+    /// draft changed since is not started (None). `met`: obligations the
+    /// start wrote that the run takes over (closed in the same commit).
     pub async fn start_run(
         &self,
         mission_id: i64,
         vessels: &str,
         fences: &str,
+        version: i64,
+        met: &[i64],
     ) -> Result<Option<i64>, StoreError> {
         let mut tx = self.pool.begin().await?;
-        if !to_running(&mut tx, mission_id, MissionState::Draft).await? {
+        let current: Option<i64> =
+            sqlx::query_scalar("SELECT updated_ms FROM missions WHERE id = ? AND state = 'draft'")
+                .bind(mission_id)
+                .fetch_optional(&mut *tx)
+                .await?;
+        if current != Some(version) || !to_running(&mut tx, mission_id, MissionState::Draft).await?
+        {
             tx.rollback().await?;
             return Ok(None);
         }
@@ -192,6 +208,15 @@ impl Store {
         .bind(fences)
         .execute(&mut *tx)
         .await?;
+        // the run has the boats now: what the start owed them is its own
+        let now = now_ms();
+        for id in met {
+            sqlx::query("UPDATE obligations SET met_ms = ? WHERE id = ? AND met_ms IS NULL")
+                .bind(now)
+                .bind(id)
+                .execute(&mut *tx)
+                .await?;
+        }
         tx.commit().await?;
         Ok(Some(r.last_insert_rowid()))
     }
@@ -235,6 +260,16 @@ impl Store {
             .execute(&self.pool)
             .await?;
         Ok(())
+    }
+
+    /// How many runs a mission has had.
+    pub async fn run_count(&self, mission_id: i64) -> Result<i64, StoreError> {
+        Ok(
+            sqlx::query_scalar("SELECT COUNT(*) FROM runs WHERE mission_id = ?")
+                .bind(mission_id)
+                .fetch_one(&self.pool)
+                .await?,
+        )
     }
 
     pub async fn latest_run(&self, mission_id: i64) -> Result<Option<RunRow>, StoreError> {

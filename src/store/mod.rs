@@ -9,6 +9,7 @@
 //! is committed.
 
 mod missions;
+mod obligations;
 mod rows;
 mod telemetry;
 mod writer;
@@ -25,6 +26,7 @@ use sqlx::sqlite::{
 use thiserror::Error;
 use tokio::sync::{mpsc, oneshot, watch};
 
+pub use obligations::ObligationRow;
 pub use rows::{EventRow, MissionRow, RunRow, SnapshotRow, TrackRow, VesselRow};
 pub use writer::Write;
 
@@ -147,6 +149,13 @@ const KEEP_SNAPSHOTS: i64 = 3;
 impl Store {
     /// Opens (creating if needed) the database file and applies migrations.
     pub async fn open(path: &Path) -> Result<Store, StoreError> {
+        Self::open_with(path, Duration::from_secs(30)).await
+    }
+
+    /// [`Store::open`] with how long a query may wait for a connection
+    /// (the simulation tests run on a paused clock that jumps ahead while
+    /// SQLite works on its own threads: they wait without limit).
+    pub async fn open_with(path: &Path, acquire_timeout: Duration) -> Result<Store, StoreError> {
         if let Some(dir) = path.parent()
             && !dir.as_os_str().is_empty()
         {
@@ -164,6 +173,7 @@ impl Store {
         let on_connect = fault.clone();
         let pool = SqlitePoolOptions::new()
             .max_connections(MAX_CONNECTIONS)
+            .acquire_timeout(acquire_timeout)
             .after_connect(move |conn, _| {
                 let f = *on_connect.lock().unwrap_or_else(|p| p.into_inner());
                 Box::pin(async move {
@@ -210,6 +220,20 @@ impl Store {
             health: hrx,
             fault,
         })
+    }
+
+    /// The pool, for tests that write what no code path would (a stored
+    /// spec an older version wrote).
+    #[cfg(test)]
+    pub fn pool_for_tests(&self) -> &SqlitePool {
+        &self.pool
+    }
+
+    /// Whether a query is under way now (a connection is out of the
+    /// pool): the simulation tests hold their paused clock still while
+    /// SQLite works, so that a query takes no simulated time.
+    pub fn busy(&self) -> bool {
+        self.pool.size() as usize > self.pool.num_idle()
     }
 
     pub fn health(&self) -> StoreHealth {

@@ -93,7 +93,19 @@ impl Boat {
         let (_, got, _) = self.fence.upload.take().expect("an upload");
         match fence::decode(&got) {
             Ok(items) => {
-                self.fence.items = items;
+                // as ArduRover 4.5.7 does: a circle-only fence uploaded over
+                // one with a polygon is accepted and leaves no fence at all
+                // (cleared first, then uploaded, it is kept)
+                let polygon = |i: &FenceItem| {
+                    matches!(i, FenceItem::Inclusion { .. } | FenceItem::Exclusion { .. })
+                };
+                let over_polygon = self.fence.items.iter().any(polygon);
+                let circles_only = !items.is_empty() && !items.iter().any(polygon);
+                self.fence.items = if over_polygon && circles_only {
+                    Vec::new()
+                } else {
+                    items
+                };
                 self.mission_ack(from, MavMissionResult::MAV_MISSION_ACCEPTED);
             }
             Err(e) => {
