@@ -178,7 +178,15 @@ async fn a_stored_mission_that_no_longer_validates_comes_back_failed() {
         .await
         .expect("startup survives the stored mission");
     let http = app.http_addr;
-    let m = get(http, "/api/v1/missions/1").await.json();
+    // validated after the boats are safe, in the background (recovery first)
+    let deadline = std::time::Instant::now() + Duration::from_secs(20);
+    let m = loop {
+        let m = get(http, "/api/v1/missions/1").await.json();
+        if m["state"] == "failed" || std::time::Instant::now() > deadline {
+            break m;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    };
     assert_eq!(m["state"], "failed", "{m}");
     assert!(m["error"].as_str().unwrap().contains("planner.dt"), "{m}");
     assert_eq!(m["run"]["state"], "failed");

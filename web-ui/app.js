@@ -232,6 +232,12 @@ function onEvent(m) {
     $('#ptext').textContent = `starting: waiting for ${w.map((x) => `boat ${x.sysid} (${x.why})`).join(', ')}`;
   }
   if (e.kind === 'failed' || e.kind === 'error') toast(`${where}${e.kind} ${JSON.stringify(d)}`);
+  if (e.kind === 'fence_not_restored') toast(`boat ${e.sysid}: its own fence is not back (${d.error}); tried again whenever it is heard`);
+  if (['fence_not_restored', 'fence_restored', 'obligation_waived'].includes(e.kind)) refreshOwed();
+}
+
+async function refreshOwed() {
+  try { S.owed = await call('GET', '/obligations'); renderFleet(); } catch { /* toast shown */ }
 }
 
 function logEvent(text, ms = Date.now()) {
@@ -269,7 +275,8 @@ function renderFleet() {
   const tb = $('#fleet tbody');
   const vs = [...S.fleet.values()].sort((a, b) => a.id - b.id);
   const out = new Map(vs.map((v) => [v.id, releasedIn(v.id)]));
-  const key = JSON.stringify(vs.map((v) => [v.id, v.mode, v.armed, v.link, Math.round(v.age), v.spd, v.bat, v.volt, v.fix, v.sats, v.acc, v.ready, v.why, v.stale, out.get(v.id)]));
+  const owedOf = (id) => (S.owed || []).filter((o) => o.sysid === id);
+  const key = JSON.stringify(vs.map((v) => [v.id, v.mode, v.armed, v.link, Math.round(v.age), v.spd, v.bat, v.volt, v.fix, v.sats, v.acc, v.ready, v.why, v.stale, out.get(v.id), owedOf(v.id)]));
   if (tb.dataset.key === key) return;
   tb.dataset.key = key;
   tb.replaceChildren(...vs.map((v) => {
@@ -292,11 +299,16 @@ function renderFleet() {
       btn('GUIDED', 'guided', 'GUIDED mode'),
       btn(v.armed ? 'disarm' : 'arm', v.armed ? 'disarm' : 'arm'));
     if (o) acts.prepend(btn('rejoin', 'rejoin', `back into mission ${o.mission} (out: ${o.why})`, { mission: String(o.mission) }));
+    // what a mission still owes this boat (its own fence, its mode): tried
+    // whenever it is heard; an operator may waive it
+    const owed = owedOf(v.id).map((ob) => h('div', { class: 'owed', title: ob.last_error || 'not tried yet' },
+      `owed: ${ob.kind === 'fence' ? 'its own fence back' : 'its mode put back'} (mission ${ob.mission_id ?? '–'}, ${ob.tries} tries${ob.last_error ? ': ' + ob.last_error : ''}) `,
+      btn('waive', 'waive', 'give it up: you have seen to the boat yourself', { obligation: String(ob.id) })));
     const bat = v.bat == null ? '–' : `${v.bat} %`;
     const linkText = lost ? `lost · last seen ${Number(v.age).toFixed(0)} s ago` : `${v.link} ${Number(v.age).toFixed(0)}s`;
     return h('tr', { class: [lost ? 'lost' : '', o ? 'out' : ''].join(' ').trim(), data: { id: String(v.id) },
       title: o ? `out of mission ${o.mission}: ${o.why}` : (lost ? 'link lost: values are the last heard' : null) },
-    h('td', {}, h('b', {}, v.id), o ? h('div', { class: 'outwhy' }, `out: ${o.why}`) : null),
+    h('td', {}, h('b', {}, v.id), o ? h('div', { class: 'outwhy' }, `out: ${o.why}`) : null, ...owed),
     h('td', {}, last(v.mode)), h('td', {}, last(v.armed ? 'ARMED' : 'no')),
     h('td', {}, linkText),
     h('td', {}, v.spd == null ? '–' : last(`${Number(v.spd).toFixed(1)} m/s`)),
@@ -312,6 +324,13 @@ $('#fleet').addEventListener('click', async (e) => {
   const act = b.dataset.act;
   try {
     if (act === 'rejoin') { await call('POST', `/missions/${Number(b.dataset.mission)}/vessels/${id}/rejoin`); toast(`boat ${id} back in mission ${b.dataset.mission}`, true); return; }
+    if (act === 'waive') {
+      if (!confirm(`Give up putting boat ${id} back as it was? Check its fence and mode yourself.`)) return;
+      await call('POST', `/obligations/${Number(b.dataset.obligation)}/waive`);
+      await refreshOwed();
+      toast(`boat ${id}: obligation waived`, true);
+      return;
+    }
     if (act === 'goto') { S.gotoFor = id; $('#gotohint').textContent = `click the map to send boat ${id} there (Esc cancels)`; $('#gotohint').classList.remove('hidden'); return; }
     if (act === 'GUIDED' || act === 'HOLD' || act === 'RTL') await call('POST', `/vessels/${id}/mode`, { mode: act });
     else if (act === 'arm' || act === 'disarm') {
@@ -553,6 +572,8 @@ async function start() {
   window.addEventListener('keydown', (e) => { if (e.key === 'Escape') { S.gotoFor = null; $('#gotohint').classList.add('hidden'); } });
   window.addEventListener('resize', () => lm.invalidateSize());
   setInterval(refreshMap, 250);
+  refreshOwed();
+  setInterval(refreshOwed, 10000);
   connect();
 }
 

@@ -462,7 +462,7 @@ impl Missions {
             .await?
             .ok_or_else(|| MissionError::Internal(format!("mission {id} has no run")))?;
         let spec = spec_of(&row.spec)?;
-        let mut resolved = super::spec::resolve_off_thread(&spec).await?;
+        let mut resolved = spec.resolve_off_thread().await?;
         let sysids: Vec<u8> = serde_json::from_str(&run.vessels)
             .map_err(|e| MissionError::Internal(e.to_string()))?;
         resolved.check_tick(sysids.len(), self.inner.speedup)?;
@@ -503,26 +503,39 @@ impl Missions {
                 });
             }
         }
+        self.announce_resume(id, run.id, from.t, &released, &sysids);
+        from.released = released;
+        from.fences = fence::from_json(run.fences.as_deref());
+        self.spawn_loop(id, run.id, resolved, planner, sysids, from, claim, epoch);
+        tracing::info!(mission = id, run = run.id, "mission resumed");
+        Ok(())
+    }
+
+    /// The events of a resume from a snapshot taken at `t`: resumed, and
+    /// each boat that stays out, why.
+    fn announce_resume(
+        &self,
+        id: i64,
+        run: i64,
+        t: f64,
+        released: &[Option<String>],
+        sysids: &[u8],
+    ) {
         let resumed = MissionEvent::Resumed {
-            from_snapshot_at: Some(from.t),
+            from_snapshot_at: Some(t),
         };
         self.bus()
-            .publish(Published::mission(id, resumed).in_run(run.id, None));
+            .publish(Published::mission(id, resumed).in_run(run, None));
         for (i, r) in released.iter().enumerate() {
             if let Some(why) = r {
                 let event = MissionEvent::VesselReleased {
                     reason: why.clone(),
                     mode: None,
                 };
-                let p = Published::mission(id, event).in_run(run.id, None);
+                let p = Published::mission(id, event).in_run(run, None);
                 self.bus().publish(p.boat(Some(sysids[i])));
             }
         }
-        from.released = released;
-        from.fences = fence::from_json(run.fences.as_deref());
-        self.spawn_loop(id, run.id, resolved, planner, sysids, from, claim, epoch);
-        tracing::info!(mission = id, run = run.id, "mission resumed");
-        Ok(())
     }
 
     /// The boats of a resumed mission heard again: one in LOITER (which we

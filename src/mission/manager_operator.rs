@@ -54,6 +54,43 @@ impl Missions {
     /// by their loops, without the caller waiting on them beyond a moment.
     pub async fn stop_all(&self, mode: u32, take_out: Option<&str>) -> FleetStop {
         let began = Instant::now();
+        let halted = self.halt_all();
+        let mut out = self.every_boat(mode).await;
+        // the record: each halted mission paused (and its boats taken
+        // out for RTL all) by its own loop, in the background
+        let why = take_out.map(str::to_string);
+        let records: Vec<_> = halted
+            .iter()
+            .map(|(id, boats)| {
+                // only a boat that took the command leaves its mission: one
+                // not reached stays, and is stopped with it
+                let boats: Vec<u8> = boats
+                    .iter()
+                    .copied()
+                    .filter(|b| out.done.contains(b))
+                    .collect();
+                let (m, id, why) = (self.clone(), *id, why.clone());
+                tokio::spawn(async move {
+                    if let Some(why) = &why {
+                        for s in boats {
+                            let _ = m.command(id, |tx| Cmd::TakeOut(s, why.clone(), tx)).await;
+                        }
+                    }
+                    let _ = m.command(id, Cmd::Pause).await;
+                })
+            })
+            .collect();
+        let wait = Duration::from_secs_f64(1.9)
+            .saturating_sub(began.elapsed())
+            .min(Duration::from_secs_f64(STOP_RECORD_S));
+        let _ = tokio::time::timeout(wait, futures_util::future::join_all(records)).await;
+        out.paused = halted.into_iter().map(|(id, _)| id).collect();
+        out
+    }
+
+    /// Every mission loop halted and every start under way overtaken, at
+    /// once; the running missions and their boats.
+    fn halt_all(&self) -> Vec<(i64, Vec<u8>)> {
         let halted: Vec<(i64, Vec<u8>)> = {
             let active = lock(&self.inner.active);
             self.inner.stop_epoch.fetch_add(1, Ordering::SeqCst);
@@ -72,6 +109,11 @@ impl Missions {
         for (_, t) in lock(&self.inner.recovering).drain() {
             t.abort();
         }
+        halted
+    }
+
+    /// `mode` sent to every reachable boat at once, each bounded.
+    async fn every_boat(&self, mode: u32) -> FleetStop {
         let views = self.fleet().all_views();
         let confirm = Duration::from_secs_f64(STOP_CONFIRM_S);
         let tries = views.iter().filter(|v| v.link_ok()).map(|v| {
@@ -103,35 +145,6 @@ impl Missions {
         }
         out.done.sort_unstable();
         out.failed.sort_by_key(|f| f.0);
-        // the record: each halted mission paused (and its boats taken
-        // out for RTL all) by its own loop, in the background
-        let why = take_out.map(str::to_string);
-        let records: Vec<_> = halted
-            .iter()
-            .map(|(id, boats)| {
-                // only a boat that took the command leaves its mission: one
-                // not reached stays, and is stopped with it
-                let boats: Vec<u8> = boats
-                    .iter()
-                    .copied()
-                    .filter(|b| out.done.contains(b))
-                    .collect();
-                let (m, id, why) = (self.clone(), *id, why.clone());
-                tokio::spawn(async move {
-                    if let Some(why) = &why {
-                        for s in boats {
-                            let _ = m.command(id, |tx| Cmd::TakeOut(s, why.clone(), tx)).await;
-                        }
-                    }
-                    let _ = m.command(id, Cmd::Pause).await;
-                })
-            })
-            .collect();
-        let wait = Duration::from_secs_f64(1.9)
-            .saturating_sub(began.elapsed())
-            .min(Duration::from_secs_f64(STOP_RECORD_S));
-        let _ = tokio::time::timeout(wait, futures_util::future::join_all(records)).await;
-        out.paused = halted.into_iter().map(|(id, _)| id).collect();
         out
     }
 

@@ -2,7 +2,7 @@
 //! simple, not degenerate, within reach of its origin) and its frame.
 
 use super::water::{KeepOut, WaterShape, Zone};
-use super::{MAX_EXTENT_M, MAX_GROWTH_RATE, MAX_LAT_DEG, SpecError};
+use super::{MAX_EXTENT_M, MAX_GROWTH_RATE, MAX_LAT_DEG, MissionSpec, Resolved, SpecError};
 use crate::geo::{LatLon, LocalFrame};
 use crate::planner::grid::{polygon_area, self_intersection};
 use crate::planner::{Extent, PlannerConfig, Vec2};
@@ -270,4 +270,16 @@ pub(super) fn water_shape(
         ));
     }
     Ok(water)
+}
+
+impl MissionSpec {
+    /// [`MissionSpec::resolve`] on a blocking thread: a spec with a
+    /// thousand keep-out circles takes seconds to resolve, and no request
+    /// worker, control loop or STOP ALL may wait behind it (I8).
+    pub async fn resolve_off_thread(&self) -> Result<Resolved, SpecError> {
+        let spec = self.clone();
+        tokio::task::spawn_blocking(move || spec.resolve())
+            .await
+            .unwrap_or_else(|e| Err(SpecError::new("spec", format!("resolving failed: {e}"))))
+    }
 }

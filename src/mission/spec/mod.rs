@@ -457,16 +457,6 @@ impl MissionSpec {
         MissionSpec::new(name, None, area)
     }
 
-    /// [`MissionSpec::resolve`] on a blocking thread: a spec with a
-    /// thousand keep-out circles takes seconds to resolve, and no request
-    /// worker, control loop or STOP ALL may wait behind it (I8).
-    pub async fn resolve_off_thread(&self) -> Result<Resolved, SpecError> {
-        let spec = self.clone();
-        tokio::task::spawn_blocking(move || spec.resolve())
-            .await
-            .unwrap_or_else(|e| Err(SpecError::new("spec", format!("resolving failed: {e}"))))
-    }
-
     /// Validates everything and resolves the planner configuration.
     pub fn resolve(&self) -> Result<Resolved, SpecError> {
         if self.name.trim().is_empty() || self.name.len() > 200 {
@@ -605,8 +595,3 @@ impl MissionSpec {
 #[cfg(test)]
 #[path = "tests.rs"]
 mod tests;
-
-/// [`MissionSpec::resolve_off_thread`].
-pub async fn resolve_off_thread(spec: &MissionSpec) -> Result<Resolved, SpecError> {
-    spec.resolve_off_thread().await
-}
