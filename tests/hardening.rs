@@ -182,7 +182,8 @@ async fn a_stored_mission_that_no_longer_validates_comes_back_failed() {
     let deadline = std::time::Instant::now() + Duration::from_secs(20);
     let m = loop {
         let m = get(http, "/api/v1/missions/1").await.json();
-        if m["state"] == "failed" || std::time::Instant::now() > deadline {
+        let done = m["state"] == "failed" && m["run"]["state"] == "failed";
+        if done || std::time::Instant::now() > deadline {
             break m;
         }
         tokio::time::sleep(Duration::from_millis(50)).await;

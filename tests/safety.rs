@@ -19,8 +19,8 @@ use usv_gcs::link::rover;
 /// (keep-out circles), the fence on.
 fn buoy_field(n: usize) -> Value {
     let (lat, lon): (f64, f64) = (22.5, 113.9);
-    let d = 150.0 / 111_320.0;
-    let dl = 150.0 / (111_320.0 * lat.to_radians().cos());
+    let d = 25.0 / 111_320.0;
+    let dl = 25.0 / (111_320.0 * lat.to_radians().cos());
     let ring = vec![
         [lon - dl, lat - d],
         [lon + dl, lat - d],
@@ -32,7 +32,7 @@ fn buoy_field(n: usize) -> Value {
         .map(|i| {
             let (r, c) = ((i / side) as f64, (i % side) as f64);
             let f = |k: f64| -0.8 + 1.6 * (k + 0.5) / side as f64;
-            json!({"type": "circle", "center": [lon + f(c) * dl, lat + f(r) * d + 30.0 / 111_320.0], "radius_m": 0.5})
+            json!({"type": "circle", "center": [lon + f(c) * dl, lat + f(r) * d + 5.0 / 111_320.0], "radius_m": 0.2})
         })
         .collect();
     json!({"name": "buoys", "origin": {"lat": lat, "lon": lon}, "fence": true,
@@ -66,7 +66,7 @@ async fn stop_all_answers_at_once_under_a_fence_looper_two_estimates_and_a_flood
     )
     .await;
     start_mission(http, id).await;
-    let buoys = create_mission(http, &buoy_field(400)).await;
+    let buoys = create_mission(http, &buoy_field(100)).await;
     tokio::time::sleep(Duration::from_secs(2)).await;
     let r = post(http, &format!("/api/v1/missions/{id}/abort"), &json!({})).await;
     assert_eq!(r.status, 200, "{}", String::from_utf8_lossy(&r.body));

@@ -96,7 +96,8 @@ try {
   const box = await page.locator('#map').boundingBox();
   const clickAt = async (lat, lon) => { const [x, y] = await px(lat, lon); await page.mouse.click(box.x + x, box.y + y); };
   await page.evaluate(([a, b]) => window.usvConsole.map.leaflet.setView([a, b], 18), [LAT, LON]);
-  const d = 35 / 111320, e = d / Math.cos(LAT * Math.PI / 180);
+  // large enough that the mission is still running at the go-to and STOP ALL steps
+  const d = 45 / 111320, e = d / Math.cos(LAT * Math.PI / 180);
   await page.fill('#newmission input[name=name]', 'drawn on the map');
   await page.click('#draw');
   for (const [a, b] of [[-d, -e], [-d, e], [d, e], [d, -e]]) await clickAt(LAT + a, LON + b);

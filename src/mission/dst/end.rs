@@ -58,7 +58,8 @@ impl Sim {
             let w = lock(&self.world);
             (w.ok_runs.clone(), w.crashed.clone())
         };
-        for id in lock(&self.ids).clone() {
+        let ids = lock(&self.ids).clone();
+        for id in ids {
             let runs = self.store.run_count(id).await.unwrap_or_default();
             let ok = ok_runs.get(&id).copied().unwrap_or_default();
             let cut = crashed.get(&id).copied().unwrap_or_default();

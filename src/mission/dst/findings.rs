@@ -135,7 +135,7 @@ fn a_double_start_leaves_the_winners_boats_engaged() {
 fn an_edit_while_a_start_waits_is_refused() {
     paused(async {
         let s = spec("one", serde_json::json!([1]), None);
-        let r = rig(&[Kind::Flapper], &[s.clone()]).await;
+        let r = rig(&[Kind::Flapper], std::slice::from_ref(&s)).await;
         let id = r.ids[0];
         let m = r.m.clone();
         let start = tokio::spawn(async move { m.start(id, now_wait(50.0)).await });
@@ -162,7 +162,11 @@ fn an_edit_while_a_start_waits_is_refused() {
 fn a_fence_looper_holds_no_start_no_abort_and_no_stop() {
     paused(async {
         let fenced = spec("fenced", serde_json::json!([1, 2]), Some(true));
-        let r = rig(&[Kind::Good, Kind::FenceLooper], &[fenced.clone()]).await;
+        let r = rig(
+            &[Kind::Good, Kind::FenceLooper],
+            std::slice::from_ref(&fenced),
+        )
+        .await;
         let t0 = Instant::now();
         let e = r.m.start(r.ids[0], now_wait(0.0)).await.unwrap_err();
         let took = t0.elapsed().as_secs_f64();
