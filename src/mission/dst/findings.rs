@@ -23,14 +23,7 @@ struct Rig {
 async fn rig(kinds: &[Kind], specs: &[String]) -> Rig {
     let (dir, store, clock) = open_store().await;
     let fleet = SimFleet::new(kinds);
-    let port: Fleet = Arc::new(fleet.clone());
-    let m = Missions::on(
-        port,
-        store.clone(),
-        1.0,
-        tokio::runtime::Handle::current(),
-        None,
-    );
+    let m = manager(&fleet, &store);
     let mut ids = Vec::new();
     for (i, s) in specs.iter().enumerate() {
         ids.push(store.insert_mission(&format!("m{i}"), s).await.unwrap().id);
@@ -239,14 +232,7 @@ fn a_fence_not_put_back_is_owed_until_it_is() {
         );
         // a restart: the promise is in the store, not in memory
         r.m.kill();
-        let port: Fleet = Arc::new(r.fleet.clone());
-        let m2 = Missions::on(
-            port,
-            r.store.clone(),
-            1.0,
-            tokio::runtime::Handle::current(),
-            None,
-        );
+        let m2 = manager(&r.fleet, &r.store);
         m2.recover().await.unwrap();
         let keeper = tokio::spawn(m2.clone().keep_promises());
         tokio::time::sleep(Duration::from_secs(5)).await;
@@ -318,14 +304,7 @@ fn a_restart_stops_the_boats_before_it_validates() {
             (rover::GUIDED, true),
             "left driving by the crash"
         );
-        let port: Fleet = Arc::new(r.fleet.clone());
-        let m2 = Missions::on(
-            port,
-            r.store.clone(),
-            1.0,
-            tokio::runtime::Handle::current(),
-            None,
-        );
+        let m2 = manager(&r.fleet, &r.store);
         m2.recover().await.unwrap();
         tokio::time::sleep(Duration::from_secs(1)).await;
         assert_eq!(r.mode(1).0, rover::LOITER, "stopped first");

@@ -355,14 +355,7 @@ impl Sim {
         if let Some(k) = lock(&self.keeper).take() {
             k.abort();
         }
-        let fleet: Fleet = Arc::new(self.fleet.clone());
-        let m = Missions::on(
-            fleet,
-            self.store.clone(),
-            1.0,
-            tokio::runtime::Handle::current(),
-            None,
-        );
+        let m = manager(&self.fleet, &self.store);
         if let Err(e) = m.recover().await {
             self.violate(format!("recovery failed: {e}"));
         }
@@ -419,17 +412,23 @@ async fn run_seed(seed: u64) -> (Schedule, Vec<String>) {
     (schedule, violations)
 }
 
-/// The world of one schedule: its fleet, a manager, three drafts.
-async fn setup(schedule: &Schedule, store: Store) -> Arc<Sim> {
-    let fleet = SimFleet::new(&schedule.kinds);
+/// A manager of the simulated fleet over `store`, its loops on this
+/// runtime, at speed-up 1.
+fn manager(fleet: &Arc<SimFleet>, store: &Store) -> Missions {
     let port: Fleet = Arc::new(fleet.clone());
-    let m = Missions::on(
+    Missions::on(
         port,
         store.clone(),
         1.0,
         tokio::runtime::Handle::current(),
         None,
-    );
+    )
+}
+
+/// The world of one schedule: its fleet, a manager, three drafts.
+async fn setup(schedule: &Schedule, store: Store) -> Arc<Sim> {
+    let fleet = SimFleet::new(&schedule.kinds);
+    let m = manager(&fleet, &store);
     let specs = vec![
         spec("one", serde_json::json!([1, 2, 3]), Some(true)),
         spec("two", serde_json::json!([3, 4, 5]), None),
