@@ -7,7 +7,8 @@
 //! and no mission leases it, across restarts, with a growing pause between
 //! tries. A mission whose run owes something cannot be deleted.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use tokio::time::Instant;
@@ -24,6 +25,10 @@ use crate::vocab::MissionState;
 /// after each failed try, up to [`MAX_RETRY_S`].
 const FIRST_RETRY_S: f64 = 2.0;
 const MAX_RETRY_S: f64 = 60.0;
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|p| p.into_inner())
+}
 
 /// After `kind` (`fence`, `mode`) was put back (or not) on `boats` at the
 /// end of a run or a failed start of `mission`: met obligations are
@@ -130,8 +135,10 @@ impl Missions {
     /// Tries every open obligation whose boat is heard and leased by no
     /// mission, each after its pause; runs until the task is dropped.
     pub async fn keep_promises(self) {
-        let this = &self;
-        let mut next: HashMap<i64, Instant> = HashMap::new();
+        // each try runs on its own: a boat that never answers (its try
+        // lasts to its deadline) holds up no other boat's promise
+        let next: Arc<Mutex<HashMap<i64, Instant>>> = Arc::default();
+        let busy: Arc<Mutex<HashSet<i64>>> = Arc::default();
         let mut tick = tokio::time::interval(Duration::from_secs(1));
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         loop {
@@ -143,17 +150,17 @@ impl Missions {
                     continue;
                 }
             };
-            next.retain(|id, _| open.iter().any(|o| o.id == *id));
+            lock(&next).retain(|id, _| open.iter().any(|o| o.id == *id));
             let now = Instant::now();
-            let due: Vec<&ObligationRow> = open
-                .iter()
-                .filter(|o| next.get(&o.id).is_none_or(|t| *t <= now))
+            let due: Vec<ObligationRow> = open
+                .into_iter()
+                .filter(|o| lock(&next).get(&o.id).is_none_or(|t| *t <= now))
+                .filter(|o| !lock(&busy).contains(&o.id))
                 .filter(|o| self.leases().owner(o.sysid).is_none())
                 .filter(|o| self.fleet().view(o.sysid).is_some_and(|v| v.link_ok()))
                 .collect();
-            // a mission still to be resumed keeps our fence on its boats
-            let mut settled = Vec::with_capacity(due.len());
             for o in due {
+                // a mission still to be resumed keeps our fence on its boats
                 let active = match o.mission_id {
                     Some(m) => self
                         .store()
@@ -164,36 +171,41 @@ impl Missions {
                         .is_some_and(|r| !r.state.is_terminal() && r.state != MissionState::Draft),
                     None => false,
                 };
-                if !active {
-                    settled.push(o);
+                if active {
+                    continue;
                 }
+                lock(&busy).insert(o.id);
+                let (me, next, busy) = (self.clone(), next.clone(), busy.clone());
+                tokio::spawn(async move {
+                    let r = me.try_obligation(&o).await;
+                    let pause =
+                        (FIRST_RETRY_S * 2f64.powi(o.tries.clamp(0, 10) as i32)).min(MAX_RETRY_S);
+                    lock(&next).insert(o.id, Instant::now() + Duration::from_secs_f64(pause));
+                    lock(&busy).remove(&o.id);
+                    me.tell_try(&o, r);
+                });
             }
-            let tries = settled
-                .into_iter()
-                .map(|o| async move { (o, this.try_obligation(o).await) });
-            for (o, r) in futures_util::future::join_all(tries).await {
-                let pause =
-                    (FIRST_RETRY_S * 2f64.powi(o.tries.clamp(0, 10) as i32)).min(MAX_RETRY_S);
-                next.insert(o.id, Instant::now() + Duration::from_secs_f64(pause));
-                let (ok, tries) = (r.is_ok(), o.tries + 1);
-                let event = match r {
-                    Ok(()) if o.kind == "fence" => MissionEvent::FenceRestored { tries },
-                    Ok(()) => MissionEvent::Operator {
-                        action: "put back as it was found".into(),
-                        detail: Some(serde_json::json!({"after_restart": true, "tries": tries})),
-                    },
-                    Err(error) => not_met(&o.kind, error, tries),
-                };
-                // a failed retry is an event only now and then: a boat that
-                // never answers must not fill the log
-                if ok || tries <= 3 || tries % 10 == 0 {
-                    let p = match o.mission_id {
-                        Some(m) => Published::mission(m, event),
-                        None => Published::global(None, event),
-                    };
-                    self.bus().publish(p.boat(Some(o.sysid)));
-                }
-            }
+        }
+    }
+
+    /// The event of one try (a failed retry only now and then: a boat
+    /// that never answers must not fill the log).
+    fn tell_try(&self, o: &ObligationRow, r: Result<(), String>) {
+        let (ok, tries) = (r.is_ok(), o.tries + 1);
+        let event = match r {
+            Ok(()) if o.kind == "fence" => MissionEvent::FenceRestored { tries },
+            Ok(()) => MissionEvent::Operator {
+                action: "put back as it was found".into(),
+                detail: Some(serde_json::json!({"after_restart": true, "tries": tries})),
+            },
+            Err(error) => not_met(&o.kind, error, tries),
+        };
+        if ok || tries <= 3 || tries % 10 == 0 {
+            let p = match o.mission_id {
+                Some(m) => Published::mission(m, event),
+                None => Published::global(None, event),
+            };
+            self.bus().publish(p.boat(Some(o.sysid)));
         }
     }
 
