@@ -78,7 +78,8 @@ impl FenceItem {
         }
     }
 
-    fn items(&self) -> usize {
+    /// How many mission items it takes (a vertex each, one a circle).
+    pub fn items(&self) -> usize {
         match self {
             FenceItem::Inclusion { vertices } | FenceItem::Exclusion { vertices } => vertices.len(),
             _ => 1,

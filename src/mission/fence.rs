@@ -63,13 +63,7 @@ async fn bounded<T>(
 }
 
 fn count(items: &[FenceItem]) -> usize {
-    items
-        .iter()
-        .map(|i| match i {
-            FenceItem::Inclusion { vertices } | FenceItem::Exclusion { vertices } => vertices.len(),
-            _ => 1,
-        })
-        .sum()
+    items.iter().map(FenceItem::items).sum()
 }
 
 /// One boat's fence as it was before the mission set ours.

@@ -143,16 +143,6 @@ impl Leases {
     pub fn leased(&self) -> Vec<u8> {
         lock(&self.table).boats.keys().copied().collect()
     }
-
-    /// The boats `mission` leases.
-    pub fn of(&self, mission: i64) -> Vec<u8> {
-        lock(&self.table)
-            .boats
-            .iter()
-            .filter(|(_, m)| **m == mission)
-            .map(|(b, _)| *b)
-            .collect()
-    }
 }
 
 #[cfg(test)]
@@ -172,7 +162,10 @@ mod tests {
         drop(b);
         assert_eq!(l.owner(3), None, "a dropped claim is released");
         a.keep();
-        assert_eq!(l.of(1), vec![1, 2]);
+        assert_eq!(
+            (l.owner(1), l.owner(2), l.owner(3)),
+            (Some(1), Some(1), None)
+        );
         l.release(1);
         assert!(l.leased().is_empty());
 

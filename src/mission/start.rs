@@ -250,7 +250,7 @@ impl Missions {
             .iter()
             .map(|k| (k.sysid, serde_json::to_string(&k.own).unwrap_or_default()))
             .collect();
-        let ids = self.store().owe_fences(id, &payloads).await?;
+        let ids = self.store().owe("fence", id, &payloads).await?;
         let fenced = fence::put_ours(fleet, resolved, kept.clone(), read, &undo.fenced).await;
         // boats that refused ours and have their own back owe nothing
         let back: Vec<Kept> = kept

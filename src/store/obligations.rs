@@ -44,18 +44,6 @@ fn row(r: &sqlx::sqlite::SqliteRow) -> ObligationRow {
 
 impl Store {
     /// Writes down that each of `owed` (boat, what to put back) is owed
-    /// its own fence by `mission_id`'s start, committed before the call
-    /// returns. An older open fence obligation of the same boat is carried
-    /// into the new one (the payload the caller passes is that one's).
-    pub async fn owe_fences(
-        &self,
-        mission_id: i64,
-        owed: &[(u8, String)],
-    ) -> Result<Vec<i64>, StoreError> {
-        self.owe("fence", mission_id, owed).await
-    }
-
-    /// Writes down that each of `owed` (boat, what to put back) is owed
     /// `kind` (`fence`: its own fence; `mode`: its mode and arming as a
     /// start found them) by `mission_id`, committed before the call
     /// returns; an older open obligation of the same kind and boat is
