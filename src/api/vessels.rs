@@ -73,13 +73,29 @@ pub(crate) fn operator_event(
         .publish(Published::global(Some(sysid), event));
 }
 
-/// Takes a boat out of the running mission it is in before an operator's
-/// command the mission would otherwise undo; the event says which mission.
-pub(crate) async fn take_out(s: &AppState, who: &Who, id: u8, why: &str) -> ApiResult<()> {
-    if let Some(mission) = s.missions.take_out(id, why).await? {
-        tracing::info!(who = %who, sysid = id, mission, reason = why, "boat taken out of its mission");
+/// An operator's `command` that the boat's running mission would undo:
+/// the boat leaves the mission first (an event says which); if the command
+/// fails, it goes back in and the error is the answer (nothing changed).
+pub(crate) async fn outside<T, E: Into<ApiError>>(
+    s: &AppState,
+    who: &Who,
+    id: u8,
+    why: &str,
+    command: impl std::future::Future<Output = Result<T, E>>,
+) -> ApiResult<T> {
+    let (left, out) = s.missions.outside(id, why, command).await?;
+    if let Some(l) = left.filter(|l| l.now) {
+        let mission = l.mission;
+        match &out {
+            Ok(_) => {
+                tracing::info!(who = %who, sysid = id, mission, reason = why, "boat taken out of its mission")
+            }
+            Err(_) => {
+                tracing::info!(who = %who, sysid = id, mission, reason = why, "the command failed: boat put back in its mission")
+            }
+        }
     }
-    Ok(())
+    out.map_err(Into::into)
 }
 
 /// A mode: a Rover mode name ("GUIDED") or number (15).
@@ -127,9 +143,11 @@ pub(crate) async fn set_mode(
     // mission must not take it back (GUIDED is the mission's own mode)
     if number != rover::GUIDED {
         let label = rover::name(number).unwrap_or("another mode");
-        take_out(s, who, id, &format!("operator: {label}")).await?;
+        let why = format!("operator: {label}");
+        outside(s, who, id, &why, s.link.set_mode(id, number)).await?;
+    } else {
+        s.link.set_mode(id, number).await?;
     }
-    s.link.set_mode(id, number).await?;
     operator_event(s, who, id, "mode", Some(json!(rover::name(number))));
     Ok(Json(known(s, id)?))
 }
@@ -160,10 +178,11 @@ pub(crate) async fn set_armed(
     arm: bool,
 ) -> ApiResult<Json<VehicleState>> {
     known(s, id)?;
-    if !arm {
-        take_out(s, who, id, "operator: disarm").await?;
+    if arm {
+        s.link.arm(id, true).await?;
+    } else {
+        outside(s, who, id, "operator: disarm", s.link.arm(id, false)).await?;
     }
-    s.link.arm(id, arm).await?;
     operator_event(s, who, id, if arm { "arm" } else { "disarm" }, None);
     Ok(Json(known(s, id)?))
 }
@@ -220,8 +239,8 @@ async fn vessel_goto(
     if !(speed.is_finite() && (0.0..=20.0).contains(&speed)) {
         return Err(ApiError::invalid("speed_mps must be in [0, 20]"));
     }
-    take_out(&s, &who, id, "operator: go-to").await?;
-    s.link.reposition(id, p, speed).await?;
+    let go = s.link.reposition(id, p, speed);
+    outside(&s, &who, id, "operator: go-to", go).await?;
     let detail = json!({"lat": g.lat, "lon": g.lon, "speed_mps": speed});
     operator_event(&s, &who, id, "goto", Some(detail));
     Ok(Json(known(&s, id)?))

@@ -83,8 +83,8 @@ pub async fn watch(link: Link, missions: Missions, policy: BatteryPolicy, stop: 
             let mut sent_home = false;
             if policy.rtl {
                 let why = format!("battery low: {pct} %");
-                let out = missions.take_out(id, &why).await;
-                sent_home = out.is_ok() && link.set_mode(id, rover::RTL).await.is_ok();
+                let home = link.set_mode(id, rover::RTL);
+                sent_home = matches!(missions.outside(id, &why, home).await, Ok((_, Ok(()))));
             }
             let event = MissionEvent::BatteryLow {
                 remaining_pct: pct,

@@ -37,8 +37,19 @@ pub enum Cmd {
     /// An operator put this boat back in the mission (it was engaged).
     Rejoin(u8, Answer),
     /// An operator took this boat out (go-to, HOLD, RTL, a low battery):
-    /// no more setpoints to it until it is rejoined.
-    TakeOut(u8, String, Answer),
+    /// no more setpoints to it until it is rejoined. The answer says
+    /// whether it was in the mission until now. Unless `announce`, the
+    /// release is held back (no event, nothing stored) until a
+    /// [`Cmd::Settle`] says whether the operator's command went through.
+    TakeOut(
+        u8,
+        String,
+        bool,
+        oneshot::Sender<Result<bool, MissionError>>,
+    ),
+    /// The operator's command after a held-back take-out: done (the
+    /// release is announced and stored) or not (the boat is back in).
+    Settle(u8, bool, Answer),
 }
 
 /// What a loop talks to.
@@ -151,7 +162,13 @@ impl Control {
                         Cmd::Pause(reply) => (reply, self.pause().await),
                         Cmd::Resume(reply) => (reply, self.resume().await),
                         Cmd::Rejoin(sysid, reply) => (reply, self.rejoin(sysid)),
-                        Cmd::TakeOut(sysid, why, reply) => (reply, self.take_out(sysid, why)),
+                        Cmd::Settle(sysid, done, reply) => (reply, self.settle(sysid, done)),
+                        Cmd::TakeOut(sysid, why, announce, reply) => {
+                            let out = self.take_out(sysid, why, announce);
+                            self.send_status();
+                            let _ = reply.send(out);
+                            continue;
+                        }
                         Cmd::Abort(reply) => { let _ = reply.send(Ok(())); break End::Aborted; }
                     };
                     // the answer shows the state the command left
@@ -184,6 +201,9 @@ impl Control {
                 }
             }
         };
+        // from here on a command is refused at once ("has ended"), not
+        // queued behind the end's LOITERs and fence restores
+        drop(cmds);
         self.finish(&end).await;
         end
     }
@@ -283,27 +303,52 @@ impl Control {
 
     /// Takes a boat out of the mission for an operator's command; the
     /// planner re-allocates its work among the rest at the next tick.
-    fn take_out(&mut self, sysid: u8, why: String) -> Result<(), MissionError> {
-        let Some(i) = self.run.index(sysid) else {
-            return Err(MissionError::Conflict(format!(
-                "vessel {sysid} is not in mission {}",
-                self.id
-            )));
-        };
-        if self.run.released[i].is_none() {
-            let mode = self
-                .deps
-                .fleet
-                .view(sysid)
-                .and_then(|v| rover::name(v.mode));
-            self.run.released[i] = Some(why.clone());
-            let event = MissionEvent::VesselReleased {
-                reason: why,
-                mode: mode.map(str::to_string),
-            };
-            self.publish(Some(sysid), event, self.run.t);
+    /// Whether it was in the mission until now.
+    fn take_out(&mut self, sysid: u8, why: String, announce: bool) -> Result<bool, MissionError> {
+        let i = self.index_of(sysid)?;
+        if self.run.released[i].is_some() {
+            return Ok(false);
+        }
+        self.run.released[i] = Some(why);
+        if announce {
+            self.announce_release(i);
+        }
+        Ok(true)
+    }
+
+    /// After a held-back take-out: the release announced (and so stored:
+    /// a restart leaves the boat to the operator), or the boat back in.
+    fn settle(&mut self, sysid: u8, done: bool) -> Result<(), MissionError> {
+        let i = self.index_of(sysid)?;
+        if done {
+            self.announce_release(i);
+        } else {
+            self.run.rejoin(i);
         }
         Ok(())
+    }
+
+    fn announce_release(&self, i: usize) {
+        let Some(why) = self.run.released[i].clone() else {
+            return;
+        };
+        let sysid = self.run.sysids[i];
+        let mode = self
+            .deps
+            .fleet
+            .view(sysid)
+            .and_then(|v| rover::name(v.mode));
+        let event = MissionEvent::VesselReleased {
+            reason: why,
+            mode: mode.map(str::to_string),
+        };
+        self.publish(Some(sysid), event, self.run.t);
+    }
+
+    fn index_of(&self, sysid: u8) -> Result<usize, MissionError> {
+        self.run.index(sysid).ok_or_else(|| {
+            MissionError::Conflict(format!("vessel {sysid} is not in mission {}", self.id))
+        })
     }
 
     /// The boats still in the mission (a boat someone else has is theirs).
@@ -494,17 +539,20 @@ impl Control {
             .into_iter()
             .map(|(s, mode)| (s, serde_json::json!([mode, true]).to_string()))
             .collect();
-        if !missed.is_empty()
-            && let Err(e) = self.deps.store.owe("mode", self.id, &missed).await
-        {
-            tracing::error!(mission = self.id, error = %e, "boats the end missed could not be written down");
+        let (store, bus, id) = (&self.deps.store, &self.deps.bus, self.id);
+        if !missed.is_empty() {
+            durably(id, "the boats the end missed", || {
+                store.owe("mode", id, &missed)
+            })
+            .await;
         }
         let failed = fence::restore(&self.deps.fleet, &self.run.fences).await;
-        let deps = &self.deps;
         let run = Some(self.run_id);
         let boats: Vec<u8> = self.run.fences.iter().map(|k| k.sysid).collect();
-        let (store, bus) = (&deps.store, &deps.bus);
-        super::promises::settle(store, bus, self.id, run, "fence", &boats, &failed).await;
+        durably(id, "the fences put back", || {
+            super::promises::settle(store, bus, id, run, "fence", &boats, &failed)
+        })
+        .await;
         self.snapshot(self.run.t);
         let (st, error) = match end {
             End::Completed => (MissionState::Completed, None),
@@ -523,16 +571,38 @@ impl Control {
         };
         self.publish(None, event, self.run.t);
         let store = &self.deps.store;
-        let _ = store.flush().await;
         let report = serde_json::to_string(&report).unwrap_or_default();
-        let _ = store.end_run(self.run_id, st, &report).await;
-        let from = [MissionState::Running, MissionState::Paused];
-        let _ = store.transition(self.id, &from, st, error.as_deref()).await;
+        let (run_id, why, report) = (self.run_id, error.as_deref(), report.as_str());
+        // the end is recorded before the loop lets its boats go: until
+        // then they stay leased, and nothing else may take them
+        durably(id, "the end of the run", || async move {
+            store.flush().await?;
+            store.end_run(run_id, st, report).await?;
+            let from = [MissionState::Running, MissionState::Paused];
+            store.transition(id, &from, st, why).await?;
+            Ok(())
+        })
+        .await;
         let mut s = self.status_now();
         s.state = st;
         s.error = error;
         let _ = self.status.send(s);
         tracing::info!(mission = self.id, state = %st, t = self.run.t, "mission ended");
+    }
+}
+
+/// A write the end of a run must not lose, tried until the store takes it
+/// (a full disk): 250 ms after a failure, doubling to 5 s.
+async fn durably<T, F, Fut>(mission: i64, what: &str, mut write: F)
+where
+    F: FnMut() -> Fut,
+    Fut: std::future::Future<Output = Result<T, crate::store::StoreError>>,
+{
+    let mut pause = Duration::from_millis(250);
+    while let Err(e) = write().await {
+        tracing::error!(mission, error = %e, "{what} could not be recorded: trying again");
+        tokio::time::sleep(pause).await;
+        pause = (pause * 2).min(Duration::from_secs(5));
     }
 }
 

@@ -26,6 +26,10 @@ use crate::planner::{FastMaps, Planner};
 use crate::store::{MissionRow, Store, now_ms};
 use crate::vocab::{Lifecycle, MissionState};
 
+/// A restart's task that parks an interrupted mission's boats as they are
+/// heard, and those boats.
+type Recovering = (JoinHandle<()>, Vec<u8>);
+
 struct Handle {
     live: Live,
     cmd: mpsc::Sender<Cmd>,
@@ -56,7 +60,9 @@ struct Inner {
     tlog_dir: Option<std::path::PathBuf>,
     /// Per interrupted mission, the task that LOITERs its boats as they are
     /// heard after a restart.
-    recovering: Mutex<HashMap<i64, JoinHandle<()>>>,
+    /// Per interrupted mission, the task that parks its boats as they
+    /// are heard, and those boats.
+    recovering: Mutex<HashMap<i64, Recovering>>,
     active: Registry,
     /// Which mission owns which boat, and which mission is being changed.
     leases: Arc<Leases>,
@@ -200,13 +206,15 @@ impl Missions {
 
     /// Keeps the LOITER-on-hearing task of an interrupted mission until a
     /// resume or an abort ends it.
-    pub(super) fn track_recovery(&self, id: i64, task: JoinHandle<()>) {
-        lock(&self.inner.recovering).insert(id, task);
+    pub(super) fn track_recovery(&self, id: i64, task: JoinHandle<()>, boats: Vec<u8>) {
+        if let Some((old, _)) = lock(&self.inner.recovering).insert(id, (task, boats)) {
+            old.abort();
+        }
     }
 
     /// Ends the LOITER-on-hearing task of an interrupted mission.
     fn stop_recovering(&self, id: i64) {
-        if let Some(t) = lock(&self.inner.recovering).remove(&id) {
+        if let Some((t, _)) = lock(&self.inner.recovering).remove(&id) {
             t.abort();
         }
     }
@@ -355,16 +363,16 @@ impl Missions {
             }
             self.inner.leases.release(id);
         }
-        for (_, t) in lock(&self.inner.recovering).drain() {
+        for (_, (t, _)) in lock(&self.inner.recovering).drain() {
             t.abort();
         }
     }
 
-    async fn command(
+    async fn command<T>(
         &self,
         id: i64,
-        make: impl FnOnce(oneshot::Sender<Result<(), MissionError>>) -> Cmd,
-    ) -> Result<(), MissionError> {
+        make: impl FnOnce(oneshot::Sender<Result<T, MissionError>>) -> Cmd,
+    ) -> Result<T, MissionError> {
         let cmd = lock(&self.inner.active).get(&id).map(|h| h.cmd.clone());
         let Some(cmd) = cmd else {
             let row = self.row(id).await?;
@@ -402,7 +410,22 @@ impl Missions {
         if !paused {
             engage::engage(self.fleet(), &[sysid], false, None).await?;
         }
-        self.command(id, |tx| Cmd::Rejoin(sysid, tx)).await
+        let out = self.command(id, |tx| Cmd::Rejoin(sysid, tx)).await;
+        if out.is_err() && !paused {
+            // the mission ended meanwhile: the boat it will not drive is
+            // parked now, or owed its LOITER when it is heard (I2)
+            let fleet = self.fleet();
+            if !engage::park(fleet, &[sysid], rover::LOITER)
+                .await
+                .is_empty()
+            {
+                let owed = [(sysid, serde_json::json!([rover::LOITER, true]).to_string())];
+                if let Err(e) = self.store().owe("mode", id, &owed).await {
+                    tracing::error!(mission = id, sysid, error = %e, "a boat a rejoin left GUIDED could not be written down");
+                }
+            }
+        }
+        out
     }
 
     pub async fn abort(&self, id: i64) -> Result<(), MissionError> {
@@ -429,7 +452,9 @@ impl Missions {
                     let bus = self.bus();
                     let boats: Vec<u8> = kept.iter().map(|k| k.sysid).collect();
                     let run = Some(run.id);
-                    super::promises::settle(store, bus, id, run, "fence", &boats, &failed).await;
+                    // what the store does not take now, the keeper tries again
+                    let _ = super::promises::settle(store, bus, id, run, "fence", &boats, &failed)
+                        .await;
                 }
                 let event = MissionEvent::Aborted(Outcome::default());
                 self.bus().publish(Published::mission(id, event));

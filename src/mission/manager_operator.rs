@@ -20,6 +20,17 @@ pub const STOP_CONFIRM_S: f64 = 1.5;
 /// recorded, at most, s (they are halted already: nothing is sent).
 const STOP_RECORD_S: f64 = 0.4;
 
+/// A mission and its boats.
+type Boats = (i64, Vec<u8>);
+
+/// The mission a boat was taken out of.
+#[derive(Clone, Copy, Debug)]
+pub struct Left {
+    pub mission: i64,
+    /// It was in the mission until now (not out already).
+    pub now: bool,
+}
+
 /// What STOP ALL or RTL all did.
 #[derive(Debug, Default)]
 pub struct FleetStop {
@@ -32,18 +43,50 @@ pub struct FleetStop {
 }
 
 impl Missions {
-    /// Takes a boat out of the running mission it is in, for an
-    /// operator's command that the mission must not undo (a go-to, HOLD,
-    /// RTL): the mission stops sending it setpoints and says so (an event),
-    /// until the operator rejoins it. The mission it left, if any.
-    pub async fn take_out(&self, sysid: u8, why: &str) -> Result<Option<i64>, MissionError> {
-        // a start refuses a boat another active mission has: at most one
-        let Some(id) = self.mission_of(sysid) else {
-            return Ok(None);
-        };
+    /// Takes a boat out of mission `id`, for an operator's command that
+    /// the mission must not undo (a go-to, HOLD, RTL): the mission stops
+    /// sending it setpoints until the operator rejoins it, and says so (an
+    /// event) now if `announce`, else when the command is settled. The
+    /// mission, and whether the boat was in it until now.
+    async fn leave(
+        &self,
+        id: i64,
+        sysid: u8,
+        why: &str,
+        announce: bool,
+    ) -> Result<Option<Left>, MissionError> {
         let why = why.to_string();
-        self.command(id, |tx| Cmd::TakeOut(sysid, why, tx)).await?;
-        Ok(Some(id))
+        let now = self
+            .command(id, |tx| Cmd::TakeOut(sysid, why, announce, tx))
+            .await?;
+        Ok(Some(Left { mission: id, now }))
+    }
+
+    /// An operator's `command` to a boat that the mission must not undo:
+    /// the boat leaves its mission first ([`Missions::take_out`]); if the
+    /// command then fails, nothing has changed (I6): a boat this call took
+    /// out goes back in, so the mission that still leases it drives it or
+    /// puts it back when it ends — never a GUIDED boat nobody drives (I2).
+    pub async fn outside<T, E>(
+        &self,
+        sysid: u8,
+        why: &str,
+        command: impl std::future::Future<Output = Result<T, E>>,
+    ) -> Result<(Option<Left>, Result<T, E>), MissionError> {
+        // the release is stored only once the command went through: after
+        // a crash in between, the restart LOITERs the boat as its mission's
+        let left = match self.mission_of(sysid) {
+            Some(id) => self.leave(id, sysid, why, false).await?,
+            None => None,
+        };
+        let out = command.await;
+        if let Some(l) = left.filter(|l| l.now) {
+            let done = out.is_ok();
+            let _ = self
+                .command(l.mission, |tx| Cmd::Settle(sysid, done, tx))
+                .await;
+        }
+        Ok((left, out))
     }
 
     /// STOP ALL (`mode` HOLD) or RTL all (`take_out`: every boat leaves
@@ -54,8 +97,26 @@ impl Missions {
     /// by their loops, without the caller waiting on them beyond a moment.
     pub async fn stop_all(&self, mode: u32, take_out: Option<&str>) -> FleetStop {
         let began = Instant::now();
-        let halted = self.halt_all();
+        let (halted, recovering) = self.halt_all();
         let mut out = self.every_boat(mode).await;
+        // a restart's boats not reached now get the STOP's mode, not
+        // their LOITER, as soon as they are heard
+        for (id, boats) in recovering {
+            let left: Vec<u8> = boats
+                .into_iter()
+                .filter(|b| !out.done.contains(b))
+                .collect();
+            if !left.is_empty() {
+                let (fleet, leases) = (self.fleet().clone(), self.leases().clone());
+                let task = tokio::spawn(crate::mission::recovery::park_as_heard(
+                    fleet,
+                    leases,
+                    left.clone(),
+                    mode,
+                ));
+                self.track_recovery(id, task, left);
+            }
+        }
         // the record: each halted mission paused (and its boats taken
         // out for RTL all) by its own loop, in the background
         let why = take_out.map(str::to_string);
@@ -73,7 +134,7 @@ impl Missions {
                 tokio::spawn(async move {
                     if let Some(why) = &why {
                         for s in boats {
-                            let _ = m.command(id, |tx| Cmd::TakeOut(s, why.clone(), tx)).await;
+                            let _ = m.leave(id, s, why, true).await;
                         }
                     }
                     let _ = m.command(id, Cmd::Pause).await;
@@ -88,9 +149,10 @@ impl Missions {
         out
     }
 
-    /// Every mission loop halted and every start under way overtaken, at
-    /// once; the running missions and their boats.
-    fn halt_all(&self) -> Vec<(i64, Vec<u8>)> {
+    /// Every mission loop halted, every start under way overtaken and
+    /// every restart's recovery ended, at once; the running missions and
+    /// their boats, and the recoveries' missions and boats.
+    fn halt_all(&self) -> (Vec<Boats>, Vec<Boats>) {
         let halted: Vec<(i64, Vec<u8>)> = {
             let active = lock(&self.inner.active);
             self.inner.stop_epoch.fetch_add(1, Ordering::SeqCst);
@@ -106,10 +168,14 @@ impl Missions {
             ids
         };
         // a restart's recoveries must not LOITER a boat after it is held
-        for (_, t) in lock(&self.inner.recovering).drain() {
-            t.abort();
-        }
-        halted
+        let recovering = lock(&self.inner.recovering)
+            .drain()
+            .map(|(id, (t, boats))| {
+                t.abort();
+                (id, boats)
+            })
+            .collect();
+        (halted, recovering)
     }
 
     /// `mode` sent to every reachable boat at once, each bounded.
@@ -117,18 +183,31 @@ impl Missions {
         let views = self.fleet().all_views();
         let confirm = Duration::from_secs_f64(STOP_CONFIRM_S);
         let tries = views.iter().filter(|v| v.link_ok()).map(|v| {
-            let s = v.system_id;
-            let sent = self.fleet().set_mode(s, mode);
+            let (s, fleet) = (v.system_id, self.fleet().clone());
             async move {
-                match tokio::time::timeout(confirm, sent).await {
-                    Ok(r) => (s, r.map_err(|e| e.to_string())),
-                    Err(_) => (
-                        s,
-                        Err(format!(
-                            "sent; not confirmed within {STOP_CONFIRM_S} s (no HEARTBEAT in the new mode yet)"
-                        )),
-                    ),
+                // a boat whose link drops mid-command is tried again as
+                // soon as it is heard, until the confirmation's deadline
+                let deadline = Instant::now() + confirm;
+                let mut last = None;
+                while Instant::now() < deadline {
+                    if !fleet.view(s).is_some_and(|v| v.link_ok()) {
+                        tokio::time::sleep(Duration::from_millis(50)).await;
+                        continue;
+                    }
+                    match tokio::time::timeout_at(deadline, fleet.set_mode(s, mode)).await {
+                        Ok(Ok(())) => return (s, Ok(())),
+                        Ok(Err(e @ CommandError::Lost(_))) => {
+                            last = Some(e.to_string());
+                            tokio::time::sleep(Duration::from_millis(50)).await;
+                        }
+                        Ok(Err(e)) => return (s, Err(e.to_string())),
+                        Err(_) => break,
+                    }
                 }
+                let why = last.unwrap_or_else(|| {
+                    format!("sent; not confirmed within {STOP_CONFIRM_S} s (no HEARTBEAT in the new mode yet)")
+                });
+                (s, Err(why))
             }
         });
         let results = futures_util::future::join_all(tries).await;

@@ -18,7 +18,7 @@ use super::events::{EventBus, MissionEvent, Published};
 use super::fence::{self, Kept};
 use super::manager::Missions;
 use crate::link::own_fence::OwnFence;
-use crate::store::{ObligationRow, Store};
+use crate::store::{ObligationRow, Store, StoreError};
 use crate::vocab::MissionState;
 
 /// The first pause between two tries of one obligation, s; it doubles
@@ -32,7 +32,9 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
 
 /// After `kind` (`fence`, `mode`) was put back (or not) on `boats` at the
 /// end of a run or a failed start of `mission`: met obligations are
-/// closed, the others stay open with the reason, as an event.
+/// closed, the others stay open with the reason, as an event. An error if
+/// the store did not take it (a full disk): the caller may try again, or
+/// leave it to the keeper, which tries every open obligation again.
 pub async fn settle(
     store: &Store,
     bus: &EventBus,
@@ -41,17 +43,13 @@ pub async fn settle(
     kind: &str,
     boats: &[u8],
     failed: &[(u8, String)],
-) {
+) -> Result<(), StoreError> {
     if boats.is_empty() {
-        return;
+        return Ok(());
     }
-    let open = match store.open_obligations().await {
-        Ok(o) => o,
-        Err(e) => {
-            tracing::error!(error = %e, "obligations could not be read: they are tried again later");
-            return;
-        }
-    };
+    let open = store.open_obligations().await.inspect_err(|e| {
+        tracing::error!(error = %e, "obligations could not be read: they are tried again later");
+    })?;
     for &s in boats {
         let Some(o) = open
             .iter()
@@ -60,12 +58,12 @@ pub async fn settle(
             continue;
         };
         let error = failed.iter().find(|(b, _)| *b == s).map(|(_, e)| e);
-        if let Err(e) = store
+        store
             .obligation_tried(o.id, error.map(String::as_str))
             .await
-        {
-            tracing::error!(error = %e, obligation = o.id, "an obligation's try was not recorded");
-        }
+            .inspect_err(|e| {
+                tracing::error!(error = %e, obligation = o.id, "an obligation's try was not recorded");
+            })?;
         if let Some(error) = error {
             let event = not_met(kind, error.clone(), o.tries + 1);
             let mut p = Published::mission(mission, event).boat(Some(s));
@@ -75,6 +73,7 @@ pub async fn settle(
             bus.publish(p);
         }
     }
+    Ok(())
 }
 
 /// The event of a try that did not meet an obligation.

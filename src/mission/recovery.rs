@@ -12,6 +12,7 @@ use super::events::{MissionEvent, Outcome, Published};
 use super::fleet::Fleet;
 use super::lease::Leases;
 use super::manager::{Missions, spec_of};
+use crate::link::rover::{GUIDED, LOITER};
 use crate::vocab::MissionState;
 
 impl Missions {
@@ -22,9 +23,25 @@ impl Missions {
     /// Nothing else comes first (I8): no stored mission is validated or
     /// resolved before the interrupted boats are told to LOITER; that is
     /// [`Missions::validate_stored`], run after.
+    ///
+    /// The LOITERs come first for every mission, from reads only; then the
+    /// states are written, each mission's on its own: a write that fails (a
+    /// full disk) neither keeps a later mission's boats from their LOITER
+    /// nor the other missions from being marked, and is tried again in the
+    /// background until it is done. An error only if the store cannot be
+    /// read.
     pub async fn recover(&self) -> Result<Vec<i64>, MissionError> {
         let store = self.store();
-        let mut ids = Vec::new();
+        // what the crash left queued, if the disk takes it in a moment; if
+        // not, a take-out not written yet is not seen and that boat is
+        // LOITERed as its mission's: the safe side
+        let flushed = tokio::time::timeout(Duration::from_secs(1), store.flush()).await;
+        if !matches!(flushed, Ok(Ok(()))) {
+            tracing::warn!(
+                "recovery reads the store without the rows still queued (the disk takes no writes)"
+            );
+        }
+        let mut found = Vec::new();
         // an interrupted one too: a crash soon after a restart may have cut
         // its boats' LOITER off
         for st in [
@@ -38,35 +55,67 @@ impl Missions {
                     let mut sysids: Vec<u8> =
                         serde_json::from_str(&run.vessels).unwrap_or_default();
                     // a boat an operator had taken out is theirs: left alone
-                    let out = store.out_of_run(run.id).await?;
+                    let out = store.out_of_run_stored(run.id).await?;
                     sysids.retain(|s| !out.iter().any(|(o, _)| o == s));
-                    let leases = self.leases().clone();
-                    let task = tokio::spawn(loiter_as_heard(self.fleet().clone(), leases, sysids));
+                    let (fleet, leases) = (self.fleet().clone(), self.leases().clone());
+                    let task = tokio::spawn(park_as_heard(fleet, leases, sysids.clone(), LOITER));
                     // a resume ends it: it must never LOITER a boat the
                     // resumed mission has just engaged
-                    self.track_recovery(m.id, task);
+                    self.track_recovery(m.id, task, sysids);
                 }
-                if st == MissionState::Interrupted {
-                    continue;
+                if st != MissionState::Interrupted {
+                    found.push((m.id, st, run.map(|r| r.id)));
                 }
-                let why = Some("the server stopped while the mission ran");
-                store
-                    .transition(m.id, &[st], MissionState::Interrupted, why)
-                    .await?;
-                if let Some(run) = &run {
-                    store
-                        .set_run_state(run.id, MissionState::Interrupted)
-                        .await?;
-                }
-                let reason = "server restarted; resume to continue".to_string();
-                self.bus().publish(Published::mission(
-                    m.id,
-                    MissionEvent::Interrupted { reason },
-                ));
-                ids.push(m.id);
             }
         }
+        let mut ids = Vec::new();
+        let mut unmarked = Vec::new();
+        for (id, st, run) in found {
+            ids.push(id);
+            if let Err(e) = self.mark_interrupted(id, st, run).await {
+                tracing::error!(mission = id, error = %e, "could not mark an interrupted mission (its boats are LOITERed all the same): trying again");
+                unmarked.push((id, st, run));
+            }
+        }
+        if !unmarked.is_empty() {
+            // a full disk: marked as soon as the store takes writes again
+            // (such a mission cannot be resumed before: it is not
+            // interrupted yet, and it has no loop)
+            let m = self.clone();
+            tokio::spawn(async move {
+                while !unmarked.is_empty() {
+                    tokio::time::sleep(Duration::from_secs(2)).await;
+                    let mut left = Vec::new();
+                    for (id, st, run) in unmarked {
+                        if m.mark_interrupted(id, st, run).await.is_err() {
+                            left.push((id, st, run));
+                        }
+                    }
+                    unmarked = left;
+                }
+            });
+        }
         Ok(ids)
+    }
+
+    async fn mark_interrupted(
+        &self,
+        id: i64,
+        st: MissionState,
+        run: Option<i64>,
+    ) -> Result<(), MissionError> {
+        let store = self.store();
+        let why = Some("the server stopped while the mission ran");
+        store
+            .transition(id, &[st], MissionState::Interrupted, why)
+            .await?;
+        if let Some(run) = run {
+            store.set_run_state(run, MissionState::Interrupted).await?;
+        }
+        let reason = "server restarted; resume to continue".to_string();
+        self.bus()
+            .publish(Published::mission(id, MissionEvent::Interrupted { reason }));
+        Ok(())
     }
 
     /// A stored mission that no longer passes validation (written by an
@@ -109,30 +158,41 @@ impl Missions {
     }
 }
 
-/// After a restart, LOITERs each of `sysids` as soon as it is heard (up to
-/// 2 min), unless a mission has leased it since (a boat of an aborted
-/// interrupted mission may be in another mission's start by then).
-async fn loiter_as_heard(fleet: Fleet, leases: std::sync::Arc<Leases>, sysids: Vec<u8>) {
-    let deadline = Instant::now() + Duration::from_secs(120);
+/// How long after a restart a boat of an interrupted mission is still
+/// parked when it is first heard, s: a boat out of range that long has
+/// had its own GCS failsafe (it heard no heartbeat), so it is no longer
+/// GUIDED on our setpoint.
+const PARK_AS_HEARD_S: u64 = 15 * 60;
+
+/// After a restart, puts each of `sysids` in `mode` (LOITER; HOLD or RTL
+/// once an operator pressed STOP ALL or RTL all) as soon as it is heard
+/// (up to [`PARK_AS_HEARD_S`]), unless a mission has leased it since (a
+/// boat of an aborted interrupted mission may be in another mission's
+/// start by then). A command that fails (the link dropped before the
+/// answer) is tried again the next time the boat is heard.
+pub(super) async fn park_as_heard(
+    fleet: Fleet,
+    leases: std::sync::Arc<Leases>,
+    sysids: Vec<u8>,
+    mode: u32,
+) {
+    let deadline = Instant::now() + Duration::from_secs(PARK_AS_HEARD_S);
     let mut left = sysids;
     while !left.is_empty() && Instant::now() < deadline {
         left.retain(|s| leases.owner(*s).is_none());
         // every boat heard now, at once
-        let (heard, still): (Vec<u8>, Vec<u8>) = left
+        let (heard, mut still): (Vec<u8>, Vec<u8>) = left
             .iter()
             .partition(|&&s| fleet.view(s).is_some_and(|v| v.link_ok()));
         // only a boat still GUIDED drives on a stale setpoint: one in any
         // other mode was stopped or taken meanwhile, and is left so
         let heard: Vec<u8> = heard
             .into_iter()
-            .filter(|&s| {
-                fleet
-                    .view(s)
-                    .is_some_and(|v| v.mode == crate::link::rover::GUIDED)
-            })
+            .filter(|&s| fleet.view(s).is_some_and(|v| v.mode == GUIDED))
             .collect();
-        for (s, e) in engage::loiter(&fleet, &heard).await {
-            tracing::warn!(sysid = s, error = %e, "could not LOITER a boat of an interrupted mission");
+        for (s, e) in engage::park(&fleet, &heard, mode).await {
+            tracing::warn!(sysid = s, error = %e, "could not park a boat of an interrupted mission: tried again when it is heard");
+            still.push(s);
         }
         left = still;
         tokio::time::sleep(Duration::from_millis(200)).await;

@@ -76,14 +76,15 @@ impl Undo {
                 Ok(()) => Vec::new(),
                 Err(e) => vec![(k.sysid, e)],
             };
-            super::promises::settle(store, bus, id, None, "fence", &[k.sysid], &failed).await;
+            let _ =
+                super::promises::settle(store, bus, id, None, "fence", &[k.sysid], &failed).await;
         });
         let modes = engaged.iter().map(|&(s, before)| async move {
             let failed = match engage::restore_one(fleet, s, before).await {
                 Ok(()) => Vec::new(),
                 Err(e) => vec![(s, e)],
             };
-            super::promises::settle(store, bus, id, None, "mode", &[s], &failed).await;
+            let _ = super::promises::settle(store, bus, id, None, "mode", &[s], &failed).await;
         });
         futures_util::future::join(
             futures_util::future::join_all(fences),
@@ -259,7 +260,8 @@ impl Missions {
             .filter(|k| !lock(&undo.fenced).iter().any(|f| f.sysid == k.sysid))
             .collect();
         let back: Vec<u8> = back.iter().map(|k| k.sysid).collect();
-        super::promises::settle(self.store(), self.bus(), id, None, "fence", &back, &[]).await;
+        let _ =
+            super::promises::settle(self.store(), self.bus(), id, None, "fence", &back, &[]).await;
         Ok((fenced, ids))
     }
 

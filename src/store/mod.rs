@@ -38,7 +38,12 @@ pub enum StoreError {
     Migrate(#[from] sqlx::migrate::MigrateError),
     #[error("database writer stopped")]
     WriterGone,
+    #[error("the database takes no writes now ({0} rows wait): try again")]
+    Backlog(usize),
 }
+
+/// How long [`Store::flush`] waits for the writer at most, s.
+pub const FLUSH_WAIT_S: f64 = 5.0;
 
 /// Milliseconds since the Unix epoch.
 pub fn now_ms() -> i64 {
@@ -273,12 +278,18 @@ impl Store {
     }
 
     /// Waits until everything queued before this call is committed.
+    /// Waits until everything queued before it is written, at most
+    /// [`FLUSH_WAIT_S`]: on a full disk the writer retries for as long as
+    /// it takes, and no caller may wait on it for good.
     pub async fn flush(&self) -> Result<(), StoreError> {
         let (tx, rx) = oneshot::channel();
         self.tx
             .send(Write::Flush(tx))
             .map_err(|_| StoreError::WriterGone)?;
-        rx.await.map_err(|_| StoreError::WriterGone)
+        match tokio::time::timeout(Duration::from_secs_f64(FLUSH_WAIT_S), rx).await {
+            Ok(r) => r.map_err(|_| StoreError::WriterGone),
+            Err(_) => Err(StoreError::Backlog(self.health().backlog)),
+        }
     }
 
     pub async fn close(&self) {

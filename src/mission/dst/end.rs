@@ -13,6 +13,11 @@ impl Sim {
     /// the keeper's turn with every boat that can answer heard.
     pub(super) async fn wind_down(&self) {
         let m = self.m();
+        // a disk-full fault a crash cut short is cleared: the end is judged
+        // with a store that can write
+        if let Err(e) = self.full(None).await {
+            self.violate(format!("the disk-full fault could not be cleared: {e}"));
+        }
         for i in 0..3 {
             let _ = m.abort(self.mission(i)).await;
         }

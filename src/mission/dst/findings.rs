@@ -335,3 +335,5 @@ fn stop_all_overtakes_a_start_under_way() {
         assert!(lock(&r.fleet.setpoints).is_empty());
     });
 }
+
+mod found;

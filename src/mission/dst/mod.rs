@@ -6,7 +6,7 @@
 //! ends, ArduRover's flapping pre-arm — driven by a random schedule of
 //! operator commands (start, a double start, pause, resume, abort, edit,
 //! delete, go-to, rejoin, STOP ALL, RTL all) and faults (link drops, a
-//! crash and restart). After every step, and every 100 ms of simulated
+//! full disk — a real SQLITE_FULL —, a crash and restart). After every step, and every 100 ms of simulated
 //! time, it checks the invariants of the README's safety section:
 //!
 //! - I1 one owner: no boat in two missions' loops or leases; every loop's
@@ -189,6 +189,7 @@ impl Sim {
         let bound = Duration::from_secs_f64(OP_BOUND_S);
         let me = self.clone();
         let label = format!("{op:?}");
+
         let work = async move {
             match op {
                 Op::Start {
@@ -245,8 +246,21 @@ impl Sim {
                 Op::StopAll | Op::RtlAll => me.stop(&m, matches!(op, Op::RtlAll)).await,
                 Op::LinkDrop { boat, secs } => {
                     me.fleet.set_link(boat, false);
-                    tokio::time::sleep(Duration::from_secs_f64(secs)).await;
-                    me.fleet.set_link(boat, true);
+                    // the radio comes back whether or not we crashed
+                    let fleet = me.fleet.clone();
+                    tokio::spawn(async move {
+                        tokio::time::sleep(Duration::from_secs_f64(secs)).await;
+                        fleet.set_link(boat, true);
+                    });
+                }
+                Op::DiskFull { secs, every_write } => {
+                    let _ = me.full(Some(every_write)).await;
+                    // the disk stays full across a crash of ours
+                    let me = me.clone();
+                    tokio::spawn(async move {
+                        tokio::time::sleep(Duration::from_secs_f64(secs)).await;
+                        let _ = me.full(None).await;
+                    });
                 }
                 Op::Restart => {}
             }
@@ -321,13 +335,23 @@ impl Sim {
         }
     }
 
+    /// The disk full (`Some(every_write)`, see [`Op::DiskFull`]) or not.
+    async fn full(&self, on: Option<bool>) -> Result<(), crate::store::StoreError> {
+        use crate::store::Fault;
+        let f = match on {
+            Some(true) => Fault::read_only(),
+            Some(false) => Fault::full(self.store.page_count().await?),
+            None => Fault::default(),
+        };
+        self.store.set_fault(f).await
+    }
+
     /// An operator's go-to: the boat out of its mission, then GUIDED.
     async fn go_to(&self, m: &Missions, boat: u8) {
-        if m.take_out(boat, "operator: go-to").await.is_ok() {
-            let fleet: Fleet = Arc::new(self.fleet.clone());
-            if fleet.set_mode(boat, rover::GUIDED).await.is_ok() {
-                lock(&self.world).operators.push(boat);
-            }
+        let fleet: Fleet = Arc::new(self.fleet.clone());
+        let go = fleet.set_mode(boat, rover::GUIDED);
+        if let Ok((_, Ok(()))) = m.outside(boat, "operator: go-to", go).await {
+            lock(&self.world).operators.push(boat);
         }
     }
 

@@ -8,18 +8,49 @@ use super::fleet::{Kind, ORIGIN};
 
 #[derive(Clone, Debug)]
 pub(super) enum Op {
-    Start { m: usize, partial: bool, wait: f64 },
-    DoubleStart { m: usize },
-    Pause { m: usize },
-    Resume { m: usize },
-    Abort { m: usize },
-    Edit { m: usize },
-    Delete { m: usize },
-    GoTo { boat: u8 },
-    Rejoin { m: usize, boat: u8 },
+    Start {
+        m: usize,
+        partial: bool,
+        wait: f64,
+    },
+    DoubleStart {
+        m: usize,
+    },
+    Pause {
+        m: usize,
+    },
+    Resume {
+        m: usize,
+    },
+    Abort {
+        m: usize,
+    },
+    Edit {
+        m: usize,
+    },
+    Delete {
+        m: usize,
+    },
+    GoTo {
+        boat: u8,
+    },
+    Rejoin {
+        m: usize,
+        boat: u8,
+    },
     StopAll,
     RtlAll,
-    LinkDrop { boat: u8, secs: f64 },
+    LinkDrop {
+        boat: u8,
+        secs: f64,
+    },
+    /// For `secs` the database may not grow (a real SQLITE_FULL: it
+    /// bites a write that needs a new page), or, if `every_write`, every
+    /// write fails (SQLITE_READONLY: a disk with no room for the WAL).
+    DiskFull {
+        secs: f64,
+        every_write: bool,
+    },
     Restart,
 }
 
@@ -70,9 +101,13 @@ impl Schedule {
                     73..=76 => Op::Rejoin { m, boat },
                     77..=83 => Op::StopAll,
                     84..=86 => Op::RtlAll,
-                    87..=94 => Op::LinkDrop {
+                    87..=92 => Op::LinkDrop {
                         boat,
                         secs: 1.0 + pick(&mut rng, 60) as f64 / 10.0,
+                    },
+                    93..=95 => Op::DiskFull {
+                        secs: 1.0 + pick(&mut rng, 100) as f64 / 10.0,
+                        every_write: pick(&mut rng, 2) == 0,
                     },
                     _ => Op::Restart,
                 };
