@@ -1,6 +1,6 @@
 //! What an operator does to a running mission's boats from outside it:
-//! takes one out for a command the mission must not undo, and finds the
-//! missions a "stop all" pauses.
+//! takes one out for a command the mission must not undo, puts it back in,
+//! and stops every boat at once (STOP ALL, RTL all).
 
 use std::sync::atomic::Ordering;
 use std::time::Duration;
@@ -8,8 +8,9 @@ use std::time::Duration;
 use tokio::time::Instant;
 
 use super::{Cmd, Missions, lock};
-use crate::link::CommandError;
+use crate::link::{CommandError, rover};
 use crate::mission::MissionError;
+use crate::mission::engage;
 use crate::vocab::MissionState;
 
 /// How long STOP ALL waits for a boat to confirm its mode, s: every
@@ -87,6 +88,43 @@ impl Missions {
                 .await;
         }
         Ok((left, out))
+    }
+
+    /// An operator puts a boat that left the mission back in: GUIDED and
+    /// armed, then the mission drives it again.
+    pub async fn rejoin(&self, id: i64, sysid: u8) -> Result<(), MissionError> {
+        let (boats, paused) = {
+            let active = lock(&self.inner.active);
+            let h = active
+                .get(&id)
+                .ok_or_else(|| MissionError::Conflict(format!("mission {id} is not running")))?;
+            let paused = h.live.status.borrow().state == MissionState::Paused;
+            (h.sysids.clone(), paused)
+        };
+        if !boats.contains(&sysid) {
+            return Err(MissionError::Conflict(format!(
+                "vessel {sysid} is not in mission {id}"
+            )));
+        }
+        if !paused {
+            engage::engage(self.fleet(), &[sysid], false, None).await?;
+        }
+        let out = self.command(id, |tx| Cmd::Rejoin(sysid, tx)).await;
+        if out.is_err() && !paused {
+            // the mission ended meanwhile: the boat it will not drive is
+            // parked now, or owed its LOITER when it is heard (I2)
+            let fleet = self.fleet();
+            if !engage::park(fleet, &[sysid], rover::LOITER)
+                .await
+                .is_empty()
+            {
+                let owed = [(sysid, serde_json::json!([rover::LOITER, true]).to_string())];
+                if let Err(e) = self.store().owe("mode", id, &owed).await {
+                    tracing::error!(mission = id, sysid, error = %e, "a boat a rejoin left GUIDED could not be written down");
+                }
+            }
+        }
+        out
     }
 
     /// STOP ALL (`mode` HOLD) or RTL all (`take_out`: every boat leaves

@@ -184,93 +184,94 @@ impl Sim {
     }
 
     async fn run(self: &Arc<Self>, op: Op) {
-        let m = self.m();
         let began = Instant::now();
         let bound = Duration::from_secs_f64(OP_BOUND_S);
-        let me = self.clone();
         let label = format!("{op:?}");
-
-        let work = async move {
-            match op {
-                Op::Start {
-                    m: i,
-                    partial,
-                    wait,
-                } => {
-                    let opts = StartOptions {
-                        partial,
-                        wait_s: wait,
-                    };
-                    me.starts(&m, i, opts, 1).await;
-                }
-                Op::DoubleStart { m: i } => {
-                    let opts = StartOptions {
-                        partial: false,
-                        wait_s: 5.0,
-                    };
-                    me.starts(&m, i, opts, 2).await;
-                }
-                Op::Pause { m: i } => {
-                    let _ = m.pause(me.mission(i)).await;
-                }
-                Op::Resume { m: i } => {
-                    me.driven();
-                    let _ = m.resume(me.mission(i)).await;
-                }
-                Op::Abort { m: i } => {
-                    let _ = m.abort(me.mission(i)).await;
-                }
-                Op::Edit { m: i } => {
-                    let id = me.mission(i);
-                    let _ = m.edit_draft(id, "edited", &me.specs[i]).await;
-                }
-                Op::Delete { m: i } => {
-                    let id = me.mission(i);
-                    let Ok(Some(row)) = me.store.mission(id).await else {
-                        return;
-                    };
-                    if let Ok(true) = m.delete(id, row.state).await {
-                        // a new draft takes its place
-                        if let Ok(r) = me.store.insert_mission("again", &me.specs[i]).await {
-                            lock(&me.ids)[i] = r.id;
-                        }
-                    }
-                }
-                Op::GoTo { boat } => me.go_to(&m, boat).await,
-                Op::Rejoin { m: i, boat } => {
-                    me.driven();
-                    if m.rejoin(me.mission(i), boat).await.is_ok() {
-                        lock(&me.world).operators.retain(|b| *b != boat);
-                    }
-                }
-                Op::StopAll | Op::RtlAll => me.stop(&m, matches!(op, Op::RtlAll)).await,
-                Op::LinkDrop { boat, secs } => {
-                    me.fleet.set_link(boat, false);
-                    // the radio comes back whether or not we crashed
-                    let fleet = me.fleet.clone();
-                    tokio::spawn(async move {
-                        tokio::time::sleep(Duration::from_secs_f64(secs)).await;
-                        fleet.set_link(boat, true);
-                    });
-                }
-                Op::DiskFull { secs, every_write } => {
-                    let _ = me.full(Some(every_write)).await;
-                    // the disk stays full across a crash of ours
-                    let me = me.clone();
-                    tokio::spawn(async move {
-                        tokio::time::sleep(Duration::from_secs_f64(secs)).await;
-                        let _ = me.full(None).await;
-                    });
-                }
-                Op::Restart => {}
-            }
-        };
+        let work = self.clone().perform(op);
         match tokio::time::timeout(bound, work).await {
             Ok(()) => {}
             Err(_) => self.violate(format!(
                 "I4: {label} did not end within {OP_BOUND_S} s (began at {:.2} s)",
                 began.duration_since(self.started).as_secs_f64()
             )),
+        }
+    }
+
+    /// One operation of the schedule.
+    async fn perform(self: Arc<Self>, op: Op) {
+        let (m, me) = (self.m(), &self);
+        match op {
+            Op::Start {
+                m: i,
+                partial,
+                wait,
+            } => {
+                let opts = StartOptions {
+                    partial,
+                    wait_s: wait,
+                };
+                me.starts(&m, i, opts, 1).await;
+            }
+            Op::DoubleStart { m: i } => {
+                let opts = StartOptions {
+                    partial: false,
+                    wait_s: 5.0,
+                };
+                me.starts(&m, i, opts, 2).await;
+            }
+            Op::Pause { m: i } => {
+                let _ = m.pause(me.mission(i)).await;
+            }
+            Op::Resume { m: i } => {
+                me.driven();
+                let _ = m.resume(me.mission(i)).await;
+            }
+            Op::Abort { m: i } => {
+                let _ = m.abort(me.mission(i)).await;
+            }
+            Op::Edit { m: i } => {
+                let id = me.mission(i);
+                let _ = m.edit_draft(id, "edited", &me.specs[i]).await;
+            }
+            Op::Delete { m: i } => {
+                let id = me.mission(i);
+                let Ok(Some(row)) = me.store.mission(id).await else {
+                    return;
+                };
+                if let Ok(true) = m.delete(id, row.state).await {
+                    // a new draft takes its place
+                    if let Ok(r) = me.store.insert_mission("again", &me.specs[i]).await {
+                        lock(&me.ids)[i] = r.id;
+                    }
+                }
+            }
+            Op::GoTo { boat } => me.go_to(&m, boat).await,
+            Op::Rejoin { m: i, boat } => {
+                me.driven();
+                if m.rejoin(me.mission(i), boat).await.is_ok() {
+                    lock(&me.world).operators.retain(|b| *b != boat);
+                }
+            }
+            Op::StopAll | Op::RtlAll => me.stop(&m, matches!(op, Op::RtlAll)).await,
+            Op::LinkDrop { boat, secs } => {
+                me.fleet.set_link(boat, false);
+                // the radio comes back whether or not we crashed
+                let fleet = me.fleet.clone();
+                tokio::spawn(async move {
+                    tokio::time::sleep(Duration::from_secs_f64(secs)).await;
+                    fleet.set_link(boat, true);
+                });
+            }
+            Op::DiskFull { secs, every_write } => {
+                let _ = me.full(Some(every_write)).await;
+                // the disk stays full across a crash of ours
+                let me = me.clone();
+                tokio::spawn(async move {
+                    tokio::time::sleep(Duration::from_secs_f64(secs)).await;
+                    let _ = me.full(None).await;
+                });
+            }
+            Op::Restart => {}
         }
     }
 
