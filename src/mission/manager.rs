@@ -396,17 +396,19 @@ impl Missions {
             // an interrupted mission can be aborted without its loop
             let _busy = self.inner.leases.begin(id, "being aborted")?;
             let row = self.row(id).await?;
-            if row.state == MissionState::Interrupted {
+            // interrupted, or still stored as running or paused with no
+            // loop: a restart's mark that waits for a full disk
+            let unlooped = [
+                MissionState::Interrupted,
+                MissionState::Running,
+                MissionState::Paused,
+            ];
+            if unlooped.contains(&row.state) {
                 // its recovery goes on: a boat not yet heard is LOITERed
                 // when it is (unless a mission has leased it by then)
                 let store = self.store();
                 store
-                    .transition(
-                        id,
-                        &[MissionState::Interrupted],
-                        MissionState::Aborted,
-                        None,
-                    )
+                    .transition(id, &unlooped, MissionState::Aborted, None)
                     .await?;
                 if let Some(run) = store.latest_run(id).await? {
                     store.end_run(run.id, MissionState::Aborted, "{}").await?;

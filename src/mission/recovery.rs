@@ -106,9 +106,14 @@ impl Missions {
     ) -> Result<(), MissionError> {
         let store = self.store();
         let why = Some("the server stopped while the mission ran");
-        store
+        // an operator may have aborted it meanwhile (a mark that waited
+        // for the disk): that stands
+        if !store
             .transition(id, &[st], MissionState::Interrupted, why)
-            .await?;
+            .await?
+        {
+            return Ok(());
+        }
         if let Some(run) = run {
             store.set_run_state(run, MissionState::Interrupted).await?;
         }

@@ -26,7 +26,7 @@
 //!
 //! Each seed gives one schedule (the fleet's kinds, the operations, their
 //! delays); a failure prints the seed and the schedule. `SIM_SEEDS=N` runs
-//! N seeds (default 60), `SIM_SEED=S` one. The SQLite store runs on its
+//! N seeds (default 200), `SIM_SEED=S` one. The SQLite store runs on its
 //! own threads; the clock stands still while a query is out (see
 //! [`simulate`]), so a seed reproduces its run.
 
@@ -487,7 +487,7 @@ fn seeds() -> Vec<u64> {
     let n: u64 = std::env::var("SIM_SEEDS")
         .ok()
         .and_then(|s| s.parse().ok())
-        .unwrap_or(60);
+        .unwrap_or(200);
     (0..n).collect()
 }
 

@@ -6,6 +6,14 @@ use super::*;
 use crate::link::CommandError;
 use crate::store::Fault;
 
+/// A rig with one mission over `boats` running for 2 s.
+async fn running(kinds: &[Kind], boats: serde_json::Value, fence: Option<bool>) -> Rig {
+    let r = rig(kinds, &[spec("one", boats, fence)]).await;
+    r.m.start(r.ids[0], now_wait(0.0)).await.unwrap();
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    r
+}
+
 fn released(r: &Rig, id: i64, s: u8) -> Option<String> {
     let st = r.m.status(id)?;
     st.vessels.iter().find(|v| v.sysid == s)?.released.clone()
@@ -18,11 +26,8 @@ fn released(r: &Rig, id: i64, s: u8) -> Option<String> {
 #[test]
 fn a_go_to_that_fails_leaves_the_boat_in_its_mission() {
     paused(async {
-        let s = spec("one", serde_json::json!([1, 2]), None);
-        let r = rig(&[Kind::Good, Kind::Good], &[s]).await;
+        let r = running(&[Kind::Good, Kind::Good], serde_json::json!([1, 2]), None).await;
         let id = r.ids[0];
-        r.m.start(id, now_wait(0.0)).await.unwrap();
-        tokio::time::sleep(Duration::from_secs(2)).await;
         r.fleet.set_link(2, false);
         let fleet: Fleet = Arc::new(r.fleet.clone());
         let go = fleet.set_mode(2, rover::GUIDED);
@@ -44,11 +49,13 @@ fn a_go_to_that_fails_leaves_the_boat_in_its_mission() {
 #[test]
 fn a_rejoin_into_an_ending_mission_parks_the_boat() {
     paused(async {
-        let s = spec("one", serde_json::json!([1, 2]), Some(true));
-        let r = rig(&[Kind::RestoreLooper, Kind::Good], &[s]).await;
+        let r = running(
+            &[Kind::RestoreLooper, Kind::Good],
+            serde_json::json!([1, 2]),
+            Some(true),
+        )
+        .await;
         let id = r.ids[0];
-        r.m.start(id, now_wait(0.0)).await.unwrap();
-        tokio::time::sleep(Duration::from_secs(2)).await;
         let fleet: Fleet = Arc::new(r.fleet.clone());
         let hold = fleet.set_mode(2, rover::HOLD);
         let (_, out) = r.m.outside(2, "operator: HOLD", hold).await.unwrap();
@@ -69,11 +76,7 @@ fn a_rejoin_into_an_ending_mission_parks_the_boat() {
 #[test]
 fn a_crash_inside_a_go_to_leaves_the_boat_its_missions() {
     paused(async {
-        let s = spec("one", serde_json::json!([1, 2]), None);
-        let r = rig(&[Kind::Good, Kind::Good], &[s]).await;
-        let id = r.ids[0];
-        r.m.start(id, now_wait(0.0)).await.unwrap();
-        tokio::time::sleep(Duration::from_secs(2)).await;
+        let r = running(&[Kind::Good, Kind::Good], serde_json::json!([1, 2]), None).await;
         let m = r.m.clone();
         let go = tokio::spawn(async move {
             let never = std::future::pending::<Result<(), CommandError>>();
@@ -96,11 +99,7 @@ fn a_crash_inside_a_go_to_leaves_the_boat_its_missions() {
 #[test]
 fn a_restart_tries_a_boats_loiter_again_when_it_is_heard() {
     paused(async {
-        let s = spec("one", serde_json::json!([1]), None);
-        let r = rig(&[Kind::Good], &[s]).await;
-        let id = r.ids[0];
-        r.m.start(id, now_wait(0.0)).await.unwrap();
-        tokio::time::sleep(Duration::from_secs(2)).await;
+        let r = running(&[Kind::Good], serde_json::json!([1]), None).await;
         r.m.kill();
         let m2 = manager(&r.fleet, &r.store);
         m2.recover().await.unwrap();
@@ -120,10 +119,7 @@ fn a_restart_tries_a_boats_loiter_again_when_it_is_heard() {
 #[test]
 fn stop_all_tries_again_a_boat_whose_link_blinks() {
     paused(async {
-        let s = spec("one", serde_json::json!([1]), None);
-        let r = rig(&[Kind::Good], &[s]).await;
-        r.m.start(r.ids[0], now_wait(0.0)).await.unwrap();
-        tokio::time::sleep(Duration::from_secs(2)).await;
+        let r = running(&[Kind::Good], serde_json::json!([1]), None).await;
         let fleet = r.fleet.clone();
         tokio::spawn(async move {
             tokio::time::sleep(Duration::from_millis(20)).await;
@@ -143,10 +139,7 @@ fn stop_all_tries_again_a_boat_whose_link_blinks() {
 #[test]
 fn stop_all_after_a_restart_stops_a_boat_heard_later() {
     paused(async {
-        let s = spec("one", serde_json::json!([1, 2]), None);
-        let r = rig(&[Kind::Good, Kind::Good], &[s]).await;
-        r.m.start(r.ids[0], now_wait(0.0)).await.unwrap();
-        tokio::time::sleep(Duration::from_secs(2)).await;
+        let r = running(&[Kind::Good, Kind::Good], serde_json::json!([1, 2]), None).await;
         r.m.kill();
         r.fleet.set_link(2, false);
         let m2 = manager(&r.fleet, &r.store);
@@ -168,11 +161,13 @@ fn stop_all_after_a_restart_stops_a_boat_heard_later() {
 #[test]
 fn a_run_that_ends_on_a_full_disk_is_recorded_when_it_has_room() {
     paused(async {
-        let s = spec("one", serde_json::json!([1, 2]), Some(true));
-        let r = rig(&[Kind::Good, Kind::Good], &[s]).await;
+        let r = running(
+            &[Kind::Good, Kind::Good],
+            serde_json::json!([1, 2]),
+            Some(true),
+        )
+        .await;
         let id = r.ids[0];
-        r.m.start(id, now_wait(0.0)).await.unwrap();
-        tokio::time::sleep(Duration::from_secs(2)).await;
         r.store.set_fault(Fault::read_only()).await.unwrap();
         r.m.abort(id).await.unwrap();
         tokio::time::sleep(Duration::from_secs(8)).await;
@@ -189,7 +184,8 @@ fn a_run_that_ends_on_a_full_disk_is_recorded_when_it_has_room() {
 
 /// A restart on a full disk waited for good on the writer (the flush of
 /// what the crash left queued), and a write that failed for one mission
-/// kept the next mission's boats from their LOITER (seed 124).
+/// kept the next mission's boats from their LOITER (seed 124); an abort
+/// before the late mark was refused (seed 1954).
 #[test]
 fn a_restart_on_a_full_disk_parks_every_boat_and_marks_later() {
     paused(async {
@@ -213,8 +209,11 @@ fn a_restart_on_a_full_disk_parks_every_boat_and_marks_later() {
         }
         assert_eq!(r.state(0).await, MissionState::Running, "not writable yet");
         r.store.set_fault(Fault::default()).await.unwrap();
+        // an abort before the mark (seed 1954: "mission 1 is running, not
+        // running", and the mark then made it interrupted for good)
+        m2.abort(r.ids[0]).await.unwrap();
         tokio::time::sleep(Duration::from_secs(5)).await;
-        assert_eq!(r.state(0).await, MissionState::Interrupted);
+        assert_eq!(r.state(0).await, MissionState::Aborted);
         assert_eq!(r.state(1).await, MissionState::Interrupted);
     });
 }
