@@ -58,8 +58,6 @@ struct Inner {
     rt: tokio::runtime::Handle,
     /// Where each run's `.tlog` goes.
     tlog_dir: Option<std::path::PathBuf>,
-    /// Per interrupted mission, the task that LOITERs its boats as they are
-    /// heard after a restart.
     /// Per interrupted mission, the task that parks its boats as they
     /// are heard, and those boats.
     recovering: Mutex<HashMap<i64, Recovering>>,
@@ -538,6 +536,7 @@ impl Missions {
         run_id: i64,
         sysids: &[u8],
     ) -> Result<(Vec<u8>, Vec<Option<String>>), MissionError> {
+        self.store().flush().await?;
         let out = self.store().out_of_run(run_id).await?;
         let mut released = vec![None; sysids.len()];
         let mut present = Vec::new();

@@ -55,16 +55,16 @@ impl Missions {
         sysid: u8,
         why: &str,
         announce: bool,
-    ) -> Result<Option<Left>, MissionError> {
+    ) -> Result<Left, MissionError> {
         let why = why.to_string();
         let now = self
             .command(id, |tx| Cmd::TakeOut(sysid, why, announce, tx))
             .await?;
-        Ok(Some(Left { mission: id, now }))
+        Ok(Left { mission: id, now })
     }
 
     /// An operator's `command` to a boat that the mission must not undo:
-    /// the boat leaves its mission first ([`Missions::take_out`]); if the
+    /// the boat leaves its mission first ([`Missions::leave`]); if the
     /// command then fails, nothing has changed (I6): a boat this call took
     /// out goes back in, so the mission that still leases it drives it or
     /// puts it back when it ends — never a GUIDED boat nobody drives (I2).
@@ -77,7 +77,7 @@ impl Missions {
         // the release is stored only once the command went through: after
         // a crash in between, the restart LOITERs the boat as its mission's
         let left = match self.mission_of(sysid) {
-            Some(id) => self.leave(id, sysid, why, false).await?,
+            Some(id) => Some(self.leave(id, sysid, why, false).await?),
             None => None,
         };
         let out = command.await;
@@ -145,14 +145,7 @@ impl Missions {
                 .filter(|b| !out.done.contains(b))
                 .collect();
             if !left.is_empty() {
-                let (fleet, leases) = (self.fleet().clone(), self.leases().clone());
-                let task = tokio::spawn(crate::mission::recovery::park_as_heard(
-                    fleet,
-                    leases,
-                    left.clone(),
-                    mode,
-                ));
-                self.track_recovery(id, task, left);
+                self.park_as_heard(id, left, mode);
             }
         }
         // the record: each halted mission paused (and its boats taken
@@ -228,11 +221,13 @@ impl Missions {
                 let deadline = Instant::now() + confirm;
                 let mut last = None;
                 while Instant::now() < deadline {
-                    if !fleet.view(s).is_some_and(|v| v.link_ok()) {
-                        tokio::time::sleep(Duration::from_millis(50)).await;
-                        continue;
-                    }
-                    match tokio::time::timeout_at(deadline, fleet.set_mode(s, mode)).await {
+                    let heard = fleet.view(s).is_some_and(|v| v.link_ok());
+                    let sent = if heard {
+                        tokio::time::timeout_at(deadline, fleet.set_mode(s, mode)).await
+                    } else {
+                        Ok(Err(CommandError::Lost(s)))
+                    };
+                    match sent {
                         Ok(Ok(())) => return (s, Ok(())),
                         Ok(Err(e @ CommandError::Lost(_))) => {
                             last = Some(e.to_string());

@@ -55,13 +55,9 @@ impl Missions {
                     let mut sysids: Vec<u8> =
                         serde_json::from_str(&run.vessels).unwrap_or_default();
                     // a boat an operator had taken out is theirs: left alone
-                    let out = store.out_of_run_stored(run.id).await?;
+                    let out = store.out_of_run(run.id).await?;
                     sysids.retain(|s| !out.iter().any(|(o, _)| o == s));
-                    let (fleet, leases) = (self.fleet().clone(), self.leases().clone());
-                    let task = tokio::spawn(park_as_heard(fleet, leases, sysids.clone(), LOITER));
-                    // a resume ends it: it must never LOITER a boat the
-                    // resumed mission has just engaged
-                    self.track_recovery(m.id, task, sysids);
+                    self.park_as_heard(m.id, sysids, LOITER);
                 }
                 if st != MissionState::Interrupted {
                     found.push((m.id, st, run.map(|r| r.id)));
@@ -96,6 +92,17 @@ impl Missions {
             });
         }
         Ok(ids)
+    }
+
+    /// Parks `boats` of mission `id` in `mode` as each is heard (see
+    /// [`park_as_heard`]), in the background; a resume or an abort of the
+    /// mission ends it (it must never park a boat the resumed mission has
+    /// just engaged), and so does STOP ALL, which hands on the boats it
+    /// did not reach in its own mode.
+    pub(super) fn park_as_heard(&self, id: i64, boats: Vec<u8>, mode: u32) {
+        let (fleet, leases) = (self.fleet().clone(), self.leases().clone());
+        let task = tokio::spawn(park_as_heard(fleet, leases, boats.clone(), mode));
+        self.track_recovery(id, task, boats);
     }
 
     async fn mark_interrupted(
@@ -175,12 +182,7 @@ const PARK_AS_HEARD_S: u64 = 15 * 60;
 /// boat of an aborted interrupted mission may be in another mission's
 /// start by then). A command that fails (the link dropped before the
 /// answer) is tried again the next time the boat is heard.
-pub(super) async fn park_as_heard(
-    fleet: Fleet,
-    leases: std::sync::Arc<Leases>,
-    sysids: Vec<u8>,
-    mode: u32,
-) {
+async fn park_as_heard(fleet: Fleet, leases: std::sync::Arc<Leases>, sysids: Vec<u8>, mode: u32) {
     let deadline = Instant::now() + Duration::from_secs(PARK_AS_HEARD_S);
     let mut left = sysids;
     while !left.is_empty() && Instant::now() < deadline {

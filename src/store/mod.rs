@@ -43,7 +43,7 @@ pub enum StoreError {
 }
 
 /// How long [`Store::flush`] waits for the writer at most, s.
-pub const FLUSH_WAIT_S: f64 = 5.0;
+const FLUSH_WAIT_S: f64 = 5.0;
 
 /// Milliseconds since the Unix epoch.
 pub fn now_ms() -> i64 {
@@ -277,7 +277,6 @@ impl Store {
         let _ = self.tx.send(w);
     }
 
-    /// Waits until everything queued before this call is committed.
     /// Waits until everything queued before it is written, at most
     /// [`FLUSH_WAIT_S`]: on a full disk the writer retries for as long as
     /// it takes, and no caller may wait on it for good.

@@ -48,16 +48,10 @@ impl Store {
             .collect())
     }
 
-    /// The boats a run's events leave out of it: for each boat whose last
+    /// The boats a run's events leave out of it, as written now (a caller
+    /// that needs what is queued flushes first): for each boat whose last
     /// `vessel_released` came after its last `vessel_rejoined`, the reason.
     pub async fn out_of_run(&self, run_id: i64) -> Result<Vec<(u8, String)>, StoreError> {
-        self.flush().await?;
-        self.out_of_run_stored(run_id).await
-    }
-
-    /// [`Store::out_of_run`] from what is written now, without waiting
-    /// for the writer.
-    pub async fn out_of_run_stored(&self, run_id: i64) -> Result<Vec<(u8, String)>, StoreError> {
         let rows = sqlx::query(
             "SELECT sysid, kind, detail FROM events WHERE run_id = ? AND sysid IS NOT NULL AND kind IN ('vessel_released', 'vessel_rejoined') ORDER BY id",
         )
