@@ -77,6 +77,10 @@ pub enum MissionEvent {
         cause: String,
         lost: Vec<u8>,
         released: Vec<u8>,
+        /// Boats the safety filter holds stopped against their method's
+        /// wish (by the shore or another boat).
+        #[serde(default, skip_serializing_if = "Vec::is_empty")]
+        held: Vec<u8>,
     },
     /// The boats' own geofence at a start: who has it (uploaded, read
     /// back, enabled), its elements, and who does not and why.

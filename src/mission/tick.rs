@@ -8,7 +8,7 @@ use super::metrics::RunMetrics;
 use super::spec::{GuidanceStyle, Resolved};
 use crate::geo::{LatLon, compass_to_enu, enu_to_compass};
 use crate::link::{Setpoint, VehicleView, rover};
-use crate::planner::{Coverage, FastMaps, Guidance, Observation, Planner, Vec2};
+use crate::planner::{FastMaps, Guidance, Observation, Planner, Vec2};
 
 pub use super::metrics::{LOW_CONFIDENCE, claim_confidence};
 pub use super::setpoint::setpoint;
@@ -486,60 +486,6 @@ impl RunState {
     pub fn rejoin(&mut self, i: usize) -> bool {
         self.released[i].take().is_some()
     }
-
-    /// Reports, once per stall, a mission that has had no new coverage for
-    /// its `stall_s` ([`STALL_S`] by default) of mission time while boats
-    /// are engaged, with the likely cause.
-    fn watch_progress(&mut self, cov: &Coverage, obstacles: bool, out: &mut TickOut) {
-        if cov.covered_cells > self.last_covered {
-            self.last_covered = cov.covered_cells;
-            self.progress_at = self.t;
-            self.stall_reported = false;
-            return;
-        }
-        let n = self.sysids.len();
-        let seen = |i: usize| self.positions[i].is_some();
-        let out_of = |i: usize| self.released[i].is_some();
-        let engaged = (0..n).filter(|&i| !out_of(i) && seen(i)).count();
-        let stall_s = self.resolved.spec.stall_s.unwrap_or(STALL_S);
-        if self.stall_reported || engaged == 0 || self.t - self.progress_at < stall_s {
-            return;
-        }
-        self.stall_reported = true;
-        let pick = |f: &dyn Fn(usize) -> bool| -> Vec<u8> {
-            (0..n).filter(|&i| f(i)).map(|i| self.sysids[i]).collect()
-        };
-        let lost = pick(&|i| !seen(i) && !out_of(i));
-        let released = pick(&|i| out_of(i));
-        let holding = (0..n)
-            .filter(|&i| seen(i) && self.planner.vessel(i).holding)
-            .count();
-        let cause = if !lost.is_empty() && obstacles {
-            format!(
-                "vessel(s) {lost:?} lost: the water near their last positions is kept clear and may be what is left"
-            )
-        } else if !released.is_empty() {
-            format!(
-                "vessel(s) {released:?} are out of the mission: rejoin them or let the others finish"
-            )
-        } else if holding == engaged {
-            "every engaged boat is holding: what is left may be out of reach".to_string()
-        } else {
-            "the boats are moving but find no new water (re-visits)".to_string()
-        };
-        let left = cov.active_cells.saturating_sub(cov.covered_cells);
-        tracing::warn!(%cause, left, "mission stalled");
-        out.events.push((
-            None,
-            MissionEvent::Stalled {
-                since_s: self.progress_at,
-                cells_left: left,
-                cause,
-                lost,
-                released,
-            },
-        ));
-    }
 }
 
 /// The planner's observation of a boat from its view (local frame).
@@ -563,6 +509,9 @@ fn observation(resolved: &Resolved, v: &VehicleView) -> Option<Observation> {
         accuracy_m,
     })
 }
+
+#[path = "tick_stall.rs"]
+mod stall;
 
 #[cfg(test)]
 #[path = "tick_tests.rs"]

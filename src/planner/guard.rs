@@ -46,7 +46,9 @@ impl ShoreCx<'_> {
     ) -> safety::Filtered {
         let w = self.w;
         let distance = |p: Vec2| w.shore_distance(p);
-        let trapped = slot.ashore_stop_since.is_some_and(|s| t - s >= TRAPPED_S);
+        // (a boat with the right of way keeps only the hard requirement)
+        let trapped =
+            slot.live.has_way() || slot.ashore_stop_since.is_some_and(|s| t - s >= TRAPPED_S);
         let shore = safety::Shore {
             distance: &distance,
             keep: if trapped {
@@ -93,6 +95,32 @@ impl ShoreCx<'_> {
         };
         f
     }
+}
+
+/// What is near enough to have held a boat at `p`: the nearest other boat
+/// within the filter's want and a turning circle's width (its index), and
+/// the shore within its keep and that width (its distance, m).
+fn held_by(
+    params: &crate::vessel::VesselParams,
+    sp: &safety::SafetyParams,
+    p: Vec2,
+    pos: &[Option<Vec2>],
+    i: usize,
+    water: Option<&WaterMap>,
+) -> (Option<usize>, Option<f64>) {
+    let turn = 2.0 * params.u_max / params.max_yaw_rate();
+    let boat = pos
+        .iter()
+        .enumerate()
+        .filter(|&(j, _)| j != i)
+        .filter_map(|(j, q)| q.map(|q| (j, (q - p).norm())))
+        .filter(|&(_, d)| d < sp.safe_distance + sp.margin + turn)
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(j, _)| j);
+    let shore = water
+        .map(|w| w.shore_distance(p))
+        .filter(|&d| d < SHORE_KEEP + turn);
+    (boat, shore)
 }
 
 impl<E: MapEngine> Planner<E> {
@@ -211,6 +239,11 @@ impl<E: MapEngine> Planner<E> {
                 }
             }
         }
+        // who has the right of way this tick (way.rs)
+        let pos: Vec<Option<Vec2>> = obs.iter().map(|o| o.map(|o| o.position)).collect();
+        // (not while the fleet opens: pairs launched inside the separation
+        // are kept no nearer than now, which only a stop keeps exactly)
+        super::way::grant(&mut self.slots, &pos, t, reach, self.opened);
         let memo = safety::StopMemo::default();
         let now_stops = stops.clone();
         let mut gate_idx: Vec<(usize, f64)> = Vec::new();
@@ -288,6 +321,14 @@ impl<E: MapEngine> Planner<E> {
                 memo: Some(&memo),
             };
             let nominal = (g.heading_rad, g.speed_mps);
+            let sp = if self.slots[i].live.has_way() {
+                safety::SafetyParams {
+                    margin: sp.margin.min(safety::HARD_GUARD),
+                    ..sp
+                }
+            } else {
+                sp
+            };
             let f = match self.area.water_map() {
                 Some(w) => ShoreCx {
                     w,
@@ -307,6 +348,13 @@ impl<E: MapEngine> Planner<E> {
                 f.heading
             };
             self.slots[i].last_command = Some((t, me, (heading, f.speed)));
+            let held = f.changed && f.speed < 0.05 && nominal.1 > 0.3;
+            let by = if held {
+                held_by(&params, &sp, o.position, &pos, i, self.area.water_map())
+            } else {
+                (None, None)
+            };
+            self.slots[i].live.record_by(t, held, by);
             if needs[i] {
                 let cmd = (heading, f.speed);
                 let stop = memo

@@ -20,6 +20,7 @@ pub mod naive;
 pub mod route;
 pub mod safety;
 pub mod target;
+pub mod way;
 
 use serde::Serialize;
 
@@ -94,6 +95,15 @@ pub struct VesselInfo {
     pub swept_cells: usize,
     /// Ticks on which the safety filter changed its command.
     pub safety_interventions: u64,
+    /// Since when the safety filter has held it stopped against its
+    /// method's wish (None: it is not held), s.
+    pub held_since: Option<f64>,
+    /// What held it: the nearest boat near enough (its index) and the
+    /// shore's distance if near enough, m.
+    pub held_by_boat: Option<usize>,
+    pub held_by_shore_m: Option<f64>,
+    /// Times it was given the right of way out of a jam (`way.rs`).
+    pub rights_of_way: u64,
 }
 
 /// Coverage of the union of all maps.
@@ -318,6 +328,10 @@ impl<E: MapEngine> Planner<E> {
             known_cells: self.maps.own_count(i),
             swept_cells: self.maps.swept_count(i),
             safety_interventions: s.interventions,
+            held_since: s.live.held_since,
+            held_by_boat: s.live.by_boat,
+            held_by_shore_m: s.live.by_shore_m,
+            rights_of_way: s.live.ways,
         }
     }
 

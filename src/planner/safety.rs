@@ -86,7 +86,7 @@ pub struct Filtered {
 
 /// Kept beyond `safe_distance` even in the must-hold tier: the prediction
 /// is of a neighbour that does not avoid, and reality differs a little, m.
-const HARD_GUARD: f64 = 0.3;
+pub const HARD_GUARD: f64 = 0.3;
 
 const TURNS_DEG: [f64; 17] = [
     0.0, -15.0, 15.0, -30.0, 30.0, -45.0, 45.0, -60.0, 60.0, -90.0, 90.0, -120.0, 120.0, -150.0,
@@ -238,6 +238,16 @@ fn shore_req<'a>(params: &VesselParams, shore: &'a Shore<'a>, now: f64) -> Shore
 /// A boat this slow counts as still (it cannot get out of anyone's way,
 /// and no stopping path is predicted for it), m/s.
 const STILL_MPS: f64 = 0.3;
+
+/// Added to the cost of a stop the method did not ask for: more than any
+/// turn and slowing costs, so that among commands that keep every
+/// requirement a stop is the last — a stop is no progress, and a boat
+/// stopped whenever a 90° turn out cost more than stopping sat facing the
+/// shore, its target behind it, with room to turn (the 44 m square, 189 s).
+/// Not while the fleet opens: a crowd launched inside `safe_distance` keeps
+/// pairs "no nearer than now", and a stop is what keeps that exactly (30
+/// boats moving whenever that passed crept together, 0.03 m).
+const STOP_LAST: f64 = 5.0;
 
 /// Kept above `safe_distance` where a boat has that much room, m.
 const DRIFT_M: f64 = 0.1;
@@ -417,10 +427,17 @@ pub fn filter_near_shore(
         return pass;
     }
     let u_max = params.u_max;
-    let speeds = [nominal.1, u_max / 2.0, 0.0];
+    // (a quarter of full speed is the tight turn out: a boat stopped by
+    // the shore turns on its circle with the least swing before the yaw
+    // rate builds up; at half speed it went half a metre wider. Not while
+    // the fleet opens: 30 boats launched together crept into each other
+    // at it, 0.07 m)
+    let slow = if sp.opening { 0.0 } else { u_max / 4.0 };
+    let speeds = [nominal.1, u_max / 2.0, slow, 0.0];
     // every candidate rolled out: (cost, heading, speed, margins), the
     // nominal first
-    let mut cands: Vec<(f64, f64, f64, Margins)> = Vec::with_capacity(3 * TURNS_DEG.len());
+    let mut cands: Vec<(f64, f64, f64, Margins)> =
+        Vec::with_capacity(speeds.len() * TURNS_DEG.len());
     cands.push((0.0, nominal.0, nominal.1, m0));
     let mut cheapest_pass: Option<f64> = None;
     for (si, &u) in speeds.iter().enumerate() {
@@ -438,7 +455,12 @@ pub fn filter_near_shore(
             let (h, u) = does((wrap_angle(nominal.0 + dpsi), u));
             let cost = dpsi.abs()
                 + 1.5 * (u - nominal.1).abs() / u_max
-                + if dpsi > 0.0 { 0.15 } else { 0.0 };
+                + if dpsi > 0.0 { 0.15 } else { 0.0 }
+                + if u < 0.05 && nominal.1 > STILL_MPS && !sp.opening {
+                    STOP_LAST
+                } else {
+                    0.0
+                };
             if cheapest_pass.is_some_and(|c| c <= cost) {
                 continue; // cannot beat what already passes
             }

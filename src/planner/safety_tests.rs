@@ -335,3 +335,44 @@ fn a_command_whose_stop_meets_another_boats_stop_is_changed() {
     // without the gate the same command passes
     assert!(!filter(&p, &sp(), &me, (0.0, 2.0), &[]).changed);
 }
+
+/// A boat stopped 1.6 m off a shore at 45° to it, its target 3.7 m behind
+/// it (central, the 44 m harbour, seed 35): a quarter-speed turn away from
+/// the shore keeps it, and a stop must not win over that turn for being
+/// cheaper — it sat there for good.
+#[test]
+fn a_boat_stopped_at_a_shore_turns_out_to_a_target_behind_it() {
+    let p = VesselParams::default();
+    let sp = SafetyParams {
+        horizon: 6.0,
+        stop_turns: false,
+        ..sp()
+    };
+    // the west shore of a square at x = -22
+    let distance = |q: Vec2| (q.x + 22.0).min(22.0 - q.y).min(22.0 + q.y).min(22.0 - q.x);
+    let aim = Vec2::new(-18.8, 4.4);
+    let mut v = Vessel::at(
+        p,
+        own_state(&p, Vec2::new(-20.4, 7.45), 135f64.to_radians(), 0.0, 0.0),
+    );
+    let (mut nearest, mut closest_aim) = (f64::INFINITY, f64::INFINITY);
+    for _ in 0..300 {
+        let here = Vec2::new(v.state.x, v.state.y);
+        let to = aim - here;
+        let shore = Shore {
+            distance: &distance,
+            keep: 0.5,
+            reach: to.norm() + 1.0 + p.u_max / p.max_yaw_rate() * PI,
+        };
+        let nominal = (to.y.atan2(to.x), to.norm().min(2.0));
+        let f = filter_near_shore(&p, &sp, &v.state, nominal, &[], Some(&shore), Gates::NONE);
+        v.step(f.heading, f.speed);
+        nearest = nearest.min(distance(Vec2::new(v.state.x, v.state.y)));
+        closest_aim = closest_aim.min(to.norm());
+    }
+    assert!(nearest >= 0.15, "{nearest:.2} m from the shore");
+    assert!(
+        closest_aim < 1.0,
+        "came no nearer its target than {closest_aim:.2} m"
+    );
+}

@@ -5,6 +5,7 @@
 //! against fleet size per scenario (the paper's Fig. 8) and coverage against
 //! time for n = 5 (Fig. 7).
 
+pub mod liveness;
 pub mod noise;
 pub mod water;
 pub mod wide;

@@ -190,6 +190,8 @@ pub(crate) struct Slot {
     /// a near-180° turn flipping side, and the boat, still turning the old
     /// way, sailed ashore).
     pub shore_hold: Option<(f64, f64)>,
+    /// Held by the filter, and its right of way (`way.rs`).
+    pub live: crate::planner::way::Liveness,
 }
 
 /// Over how long a boat's acceleration is smoothed for the filter's
