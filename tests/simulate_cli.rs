@@ -346,3 +346,74 @@ fn every_tick_on_the_water(fixture: &str, n: &str, method: &str, max_time: &str)
     }
     assert!(ticks > 1000, "{ticks} ticks");
 }
+
+/// What `serve`/`sim` can run, headless: a current, gusts, a boat lost at a
+/// time, the upload's feature of a collection, and `--out` without a suite.
+#[test]
+fn the_world_and_the_upload_choices_run_headless_and_out_writes_the_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let fixture = format!(
+        "{}/tests/fixtures/island-lake.geojson",
+        env!("CARGO_MANIFEST_DIR")
+    );
+    let out = simulate(&[
+        "--area-file",
+        &fixture,
+        "--feature",
+        "0",
+        "-n",
+        "4",
+        "--method",
+        "central",
+        "--seeds",
+        "2",
+        "--current",
+        "0.2@45",
+        "--gusts",
+        "0.2",
+        "--lose",
+        "2@20",
+        "--max-time",
+        "40",
+        "--out",
+        dir.path().to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let table = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        table.contains("current 0.20 m/s; gusts 0.2 m/s; boat 2 lost at 20 s"),
+        "{table}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(dir.path().join("simulate.md")).unwrap(),
+        table
+    );
+    let lines = std::fs::read_to_string(dir.path().join("runs.jsonl")).unwrap();
+    let kinds: Vec<Value> = lines
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(kinds.iter().filter(|v| v["kind"] == "run").count(), 2);
+    assert_eq!(kinds.last().unwrap()["kind"], "summary");
+    // a feature that is not there, a boat that is not there, a current
+    // that cannot be: usage errors, nothing written
+    for bad in [
+        vec!["--area-file", fixture.as_str(), "--feature", "7"],
+        vec!["-n", "3", "--lose", "4@10"],
+        vec!["--current", "5@0"],
+        vec!["--gusts", "-1"],
+        vec!["--feature", "0"],
+    ] {
+        let o = simulate(&bad);
+        assert_eq!(
+            o.status.code(),
+            Some(2),
+            "{bad:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    }
+}

@@ -17,8 +17,10 @@ pub struct SimulateArgs {
     /// Number of vessels.
     #[arg(long, short = 'n', value_parser = clap::value_parser!(u32).range(1..=1000))]
     vessels: Option<u32>,
-    /// Seeds: a count K (seeds 1..=K), a list (3,7,9) or a range (10..20).
-    /// (default 1; for --suite, a count K runs seeds 1..=K, default 20)
+    /// Seeds: a count K runs K seeds, 1 to K (`--seeds 21` is seeds 1..=21,
+    /// not seed 21); a list (`21,35`) or a range (`10..20`, `10..=19`;
+    /// one seed: `21..22` or `21..=21`). (default 1; for --suite, a count K
+    /// runs seeds 1..=K, default 20)
     #[arg(long, value_parser = parse_seeds)]
     seeds: Option<Seeds>,
     /// Real water: the area from a file in any format the API takes (our
@@ -27,6 +29,27 @@ pub struct SimulateArgs {
     /// spent outside the outline and how far out they went.
     #[arg(long, value_name = "FILE", conflicts_with_all = ["static_side", "area", "growth", "config"])]
     area_file: Option<PathBuf>,
+    /// With --area-file: which feature of a FeatureCollection (or inclusion
+    /// polygon of a .plan) is the area, from 0, as the upload's `feature`.
+    #[arg(long, requires = "area_file")]
+    feature: Option<usize>,
+    /// With --area-file: which part of a MultiPolygon, from 0, as the
+    /// upload's `part`.
+    #[arg(long, requires = "area_file")]
+    part: Option<usize>,
+    /// Water current SPEED@TO: m/s and the compass direction it flows to
+    /// (`0.3@90` flows east at 0.3 m/s); the boats drift with it.
+    #[arg(long, value_name = "SPEED@TO", value_parser = simulate::world::parse_current)]
+    current: Option<(f64, f64)>,
+    /// Wind gusts pushing the boats: standard deviation, m/s (correlation
+    /// time 20 s), as the built-in boats' `--gusts`.
+    #[arg(long, value_name = "M/S", default_value_t = 0.0)]
+    gusts: f64,
+    /// A boat lost at a time, BOAT@T (`3@40`: boat 3's link is lost at
+    /// 40 s): the planner hears no more of it and keeps clear of where it
+    /// may be; it stops and drifts.
+    #[arg(long, value_name = "BOAT@T", value_parser = simulate::world::parse_lost)]
+    lose: Option<(usize, f64)>,
     /// Growing area INITIAL:FINAL in metres, each a side or WxH (default 30:50).
     #[arg(long, value_parser = simulate::parse_area, conflicts_with = "static_side")]
     area: Option<(usv_gcs::planner::Extent, usv_gcs::planner::Extent)>,
@@ -51,10 +74,11 @@ pub struct SimulateArgs {
     /// claimed against true coverage).
     #[arg(long, value_parser = ["standard", "water", "wide", "noise"])]
     suite: Option<String>,
-    /// Where the suite writes its files (standard: suite.md, suite.json,
-    /// t99.svg, coverage.svg; water: water.md, water.json; wide: wide.md,
-    /// wide.json).
-    #[arg(long, value_name = "DIR", requires = "suite")]
+    /// Where the files are written: a suite's (standard: suite.md,
+    /// suite.json, t99.svg, coverage.svg; water: water.md, water.json;
+    /// wide: wide.md, wide.json); without --suite, simulate.md (the table)
+    /// and runs.jsonl (one JSON object per run, then the summary).
+    #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
     /// Set a planner parameter, e.g. --set k1=0.05 (repeatable).
     #[arg(long = "set", value_name = "NAME=VALUE")]
@@ -253,7 +277,7 @@ fn suite_cmd(a: &SimulateArgs, base: &PlannerConfig) -> Result<(), Failure> {
 pub fn run(a: SimulateArgs) -> Result<(), Failure> {
     let (cfg, water) = match &a.area_file {
         Some(path) => {
-            let (cfg, w) = water(path, &a.set)?;
+            let (cfg, w) = water(&a, path)?;
             (cfg, Some(std::sync::Arc::new(w)))
         }
         None => (scenario(&a)?, None),
@@ -269,6 +293,7 @@ pub fn run(a: SimulateArgs) -> Result<(), Failure> {
     methods.dedup();
     let seeds: Vec<u64> = a.seeds.as_ref().map_or(vec![1], |s| s.0.clone());
     let (max_time, trace) = (a.max_time, a.trace.is_some());
+    let world = world(&a, vessels)?;
     let specs: Vec<RunSpec> = methods
         .iter()
         .flat_map(|&m| {
@@ -284,6 +309,7 @@ pub fn run(a: SimulateArgs) -> Result<(), Failure> {
                 water: water.clone(),
                 gnss: a.gnss,
                 deadline: None,
+                world,
             })
         })
         .collect();
@@ -304,20 +330,45 @@ pub fn run(a: SimulateArgs) -> Result<(), Failure> {
     report(&a, &cfg, vessels, seeds.len(), &results)
 }
 
-/// A mission area from a file, as the server resolves it, with `--set` over
-/// its planner settings.
+/// The current, gusts and lost boat of the runs.
+fn world(a: &SimulateArgs, vessels: usize) -> Result<simulate::World, Failure> {
+    if !(a.gusts.is_finite() && (0.0..=2.0).contains(&a.gusts)) {
+        return Err(usage(format!("--gusts {}: must be in [0, 2] m/s", a.gusts)));
+    }
+    if let Some((i, _)) = a.lose
+        && i >= vessels
+    {
+        return Err(usage(format!(
+            "--lose {}@…: there are {vessels} boats",
+            i + 1
+        )));
+    }
+    Ok(simulate::World {
+        current: a.current.unwrap_or((0.0, 0.0)),
+        gust_mps: a.gusts,
+        lost: a.lose,
+    })
+}
+
+/// A mission area from a file, as the server resolves it (with the
+/// upload's feature and part), with `--set` over its planner settings.
 fn water(
+    a: &SimulateArgs,
     path: &std::path::Path,
-    set: &[String],
 ) -> Result<(PlannerConfig, simulate::Water), Failure> {
     let bytes =
         std::fs::read(path).map_err(|e| usage(format!("--area-file {}: {e}", path.display())))?;
-    let spec = usv_gcs::mission::spec::parse_upload(&bytes, &Default::default())
+    let opts = usv_gcs::mission::spec::UploadOptions {
+        feature: a.feature,
+        part: a.part,
+        ..Default::default()
+    };
+    let spec = usv_gcs::mission::spec::parse_upload(&bytes, &opts)
         .map_err(|e| usage(format!("--area-file {}: {e}", path.display())))?;
     let mut resolved = spec
         .resolve()
         .map_err(|e| usage(format!("--area-file {}: {e}", path.display())))?;
-    apply_set(&mut resolved.cfg, set)?;
+    apply_set(&mut resolved.cfg, &a.set)?;
     let water = simulate::Water::of(&resolved).ok_or_else(|| {
         usage(format!(
             "--area-file {}: not a polygon area",
@@ -412,7 +463,8 @@ fn write_trace(
     Ok(())
 }
 
-/// The runs and their summary: JSON lines, or the table.
+/// The runs and their summary: JSON lines, or the table; with `--out`,
+/// both written into that directory too (simulate.md, runs.jsonl).
 fn report(
     a: &SimulateArgs,
     cfg: &PlannerConfig,
@@ -421,18 +473,33 @@ fn report(
     results: &[simulate::RunResult],
 ) -> Result<(), Failure> {
     let summary = simulate::summarize(results);
+    let mut lines = String::new();
+    for r in results {
+        let mut v = serde_json::to_value(r).context("serialising a run")?;
+        v["kind"] = "run".into();
+        lines.push_str(&format!("{v}\n"));
+    }
+    let v = serde_json::json!({ "kind": "summary", "config": cfg, "methods": summary });
+    lines.push_str(&format!("{v}\n"));
+    let table = format!(
+        "{}\n\n{}",
+        headline(a, cfg, vessels, seeds),
+        simulate::table(&summary)
+    );
+    if let Some(dir) = &a.out {
+        std::fs::create_dir_all(dir).with_context(|| format!("--out {}", dir.display()))?;
+        write_in(dir, "simulate.md", &table)?;
+        write_in(dir, "runs.jsonl", &lines)?;
+    }
     let out = std::io::stdout();
     let mut out = out.lock();
-    if a.json {
-        for r in results {
-            let mut v = serde_json::to_value(r).context("serialising a run")?;
-            v["kind"] = "run".into();
-            writeln!(out, "{v}").context("stdout")?;
-        }
-        let v = serde_json::json!({ "kind": "summary", "config": cfg, "methods": summary });
-        writeln!(out, "{v}").context("stdout")?;
-        return Ok(());
-    }
+    let text = if a.json { &lines } else { &table };
+    write!(out, "{text}").context("stdout")?;
+    Ok(())
+}
+
+/// The table's first line: the fleet, seeds, scenario and world.
+fn headline(a: &SimulateArgs, cfg: &PlannerConfig, vessels: usize, seeds: usize) -> String {
     let scenario = if let Some(f) = &a.area_file {
         format!(
             "the area of {} ({:.0}×{:.0} m across)",
@@ -448,13 +515,18 @@ fn report(
             cfg.area_initial.w, cfg.area_initial.h, cfg.area_final.w, cfg.area_final.h, cfg.growth
         )
     };
-    writeln!(
-        out,
-        "usv-gcs simulate: {vessels} vessels, {seeds} seed(s), {scenario}; cell {} m, d_s {} m, d_c {} m",
+    let mut world = String::new();
+    if let Some((e, n)) = a.current {
+        world.push_str(&format!("; current {:.2} m/s", e.hypot(n)));
+    }
+    if a.gusts > 0.0 {
+        world.push_str(&format!("; gusts {} m/s", a.gusts));
+    }
+    if let Some((i, t)) = a.lose {
+        world.push_str(&format!("; boat {} lost at {t} s", i + 1));
+    }
+    format!(
+        "usv-gcs simulate: {vessels} vessels, {seeds} seed(s), {scenario}; cell {} m, d_s {} m, d_c {} m{world}",
         cfg.cell, cfg.d_s, cfg.d_c
     )
-    .context("stdout")?;
-    writeln!(out).context("stdout")?;
-    write!(out, "{}", simulate::table(&summary)).context("stdout")?;
-    Ok(())
 }

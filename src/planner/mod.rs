@@ -284,10 +284,19 @@ impl<E: MapEngine> Planner<E> {
         if self.obstacles.is_empty() {
             return None;
         }
+        // what no boat can see from where the filter lets it come (its
+        // keep from the disk less what a boat claims around it): the rest
+        // stays a target, seen from the disk's edge — a whole keep-clear
+        // disk left out held 1 % of a 50 m square unseen for good when a
+        // boat was lost in water not yet covered
+        let claim = claim_radius(self.cfg.d_s, self.cfg.coverage_k, self.cfg.plan_accuracy_m);
         let disks: Vec<(Vec2, f64)> = self
             .obstacles
             .iter()
-            .map(|o| (o.p, o.radius + self.cfg.safe_distance))
+            .map(|o| {
+                let core = o.radius + self.cfg.safe_distance + self.cfg.safety_margin - claim;
+                (o.p, core.clamp(o.radius, o.radius + self.cfg.safe_distance))
+            })
             .collect();
         Some(self.area.without_disks(&disks))
     }

@@ -10,13 +10,17 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
+mod parse;
 mod summary;
+pub mod world;
 
 pub use crate::mission::metrics::{MILESTONES, Milestones};
 use crate::mission::metrics::{lower_bound, overlap, pair_distances};
 use crate::planner::{ConfigError, FastMaps, Method, Planner, PlannerConfig};
 use crate::vessel::Vessel;
+pub use parse::{parse_area, parse_init, parse_seeds};
 pub use summary::{MethodSummary, Stat, summarize, table};
+pub use world::World;
 
 /// A vessel's initial state, as `--init FILE` lists them.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -69,6 +73,8 @@ pub struct RunSpec {
     /// Stop computing at this moment (the run ends there, incomplete if it
     /// had not finished): a bound on the work a request may ask for.
     pub deadline: Option<std::time::Instant>,
+    /// Current, gusts and a lost boat (`world.rs`).
+    pub world: World,
 }
 
 impl RunSpec {
@@ -86,6 +92,7 @@ impl RunSpec {
             water: None,
             gnss: crate::gnss::Gnss::NONE,
             deadline: None,
+            world: World::default(),
         }
     }
 }
@@ -287,6 +294,7 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
         None => Planner::new(cfg.clone(), spec.method, n)?,
     };
     let mut truth = Truth::new(spec, &planner, n);
+    let mut world = world::WorldState::new(spec.world, n, spec.seed);
     let (mut outside_ticks, mut vessel_ticks, mut outside_max) = (0u64, 0u64, 0.0f64);
     let mut closest = f64::INFINITY;
     let params = cfg.vessel_params();
@@ -316,6 +324,9 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
         }
         t = k as f64 * cfg.dt;
         truth.observe(t, &boats, &mut obs, cfg.dt);
+        if spec.world.lost.is_some() {
+            planner.set_obstacles(&world.observe(t, &mut obs));
+        }
         if let Some(w) = water {
             for b in &boats {
                 let d = w.outside_by(b.state.x, b.state.y);
@@ -379,8 +390,13 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
                 path[i] += b.step(g.heading_rad, g.speed_mps);
                 saturated += b.rudder_saturated() as u64;
                 control_steps += 1;
+            } else if world.is_lost(i, t) {
+                // its autopilot's link-loss hold: it stops where it is
+                let h = b.state.heading;
+                path[i] += b.step(h, 0.0);
             }
         }
+        world.drift(&mut boats, cfg.dt);
     }
     let cov = planner.coverage();
     let lower_bound = lower_bound(cfg, cov.final_cells, seen_at_start, n);
@@ -520,75 +536,6 @@ pub fn write_trace(
         }
     }
     Ok(())
-}
-
-/// Parses `--seeds`: a count K (seeds 1..=K), a list `3,7,9`, or a range
-/// `10..20` (half-open) / `10..=20`.
-pub fn parse_seeds(s: &str) -> Result<Vec<u64>, String> {
-    let bad = || format!("{s:?} is not a seed count (e.g. 20), list (1,5,9) or range (10..20)");
-    let num = |x: &str| x.trim().parse::<u64>().map_err(|_| bad());
-    let seeds: Vec<u64> = if let Some((a, b)) = s.split_once("..=") {
-        (num(a)?..=num(b)?).collect()
-    } else if let Some((a, b)) = s.split_once("..") {
-        (num(a)?..num(b)?).collect()
-    } else if s.contains(',') {
-        s.split(',').map(num).collect::<Result<_, _>>()?
-    } else {
-        let k = num(s)?;
-        (1..=k).collect()
-    };
-    if seeds.is_empty() {
-        return Err(format!("{s:?} selects no seed"));
-    }
-    if seeds.len() > 100_000 {
-        return Err(format!(
-            "{s:?} selects {} seeds; at most 100000",
-            seeds.len()
-        ));
-    }
-    Ok(seeds)
-}
-
-/// Parses `--area INITIAL:FINAL`, each a side (`30`) or `WxH` (`30x20`).
-pub fn parse_area(s: &str) -> Result<(crate::planner::Extent, crate::planner::Extent), String> {
-    use crate::planner::Extent;
-    let one = |x: &str| -> Result<Extent, String> {
-        let num = |v: &str| {
-            v.trim()
-                .parse::<f64>()
-                .ok()
-                .filter(|f| f.is_finite() && *f > 0.0)
-                .ok_or_else(|| format!("{s:?}: {v:?} is not a positive length in metres"))
-        };
-        match x.split_once('x') {
-            Some((w, h)) => Ok(Extent {
-                w: num(w)?,
-                h: num(h)?,
-            }),
-            None => Ok(Extent::square(num(x)?)),
-        }
-    };
-    let (a, b) = s
-        .split_once(':')
-        .ok_or_else(|| format!("{s:?} is not INITIAL:FINAL, e.g. 30:50 or 30x20:50x40"))?;
-    Ok((one(a)?, one(b)?))
-}
-
-/// Reads an `--init` file: a JSON list of `{x, y, vx, vy}`.
-pub fn parse_init(text: &str) -> Result<Vec<InitialState>, SimulateError> {
-    let v: Vec<InitialState> =
-        serde_json::from_str(text).map_err(|e| SimulateError::Init(e.to_string()))?;
-    if v.is_empty() {
-        return Err(SimulateError::Init("the list is empty".into()));
-    }
-    for (k, s) in v.iter().enumerate() {
-        if ![s.x, s.y, s.vx, s.vy].iter().all(|f| f.is_finite()) {
-            return Err(SimulateError::Init(format!(
-                "entry {k} has a non-finite number"
-            )));
-        }
-    }
-    Ok(v)
 }
 
 #[cfg(test)]

@@ -62,6 +62,7 @@ fn a_run_is_deterministic_and_completes() {
         water: None,
         gnss: crate::gnss::Gnss::NONE,
         deadline: None,
+        world: World::default(),
     };
     let (a, _) = run(&spec).unwrap();
     let (b, _) = run(&spec).unwrap();

@@ -64,4 +64,33 @@ mod tests {
         completes(Method::Cells, 2);
         completes(Method::Cells, 24);
     }
+
+    /// A boat lost 5 s into the paper's growing 30→50 m square (the
+    /// server's test of a lost boat, a CI flake 1 run in 5): the whole
+    /// keep-clear disk around where it may be was left out of every
+    /// target, and the water in it never seen (98.3–98.9 % for good,
+    /// every other boat holding). Now only what no boat can see from the
+    /// disk's edge is left out.
+    #[test]
+    fn a_boat_lost_in_water_not_yet_seen_does_not_hold_the_rest_for_good() {
+        let cfg = crate::planner::PlannerConfig {
+            area_initial: crate::planner::Extent::square(30.0),
+            area_final: crate::planner::Extent::square(50.0),
+            growth: 1.0,
+            ..Default::default()
+        };
+        for seed in [12, 13, 23] {
+            let mut s = RunSpec::new(Method::Central, seed, 5, cfg.clone());
+            s.world.lost = Some((2, 5.0));
+            s.max_time = 400.0;
+            let (r, _) = run(&s).unwrap();
+            assert!(
+                r.completed,
+                "seed {seed}: {:.1} % at {:.0} s",
+                r.final_coverage * 100.0,
+                r.sim_time
+            );
+            assert!(r.min_separation_after_opening >= 3.0, "{r:?}");
+        }
+    }
 }

@@ -1,0 +1,219 @@
+//! What the water does to a headless run, as the built-in boats of `sim`
+//! and `serve` have it: a current the boats drift with, wind gusts (a
+//! slowly varying random push), and a boat whose link is lost at a time.
+
+use rand_chacha::ChaCha8Rng;
+use rand_chacha::rand_core::SeedableRng;
+
+use crate::planner::{Observation, Vec2};
+use crate::vessel::Vessel;
+
+/// The water and the link of a run.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct World {
+    /// Water current, m/s towards east and north (local x, y).
+    pub current: (f64, f64),
+    /// Standard deviation of the gusts' push, m/s (correlation time 20 s,
+    /// as the built-in boats').
+    pub gust_mps: f64,
+    /// A boat (index) whose link is lost at a time (s): the planner hears
+    /// no more of it and keeps clear of where it may be; the boat stops
+    /// where its last command leaves it (an autopilot's link-loss hold) and
+    /// drifts.
+    pub lost: Option<(usize, f64)>,
+}
+
+/// Gusts' correlation time, s.
+const GUST_TAU_S: f64 = 20.0;
+/// How far a lost boat is taken to drive on to its last target, s of its
+/// last velocity (the mission's look-ahead).
+const LOST_RUN_S: f64 = 2.0;
+/// How large a lost boat's keep-clear disk grows, m (the mission's).
+const LOST_RADIUS_M: f64 = crate::mission::tick::STALE_RADIUS_M;
+
+/// The world's state over a run.
+pub(super) struct WorldState {
+    world: World,
+    gusts: Vec<(f64, f64)>,
+    rng: ChaCha8Rng,
+    /// The lost boat's last observation.
+    last: Option<Observation>,
+}
+
+impl WorldState {
+    pub(super) fn new(world: World, n: usize, seed: u64) -> Self {
+        WorldState {
+            world,
+            gusts: vec![(0.0, 0.0); n],
+            rng: ChaCha8Rng::seed_from_u64(seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ 0x5752),
+            last: None,
+        }
+    }
+
+    /// Whether boat `i` is lost at `t`.
+    pub(super) fn is_lost(&self, i: usize, t: f64) -> bool {
+        self.world.lost.is_some_and(|(j, at)| j == i && t >= at)
+    }
+
+    /// Takes the lost boat out of the planner's observations from its time
+    /// on; returns the obstacle the planner keeps clear of (as a mission
+    /// does for a stale boat: where its last velocity takes it in the
+    /// look-ahead, a disk that grows with the time since).
+    pub(super) fn observe(&mut self, t: f64, obs: &mut [Option<Observation>]) -> Vec<(Vec2, f64)> {
+        let Some((i, at)) = self.world.lost else {
+            return Vec::new();
+        };
+        let Some(o) = obs.get_mut(i) else {
+            return Vec::new();
+        };
+        if t < at {
+            self.last = *o;
+            return Vec::new();
+        }
+        *o = None;
+        let Some(last) = self.last else {
+            return Vec::new();
+        };
+        let age = t - at;
+        let p = last.position + last.velocity * age.min(LOST_RUN_S);
+        let radius = (1.0 + 0.25 * last.velocity.norm().max(1.0) * age).min(LOST_RADIUS_M);
+        vec![(p, radius)]
+    }
+
+    /// Moves every boat with the current and its gust over `dt`.
+    pub(super) fn drift(&mut self, boats: &mut [Vessel], dt: f64) {
+        let w = self.world;
+        if w.current == (0.0, 0.0) && w.gust_mps == 0.0 {
+            return;
+        }
+        let k = dt / GUST_TAU_S;
+        let sd = w.gust_mps * (2.0 * k).sqrt();
+        for (b, g) in boats.iter_mut().zip(&mut self.gusts) {
+            if w.gust_mps > 0.0 {
+                let (a, c) = (
+                    crate::gnss::gauss(&mut self.rng),
+                    crate::gnss::gauss(&mut self.rng),
+                );
+                *g = (g.0 * (1.0 - k) + sd * a, g.1 * (1.0 - k) + sd * c);
+            }
+            b.state.x += (w.current.0 + g.0) * dt;
+            b.state.y += (w.current.1 + g.1) * dt;
+        }
+    }
+}
+
+/// Parses `--current SPEED@TO` (m/s, the compass direction it flows to,
+/// degrees: `0.3@90` flows east) into east and north m/s.
+pub fn parse_current(s: &str) -> Result<(f64, f64), String> {
+    let (speed, to) = s
+        .split_once('@')
+        .ok_or_else(|| format!("{s:?}: expected SPEED@TO, e.g. 0.3@90 (m/s, flowing to 90°)"))?;
+    let speed: f64 = speed
+        .trim()
+        .parse()
+        .map_err(|_| format!("{speed:?}: not a speed in m/s"))?;
+    let to: f64 = to
+        .trim()
+        .parse()
+        .map_err(|_| format!("{to:?}: not a compass direction in degrees"))?;
+    if !(speed.is_finite() && (0.0..=3.0).contains(&speed)) {
+        return Err(format!("{speed}: must be in [0, 3] m/s"));
+    }
+    if !to.is_finite() {
+        return Err(format!("{to}: not a direction"));
+    }
+    let a = crate::geo::compass_to_enu(to.to_radians());
+    Ok((speed * a.cos(), speed * a.sin()))
+}
+
+/// Parses `--lose N@T`: boat N (1-based, as the table numbers them) lost
+/// at T seconds.
+pub fn parse_lost(s: &str) -> Result<(usize, f64), String> {
+    let (n, t) = s
+        .split_once('@')
+        .ok_or_else(|| format!("{s:?}: expected BOAT@T, e.g. 3@40 (boat 3 at 40 s)"))?;
+    let n: usize = n
+        .trim()
+        .parse()
+        .map_err(|_| format!("{n:?}: not a boat number (1, 2, …)"))?;
+    let t: f64 = t
+        .trim()
+        .parse()
+        .map_err(|_| format!("{t:?}: not a time in seconds"))?;
+    if n == 0 {
+        return Err("boats are numbered from 1".into());
+    }
+    if !(t.is_finite() && t >= 0.0) {
+        return Err(format!("{t}: must be a time ≥ 0 s"));
+    }
+    Ok((n - 1, t))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::vessel::VesselParams;
+
+    #[test]
+    fn flags_parse_and_refuse_what_they_cannot_mean() {
+        let (e, n) = parse_current("0.5@90").unwrap();
+        assert!((e - 0.5).abs() < 1e-9 && n.abs() < 1e-9, "{e} {n}");
+        let (e, n) = parse_current("1@0").unwrap();
+        assert!(e.abs() < 1e-9 && (n - 1.0).abs() < 1e-9);
+        for bad in ["0.5", "x@1", "1@y", "9@0", "-1@0", "NaN@0", "1@inf"] {
+            assert!(parse_current(bad).is_err(), "{bad}");
+        }
+        assert_eq!(parse_lost("3@40").unwrap(), (2, 40.0));
+        for bad in ["0@1", "3", "a@1", "1@-2", "1@nan"] {
+            assert!(parse_lost(bad).is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn a_current_moves_every_boat_and_a_lost_boat_leaves_the_plan() {
+        let p = VesselParams::default();
+        let mut boats = vec![Vessel::new(p, 0.0, 0.0, 0.0, 0.0); 2];
+        let mut w = WorldState::new(
+            World {
+                current: (0.5, 0.0),
+                gust_mps: 0.0,
+                lost: Some((1, 1.0)),
+            },
+            2,
+            1,
+        );
+        for _ in 0..10 {
+            w.drift(&mut boats, 0.1);
+        }
+        assert!(boats.iter().all(|b| (b.state.x - 0.5).abs() < 1e-9));
+        let o = boats[1].observation();
+        let mut obs = vec![Some(boats[0].observation()), Some(o)];
+        assert!(w.observe(0.9, &mut obs).is_empty() && obs[1].is_some());
+        let near = w.observe(1.0, &mut obs);
+        assert!(obs[1].is_none() && obs[0].is_some());
+        assert_eq!(near.len(), 1);
+        assert!((near[0].0 - o.position).norm() < 1e-9);
+        assert!(w.is_lost(1, 1.5) && !w.is_lost(0, 1.5) && !w.is_lost(1, 0.5));
+    }
+
+    #[test]
+    fn gusts_push_boats_apart_and_are_the_same_for_a_seed() {
+        let p = VesselParams::default();
+        let world = World {
+            gust_mps: 0.5,
+            ..World::default()
+        };
+        let run = |seed| {
+            let mut boats = vec![Vessel::new(p, 0.0, 0.0, 0.0, 0.0); 2];
+            let mut w = WorldState::new(world, 2, seed);
+            for _ in 0..600 {
+                w.drift(&mut boats, 0.1);
+            }
+            (boats[0].state.x, boats[1].state.x)
+        };
+        let a = run(7);
+        assert_eq!(a, run(7));
+        assert_ne!(a, run(8));
+        assert!(a.0 != a.1 && a.0.abs() > 1e-3);
+    }
+}
