@@ -72,7 +72,12 @@ pub struct SimulateArgs {
     /// Or `noise` (every method, n ∈ {3, 5}, static 50 m and growing
     /// 30→50 m at 0.5 m/s, position error σ = 0, 0.5, 2 m, 10 seeds:
     /// claimed against true coverage).
-    #[arg(long, value_parser = ["standard", "water", "wide", "noise"])]
+    /// Or `liveness` (central and cells, 4 boats, on seven areas none of
+    /// the planner was tuned on — generated polygons, a bent river, real
+    /// outlines — with exact, standard and degraded receivers, calm and
+    /// with a current, gusts and a boat lost at 30 s; 6 seeds, 504 runs:
+    /// the runs stuck, ashore and under 3 m).
+    #[arg(long, value_parser = ["standard", "water", "wide", "noise", "liveness"])]
     suite: Option<String>,
     /// Where the files are written: a suite's (standard: suite.md,
     /// suite.json, t99.svg, coverage.svg; water: water.md, water.json;
@@ -212,6 +217,17 @@ fn wide_suite_cmd(a: &SimulateArgs, base: &PlannerConfig) -> Result<(), Failure>
     )
 }
 
+/// `--suite liveness`: liveness.md and liveness.json in the output directory.
+fn liveness_suite_cmd(a: &SimulateArgs) -> Result<(), Failure> {
+    suite_files(
+        a,
+        "liveness",
+        6,
+        |seeds, (inc, len)| usv_gcs::suite::liveness::run(seeds, inc, len),
+        |r| (r.markdown(), r.rows.iter().map(|c| c.runs).sum(), r.wall_s),
+    )
+}
+
 /// `--suite noise`: noise.md and noise.json in the output directory.
 fn noise_suite_cmd(a: &SimulateArgs, base: &PlannerConfig) -> Result<(), Failure> {
     suite_files(
@@ -228,6 +244,7 @@ fn suite_cmd(a: &SimulateArgs, base: &PlannerConfig) -> Result<(), Failure> {
         Some("noise") => return noise_suite_cmd(a, base),
         Some("water") => return water_suite_cmd(a),
         Some("wide") => return wide_suite_cmd(a, base),
+        Some("liveness") => return liveness_suite_cmd(a),
         _ => {}
     }
     let (out_dir, seeds, bar) = suite_setup(a, 20)?;

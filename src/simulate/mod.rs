@@ -396,7 +396,7 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
                 path[i] += b.step(h, 0.0);
             }
         }
-        world.drift(&mut boats, cfg.dt);
+        world.drift(&mut boats, cfg.dt, t);
     }
     let cov = planner.coverage();
     let lower_bound = lower_bound(cfg, cov.final_cells, seen_at_start, n);

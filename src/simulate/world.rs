@@ -18,8 +18,10 @@ pub struct World {
     pub gust_mps: f64,
     /// A boat (index) whose link is lost at a time (s): the planner hears
     /// no more of it and keeps clear of where it may be; the boat stops
-    /// where its last command leaves it (an autopilot's link-loss hold) and
-    /// drifts.
+    /// where its last command leaves it and holds there (a boat's
+    /// autopilot, GUIDED at its destination or in LOITER, keeps station
+    /// against the current; one left to drift would be the current's
+    /// doing, not the planner's).
     pub lost: Option<(usize, f64)>,
 }
 
@@ -80,15 +82,20 @@ impl WorldState {
         vec![(p, radius)]
     }
 
-    /// Moves every boat with the current and its gust over `dt`.
-    pub(super) fn drift(&mut self, boats: &mut [Vessel], dt: f64) {
+    /// Moves every boat with the current and its gust over `dt` (all but
+    /// a lost boat, which keeps station from `t` on).
+    pub(super) fn drift(&mut self, boats: &mut [Vessel], dt: f64, t: f64) {
         let w = self.world;
         if w.current == (0.0, 0.0) && w.gust_mps == 0.0 {
             return;
         }
         let k = dt / GUST_TAU_S;
         let sd = w.gust_mps * (2.0 * k).sqrt();
-        for (b, g) in boats.iter_mut().zip(&mut self.gusts) {
+        let lost = w.lost.filter(|&(_, at)| t >= at).map(|(i, _)| i);
+        for (i, (b, g)) in boats.iter_mut().zip(&mut self.gusts).enumerate() {
+            if lost == Some(i) {
+                continue;
+            }
             if w.gust_mps > 0.0 {
                 let (a, c) = (
                     crate::gnss::gauss(&mut self.rng),
@@ -182,10 +189,20 @@ mod tests {
             2,
             1,
         );
-        for _ in 0..10 {
-            w.drift(&mut boats, 0.1);
+        for k in 0..20 {
+            w.drift(&mut boats, 0.1, k as f64 * 0.1);
         }
-        assert!(boats.iter().all(|b| (b.state.x - 0.5).abs() < 1e-9));
+        // the lost boat keeps station once lost (at 1 s)
+        assert!(
+            (boats[0].state.x - 1.0).abs() < 1e-9,
+            "{}",
+            boats[0].state.x
+        );
+        assert!(
+            (boats[1].state.x - 0.5).abs() < 1e-9,
+            "{}",
+            boats[1].state.x
+        );
         let o = boats[1].observation();
         let mut obs = vec![Some(boats[0].observation()), Some(o)];
         assert!(w.observe(0.9, &mut obs).is_empty() && obs[1].is_some());
@@ -206,8 +223,8 @@ mod tests {
         let run = |seed| {
             let mut boats = vec![Vessel::new(p, 0.0, 0.0, 0.0, 0.0); 2];
             let mut w = WorldState::new(world, 2, seed);
-            for _ in 0..600 {
-                w.drift(&mut boats, 0.1);
+            for k in 0..600 {
+                w.drift(&mut boats, 0.1, k as f64 * 0.1);
             }
             (boats[0].state.x, boats[1].state.x)
         };

@@ -1,8 +1,326 @@
-//! Liveness on water: no boat held for good near a shore or another boat.
+//! Liveness on water: no boat held for good near a shore or another boat,
+//! none ashore, none nearer another than `safe_distance`.
 //!
-//! The findings of issue 31 as tests: runs that stalled for good before the
-//! right of way (`planner/way.rs`) and the stop-last rule of the filter
-//! (`planner/safety.rs`), each on the case and seed where it was measured.
+//! `usv-gcs simulate --suite liveness`: `central` and `cells` (the methods
+//! that stalled) on water none of the planner was tuned on — a rotated
+//! rectangle, an L, a U-shaped bay, a bent river reach, a narrow channel
+//! with a pond at its end, and two real outlines (a lake with an island, a
+//! concave bay) — with no position error, `standard` (1 m) and `degraded`
+//! (3 m) receivers, in calm water and with a 0.2 m/s current, gusts and a
+//! boat lost at 30 s. Each run counts as *stuck* if it has not reached
+//! 99 % in 600 s, *ashore* if any boat's true position left the water, and
+//! *close* if two boats came nearer than 3 m after the opening.
+//!
+//! The findings of issue 31 are tests below: runs that stalled for good
+//! before the right of way (`planner/way.rs`), the stop-last rule of the
+//! filter (`planner/safety.rs`) and the lost boat's smaller keep-out.
+
+use std::fmt::Write as _;
+use std::sync::Arc;
+
+use serde::Serialize;
+
+use crate::geo::{LatLon, LocalFrame};
+use crate::gnss::Gnss;
+use crate::planner::{Method, PlannerConfig};
+use crate::simulate::{RunSpec, SimulateError, Water, World};
+
+/// The methods the suite runs.
+pub const METHODS: [Method; 2] = [Method::Central, Method::Cells];
+/// Boats per run.
+pub const FLEET: usize = 4;
+
+/// A generated area: its name and outline, local metres (counter-clockwise).
+fn shapes() -> Vec<(&'static str, Vec<(f64, f64)>)> {
+    let rot = |pts: &[(f64, f64)], deg: f64| -> Vec<(f64, f64)> {
+        let (s, c) = deg.to_radians().sin_cos();
+        pts.iter()
+            .map(|&(x, y)| (x * c - y * s, x * s + y * c))
+            .collect()
+    };
+    // a river reach 14 m wide bending twice: its right bank downstream,
+    // then its left bank back up (each vertex offset along the mean
+    // normal of its two legs)
+    let centre = [(-45.0, -10.0), (-15.0, -10.0), (5.0, 12.0), (45.0, 12.0)];
+    let bank = |side: f64| -> Vec<(f64, f64)> {
+        (0..centre.len())
+            .map(|k| {
+                let a: (f64, f64) = centre[k.saturating_sub(1)];
+                let b: (f64, f64) = centre[(k + 1).min(centre.len() - 1)];
+                let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+                let l = dx.hypot(dy);
+                (
+                    centre[k].0 - side * dy / l * 7.0,
+                    centre[k].1 + side * dx / l * 7.0,
+                )
+            })
+            .collect()
+    };
+    let mut river = bank(-1.0);
+    river.extend(bank(1.0).into_iter().rev());
+    vec![
+        (
+            "rotated rectangle 50×24 m at 25°",
+            rot(
+                &[(-25.0, -12.0), (25.0, -12.0), (25.0, 12.0), (-25.0, 12.0)],
+                25.0,
+            ),
+        ),
+        (
+            "L 44×44 m",
+            vec![
+                (-22.0, -22.0),
+                (22.0, -22.0),
+                (22.0, -2.0),
+                (0.0, -2.0),
+                (0.0, 22.0),
+                (-22.0, 22.0),
+            ],
+        ),
+        (
+            "U-shaped bay 56×36 m",
+            rot(
+                &[
+                    (-28.0, -18.0),
+                    (28.0, -18.0),
+                    (28.0, 18.0),
+                    (10.0, 18.0),
+                    (10.0, -2.0),
+                    (-10.0, -2.0),
+                    (-10.0, 18.0),
+                    (-28.0, 18.0),
+                ],
+                -10.0,
+            ),
+        ),
+        ("bent river reach 14 m wide", river),
+        (
+            "channel and pond",
+            vec![
+                (-40.0, -5.0),
+                (0.0, -5.0),
+                (0.0, -15.0),
+                (30.0, -15.0),
+                (30.0, 15.0),
+                (0.0, 15.0),
+                (0.0, 5.0),
+                (-40.0, 5.0),
+            ],
+        ),
+    ]
+}
+
+/// The real outlines, as exported (`tests/fixtures`).
+const REAL: [(&str, &[u8]); 2] = [
+    (
+        "island-lake.geojson",
+        include_bytes!("../../tests/fixtures/island-lake.geojson"),
+    ),
+    (
+        "concave-bay.geojson",
+        include_bytes!("../../tests/fixtures/concave-bay.geojson"),
+    ),
+];
+
+/// A generated outline as the GeoJSON an operator would upload.
+fn geojson(ring: &[(f64, f64)]) -> Vec<u8> {
+    let f = LocalFrame::new(LatLon::new(22.5, 113.9));
+    let mut coords: Vec<[f64; 2]> = ring
+        .iter()
+        .map(|&(e, n)| {
+            let p = f.to_global(e, n);
+            [p.lon, p.lat]
+        })
+        .collect();
+    coords.push(coords[0]);
+    serde_json::to_vec(&serde_json::json!({
+        "type": "Feature", "properties": {"name": "liveness"},
+        "geometry": {"type": "Polygon", "coordinates": [coords]}
+    }))
+    .unwrap_or_default()
+}
+
+/// An area of the suite: its name, planner settings and water.
+pub type Area = (String, PlannerConfig, Arc<Water>);
+
+/// Every area, resolved as the server resolves an upload.
+pub fn areas() -> Result<Vec<Area>, String> {
+    let generated = shapes()
+        .into_iter()
+        .map(|(name, ring)| (name.to_string(), geojson(&ring)));
+    let real = REAL.iter().map(|&(n, b)| (n.to_string(), b.to_vec()));
+    generated
+        .chain(real)
+        .map(|(name, bytes)| {
+            let spec = crate::mission::spec::parse_upload(&bytes, &Default::default())
+                .map_err(|e| format!("{name}: {e}"))?;
+            let r = spec.resolve().map_err(|e| format!("{name}: {e}"))?;
+            let w = Water::of(&r).ok_or_else(|| format!("{name}: not a polygon area"))?;
+            Ok((name, r.cfg.clone(), Arc::new(w)))
+        })
+        .collect()
+}
+
+/// The receivers and the water of a point: (name, receivers, world).
+fn variants() -> Vec<(&'static str, Gnss, World)> {
+    let rough = World {
+        current: (0.2 * 0.6, 0.2 * 0.8),
+        gust_mps: 0.2,
+        lost: Some((1, 30.0)),
+    };
+    let g = |s: &str| Gnss::parse(s).unwrap_or(Gnss::NONE);
+    vec![
+        ("exact, calm", Gnss::NONE, World::default()),
+        ("exact, current + lost boat", Gnss::NONE, rough),
+        ("standard, calm", g("standard"), World::default()),
+        ("standard, current + lost boat", g("standard"), rough),
+        ("degraded, calm", g("degraded"), World::default()),
+        ("degraded, current + lost boat", g("degraded"), rough),
+    ]
+}
+
+/// One (area, variant, method) row.
+#[derive(Clone, Debug, Serialize)]
+pub struct LivenessRow {
+    pub area: String,
+    pub variant: String,
+    pub method: Method,
+    pub runs: usize,
+    /// Not at 99 % in 600 s: the seeds.
+    pub stuck: Vec<u64>,
+    /// A boat's true position off the water: the seeds, and the farthest, m.
+    pub ashore: Vec<u64>,
+    pub ashore_max_m: f64,
+    /// Two boats nearer than 3 m after the opening: the seeds, the closest.
+    pub close: Vec<u64>,
+    pub closest_m: f64,
+    pub t99_median: Option<f64>,
+}
+
+/// The suite's result.
+#[derive(Clone, Debug, Serialize)]
+pub struct LivenessSuite {
+    pub seeds: u64,
+    pub rows: Vec<LivenessRow>,
+    pub wall_s: f64,
+}
+
+/// Runs every area × variant × method × seed.
+pub fn run(
+    seeds: u64,
+    progress: impl Fn() + Sync,
+    total: impl FnOnce(usize),
+) -> Result<LivenessSuite, SimulateError> {
+    let start = std::time::Instant::now();
+    let areas = areas().map_err(SimulateError::Init)?;
+    let vs = variants();
+    let point = |p: usize| (p / vs.len(), p % vs.len());
+    let groups = crate::simulate::run_points(
+        areas.len() * vs.len(),
+        &METHODS,
+        seeds,
+        |p, m, seed| {
+            let (ai, vi) = point(p);
+            let (_, cfg, water) = &areas[ai];
+            let mut s = RunSpec::new(m, seed, FLEET, cfg.clone());
+            s.water = Some(water.clone());
+            s.gnss = vs[vi].1;
+            s.world = vs[vi].2;
+            s
+        },
+        progress,
+        total,
+    )?;
+    let rows = groups
+        .into_iter()
+        .map(|((p, mi), rs)| {
+            let (ai, vi) = point(p);
+            let pick = |f: &dyn Fn(&crate::simulate::RunResult) -> bool| {
+                rs.iter()
+                    .filter(|r| f(r))
+                    .map(|r| r.seed)
+                    .collect::<Vec<_>>()
+            };
+            let out = |r: &crate::simulate::RunResult| r.outside_water.map_or(0.0, |o| o.max_m);
+            let mut t99: Vec<f64> = rs.iter().filter_map(|r| r.t99).collect();
+            t99.sort_by(f64::total_cmp);
+            LivenessRow {
+                area: areas[ai].0.clone(),
+                variant: vs[vi].0.to_string(),
+                method: METHODS[mi],
+                runs: rs.len(),
+                stuck: pick(&|r| !r.completed),
+                ashore: pick(&|r| out(r) > 0.0),
+                ashore_max_m: rs.iter().map(out).fold(0.0, f64::max),
+                close: pick(&|r| r.min_separation_after_opening < 3.0),
+                closest_m: rs
+                    .iter()
+                    .map(|r| r.min_separation_after_opening)
+                    .fold(f64::INFINITY, f64::min),
+                t99_median: (!t99.is_empty()).then(|| t99[t99.len() / 2]),
+            }
+        })
+        .collect();
+    Ok(LivenessSuite {
+        seeds,
+        rows,
+        wall_s: start.elapsed().as_secs_f64(),
+    })
+}
+
+impl LivenessSuite {
+    /// The markdown table and the totals.
+    pub fn markdown(&self) -> String {
+        let mut s = String::new();
+        let runs: usize = self.rows.iter().map(|r| r.runs).sum();
+        let count = |f: &dyn Fn(&LivenessRow) -> usize| self.rows.iter().map(f).sum::<usize>();
+        let _ = writeln!(
+            s,
+            "{} boats, {} seeds per row, {runs} runs: **{} stuck** (not at 99 % in 600 s), **{} ashore** (true position), **{} under 3 m** after the opening.\n",
+            FLEET,
+            self.seeds,
+            count(&|r| r.stuck.len()),
+            count(&|r| r.ashore.len()),
+            count(&|r| r.close.len()),
+        );
+        let _ = writeln!(
+            s,
+            "| area | receivers, water | method | runs | t99 [s] | stuck (seeds) | ashore (seeds) | farthest ashore [m] | under 3 m (seeds) | closest [m] |"
+        );
+        let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|");
+        let list = |v: &[u64]| {
+            if v.is_empty() {
+                "0".to_string()
+            } else {
+                format!(
+                    "{} ({})",
+                    v.len(),
+                    v.iter()
+                        .map(|x| x.to_string())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                )
+            }
+        };
+        for r in &self.rows {
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {} | {} | {} | {} | {:.2} | {} | {:.2} |",
+                r.area,
+                r.variant,
+                r.method,
+                r.runs,
+                r.t99_median.map_or("–".into(), |t| format!("{t:.0}")),
+                list(&r.stuck),
+                list(&r.ashore),
+                r.ashore_max_m,
+                list(&r.close),
+                r.closest_m,
+            );
+        }
+        s
+    }
+}
 
 #[cfg(test)]
 mod tests {

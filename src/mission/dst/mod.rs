@@ -519,6 +519,14 @@ fn the_control_plane_keeps_its_invariants_under_random_schedules() {
                 loop {
                     let i = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
                     let Some(&seed) = seeds.get(i) else { break };
+                    // a long run says where it is (and a seed that never
+                    // ends is the one after the last reported)
+                    if i > 0 && i % 1000 == 0 {
+                        eprintln!(
+                            "control-plane simulation: seed {seed}, {:.0} s",
+                            began.elapsed().as_secs_f64()
+                        );
+                    }
                     let (schedule, v) = simulate(seed);
                     if !v.is_empty() {
                         lock(&failures).push((seed, schedule.to_string(), v));
