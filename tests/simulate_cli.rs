@@ -215,9 +215,8 @@ fn the_standard_suite_writes_its_table_and_plots() {
             "{f} legend"
         );
     }
-    // --out without --suite is refused
-    let bad = simulate(&["--out", dir.path().to_str().unwrap()]);
-    assert_eq!(bad.status.code(), Some(2));
+    // (--out without --suite writes the table and the runs: see
+    // the_world_and_the_upload_choices_run_headless_and_out_writes_the_files)
 }
 
 /// `--area-file` (issue 14 §5): a concave area from a GeoJSON file, planned
