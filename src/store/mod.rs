@@ -104,6 +104,9 @@ pub struct Store {
     tx: mpsc::UnboundedSender<Write>,
     health: watch::Receiver<StoreHealth>,
     fault: std::sync::Arc<std::sync::Mutex<Fault>>,
+    /// One fault change at a time: two, each holding part of the pool
+    /// while it waits for the rest, would wait for each other for good.
+    fault_change: std::sync::Arc<tokio::sync::Mutex<()>>,
 }
 
 /// Connections in the pool.
@@ -224,6 +227,7 @@ impl Store {
             tx,
             health: hrx,
             fault,
+            fault_change: Default::default(),
         })
     }
 
@@ -250,6 +254,7 @@ impl Store {
     /// until it holds every connection of the pool, so no write is under
     /// way while it changes.
     pub async fn set_fault(&self, f: Fault) -> Result<(), StoreError> {
+        let _one = self.fault_change.lock().await;
         *self.fault.lock().unwrap_or_else(|p| p.into_inner()) = f;
         let mut held = Vec::new();
         for _ in 0..MAX_CONNECTIONS {

@@ -202,3 +202,32 @@ async fn database_files_are_private() {
         assert_eq!(mode, 0o600, "{}", p.display());
     }
 }
+
+/// Two fault changes at once (a drill's own timer and its end, in the
+/// control-plane simulation's seed 5614) both end: each held part of the
+/// pool while it waited for the rest, and each waited for the other until
+/// the pool's acquire timeout — with a day's timeout, for good.
+#[tokio::test]
+async fn two_fault_changes_at_once_both_end() {
+    let dir = tempfile::tempdir().unwrap();
+    let day = Duration::from_secs(86_400);
+    let store = Store::open_with(&dir.path().join("t.db"), day)
+        .await
+        .unwrap();
+    for round in 0..20 {
+        let (a, b) = (store.clone(), store.clone());
+        let both = async move {
+            tokio::join!(
+                a.set_fault(Fault::read_only()),
+                b.set_fault(Fault::default())
+            )
+        };
+        let (x, y) = tokio::time::timeout(Duration::from_secs(20), both)
+            .await
+            .unwrap_or_else(|_| panic!("round {round}: the two changes wait for each other"));
+        x.unwrap();
+        y.unwrap();
+    }
+    store.set_fault(Fault::default()).await.unwrap();
+    assert!(store.insert_mission("after", "{}").await.is_ok());
+}

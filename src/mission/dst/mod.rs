@@ -504,48 +504,8 @@ fn simulate(seed: u64) -> (Schedule, Vec<String>) {
 
 #[test]
 fn the_control_plane_keeps_its_invariants_under_random_schedules() {
-    let seeds = seeds();
-    let began = std::time::Instant::now();
-    let threads = std::thread::available_parallelism()
-        .map_or(1, |n| n.get())
-        .min(4);
-    let next = Arc::new(std::sync::atomic::AtomicUsize::new(0));
-    let failures = Arc::new(Mutex::new(Vec::new()));
-    let seeds = Arc::new(seeds);
-    let workers: Vec<_> = (0..threads)
-        .map(|_| {
-            let (next, failures, seeds) = (next.clone(), failures.clone(), seeds.clone());
-            std::thread::spawn(move || {
-                loop {
-                    let i = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
-                    let Some(&seed) = seeds.get(i) else { break };
-                    // a long run says where it is (and a seed that never
-                    // ends is the one after the last reported)
-                    if i > 0 && i % 1000 == 0 {
-                        eprintln!(
-                            "control-plane simulation: seed {seed}, {:.0} s",
-                            began.elapsed().as_secs_f64()
-                        );
-                    }
-                    let (schedule, v) = simulate(seed);
-                    if !v.is_empty() {
-                        lock(&failures).push((seed, schedule.to_string(), v));
-                    }
-                }
-            })
-        })
-        .collect();
-    for w in workers {
-        w.join().expect("a simulation thread");
-    }
-    let failures = lock(&failures);
-    eprintln!(
-        "control-plane simulation: {} seeds in {:.1} s, {} failing",
-        seeds.len(),
-        began.elapsed().as_secs_f64(),
-        failures.len()
-    );
-    if let Some((seed, schedule, v)) = failures.iter().min_by_key(|f| f.0) {
+    let failures = run_seeds(seeds());
+    if let Some((seed, schedule, v)) = failures.first() {
         let all: Vec<u64> = failures.iter().map(|f| f.0).collect();
         panic!(
             "seed {seed} broke an invariant (SIM_SEED={seed} to run it alone; failing seeds {all:?}):\n{}\nschedule:\n{schedule}",
@@ -554,4 +514,16 @@ fn the_control_plane_keeps_its_invariants_under_random_schedules() {
     }
 }
 
+/// Seed 5614 of the 10 000: a full disk cleared twice at once (its own
+/// timer and the end of the schedule) held all of the store's connections
+/// between the two changes, and the simulation (its clock held while a
+/// connection is out) never ended.
+#[test]
+fn seed_5614_two_fault_changes_at_once_both_end() {
+    let failures = run_seeds(vec![5614]);
+    assert!(failures.is_empty(), "{failures:?}");
+}
+
 mod findings;
+mod runner;
+use runner::run_seeds;
