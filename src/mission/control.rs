@@ -504,6 +504,11 @@ impl Control {
             tick: m.tick.clone(),
             coverage_k: cfg.coverage_k,
             plan_accuracy_m: cfg.plan_accuracy_m,
+            unclaimable_m2: run
+                .planner
+                .area()
+                .water_map()
+                .map_or(0.0, |w| w.unreachable_cells() as f64 * cfg.cell * cfg.cell),
             accuracy_m: run
                 .sysids
                 .iter()

@@ -159,7 +159,7 @@ impl Missions {
         let w = h.resolved.water.as_ref()?;
         let (e, n) = h.resolved.frame.to_local(p);
         let q = crate::planner::Vec2::new(e, n);
-        let margin = h.resolved.shore_margin();
+        let margin = h.resolved.navigable_margin();
         if !w.contains(q) {
             return Some(format!(
                 "({}, {}) is not on the water of mission {id} (land, an island or a keep-out zone, {:.1} m off it)",

@@ -350,6 +350,11 @@ pub struct RunReport {
     /// `plan_accuracy_m`.
     pub coverage_k: f64,
     pub plan_accuracy_m: f64,
+    /// Water left out of `area_m2` because no boat may claim it at that
+    /// accuracy: farther from navigable water (`shore_margin` plus
+    /// `shore_k`·σ from the shore) than a claim reaches, m² (0 for a
+    /// rectangle).
+    pub unclaimable_m2: f64,
     /// Per boat (by system id), the worst accuracy it reported (or was
     /// assumed to have), per-axis 1σ, m.
     pub accuracy_m: BTreeMap<String, f64>,

@@ -155,6 +155,10 @@ pub struct PlannerConfig {
     /// The safety filter keeps `safe_distance` plus this many of a pair's
     /// relative position standard deviation, √(σ_i² + σ_j²).
     pub separation_k: f64,
+    /// The safety filter keeps the shore its keep plus this many of the
+    /// boat's reported position standard deviation (the distance to a
+    /// straight shore errs by one axis' σ).
+    pub shore_k: f64,
 }
 
 impl Default for PlannerConfig {
@@ -196,6 +200,7 @@ impl Default for PlannerConfig {
             plan_accuracy_m: 0.0,
             default_accuracy_m: 2.0,
             separation_k: 1.0,
+            shore_k: 2.0,
         }
     }
 }
@@ -365,6 +370,7 @@ impl PlannerConfig {
             " m",
         )?;
         within("separation_k", self.separation_k, 0.0, 5.0, "")?;
+        within("shore_k", self.shore_k, 0.0, 5.0, "")?;
         if crate::planner::claim_radius(self.d_s, self.coverage_k, self.plan_accuracy_m) < self.cell
         {
             return Err(ConfigError::new(

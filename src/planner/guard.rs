@@ -30,6 +30,7 @@ struct ShoreCx<'a> {
     me: &'a crate::vessel::VesselState,
     others: &'a [safety::Track],
     gate: safety::Gates<'a>,
+    shore_k: f64,
 }
 
 impl ShoreCx<'_> {
@@ -49,13 +50,17 @@ impl ShoreCx<'_> {
         // (a boat with the right of way keeps only the hard requirement)
         let trapped =
             slot.live.has_way() || slot.ashore_stop_since.is_some_and(|s| t - s >= TRAPPED_S);
+        // the keep is for the true position: the boat's reported error
+        // widens it (live, a boat with a 1 m receiver sailed 2 m ashore)
+        let unsure = self.shore_k * o.accuracy_m;
         let shore = safety::Shore {
             distance: &distance,
-            keep: if trapped {
-                TRAPPED_KEEP
-            } else {
-                SHORE_KEEP.min(w.margin())
-            },
+            keep: unsure
+                + if trapped {
+                    TRAPPED_KEEP
+                } else {
+                    SHORE_KEEP.min(w.margin())
+                },
             reach: reach_to(self.params, o, aim),
         };
         let run = |cmd| {
@@ -337,6 +342,7 @@ impl<E: MapEngine> Planner<E> {
                     me: &me,
                     others: &others,
                     gate,
+                    shore_k: self.cfg.shore_k,
                 }
                 .filter(&mut self.slots[i], t, &o, nominal, g.target.into()),
                 None => safety::filter_near_shore(&params, &sp, &me, nominal, &others, None, gate),

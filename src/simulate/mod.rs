@@ -103,6 +103,8 @@ pub struct Water {
     pub area: crate::planner::grid::Area,
     /// The water (outline less islands and keep-out zones), local m.
     pub shape: crate::mission::spec::WaterShape,
+    /// The mission it is of, to plan it for another accuracy.
+    resolved: crate::mission::spec::Resolved,
 }
 
 impl Water {
@@ -111,7 +113,22 @@ impl Water {
         Some(Water {
             area: resolved.area(),
             shape: resolved.water.clone()?,
+            resolved: resolved.clone(),
         })
+    }
+
+    /// The area as the server would plan it with `cfg` (what a boat on
+    /// navigable water may claim shrinks with the accuracy planned for).
+    fn area_for(&self, cfg: &PlannerConfig) -> crate::planner::grid::Area {
+        let was = &self.resolved.cfg;
+        if (cfg.plan_accuracy_m, cfg.d_s, cfg.coverage_k, cfg.cell)
+            == (was.plan_accuracy_m, was.d_s, was.coverage_k, was.cell)
+        {
+            return self.area.clone();
+        }
+        let mut r = self.resolved.clone();
+        r.cfg = cfg.clone();
+        r.area()
     }
 
     /// How far `(x, y)` is off the water — on land, an island or in a
@@ -289,7 +306,7 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
     let mut planner: Planner<FastMaps> = match water {
         Some(w) => {
             cfg.validate()?;
-            Planner::with_area(cfg.clone(), spec.method, w.area.clone(), n)
+            Planner::with_area(cfg.clone(), spec.method, w.area_for(cfg), n)
         }
         None => Planner::new(cfg.clone(), spec.method, n)?,
     };

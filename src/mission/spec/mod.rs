@@ -226,7 +226,16 @@ impl Resolved {
         match (&self.ring, &self.water) {
             (Some(r), Some(w)) => {
                 let geom = crate::planner::grid::ring_grid(r, self.cfg.cell);
-                let map = WaterMap::new(geom, &w.rings(), self.shore_margin(), self.cfg.d_s);
+                // seeable: what a boat on navigable water may claim, at the
+                // accuracy the swath is planned for (water only the whole
+                // sensor reaches would be counted and never claimed)
+                let sight = crate::planner::claim_radius(
+                    self.cfg.d_s,
+                    self.cfg.coverage_k,
+                    self.cfg.plan_accuracy_m,
+                )
+                .max(self.cfg.cell);
+                let map = WaterMap::new(geom, &w.rings(), self.navigable_margin(), sight);
                 Area::water(
                     std::sync::Arc::new(map),
                     r,
@@ -330,12 +339,22 @@ impl Resolved {
     pub fn navigable_outlines(&self) -> Vec<Vec<[f64; 2]>> {
         self.water
             .as_ref()
-            .map(|w| w.navigable_outlines(self.shore_margin(), &self.frame))
+            .map(|w| w.navigable_outlines(self.navigable_margin(), &self.frame))
             .unwrap_or_default()
     }
 
     pub fn shore_margin(&self) -> f64 {
         self.spec.shore_margin.unwrap_or(DEFAULT_SHORE_MARGIN_M)
+    }
+
+    /// How far from the shore the boats' targets and paths keep, m: the
+    /// shore margin, widened by what the safety filter adds to its own
+    /// keep for the accuracy the swath is planned for (`shore_k` of its
+    /// σ), so that the band between the two, the room to turn, stays as
+    /// wide as the operator set it. Water nearer the shore is seen only as
+    /// far as a boat's claims reach (claims shrink with the error too).
+    pub fn navigable_margin(&self) -> f64 {
+        self.shore_margin() + self.cfg.shore_k * self.cfg.plan_accuracy_m.max(0.0)
     }
 
     /// The farthest a boat may be from the area at a start, m.
