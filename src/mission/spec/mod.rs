@@ -326,37 +326,6 @@ impl Resolved {
         }
     }
 
-    /// The islands and keep-out zones as closed `[lon, lat]` rings.
-    pub fn keep_out_outlines(&self) -> Vec<Vec<[f64; 2]>> {
-        self.water
-            .as_ref()
-            .map(|w| w.keep_out_outlines(&self.frame))
-            .unwrap_or_default()
-    }
-
-    /// The edge of navigable water (the water shrunk by the shore margin)
-    /// as closed `[lon, lat]` rings.
-    pub fn navigable_outlines(&self) -> Vec<Vec<[f64; 2]>> {
-        self.water
-            .as_ref()
-            .map(|w| w.navigable_outlines(self.navigable_margin(), &self.frame))
-            .unwrap_or_default()
-    }
-
-    pub fn shore_margin(&self) -> f64 {
-        self.spec.shore_margin.unwrap_or(DEFAULT_SHORE_MARGIN_M)
-    }
-
-    /// How far from the shore the boats' targets and paths keep, m: the
-    /// shore margin, widened by what the safety filter adds to its own
-    /// keep for the accuracy the swath is planned for (`shore_k` of its
-    /// σ), so that the band between the two, the room to turn, stays as
-    /// wide as the operator set it. Water nearer the shore is seen only as
-    /// far as a boat's claims reach (claims shrink with the error too).
-    pub fn navigable_margin(&self) -> f64 {
-        self.shore_margin() + self.cfg.shore_k * self.cfg.plan_accuracy_m.max(0.0)
-    }
-
     /// The farthest a boat may be from the area at a start, m.
     pub fn max_distance_m(&self) -> f64 {
         self.spec.max_distance_m.unwrap_or(DEFAULT_MAX_DISTANCE_M)
