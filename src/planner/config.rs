@@ -234,6 +234,13 @@ fn check(field: &str, value: f64, ok: bool, range: &str) -> Result<(), ConfigErr
 }
 
 impl PlannerConfig {
+    /// The radius a boat may claim around it at the accuracy the swath is
+    /// planned for, never under a cell, m — of a configuration as given
+    /// (`d_s` the sensor's; a planner's own has it already in `d_s`).
+    pub fn planned_claim_radius(&self) -> f64 {
+        crate::planner::claim_radius(self.d_s, self.coverage_k, self.plan_accuracy_m).max(self.cell)
+    }
+
     /// The vessel model's limits from these settings.
     pub fn vessel_params(&self) -> crate::vessel::VesselParams {
         crate::vessel::VesselParams {

@@ -184,8 +184,8 @@ impl<E: MapEngine> Planner<E> {
         let sensor_ds = cfg.d_s;
         let mut cfg = cfg;
         // the swath the methods plan with: what a boat can claim at the
-        // accuracy expected (never under a cell)
-        cfg.d_s = claim_radius(sensor_ds, cfg.coverage_k, cfg.plan_accuracy_m).max(cfg.cell);
+        // accuracy expected
+        cfg.d_s = cfg.planned_claim_radius();
         let built = methods::build::<E>(method, &cfg, &area, vessels);
         let maps = E::new(area.geom, vessels, built.shared_map);
         let stop_run = safety::longest_stop(&cfg.vessel_params());
@@ -288,8 +288,9 @@ impl<E: MapEngine> Planner<E> {
         // keep from the disk less what a boat claims around it): the rest
         // stays a target, seen from the disk's edge — a whole keep-clear
         // disk left out held 1 % of a 50 m square unseen for good when a
-        // boat was lost in water not yet covered
-        let claim = claim_radius(self.cfg.d_s, self.cfg.coverage_k, self.cfg.plan_accuracy_m);
+        // boat was lost in water not yet covered (`cfg.d_s` is already the
+        // claim at the planned accuracy)
+        let claim = self.cfg.d_s;
         let disks: Vec<(Vec2, f64)> = self
             .obstacles
             .iter()

@@ -109,20 +109,34 @@ impl WorldState {
     }
 }
 
+/// `A@B` of a flag as its two numbers, each refused by what it means.
+fn at_pair<A: std::str::FromStr, B: std::str::FromStr>(
+    s: &str,
+    example: &str,
+    what: (&str, &str),
+) -> Result<(A, B), String> {
+    let (a, b) = s
+        .split_once('@')
+        .ok_or_else(|| format!("{s:?}: expected {example}"))?;
+    let a = a
+        .trim()
+        .parse()
+        .map_err(|_| format!("{a:?}: not {}", what.0))?;
+    let b = b
+        .trim()
+        .parse()
+        .map_err(|_| format!("{b:?}: not {}", what.1))?;
+    Ok((a, b))
+}
+
 /// Parses `--current SPEED@TO` (m/s, the compass direction it flows to,
 /// degrees: `0.3@90` flows east) into east and north m/s.
 pub fn parse_current(s: &str) -> Result<(f64, f64), String> {
-    let (speed, to) = s
-        .split_once('@')
-        .ok_or_else(|| format!("{s:?}: expected SPEED@TO, e.g. 0.3@90 (m/s, flowing to 90°)"))?;
-    let speed: f64 = speed
-        .trim()
-        .parse()
-        .map_err(|_| format!("{speed:?}: not a speed in m/s"))?;
-    let to: f64 = to
-        .trim()
-        .parse()
-        .map_err(|_| format!("{to:?}: not a compass direction in degrees"))?;
+    let (speed, to): (f64, f64) = at_pair(
+        s,
+        "SPEED@TO, e.g. 0.3@90 (m/s, flowing to 90°)",
+        ("a speed in m/s", "a compass direction in degrees"),
+    )?;
     if !(speed.is_finite() && (0.0..=3.0).contains(&speed)) {
         return Err(format!("{speed}: must be in [0, 3] m/s"));
     }
@@ -136,17 +150,11 @@ pub fn parse_current(s: &str) -> Result<(f64, f64), String> {
 /// Parses `--lose N@T`: boat N (1-based, as the table numbers them) lost
 /// at T seconds.
 pub fn parse_lost(s: &str) -> Result<(usize, f64), String> {
-    let (n, t) = s
-        .split_once('@')
-        .ok_or_else(|| format!("{s:?}: expected BOAT@T, e.g. 3@40 (boat 3 at 40 s)"))?;
-    let n: usize = n
-        .trim()
-        .parse()
-        .map_err(|_| format!("{n:?}: not a boat number (1, 2, …)"))?;
-    let t: f64 = t
-        .trim()
-        .parse()
-        .map_err(|_| format!("{t:?}: not a time in seconds"))?;
+    let (n, t): (usize, f64) = at_pair(
+        s,
+        "BOAT@T, e.g. 3@40 (boat 3 at 40 s)",
+        ("a boat number (1, 2, …)", "a time in seconds"),
+    )?;
     if n == 0 {
         return Err("boats are numbered from 1".into());
     }

@@ -341,20 +341,29 @@ mod tests {
         (r.cfg.clone(), Arc::new(w))
     }
 
+    /// Runs `s` to 99 % within 400 s, no pair nearer than 3 m after the
+    /// opening.
+    fn run_completes(mut s: RunSpec) -> crate::simulate::RunResult {
+        s.max_time = 400.0;
+        let (r, _) = run(&s).unwrap();
+        assert!(
+            r.completed,
+            "{} seed {}: {:.1} % at {:.0} s",
+            s.method,
+            s.seed,
+            r.final_coverage * 100.0,
+            r.sim_time
+        );
+        assert!(r.min_separation_after_opening >= 3.0, "{r:?}");
+        r
+    }
+
     /// Runs `method` with 5 boats on the harbour at `seed` to 99 %.
     fn completes(method: Method, seed: u64) {
         let (cfg, water) = harbour();
         let mut s = RunSpec::new(method, seed, 5, cfg);
         s.water = Some(water);
-        s.max_time = 400.0;
-        let (r, _) = run(&s).unwrap();
-        assert!(
-            r.completed,
-            "{method} seed {seed}: {:.1} % at {:.0} s",
-            r.final_coverage * 100.0,
-            r.sim_time
-        );
-        assert!(r.min_separation_after_opening >= 3.0, "{r:?}");
+        run_completes(s);
     }
 
     /// Five boats stopped at the shores, every one facing it with its
@@ -383,6 +392,23 @@ mod tests {
         completes(Method::Cells, 24);
     }
 
+    /// Issue 31, part 2: with 1 m receivers the filter kept the shore
+    /// for the *reported* position, and boats sailed up to 1.2 m ashore
+    /// (central seed 2, cells seed 9; 11 and 15 of 20 runs ashore). The
+    /// keep and the targets' margin now grow with the reported accuracy.
+    #[test]
+    fn with_standard_receivers_no_boat_leaves_the_harbours_water() {
+        let (cfg, water) = harbour();
+        for (method, seed) in [(Method::Central, 2), (Method::Cells, 9)] {
+            let mut s = RunSpec::new(method, seed, 5, cfg.clone());
+            s.water = Some(water.clone());
+            s.gnss = crate::gnss::Gnss::STANDARD;
+            let r = run_completes(s);
+            let out = r.outside_water.expect("a water run").max_m;
+            assert_eq!(out, 0.0, "{method} seed {seed}: {out:.2} m ashore");
+        }
+    }
+
     /// A boat lost 5 s into the paper's growing 30→50 m square (the
     /// server's test of a lost boat, a CI flake 1 run in 5): the whole
     /// keep-clear disk around where it may be was left out of every
@@ -400,15 +426,7 @@ mod tests {
         for seed in [12, 13, 23] {
             let mut s = RunSpec::new(Method::Central, seed, 5, cfg.clone());
             s.world.lost = Some((2, 5.0));
-            s.max_time = 400.0;
-            let (r, _) = run(&s).unwrap();
-            assert!(
-                r.completed,
-                "seed {seed}: {:.1} % at {:.0} s",
-                r.final_coverage * 100.0,
-                r.sim_time
-            );
-            assert!(r.min_separation_after_opening >= 3.0, "{r:?}");
+            run_completes(s);
         }
     }
 }

@@ -229,12 +229,7 @@ impl Resolved {
                 // seeable: what a boat on navigable water may claim, at the
                 // accuracy the swath is planned for (water only the whole
                 // sensor reaches would be counted and never claimed)
-                let sight = crate::planner::claim_radius(
-                    self.cfg.d_s,
-                    self.cfg.coverage_k,
-                    self.cfg.plan_accuracy_m,
-                )
-                .max(self.cfg.cell);
+                let sight = self.cfg.planned_claim_radius();
                 let map = WaterMap::new(geom, &w.rings(), self.navigable_margin(), sight);
                 Area::water(
                     std::sync::Arc::new(map),
