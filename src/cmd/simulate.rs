@@ -47,7 +47,7 @@ pub struct SimulateArgs {
     gusts: f64,
     /// A boat lost at a time, BOAT@T (`3@40`: boat 3's link is lost at
     /// 40 s): the planner hears no more of it and keeps clear of where it
-    /// may be; it stops and drifts.
+    /// may be; it stops and keeps station (an autopilot at its GUIDED destination or in LOITER).
     #[arg(long, value_name = "BOAT@T", value_parser = simulate::world::parse_lost)]
     lose: Option<(usize, f64)>,
     /// Growing area INITIAL:FINAL in metres, each a side or WxH (default 30:50).

@@ -402,15 +402,25 @@ pub fn near_enough(
 /// where they are (honest coverage, `planner::claim_radius`): unless the
 /// mission sets `plan_accuracy_m`, the median of its boats' reported
 /// accuracy (`default_accuracy_m` for a boat that reports none). A fleet
-/// too inaccurate for its sensor to claim anything is refused.
+/// too inaccurate for its sensor to claim anything is refused, and so is
+/// water the error leaves too little of (`spec::water_left`).
 pub(super) fn plan_for_accuracy(
     resolved: &mut Resolved,
     fleet: &Fleet,
     sysids: &[u8],
 ) -> Result<(), MissionError> {
-    if resolved.spec.planner.contains_key("plan_accuracy_m") {
-        return Ok(());
+    if !resolved.spec.planner.contains_key("plan_accuracy_m") {
+        accuracy_of_fleet(resolved, fleet, sysids)?;
     }
+    resolved.check_water_left().map_err(MissionError::Vessel)
+}
+
+/// `plan_accuracy_m` from the boats' reports (see [`plan_for_accuracy`]).
+fn accuracy_of_fleet(
+    resolved: &mut Resolved,
+    fleet: &Fleet,
+    sysids: &[u8],
+) -> Result<(), MissionError> {
     let cfg = &mut resolved.cfg;
     // the boats that say how accurate they are (one whose GPS_RAW_INT has
     // not come yet, or never fills h_acc, says nothing of the others; its

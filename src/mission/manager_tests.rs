@@ -232,6 +232,48 @@ async fn a_refused_start_changes_nothing() {
     );
 }
 
+/// Issue 31: boats whose receivers err by 3 m on a 14 m channel kept their
+/// targets 9 m from each bank (no water left) and sat there; the start is
+/// refused by name and changes nothing. With 0.5 m receivers it starts.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_start_the_receivers_leave_no_water_for_is_refused() {
+    let (_dir, fake, store, m, _) = setup(&[1, 2], vec![]).await;
+    let (lat, lon): (f64, f64) = (22.5, 113.9);
+    let (dn, de) = (7.0 / 111_320.0, 40.0 / (111_320.0 * lat.to_radians().cos()));
+    let ring = [
+        [lon - de, lat - dn],
+        [lon + de, lat - dn],
+        [lon + de, lat + dn],
+        [lon - de, lat + dn],
+    ];
+    let text = serde_json::json!({"name": "channel", "origin": {"lat": lat, "lon": lon},
+        "area": {"type": "polygon", "coordinates": ring}, "fleet": [1, 2]})
+    .to_string();
+    let spec: MissionSpec = serde_json::from_str(&text).unwrap();
+    let row = store
+        .insert_mission("channel", &serde_json::to_string(&spec).unwrap())
+        .await
+        .unwrap();
+    for s in [1, 2] {
+        drop(fake.change(s, |v| v.accuracy_m = Some(3.0)));
+    }
+    let e = m.start(row.id, no_wait()).await.unwrap_err();
+    assert!(
+        e.to_string().contains("position error (σ 3.0 m)")
+            && e.to_string().contains("no navigable water"),
+        "{e}"
+    );
+    assert_eq!(fake.mode(1), (rover::HOLD, false));
+    assert_eq!(state(&store, row.id).await, MissionState::Draft);
+    assert!(store.latest_run(row.id).await.unwrap().is_none());
+    for s in [1, 2] {
+        drop(fake.change(s, |v| v.accuracy_m = Some(0.5)));
+    }
+    m.start(row.id, no_wait()).await.unwrap();
+    assert_eq!(fake.mode(1), (rover::GUIDED, true));
+    m.shutdown().await;
+}
+
 /// After a restart the interrupted mission resumes from its snapshot, and
 /// a boat found in another mode stays out of it.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -31,6 +31,8 @@ struct ShoreCx<'a> {
     others: &'a [safety::Track],
     gate: safety::Gates<'a>,
     shore_k: f64,
+    /// The water's drift, m/s (`planner/drift.rs`).
+    drift: Vec2,
 }
 
 impl ShoreCx<'_> {
@@ -62,6 +64,7 @@ impl ShoreCx<'_> {
                     SHORE_KEEP.min(w.margin())
                 },
             reach: reach_to(self.params, o, aim),
+            drift: self.drift,
         };
         let run = |cmd| {
             safety::filter_near_shore(
@@ -192,6 +195,9 @@ impl<E: MapEngine> Planner<E> {
         let stop_run = self.stop_run;
         let mut others = Vec::new();
         let n = self.slots.len();
+        // the water's drift, from the boats this planner commands
+        let out = &self.out;
+        self.drift.update(t, obs, |i| out[i].is_some());
         // every present boat's state as the filter rolls it out, and its
         // stop begun now; replaced by its stop after its command once that
         // is decided
@@ -204,7 +210,8 @@ impl<E: MapEngine> Planner<E> {
                         &params,
                         o.position,
                         o.heading_rad,
-                        o.velocity.norm(),
+                        // through the water (over ground without a drift)
+                        (o.velocity - self.drift.of(i)).norm(),
                         self.slots[i].yaw_rate,
                     ),
                     self.slots[i].last_command,
@@ -343,6 +350,7 @@ impl<E: MapEngine> Planner<E> {
                     others: &others,
                     gate,
                     shore_k: self.cfg.shore_k,
+                    drift: self.drift.of(i),
                 }
                 .filter(&mut self.slots[i], t, &o, nominal, g.target.into()),
                 None => safety::filter_near_shore(&params, &sp, &me, nominal, &others, None, gate),

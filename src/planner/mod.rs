@@ -10,6 +10,7 @@
 pub mod cells;
 pub mod central;
 pub mod config;
+pub mod drift;
 pub mod field;
 pub mod grid;
 mod guard;
@@ -161,6 +162,8 @@ pub struct Planner<E: MapEngine = FastMaps> {
     obstacles: Vec<safety::Track>,
     /// Each boat's path through water (areas with a shore).
     routes: Vec<route::Route>,
+    /// The water's drift as the fleet's velocities show it.
+    drift: drift::Drift,
     // per-tick scratch, kept to avoid allocating every tick
     positions: Vec<Option<Vec2>>,
     radius: Vec<f64>,
@@ -205,6 +208,7 @@ impl<E: MapEngine> Planner<E> {
             sensor_ds,
             obstacles: Vec::new(),
             routes: vec![route::Route::default(); vessels],
+            drift: drift::Drift::default(),
             positions: vec![None; vessels],
             radius: vec![0.0; vessels],
             neighbours: vec![Vec::new(); vessels],

@@ -187,6 +187,7 @@ mod tests {
             distance: &d,
             keep: 0.5,
             reach: 3.0,
+            drift: Vec2::zeros(),
         };
         // 5 m north of the island at full speed, aiming 2 m short of it:
         // it cannot stop in time unless it turns
@@ -257,6 +258,7 @@ mod tests {
                 distance: &d,
                 keep: 0.5,
                 reach: to.norm() + 1.0 + params.u_max / params.max_yaw_rate() * turn,
+                drift: Vec2::zeros(),
             };
             let f = safety::filter_near_shore(
                 &params,

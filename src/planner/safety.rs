@@ -169,11 +169,16 @@ const STOP_S: f64 = 3.0;
 /// of it to keep, and how far along a rollout it matters — the way to the
 /// command's aim: a boat that stops or turns there (its method's doing)
 /// does not sail on into the shore, as a rollout of a held command would.
+/// `drift` is the water's (m/s, see `planner/drift.rs`): the hull model
+/// moves through the water, the shore stays where it is, so a rollout's
+/// point `τ` seconds ahead meets the shore `drift·τ` further on (boats all
+/// drift alike, so the separation is checked in the water's frame).
 #[derive(Clone, Copy)]
 pub struct Shore<'a> {
     pub distance: &'a dyn Fn(Vec2) -> f64,
     pub keep: f64,
     pub reach: f64,
+    pub drift: Vec2,
 }
 
 /// How far the boat runs on before it stops, m.

@@ -44,12 +44,14 @@ pub(super) fn worst_margin(
             *l = l.min((pj.pred[k] - p).norm_squared());
         }
         let Some(s) = shore else { continue };
+        // where the water has carried that point by then
+        let tau = (k + 1) as f64 * params.control_dt;
         if travelled <= s.shore.reach {
-            end = (s.shore.distance)(p);
+            end = (s.shore.distance)(p + s.shore.drift * tau);
             shore_worst = shore_worst.min(end - s.keep);
         }
         if k + 1 == commit && s.contingent {
-            let (stop, way) = stop_margin(v, cmd.0, &s);
+            let (stop, way) = stop_margin(v, cmd.0, &s, tau);
             shore_worst = shore_worst.min(stop);
             way_out = way;
         }
@@ -88,7 +90,9 @@ pub(super) fn worst_margin(
 /// to the command's heading `h` (a boat turning away from the shore may
 /// slow down as it turns; a straight stop would run it ashore), whichever
 /// is better, and the margin of the way out where it ends (see [`way_out`]).
-fn stop_margin(v: Vessel, h: f64, s: &ShoreReq<'_>) -> (f64, f64) {
+/// `tau`: how long the water has carried the boat at `v` already, s.
+fn stop_margin(v: Vessel, h: f64, s: &ShoreReq<'_>, tau: f64) -> (f64, f64) {
+    let dt = v.params().control_dt;
     // on the water first, then by the worse of the two margins
     let rank =
         |(stop, way): (f64, f64)| (stop >= 0.0, if stop >= 0.0 { stop.min(way) } else { stop });
@@ -100,15 +104,18 @@ fn stop_margin(v: Vessel, h: f64, s: &ShoreReq<'_>) -> (f64, f64) {
         });
         let mut v = v;
         let mut worst = f64::INFINITY;
+        let mut tau = tau;
         for _ in 0..200 {
             if v.state.speed < 0.05 || worst < bound {
                 break;
             }
             v.step(h, 0.0);
-            worst = worst.min((s.shore.distance)(Vec2::new(v.state.x, v.state.y)) - s.keep);
+            tau += dt;
+            let p = Vec2::new(v.state.x, v.state.y) + s.shore.drift * tau;
+            worst = worst.min((s.shore.distance)(p) - s.keep);
         }
         let way = if worst >= 0.0 {
-            way_out(&v, s)
+            way_out(&v, s, tau)
         } else {
             f64::NEG_INFINITY
         };
@@ -128,15 +135,17 @@ fn stop_margin(v: Vessel, h: f64, s: &ShoreReq<'_>) -> (f64, f64) {
 /// radius whatever its speed, so one stopped facing the shore nearer than
 /// that can never leave it (live, boats sat at the edge of a 44 m square
 /// for the rest of the mission).
-fn way_out(v: &Vessel, s: &ShoreReq<'_>) -> f64 {
+fn way_out(v: &Vessel, s: &ShoreReq<'_>, tau: f64) -> f64 {
     let h0 = v.state.heading;
+    let dt = v.params().control_dt;
     let mut best = f64::NEG_INFINITY;
     for side in [1.0, -1.0] {
         let mut w = *v;
         let mut worst = f64::INFINITY;
-        for _ in 0..100 {
+        for k in 1..=100 {
             w.step(h0 + side * 0.6 * PI, 0.5 * w.params().u_max);
-            worst = worst.min((s.shore.distance)(Vec2::new(w.state.x, w.state.y)) - s.keep);
+            let p = Vec2::new(w.state.x, w.state.y) + s.shore.drift * (tau + k as f64 * dt);
+            worst = worst.min((s.shore.distance)(p) - s.keep);
             if worst <= best || side * wrap_angle(w.state.heading - h0) >= FRAC_PI_2 {
                 break;
             }

@@ -211,6 +211,7 @@ fn a_boat_held_off_the_shore_can_still_turn_away_from_it() {
             distance: &distance,
             keep: 0.5,
             reach: to.norm() + 1.0 + p.u_max / p.max_yaw_rate() * PI,
+            drift: Vec2::zeros(),
         };
         let f = filter_near_shore(
             &p,
@@ -363,6 +364,7 @@ fn a_boat_stopped_at_a_shore_turns_out_to_a_target_behind_it() {
             distance: &distance,
             keep: 0.5,
             reach: to.norm() + 1.0 + p.u_max / p.max_yaw_rate() * PI,
+            drift: Vec2::zeros(),
         };
         let nominal = (to.y.atan2(to.x), to.norm().min(2.0));
         let f = filter_near_shore(&p, &sp, &v.state, nominal, &[], Some(&shore), Gates::NONE);
@@ -375,4 +377,52 @@ fn a_boat_stopped_at_a_shore_turns_out_to_a_target_behind_it() {
         closest_aim < 1.0,
         "came no nearer its target than {closest_aim:.2} m"
     );
+}
+
+/// Issue 31: the filter rolled the hull out through still water while a
+/// current carried it; a boat sailing along a shore with the current
+/// setting onto it crept in a few centimetres a tick ("no nearer than
+/// now" held for every rollout) to the floor. With the drift in its
+/// rollouts the shore's keep holds.
+#[test]
+fn a_current_setting_onto_the_shore_is_in_the_rollouts() {
+    let nearest = |drift: Vec2| {
+        let p = VesselParams::default();
+        // the shore runs east–west at y = 30; the current sets north
+        let distance = |q: Vec2| 30.0 - q.y;
+        let current = Vec2::new(0.0, 0.3);
+        let mut v = Vessel::at(p, own_state(&p, Vec2::new(0.0, 27.0), 0.0, 2.0, 0.0));
+        let mut nearest = f64::INFINITY;
+        for _ in 0..400 {
+            let shore = Shore {
+                distance: &distance,
+                keep: 0.5,
+                reach: 20.0,
+                drift,
+            };
+            // the method steers due east, along the shore
+            let f = filter_near_shore(
+                &p,
+                &sp(),
+                &v.state,
+                (0.0, 2.0),
+                &[],
+                Some(&shore),
+                Gates::NONE,
+            );
+            v.step(f.heading, f.speed);
+            v.state.x += current.x * p.control_dt;
+            v.state.y += current.y * p.control_dt;
+            nearest = nearest.min(distance(Vec2::new(v.state.x, v.state.y)));
+        }
+        nearest
+    };
+    let blind = nearest(Vec2::zeros());
+    let seen = nearest(Vec2::new(0.0, 0.3));
+    eprintln!("nearest: {seen:.2} m with the drift, {blind:.2} m without");
+    assert!(
+        seen >= 0.4,
+        "with the drift: {seen:.2} m (without: {blind:.2} m)"
+    );
+    assert!(blind < 0.4, "without the drift: {blind:.2} m");
 }

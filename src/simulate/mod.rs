@@ -41,6 +41,9 @@ pub enum SimulateError {
     Init(String),
     #[error("{flag}: {message}")]
     Flag { flag: &'static str, message: String },
+    /// What the server would refuse to start.
+    #[error("the start would be refused: {0}")]
+    Refused(String),
 }
 
 pub use crate::mission::metrics::OPENING_FROM_S;
@@ -119,7 +122,7 @@ impl Water {
 
     /// The area as the server would plan it with `cfg` (what a boat on
     /// navigable water may claim shrinks with the accuracy planned for).
-    fn area_for(&self, cfg: &PlannerConfig) -> crate::planner::grid::Area {
+    pub fn area_for(&self, cfg: &PlannerConfig) -> crate::planner::grid::Area {
         let was = &self.resolved.cfg;
         if (cfg.plan_accuracy_m, cfg.d_s, cfg.coverage_k, cfg.cell)
             == (was.plan_accuracy_m, was.d_s, was.coverage_k, was.cell)
@@ -129,6 +132,29 @@ impl Water {
         let mut r = self.resolved.clone();
         r.cfg = cfg.clone();
         r.area()
+    }
+
+    /// How far from the shore the targets keep when planned with `cfg`, m.
+    fn margin_for(&self, cfg: &PlannerConfig) -> f64 {
+        let mut r = self.resolved.clone();
+        r.cfg.plan_accuracy_m = cfg.plan_accuracy_m;
+        r.cfg.shore_k = cfg.shore_k;
+        r.navigable_margin()
+    }
+
+    /// Why the server would not start a mission here planned with `cfg`
+    /// over `area` (its [`Water::area_for`]; see
+    /// `mission::spec::water_left`), if it would not.
+    pub fn refusal(
+        &self,
+        cfg: &PlannerConfig,
+        area: &crate::planner::grid::Area,
+    ) -> Option<String> {
+        if cfg.plan_accuracy_m <= 0.0 {
+            return None;
+        }
+        let m = area.water_map()?;
+        crate::mission::spec::water_left(m, cfg.plan_accuracy_m, self.margin_for(cfg)).err()
     }
 
     /// How far `(x, y)` is off the water — on land, an island or in a
@@ -306,7 +332,12 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
     let mut planner: Planner<FastMaps> = match water {
         Some(w) => {
             cfg.validate()?;
-            Planner::with_area(cfg.clone(), spec.method, w.area_for(cfg), n)
+            let area = w.area_for(cfg);
+            // the server refuses such a start
+            if let Some(why) = w.refusal(cfg, &area) {
+                return Err(SimulateError::Refused(why));
+            }
+            Planner::with_area(cfg.clone(), spec.method, area, n)
         }
         None => Planner::new(cfg.clone(), spec.method, n)?,
     };
@@ -341,6 +372,7 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
         }
         t = k as f64 * cfg.dt;
         truth.observe(t, &boats, &mut obs, cfg.dt);
+        world.over_ground(t, &mut obs);
         if spec.world.lost.is_some() {
             planner.set_obstacles(&world.observe(t, &mut obs));
         }

@@ -82,6 +82,21 @@ impl WorldState {
         vec![(p, radius)]
     }
 
+    /// Adds the water's drift to each boat's velocity over ground, as a
+    /// receiver measures it (the hull model's velocity is through the
+    /// water; the built-in boats of `sim` report the sum too).
+    pub(super) fn over_ground(&self, t: f64, obs: &mut [Option<Observation>]) {
+        let w = self.world;
+        if w.current == (0.0, 0.0) && w.gust_mps == 0.0 {
+            return;
+        }
+        for (i, (o, g)) in obs.iter_mut().zip(&self.gusts).enumerate() {
+            if let (Some(o), false) = (o.as_mut(), self.is_lost(i, t)) {
+                o.velocity += Vec2::new(w.current.0 + g.0, w.current.1 + g.1);
+            }
+        }
+    }
+
     /// Moves every boat with the current and its gust over `dt` (all but
     /// a lost boat, which keeps station from `t` on).
     pub(super) fn drift(&mut self, boats: &mut [Vessel], dt: f64, t: f64) {
@@ -219,6 +234,17 @@ mod tests {
         assert_eq!(near.len(), 1);
         assert!((near[0].0 - o.position).norm() < 1e-9);
         assert!(w.is_lost(1, 1.5) && !w.is_lost(0, 1.5) && !w.is_lost(1, 0.5));
+        // a receiver measures the velocity over ground: the hull's through
+        // the water and the current (the planner estimates the drift from
+        // it, as from a real boat's GLOBAL_POSITION_INT)
+        let mut obs = vec![Some(boats[0].observation()), None];
+        let through = obs[0].unwrap().velocity;
+        w.over_ground(0.5, &mut obs);
+        let over = obs[0].unwrap().velocity;
+        assert!(
+            (over - through - Vec2::new(0.5, 0.0)).norm() < 1e-12,
+            "{over:?}"
+        );
     }
 
     #[test]

@@ -195,6 +195,9 @@ pub struct LivenessRow {
     pub close: Vec<u64>,
     pub closest_m: f64,
     pub t99_median: Option<f64>,
+    /// The start a server would refuse (the receivers leave too little
+    /// water): why; no runs.
+    pub refused: Option<String>,
 }
 
 /// The suite's result.
@@ -203,6 +206,48 @@ pub struct LivenessSuite {
     pub seeds: u64,
     pub rows: Vec<LivenessRow>,
     pub wall_s: f64,
+}
+
+/// An (area, variant) index pair.
+type Point = (usize, usize);
+
+/// The (area, variant) points a server would start, and those it would
+/// refuse by name (the receivers leave too little water), with why.
+fn starts(areas: &[Area], vs: &[(&str, Gnss, World)]) -> (Vec<Point>, Vec<(usize, usize, String)>) {
+    let mut started = Vec::new();
+    let mut refused = Vec::new();
+    for (ai, (_, cfg, water)) in areas.iter().enumerate() {
+        for (vi, v) in vs.iter().enumerate() {
+            let mut planned = cfg.clone();
+            if planned.plan_accuracy_m == 0.0 {
+                planned.plan_accuracy_m = v.1.sigma_m;
+            }
+            match water.refusal(&planned, &water.area_for(&planned)) {
+                Some(why) => refused.push((ai, vi, why)),
+                None => started.push((ai, vi)),
+            }
+        }
+    }
+    (started, refused)
+}
+
+impl LivenessRow {
+    /// The row of a start the server would refuse.
+    fn refused(area: &str, variant: &str, method: Method, why: &str) -> LivenessRow {
+        LivenessRow {
+            area: area.to_string(),
+            variant: variant.to_string(),
+            method,
+            runs: 0,
+            stuck: Vec::new(),
+            ashore: Vec::new(),
+            ashore_max_m: 0.0,
+            close: Vec::new(),
+            closest_m: f64::INFINITY,
+            t99_median: None,
+            refused: Some(why.to_string()),
+        }
+    }
 }
 
 /// Runs every area × variant × method × seed.
@@ -214,9 +259,10 @@ pub fn run(
     let start = std::time::Instant::now();
     let areas = areas().map_err(SimulateError::Init)?;
     let vs = variants();
-    let point = |p: usize| (p / vs.len(), p % vs.len());
+    let (started, refused) = starts(&areas, &vs);
+    let point = |p: usize| started[p];
     let groups = crate::simulate::run_points(
-        areas.len() * vs.len(),
+        started.len(),
         &METHODS,
         seeds,
         |p, m, seed| {
@@ -231,7 +277,7 @@ pub fn run(
         progress,
         total,
     )?;
-    let rows = groups
+    let mut rows: Vec<LivenessRow> = groups
         .into_iter()
         .map(|((p, mi), rs)| {
             let (ai, vi) = point(p);
@@ -258,9 +304,22 @@ pub fn run(
                     .map(|r| r.min_separation_after_opening)
                     .fold(f64::INFINITY, f64::min),
                 t99_median: (!t99.is_empty()).then(|| t99[t99.len() / 2]),
+                refused: None,
             }
         })
         .collect();
+    for (ai, vi, why) in refused {
+        for &method in &METHODS {
+            rows.push(LivenessRow::refused(&areas[ai].0, vs[vi].0, method, &why));
+        }
+    }
+    // in the areas' and variants' order
+    let order = |r: &LivenessRow| {
+        let a = areas.iter().position(|x| x.0 == r.area);
+        let v = vs.iter().position(|x| x.0 == r.variant);
+        (a, v, METHODS.iter().position(|&m| m == r.method))
+    };
+    rows.sort_by_key(order);
     Ok(LivenessSuite {
         seeds,
         rows,
@@ -276,12 +335,13 @@ impl LivenessSuite {
         let count = |f: &dyn Fn(&LivenessRow) -> usize| self.rows.iter().map(f).sum::<usize>();
         let _ = writeln!(
             s,
-            "{} boats, {} seeds per row, {runs} runs: **{} stuck** (not at 99 % in 600 s), **{} ashore** (true position), **{} under 3 m** after the opening.\n",
+            "{} boats, {} seeds per row, {runs} runs: **{} stuck** (not at 99 % in 600 s), **{} ashore** (true position), **{} under 3 m** after the opening; {} starts refused (the receivers leave too little water).\n",
             FLEET,
             self.seeds,
             count(&|r| r.stuck.len()),
             count(&|r| r.ashore.len()),
             count(&|r| r.close.len()),
+            self.rows.iter().filter(|r| r.refused.is_some()).count(),
         );
         let _ = writeln!(
             s,
@@ -303,6 +363,17 @@ impl LivenessSuite {
             }
         };
         for r in &self.rows {
+            if let Some(why) = &r.refused {
+                let _ = writeln!(
+                    s,
+                    "| {} | {} | {} | refused: {} | | | | | | |",
+                    r.area,
+                    r.variant,
+                    r.method,
+                    why.replace('|', "/")
+                );
+                continue;
+            }
             let _ = writeln!(
                 s,
                 "| {} | {} | {} | {} | {} | {} | {} | {:.2} | {} | {:.2} |",
@@ -339,6 +410,47 @@ mod tests {
             .unwrap();
         let w = Water::of(&r).unwrap();
         (r.cfg.clone(), Arc::new(w))
+    }
+
+    /// Issue 31: with 3 m receivers the targets keep 8 m from the shore of
+    /// a 14 m river, and the boats sat there for 600 s (every run stuck,
+    /// one 90 m ashore as it drifted). Such a start is refused by name, as
+    /// the server refuses it; a rectangle's start with 1 m receivers is not.
+    #[test]
+    fn receivers_that_leave_too_little_water_are_refused_by_name() {
+        let areas = super::areas().unwrap();
+        let planned = |cfg: &crate::planner::PlannerConfig, sigma: f64| {
+            let mut c = cfg.clone();
+            c.plan_accuracy_m = sigma;
+            c
+        };
+        let mut refused = Vec::new();
+        for (name, cfg, water) in &areas {
+            for sigma in [1.0, 3.0] {
+                let c = planned(cfg, sigma);
+                if let Some(why) = water.refusal(&c, &water.area_for(&c)) {
+                    assert!(why.contains("position error (σ"), "{why}");
+                    refused.push((name.clone(), sigma, why));
+                }
+            }
+        }
+        eprintln!("{refused:#?}");
+        assert!(
+            refused
+                .iter()
+                .any(|(n, s, _)| n.contains("river") && *s == 3.0),
+            "{refused:?}"
+        );
+        assert!(refused.iter().all(|(_, s, _)| *s == 3.0), "{refused:?}");
+        // the run itself is refused, before any tick
+        let (_, cfg, water) = areas.iter().find(|a| a.0.contains("river")).unwrap();
+        let mut s = RunSpec::new(Method::Central, 1, 4, cfg.clone());
+        s.water = Some(water.clone());
+        s.gnss = crate::gnss::Gnss::parse("degraded").unwrap();
+        assert!(matches!(
+            run(&s),
+            Err(crate::simulate::SimulateError::Refused(_))
+        ));
     }
 
     /// Runs `s` to 99 % within 400 s, no pair nearer than 3 m after the

@@ -299,4 +299,55 @@ impl super::Resolved {
     pub fn navigable_margin(&self) -> f64 {
         self.shore_margin() + self.cfg.shore_k * self.cfg.plan_accuracy_m.max(0.0)
     }
+
+    /// [`water_left`] for this mission as planned (nothing to check on a
+    /// rectangle or without position error).
+    pub fn check_water_left(&self) -> Result<(), String> {
+        if self.water.is_none() || self.cfg.plan_accuracy_m <= 0.0 {
+            return Ok(());
+        }
+        match self.area().water_map() {
+            Some(w) => water_left(w, self.cfg.plan_accuracy_m, self.navigable_margin()),
+            None => Ok(()),
+        }
+    }
+}
+
+/// Less of the water than this that the boats can monitor, and a start is
+/// refused.
+pub const MIN_CLAIMABLE_SHARE: f64 = 0.5;
+
+/// Whether the water `map` (planned for position error `accuracy_m` with
+/// targets `margin_m` from the shore) leaves the boats enough to do: some
+/// navigable water, and at least [`MIN_CLAIMABLE_SHARE`] of the water in
+/// reach of a claim from it. A mission that would leave most of its water
+/// unmonitored, or hold its boats where none may go, is refused by name.
+pub fn water_left(
+    map: &crate::planner::grid::WaterMap,
+    accuracy_m: f64,
+    margin_m: f64,
+) -> Result<(), String> {
+    let water = map.water_cells();
+    if water == 0 {
+        return Ok(());
+    }
+    let why = |what: String| {
+        Err(format!(
+            "the boats' position error (σ {accuracy_m:.1} m) leaves {what}: their targets keep \
+             {margin_m:.1} m from the shore (the shore margin and the error) and their claims \
+             shrink with it; use better receivers (RTK or SBAS) or wider water"
+        ))
+    };
+    if map.navigable_cells() == 0 {
+        return why("no navigable water".into());
+    }
+    let share = 1.0 - map.unreachable_cells() as f64 / water as f64;
+    if share < MIN_CLAIMABLE_SHARE {
+        return why(format!(
+            "only {:.0} % of the water in reach (at least {:.0} % needed)",
+            share * 100.0,
+            MIN_CLAIMABLE_SHARE * 100.0
+        ));
+    }
+    Ok(())
 }
