@@ -75,8 +75,9 @@ pub struct SimulateArgs {
     /// Or `liveness` (central and cells, 4 boats, on seven areas none of
     /// the planner was tuned on — generated polygons, a bent river, real
     /// outlines — with exact, standard and degraded receivers, calm and
-    /// with a current, gusts and a boat lost at 30 s; 6 seeds, 504 runs:
-    /// the runs stuck, ashore and under 3 m).
+    /// with a current, gusts and a boat lost at 30 s; 6 seeds, 504 runs
+    /// less the starts a server refuses because the receivers leave too
+    /// little water, which are listed: the runs stuck, ashore and under 3 m).
     #[arg(long, value_parser = ["standard", "water", "wide", "noise", "liveness"])]
     suite: Option<String>,
     /// Where the files are written: a suite's (standard: suite.md,
