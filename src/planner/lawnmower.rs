@@ -51,6 +51,8 @@ pub struct Sweep {
     from: Vec2,
     leg: usize,
     forward: bool,
+    /// Whole passes over the sweep so far.
+    passes: u32,
 }
 
 impl Sweep {
@@ -95,6 +97,7 @@ impl Sweep {
             from: start,
             leg: 0,
             forward: true,
+            passes: 0,
         }
     }
 
@@ -145,7 +148,13 @@ impl Sweep {
             from: start,
             leg: 0,
             forward: true,
+            passes: 0,
         })
+    }
+
+    /// How many times the whole sweep has been run.
+    pub fn passes(&self) -> u32 {
+        self.passes
     }
 
     /// The end of the current leg.
@@ -187,6 +196,7 @@ impl Sweep {
             return;
         }
         // end of the sweep: run it backwards, from where the vessel is
+        self.passes += 1;
         self.forward = !self.forward;
         self.legs = if self.forward {
             self.path.clone()

@@ -123,7 +123,7 @@ const REAL: [(&str, &[u8]); 2] = [
 ];
 
 /// A generated outline as the GeoJSON an operator would upload.
-fn geojson(ring: &[(f64, f64)]) -> Vec<u8> {
+pub(crate) fn geojson(ring: &[(f64, f64)]) -> Vec<u8> {
     let f = LocalFrame::new(LatLon::new(22.5, 113.9));
     let mut coords: Vec<[f64; 2]> = ring
         .iter()

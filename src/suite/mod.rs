@@ -10,6 +10,9 @@ pub mod noise;
 pub mod water;
 pub mod wide;
 
+#[cfg(test)]
+mod polygons_tests;
+
 use std::fmt::Write as _;
 
 use serde::Serialize;

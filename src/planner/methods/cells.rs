@@ -27,11 +27,23 @@ impl Cells {
 
     /// The selection: every tick, every present vessel.
     pub(super) fn select<E: MapEngine>(&self, cx: &Ctx<'_, E>, slots: &mut [Slot]) {
+        self.select_for(cx, slots, |_| true);
+    }
+
+    /// The selection of the present vessels `which` admits.
+    pub(super) fn select_for<E: MapEngine>(
+        &self,
+        cx: &Ctx<'_, E>,
+        slots: &mut [Slot],
+        which: impl Fn(usize) -> bool,
+    ) {
         let n = slots.len();
         let prev = previous_targets(slots);
         let geom = cx.area.geom;
         for (i, slot) in slots.iter_mut().enumerate() {
-            let Some(p) = cx.positions[i] else { continue };
+            let Some(p) = cx.positions[i].filter(|_| which(i)) else {
+                continue;
+            };
             let map = cx.maps.map_bits(i);
             let all: Vec<usize>;
             let nbs: &[usize] = if self.everyone {

@@ -7,7 +7,15 @@
 //! lanes per boat, swept boustrophedon. The sweeps are planned in lane
 //! coordinates (x across the lanes, y along them: for east–west lanes the
 //! world's (y, x)).
+//!
+//! On water with a shore, lanes miss what lies beyond their ends where a
+//! shore runs slanted to them (and a boat cut off by land sweeps on for
+//! nothing): a boat that has run its whole sweep once goes on to the
+//! uncovered water it knows of, by the `cells` cost (its own map, as the
+//! sweep kept it), instead of sweeping again. Without that the baseline
+//! finished 1 of 20 runs on uploaded polygons (80–98.9 % for good).
 
+use super::cells::Cells;
 use super::{Built, Ctx, Slot, Strategy, steer};
 use crate::planner::central::mower_runs_east;
 use crate::planner::grid::{Area, WaterMap};
@@ -23,6 +31,8 @@ pub(super) struct Lawnmower {
     runs: Option<Vec<Lane>>,
     /// Each boat's sweep, from its first position.
     sweeps: Vec<Option<Sweep>>,
+    /// On water: what a boat done with its sweep steers for.
+    mop: Option<Cells>,
 }
 
 pub(super) fn build<E: MapEngine>(cfg: &PlannerConfig, area: &Area, vessels: usize) -> Built<E> {
@@ -39,13 +49,14 @@ pub(super) fn build<E: MapEngine>(cfg: &PlannerConfig, area: &Area, vessels: usi
             runs,
             lanes,
             sweeps: vec![None; vessels],
+            mop: area.water_map().map(|_| Cells::new(false)),
         }),
         shared_map: false,
     }
 }
 
 impl<E: MapEngine> Strategy<E> for Lawnmower {
-    fn plan(&mut self, cx: &Ctx<'_, E>, _: &mut [Slot]) {
+    fn plan(&mut self, cx: &Ctx<'_, E>, slots: &mut [Slot]) {
         let n = self.sweeps.len();
         let [x0, y0, x1, y1] = cx.area.final_outline();
         let (y0, y1) = if self.east { (x0, x1) } else { (y0, y1) };
@@ -58,10 +69,15 @@ impl<E: MapEngine> Strategy<E> for Lawnmower {
                 };
             }
         }
+        if let Some(mop) = &self.mop {
+            let sweeps = &self.sweeps;
+            mop.select_for(cx, slots, |i| Self::swept(sweeps, i));
+        }
     }
 
     fn guide(&mut self, cx: &Ctx<'_, E>, i: usize, o: Observation, slot: &mut Slot) -> Guidance {
-        let Some(sweep) = self.sweeps[i].as_mut() else {
+        let mopping = self.mop.is_some() && Self::swept(&self.sweeps, i);
+        let Some(sweep) = self.sweeps[i].as_mut().filter(|_| !mopping) else {
             return steer(cx, i, o, slot);
         };
         let east = self.east;
@@ -83,7 +99,10 @@ impl<E: MapEngine> Strategy<E> for Lawnmower {
         }
     }
 
-    fn target(&self, i: usize, _: &Slot, _: Option<Guidance>) -> Option<[f64; 2]> {
+    fn target(&self, i: usize, slot: &Slot, _: Option<Guidance>) -> Option<[f64; 2]> {
+        if self.mop.is_some() && Self::swept(&self.sweeps, i) {
+            return (slot.seen && !slot.holding).then_some([slot.target.x, slot.target.y]);
+        }
         self.sweeps[i].as_ref().map(|w| {
             let p = self.swap(w.waypoint());
             [p.x, p.y]
@@ -92,6 +111,12 @@ impl<E: MapEngine> Strategy<E> for Lawnmower {
 }
 
 impl Lawnmower {
+    /// Whether boat `i` has run its whole sweep once (or has none: no
+    /// lane of its strip has water).
+    fn swept(sweeps: &[Option<Sweep>], i: usize) -> bool {
+        sweeps[i].as_ref().is_none_or(|w| w.passes() > 0)
+    }
+
     /// A world point in lane coordinates, and back.
     fn swap(&self, p: Vec2) -> Vec2 {
         if self.east { Vec2::new(p.y, p.x) } else { p }

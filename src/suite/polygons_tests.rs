@@ -1,0 +1,60 @@
+//! Issue 31, part 3: the lawnmower baseline finishes on uploaded water.
+
+use std::sync::Arc;
+
+use crate::planner::{Method, PlannerConfig};
+use crate::simulate::{RunSpec, Water, run};
+
+/// An outline uploaded as a file's bytes (or, local metres, as GeoJSON)
+/// and resolved as the server resolves it.
+fn uploaded(bytes: &[u8]) -> (PlannerConfig, Arc<Water>) {
+    let r = crate::mission::spec::parse_upload(bytes, &Default::default())
+        .unwrap()
+        .resolve()
+        .unwrap();
+    let w = Water::of(&r).unwrap();
+    (r.cfg.clone(), Arc::new(w))
+}
+
+fn t99(method: Method, seed: u64, n: usize, (cfg, w): (PlannerConfig, Arc<Water>)) -> f64 {
+    let mut s = RunSpec::new(method, seed, n, cfg);
+    s.water = Some(w);
+    s.max_time = 900.0;
+    let (r, _) = run(&s).unwrap();
+    assert!(
+        r.completed,
+        "{method} seed {seed}: {:.1} % at {:.0} s",
+        r.final_coverage * 100.0,
+        r.sim_time
+    );
+    assert_eq!(r.outside_water.map_or(0.0, |o| o.max_m), 0.0, "{r:?}");
+    r.t99.unwrap()
+}
+
+/// The lawnmower swept its lanes' navigable runs again and again and
+/// never saw what lies beyond their ends by a slanted shore: 0 of 4 runs
+/// of the concave bay and the island lake finished in 900 s. A boat done
+/// with its sweep now goes for the water it has not seen.
+#[test]
+fn the_lawnmower_finishes_on_real_water() {
+    for bytes in [
+        include_bytes!("../../tests/fixtures/concave-bay.geojson").as_slice(),
+        include_bytes!("../../tests/fixtures/island-lake.geojson").as_slice(),
+    ] {
+        t99(Method::Lawnmower, 1, 4, uploaded(bytes));
+    }
+    // and on a rectangle uploaded turned by 30° (lanes on the grid's axes
+    // cut by every edge): 403 s before, from a sweep run again and again
+    let (s, c) = 30f64.to_radians().sin_cos();
+    let ring: Vec<(f64, f64)> = [(-20.0, -60.0), (20.0, -60.0), (20.0, 60.0), (-20.0, 60.0)]
+        .iter()
+        .map(|&(x, y)| (x * c - y * s, x * s + y * c))
+        .collect();
+    let t = t99(
+        Method::Lawnmower,
+        1,
+        5,
+        uploaded(&super::liveness::geojson(&ring)),
+    );
+    assert!(t < 200.0, "{t:.0} s");
+}
