@@ -423,3 +423,52 @@ fn a_stop_by_the_shore_is_the_boats_own_position() {
         assert!((q - p).norm() < 0.01, "a stop at {q:?}, the boat at {p:?}");
     }
 }
+
+/// Issue 31: a boat the filter holds for good must be named in the stall
+/// report, with what holds it. A boat 0.8 m off the north shore of a 40 m
+/// pond, facing it, its target behind it (it has no reverse and no room to
+/// turn), reported where it is tick after tick: within the stall time the
+/// event names it in `held`, and its cause says the shore holds it.
+#[test]
+fn a_stall_names_the_boat_the_shore_holds() {
+    let (lat, lon): (f64, f64) = (22.5, 113.9);
+    let (dn, de) = (
+        20.0 / 111_320.0,
+        20.0 / (111_320.0 * lat.to_radians().cos()),
+    );
+    let ring = [
+        [lon - de, lat - dn],
+        [lon + de, lat - dn],
+        [lon + de, lat + dn],
+        [lon - de, lat + dn],
+    ];
+    let spec: MissionSpec = serde_json::from_value(serde_json::json!({
+        "name": "pond", "origin": {"lat": lat, "lon": lon}, "stall_s": 10.0,
+        "area": {"type": "polygon", "coordinates": ring}}))
+    .unwrap();
+    let r = spec.resolve().unwrap();
+    let mut run = run_of(r.clone(), vec![1]);
+    let (_, n) = r.frame.to_local(r.frame.to_global(0.0, 19.2));
+    let view = Some(VehicleView {
+        heading_deg: Some(0.0),
+        velocity_north_mps: 0.0,
+        velocity_east_mps: 0.0,
+        ..boat(&r, 1, 0.0, n, rover::GUIDED).unwrap()
+    });
+    let mut stall = None;
+    for _ in 0..(15.0 / r.cfg.dt) as usize {
+        let out = run.tick(&[view]);
+        for (_, e) in out.events {
+            if let MissionEvent::Stalled { held, cause, .. } = e {
+                stall = Some((out.t, held, cause));
+            }
+        }
+    }
+    let (at, held, cause) = stall.expect("a stall report");
+    assert!(at <= 10.5, "reported at {at:.1} s");
+    assert_eq!(held, vec![1], "{cause}");
+    assert!(
+        cause.contains("vessel 1") && cause.contains("the shore"),
+        "{cause}"
+    );
+}
