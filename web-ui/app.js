@@ -513,7 +513,9 @@ function renderProgress() {
   const e = pct < 99 ? eta(hist) : null;
   const etaText = !e ? '–' : e.s == null ? 'not progressing' : `${mmss(e.s)}${e.lo != null ? ` (${mmss(e.lo)}–${mmss(e.hi)})` : ''}`;
   const estText = tEst ? ` · rehearsed ${mmss(est.plan.t99_s && est.plan.t99_s.median)}` : '';
-  $('#ptext').textContent = `coverage ${pct.toFixed(1)} % of the final area (${(st.coverage.current * 100).toFixed(1)} % of the current) · mission time ${mmss(tNow)} · to 99 %: ${etaText}${estText} · tick p99 ${st.tick.late_p99_ms.toFixed(1)} ms${st.store_ok ? '' : ' · STORE ERROR'}`;
+  const out = m.meta.unclaimable_m2;
+  const outText = out > 0.5 ? ` · ${Math.round(out)} m² of water out of reach (shore margin and position error)` : '';
+  $('#ptext').textContent = `coverage ${pct.toFixed(1)} % of the final area (${(st.coverage.current * 100).toFixed(1)} % of the current)${outText} · mission time ${mmss(tNow)} · to 99 %: ${etaText}${estText} · tick p99 ${st.tick.late_p99_ms.toFixed(1)} ms${st.store_ok ? '' : ' · STORE ERROR'}`;
 }
 
 // ---------------------------------------------------------------- map

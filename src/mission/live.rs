@@ -86,6 +86,10 @@ pub struct LiveMeta {
     /// The boundary of navigable water (the water less the shore margin),
     /// closed `[lon, lat]` rings.
     pub navigable: Vec<Vec<[f64; 2]>>,
+    /// Water no boat can claim from navigable water at the accuracy
+    /// planned for (the shore margin and the position error), m²; not
+    /// known for a replay.
+    pub unclaimable_m2: Option<f64>,
 }
 
 impl LiveMeta {
@@ -109,6 +113,7 @@ impl LiveMeta {
             completion: resolved.cfg.completion,
             keep_out: resolved.keep_out_outlines(),
             navigable: resolved.navigable_outlines(),
+            unclaimable_m2: None,
         }
     }
 }
