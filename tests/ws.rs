@@ -85,7 +85,11 @@ async fn snapshot_then_ticks_with_coverage_deltas() {
         frames += 1;
         for m in v["active"].as_array().unwrap() {
             if m["id"] == id {
-                meta |= m["meta"].is_object();
+                if m["meta"].is_object() {
+                    // a rectangle: nothing out of reach of the boats
+                    assert_eq!(m["meta"]["unclaimable_m2"], 0.0, "{}", m["meta"]);
+                    meta = true;
+                }
                 cells += m["cells"].as_array().unwrap().len();
                 for c in m["cells"].as_array().unwrap() {
                     *sent.entry(c.as_u64().unwrap()).or_default() += 1;

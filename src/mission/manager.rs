@@ -256,12 +256,9 @@ impl Missions {
     ) {
         let geom = planner.area().geom;
         let mut meta = LiveMeta::of(id, &resolved, geom);
-        meta.unclaimable_m2 = Some(
-            planner
-                .area()
-                .water_map()
-                .map_or(0.0, |w| w.unreachable_cells() as f64 * geom.cell * geom.cell),
-        );
+        meta.unclaimable_m2 = Some(planner.area().water_map().map_or(0.0, |w| {
+            w.unreachable_cells() as f64 * geom.cell * geom.cell
+        }));
         let shared = Arc::new(resolved.clone());
         let log = match &from.cover_time {
             Some(ct) => LiveLog::from_cover_times(ct, from.confidence.as_deref()),
