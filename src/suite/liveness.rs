@@ -186,8 +186,11 @@ pub struct LivenessRow {
     pub variant: String,
     pub method: Method,
     pub runs: usize,
-    /// Not at 99 % in 600 s: the seeds.
+    /// Not at 99 % in 600 s and no longer gaining (see [`held_for_good`]):
+    /// the seeds.
     pub stuck: Vec<u64>,
+    /// Not at 99 % in 600 s but still gaining: the seeds.
+    pub slow: Vec<u64>,
     /// A boat's true position off the water: the seeds, and the farthest, m.
     pub ashore: Vec<u64>,
     pub ashore_max_m: f64,
@@ -206,6 +209,27 @@ pub struct LivenessSuite {
     pub seeds: u64,
     pub rows: Vec<LivenessRow>,
     pub wall_s: f64,
+}
+
+/// How long a run must have gained nothing to count as held, s (the
+/// issue's stuck runs had no new coverage for 189 s and more).
+pub const STUCK_S: usize = 120;
+
+/// Whether a run gained less than 0.1 % of the final area over its last
+/// [`STUCK_S`] (a run still gaining at the end is slow, not stuck: with
+/// 3 m receivers a 5 m sensor claims 0.5 m around the boat, and the
+/// mission takes that much longer).
+pub fn held_for_good(r: &crate::simulate::RunResult) -> bool {
+    gained_nothing(&r.final_curve)
+}
+
+/// Whether coverage at every whole second, percent, `c` rose less than
+/// 0.1 over its last [`STUCK_S`] seconds.
+fn gained_nothing(c: &[f32]) -> bool {
+    match (c.last(), c.len().checked_sub(STUCK_S + 1).map(|k| c[k])) {
+        (Some(&end), Some(before)) => end - before < 0.1,
+        _ => false,
+    }
 }
 
 /// An (area, variant) index pair.
@@ -240,6 +264,7 @@ impl LivenessRow {
             method,
             runs: 0,
             stuck: Vec::new(),
+            slow: Vec::new(),
             ashore: Vec::new(),
             ashore_max_m: 0.0,
             close: Vec::new(),
@@ -295,7 +320,8 @@ pub fn run(
                 variant: vs[vi].0.to_string(),
                 method: METHODS[mi],
                 runs: rs.len(),
-                stuck: pick(&|r| !r.completed),
+                stuck: pick(&|r| !r.completed && held_for_good(r)),
+                slow: pick(&|r| !r.completed && !held_for_good(r)),
                 ashore: pick(&|r| out(r) > 0.0),
                 ashore_max_m: rs.iter().map(out).fold(0.0, f64::max),
                 close: pick(&|r| r.min_separation_after_opening < 3.0),
@@ -335,19 +361,20 @@ impl LivenessSuite {
         let count = |f: &dyn Fn(&LivenessRow) -> usize| self.rows.iter().map(f).sum::<usize>();
         let _ = writeln!(
             s,
-            "{} boats, {} seeds per row, {runs} runs: **{} stuck** (not at 99 % in 600 s), **{} ashore** (true position), **{} under 3 m** after the opening; {} starts refused (the receivers leave too little water).\n",
+            "{} boats, {} seeds per row, {runs} runs: **{} stuck** (not at 99 % in 600 s, nothing gained in the last {STUCK_S} s), {} slow (not at 99 % in 600 s, still gaining), **{} ashore** (true position), **{} under 3 m** after the opening; {} starts refused (the receivers leave too little water).\n",
             FLEET,
             self.seeds,
             count(&|r| r.stuck.len()),
+            count(&|r| r.slow.len()),
             count(&|r| r.ashore.len()),
             count(&|r| r.close.len()),
             self.rows.iter().filter(|r| r.refused.is_some()).count(),
         );
         let _ = writeln!(
             s,
-            "| area | receivers, water | method | runs | t99 [s] | stuck (seeds) | ashore (seeds) | farthest ashore [m] | under 3 m (seeds) | closest [m] |"
+            "| area | receivers, water | method | runs | t99 [s] | stuck (seeds) | slow (seeds) | ashore (seeds) | farthest ashore [m] | under 3 m (seeds) | closest [m] |"
         );
-        let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|");
+        let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|");
         let list = |v: &[u64]| {
             if v.is_empty() {
                 "0".to_string()
@@ -366,7 +393,7 @@ impl LivenessSuite {
             if let Some(why) = &r.refused {
                 let _ = writeln!(
                     s,
-                    "| {} | {} | {} | refused: {} | | | | | | |",
+                    "| {} | {} | {} | refused: {} | | | | | | | |",
                     r.area,
                     r.variant,
                     r.method,
@@ -376,13 +403,14 @@ impl LivenessSuite {
             }
             let _ = writeln!(
                 s,
-                "| {} | {} | {} | {} | {} | {} | {} | {:.2} | {} | {:.2} |",
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {:.2} | {} | {:.2} |",
                 r.area,
                 r.variant,
                 r.method,
                 r.runs,
                 r.t99_median.map_or("–".into(), |t| format!("{t:.0}")),
                 list(&r.stuck),
+                list(&r.slow),
                 list(&r.ashore),
                 r.ashore_max_m,
                 list(&r.close),
@@ -410,6 +438,16 @@ mod tests {
             .unwrap();
         let w = Water::of(&r).unwrap();
         (r.cfg.clone(), Arc::new(w))
+    }
+
+    #[test]
+    fn a_run_that_gains_nothing_for_two_minutes_is_stuck_one_still_gaining_is_slow() {
+        let flat: Vec<f32> = (0..600).map(|t| (t as f32 / 3.0).min(98.0)).collect();
+        assert!(super::gained_nothing(&flat));
+        let slow: Vec<f32> = (0..600).map(|t| t as f32 / 10.0).collect();
+        assert!(!super::gained_nothing(&slow));
+        // too short to say
+        assert!(!super::gained_nothing(&flat[..100]));
     }
 
     /// Issue 31: with 3 m receivers the targets keep 8 m from the shore of
