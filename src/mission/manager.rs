@@ -255,10 +255,7 @@ impl Missions {
         epoch: u64,
     ) {
         let geom = planner.area().geom;
-        let mut meta = LiveMeta::of(id, &resolved, geom);
-        meta.unclaimable_m2 = Some(planner.area().water_map().map_or(0.0, |w| {
-            w.unreachable_cells() as f64 * geom.cell * geom.cell
-        }));
+        let meta = LiveMeta::of(id, &resolved, geom).planned_on(planner.area());
         let shared = Arc::new(resolved.clone());
         let log = match &from.cover_time {
             Some(ct) => LiveLog::from_cover_times(ct, from.confidence.as_deref()),
