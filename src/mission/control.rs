@@ -508,7 +508,7 @@ impl Control {
                 .planner
                 .area()
                 .water_map()
-                .map_or(0.0, |w| w.unreachable_cells() as f64 * cfg.cell * cfg.cell),
+                .map_or(0.0, |w| w.unreachable_m2()),
             accuracy_m: run
                 .sysids
                 .iter()

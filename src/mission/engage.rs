@@ -403,16 +403,21 @@ pub fn near_enough(
 /// mission sets `plan_accuracy_m`, the median of its boats' reported
 /// accuracy (`default_accuracy_m` for a boat that reports none). A fleet
 /// too inaccurate for its sensor to claim anything is refused, and so is
-/// water the error leaves too little of (`spec::water_left`).
+/// water the error leaves too little of (`spec::water_left`). The area as
+/// planned, built once here, is the run's.
 pub(super) fn plan_for_accuracy(
     resolved: &mut Resolved,
     fleet: &Fleet,
     sysids: &[u8],
-) -> Result<(), MissionError> {
+) -> Result<crate::planner::grid::Area, MissionError> {
     if !resolved.spec.planner.contains_key("plan_accuracy_m") {
         accuracy_of_fleet(resolved, fleet, sysids)?;
     }
-    resolved.check_water_left().map_err(MissionError::Vessel)
+    let area = resolved.area();
+    resolved
+        .check_water_left(&area)
+        .map_err(MissionError::Vessel)?;
+    Ok(area)
 }
 
 /// `plan_accuracy_m` from the boats' reports (see [`plan_for_accuracy`]).

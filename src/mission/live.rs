@@ -119,12 +119,8 @@ impl LiveMeta {
 
     /// What the run's area adds: how much water is out of reach.
     pub fn planned_on(self, area: &crate::planner::grid::Area) -> LiveMeta {
-        let cell = area.geom.cell;
         LiveMeta {
-            unclaimable_m2: Some(
-                area.water_map()
-                    .map_or(0.0, |w| w.unreachable_cells() as f64 * cell * cell),
-            ),
+            unclaimable_m2: Some(area.water_map().map_or(0.0, |w| w.unreachable_m2())),
             ..self
         }
     }

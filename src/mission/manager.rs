@@ -461,14 +461,18 @@ impl Missions {
         let snapshot = store.latest_snapshot(run.id).await?;
         // the swath the run was planned with (its maps were built for it:
         // another accuracy can make another layout), else the boats' now
-        match snapshot
+        let area = match snapshot
             .as_ref()
             .and_then(|s| super::snapshot::planned_accuracy(&s.state))
         {
-            Some(a) => resolved.cfg.plan_accuracy_m = a,
+            Some(a) => {
+                resolved.cfg.plan_accuracy_m = a;
+                resolved.area()
+            }
             None => engage::plan_for_accuracy(&mut resolved, self.fleet(), &sysids)?,
-        }
-        let (planner, mut from) = super::snapshot::restored(&resolved, sysids.len(), snapshot)?;
+        };
+        let (planner, mut from) =
+            super::snapshot::restored(&resolved, area, sysids.len(), snapshot)?;
         let (present, released) = self.found_on_resume(run.id, &sysids).await?;
         if present.is_empty() {
             return Err(MissionError::Conflict(

@@ -166,6 +166,7 @@ pub fn stored_coverage(
 /// new when it has none.
 pub(super) fn restored(
     resolved: &Resolved,
+    area: crate::planner::grid::Area,
     boats: usize,
     snapshot: Option<SnapshotRow>,
 ) -> Result<
@@ -177,7 +178,7 @@ pub(super) fn restored(
 > {
     let cfg = resolved.cfg.clone();
     let mut planner: crate::planner::Planner<crate::planner::FastMaps> =
-        crate::planner::Planner::with_area(cfg, resolved.spec.method, resolved.area(), boats);
+        crate::planner::Planner::with_area(cfg, resolved.spec.method, area, boats);
     let Some(s) = snapshot else {
         return Ok((planner, super::tick::Restored::start()));
     };

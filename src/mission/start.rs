@@ -107,6 +107,8 @@ pub(super) fn stopped() -> MissionError {
 /// What the boats' part of a start hands to its recording.
 struct Engaged {
     resolved: Resolved,
+    /// The area as planned for the boats' accuracy (built once, checked).
+    area: crate::planner::grid::Area,
     spec: MissionSpec,
     sysids: Vec<u8>,
     fenced: fence::Fenced,
@@ -182,7 +184,7 @@ impl Missions {
         let sysids = engage::wait_ready(fleet, self.bus(), id, &sysids, opts).await?;
         claim.narrow(&sysids);
         *lock(&undo.claim) = Some(claim);
-        engage::plan_for_accuracy(&mut resolved, fleet, &sysids)?;
+        let area = engage::plan_for_accuracy(&mut resolved, fleet, &sysids)?;
         if self.stop_epoch() != epoch {
             return Err(stopped());
         }
@@ -224,6 +226,7 @@ impl Missions {
         }
         Ok(Engaged {
             resolved,
+            area,
             spec,
             sysids,
             fenced,
@@ -276,6 +279,7 @@ impl Missions {
     ) -> Result<(), MissionError> {
         let Engaged {
             resolved,
+            area,
             spec,
             sysids,
             fenced,
@@ -317,12 +321,7 @@ impl Missions {
             self.bus()
                 .publish(Published::mission(id, event).in_run(run_id, None));
         }
-        let planner = Planner::with_area(
-            resolved.cfg.clone(),
-            spec.method,
-            resolved.area(),
-            sysids.len(),
-        );
+        let planner = Planner::with_area(resolved.cfg.clone(), spec.method, area, sysids.len());
         let from = Restored {
             fences: fenced.kept,
             ..Restored::start()

@@ -198,6 +198,7 @@ impl<E: MapEngine> Planner<E> {
         // the water's drift, from the boats this planner commands
         let out = &self.out;
         self.drift.update(t, obs, |i| out[i].is_some());
+        let drifts: Vec<Vec2> = (0..n).map(|i| self.drift.of(i)).collect();
         // every present boat's state as the filter rolls it out, and its
         // stop begun now; replaced by its stop after its command once that
         // is decided
@@ -211,7 +212,7 @@ impl<E: MapEngine> Planner<E> {
                         o.position,
                         o.heading_rad,
                         // through the water (over ground without a drift)
-                        (o.velocity - self.drift.of(i)).norm(),
+                        (o.velocity - drifts[i]).norm(),
                         self.slots[i].yaw_rate,
                     ),
                     self.slots[i].last_command,
@@ -350,7 +351,7 @@ impl<E: MapEngine> Planner<E> {
                     others: &others,
                     gate,
                     shore_k: self.cfg.shore_k,
-                    drift: self.drift.of(i),
+                    drift: drifts[i],
                 }
                 .filter(&mut self.slots[i], t, &o, nominal, g.target.into()),
                 None => safety::filter_near_shore(&params, &sp, &me, nominal, &others, None, gate),

@@ -111,6 +111,16 @@ pub struct Water {
 }
 
 impl Water {
+    /// An uploaded file (any format the API takes), resolved as the server
+    /// resolves an upload: its planner settings and its water.
+    pub fn upload(bytes: &[u8]) -> Result<(PlannerConfig, std::sync::Arc<Water>), String> {
+        let spec = crate::mission::spec::parse_upload(bytes, &Default::default())
+            .map_err(|e| e.to_string())?;
+        let r = spec.resolve().map_err(|e| e.to_string())?;
+        let w = Water::of(&r).ok_or("not a polygon area")?;
+        Ok((r.cfg.clone(), std::sync::Arc::new(w)))
+    }
+
     /// The water of a resolved polygon mission, planned as the server would.
     pub fn of(resolved: &crate::mission::spec::Resolved) -> Option<Water> {
         Some(Water {
@@ -134,14 +144,6 @@ impl Water {
         r.area()
     }
 
-    /// How far from the shore the targets keep when planned with `cfg`, m.
-    fn margin_for(&self, cfg: &PlannerConfig) -> f64 {
-        let mut r = self.resolved.clone();
-        r.cfg.plan_accuracy_m = cfg.plan_accuracy_m;
-        r.cfg.shore_k = cfg.shore_k;
-        r.navigable_margin()
-    }
-
     /// Why the server would not start a mission here planned with `cfg`
     /// over `area` (its [`Water::area_for`]; see
     /// `mission::spec::water_left`), if it would not.
@@ -150,11 +152,8 @@ impl Water {
         cfg: &PlannerConfig,
         area: &crate::planner::grid::Area,
     ) -> Option<String> {
-        if cfg.plan_accuracy_m <= 0.0 {
-            return None;
-        }
-        let m = area.water_map()?;
-        crate::mission::spec::water_left(m, cfg.plan_accuracy_m, self.margin_for(cfg)).err()
+        let margin = self.resolved.navigable_margin_with(cfg);
+        crate::mission::spec::check_water_left(area, cfg.plan_accuracy_m, margin).err()
     }
 
     /// How far `(x, y)` is off the water — on land, an island or in a
@@ -192,6 +191,22 @@ impl Water {
             }
         }
         out
+    }
+}
+
+/// The configuration a run plans with: the swath for the receivers'
+/// accuracy unless `cfg` sets one (as a mission plans for its boats').
+pub fn planned(
+    cfg: &PlannerConfig,
+    gnss: crate::gnss::Gnss,
+) -> std::borrow::Cow<'_, PlannerConfig> {
+    if gnss.sigma_m > 0.0 && cfg.plan_accuracy_m == 0.0 {
+        std::borrow::Cow::Owned(PlannerConfig {
+            plan_accuracy_m: gnss.sigma_m,
+            ..cfg.clone()
+        })
+    } else {
+        std::borrow::Cow::Borrowed(cfg)
     }
 }
 
@@ -318,17 +333,7 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
             init.len()
         )));
     }
-    // the swath is planned for the receivers' accuracy unless set
-    let planned;
-    let cfg = if spec.gnss.sigma_m > 0.0 && cfg.plan_accuracy_m == 0.0 {
-        planned = PlannerConfig {
-            plan_accuracy_m: spec.gnss.sigma_m,
-            ..cfg.clone()
-        };
-        &planned
-    } else {
-        cfg
-    };
+    let cfg = &*planned(cfg, spec.gnss);
     let mut planner: Planner<FastMaps> = match water {
         Some(w) => {
             cfg.validate()?;

@@ -25,6 +25,19 @@ pub struct World {
     pub lost: Option<(usize, f64)>,
 }
 
+impl World {
+    /// No current and no gusts.
+    fn calm(&self) -> bool {
+        self.current == (0.0, 0.0) && self.gust_mps == 0.0
+    }
+
+    /// What the water does to a boat with gust `g`: the current and the
+    /// gust, m/s.
+    fn push(&self, g: (f64, f64)) -> Vec2 {
+        Vec2::new(self.current.0 + g.0, self.current.1 + g.1)
+    }
+}
+
 /// Gusts' correlation time, s.
 const GUST_TAU_S: f64 = 20.0;
 /// How far a lost boat is taken to drive on to its last target, s of its
@@ -87,12 +100,12 @@ impl WorldState {
     /// water; the built-in boats of `sim` report the sum too).
     pub(super) fn over_ground(&self, t: f64, obs: &mut [Option<Observation>]) {
         let w = self.world;
-        if w.current == (0.0, 0.0) && w.gust_mps == 0.0 {
+        if w.calm() {
             return;
         }
         for (i, (o, g)) in obs.iter_mut().zip(&self.gusts).enumerate() {
             if let (Some(o), false) = (o.as_mut(), self.is_lost(i, t)) {
-                o.velocity += Vec2::new(w.current.0 + g.0, w.current.1 + g.1);
+                o.velocity += w.push(*g);
             }
         }
     }
@@ -101,7 +114,7 @@ impl WorldState {
     /// a lost boat, which keeps station from `t` on).
     pub(super) fn drift(&mut self, boats: &mut [Vessel], dt: f64, t: f64) {
         let w = self.world;
-        if w.current == (0.0, 0.0) && w.gust_mps == 0.0 {
+        if w.calm() {
             return;
         }
         let k = dt / GUST_TAU_S;
@@ -118,8 +131,9 @@ impl WorldState {
                 );
                 *g = (g.0 * (1.0 - k) + sd * a, g.1 * (1.0 - k) + sd * c);
             }
-            b.state.x += (w.current.0 + g.0) * dt;
-            b.state.y += (w.current.1 + g.1) * dt;
+            let v = w.push(*g);
+            b.state.x += v.x * dt;
+            b.state.y += v.y * dt;
         }
     }
 }

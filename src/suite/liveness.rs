@@ -152,11 +152,8 @@ pub fn areas() -> Result<Vec<Area>, String> {
     generated
         .chain(real)
         .map(|(name, bytes)| {
-            let spec = crate::mission::spec::parse_upload(&bytes, &Default::default())
-                .map_err(|e| format!("{name}: {e}"))?;
-            let r = spec.resolve().map_err(|e| format!("{name}: {e}"))?;
-            let w = Water::of(&r).ok_or_else(|| format!("{name}: not a polygon area"))?;
-            Ok((name, r.cfg.clone(), Arc::new(w)))
+            let (cfg, w) = Water::upload(&bytes).map_err(|e| format!("{name}: {e}"))?;
+            Ok((name, cfg, w))
         })
         .collect()
 }
@@ -242,10 +239,7 @@ fn starts(areas: &[Area], vs: &[(&str, Gnss, World)]) -> (Vec<Point>, Vec<(usize
     let mut refused = Vec::new();
     for (ai, (_, cfg, water)) in areas.iter().enumerate() {
         for (vi, v) in vs.iter().enumerate() {
-            let mut planned = cfg.clone();
-            if planned.plan_accuracy_m == 0.0 {
-                planned.plan_accuracy_m = v.1.sigma_m;
-            }
+            let planned = crate::simulate::planned(cfg, v.1);
             match water.refusal(&planned, &water.area_for(&planned)) {
                 Some(why) => refused.push((ai, vi, why)),
                 None => started.push((ai, vi)),
@@ -431,13 +425,10 @@ mod tests {
     /// The 44 m harbour square of `tests/server.rs` (growing from 0.6 of
     /// its size at 2 %/s), resolved as the server resolves an upload.
     fn harbour() -> (crate::planner::PlannerConfig, Arc<Water>) {
-        let bytes = include_bytes!("../../tests/fixtures/liveness/harbour-square-44m.geojson");
-        let r = crate::mission::spec::parse_upload(bytes, &Default::default())
-            .unwrap()
-            .resolve()
-            .unwrap();
-        let w = Water::of(&r).unwrap();
-        (r.cfg.clone(), Arc::new(w))
+        Water::upload(include_bytes!(
+            "../../tests/fixtures/liveness/harbour-square-44m.geojson"
+        ))
+        .unwrap()
     }
 
     #[test]

@@ -5,17 +5,6 @@ use std::sync::Arc;
 use crate::planner::{Method, PlannerConfig};
 use crate::simulate::{RunSpec, Water, run};
 
-/// An outline uploaded as a file's bytes (or, local metres, as GeoJSON)
-/// and resolved as the server resolves it.
-fn uploaded(bytes: &[u8]) -> (PlannerConfig, Arc<Water>) {
-    let r = crate::mission::spec::parse_upload(bytes, &Default::default())
-        .unwrap()
-        .resolve()
-        .unwrap();
-    let w = Water::of(&r).unwrap();
-    (r.cfg.clone(), Arc::new(w))
-}
-
 fn t99(method: Method, seed: u64, n: usize, (cfg, w): (PlannerConfig, Arc<Water>)) -> f64 {
     let mut s = RunSpec::new(method, seed, n, cfg);
     s.water = Some(w);
@@ -41,7 +30,7 @@ fn the_lawnmower_finishes_on_real_water() {
         include_bytes!("../../tests/fixtures/concave-bay.geojson").as_slice(),
         include_bytes!("../../tests/fixtures/island-lake.geojson").as_slice(),
     ] {
-        t99(Method::Lawnmower, 1, 4, uploaded(bytes));
+        t99(Method::Lawnmower, 1, 4, Water::upload(bytes).unwrap());
     }
     // and on a rectangle uploaded turned by 30° (lanes on the grid's axes
     // cut by every edge): 403 s before, from a sweep run again and again
@@ -54,7 +43,7 @@ fn the_lawnmower_finishes_on_real_water() {
         Method::Lawnmower,
         1,
         5,
-        uploaded(&super::liveness::geojson(&ring)),
+        Water::upload(&super::liveness::geojson(&ring)).unwrap(),
     );
     assert!(t < 200.0, "{t:.0} s");
 }

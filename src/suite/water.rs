@@ -88,11 +88,8 @@ pub fn areas() -> Result<Vec<WaterArea>, String> {
     AREAS
         .iter()
         .map(|&(name, bytes)| {
-            let spec = crate::mission::spec::parse_upload(bytes, &Default::default())
-                .map_err(|e| format!("{name}: {e}"))?;
-            let r = spec.resolve().map_err(|e| format!("{name}: {e}"))?;
-            let w = Water::of(&r).ok_or_else(|| format!("{name}: not a polygon area"))?;
-            Ok((name, r.cfg.clone(), Arc::new(w)))
+            let (cfg, w) = Water::upload(bytes).map_err(|e| format!("{name}: {e}"))?;
+            Ok((name, cfg, w))
         })
         .collect()
 }

@@ -19,7 +19,9 @@ use crate::planner::grid::{Area, WaterMap};
 use crate::planner::{Extent, Method, PlannerConfig, Vec2};
 use area::{bounding_extent, check_growth, check_latlon, polygon_frame, water_shape};
 pub use upload::{UploadOptions, parse_upload};
-pub use water::{DEFAULT_SHORE_MARGIN_M, KeepOut, MIN_CLAIMABLE_SHARE, WaterShape, water_left};
+pub use water::{
+    DEFAULT_SHORE_MARGIN_M, KeepOut, MIN_CLAIMABLE_SHARE, WaterShape, check_water_left, water_left,
+};
 
 /// Largest polygon extent accepted (the local tangent plane is good to a few km).
 pub const MAX_EXTENT_M: f64 = 20_000.0;

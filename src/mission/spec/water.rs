@@ -297,19 +297,19 @@ impl super::Resolved {
     /// wide as the operator set it. Water nearer the shore is seen only as
     /// far as a boat's claims reach (claims shrink with the error too).
     pub fn navigable_margin(&self) -> f64 {
-        self.shore_margin() + self.cfg.shore_k * self.cfg.plan_accuracy_m.max(0.0)
+        self.navigable_margin_with(&self.cfg)
     }
 
-    /// [`water_left`] for this mission as planned (nothing to check on a
-    /// rectangle or without position error).
-    pub fn check_water_left(&self) -> Result<(), String> {
-        if self.water.is_none() || self.cfg.plan_accuracy_m <= 0.0 {
-            return Ok(());
-        }
-        match self.area().water_map() {
-            Some(w) => water_left(w, self.cfg.plan_accuracy_m, self.navigable_margin()),
-            None => Ok(()),
-        }
+    /// [`Self::navigable_margin`] were the mission planned with `cfg`.
+    pub fn navigable_margin_with(&self, cfg: &crate::planner::PlannerConfig) -> f64 {
+        self.shore_margin() + cfg.shore_k * cfg.plan_accuracy_m.max(0.0)
+    }
+
+    /// [`water_left`] for this mission planned over `area` (its
+    /// [`Self::area`]; nothing to check on a rectangle or without position
+    /// error).
+    pub fn check_water_left(&self, area: &crate::planner::grid::Area) -> Result<(), String> {
+        check_water_left(area, self.cfg.plan_accuracy_m, self.navigable_margin())
     }
 }
 
@@ -350,4 +350,17 @@ pub fn water_left(
         ));
     }
     Ok(())
+}
+
+/// [`water_left`] of `area` when it has a shore and the plan allows for
+/// position error (`accuracy_m` > 0).
+pub fn check_water_left(
+    area: &crate::planner::grid::Area,
+    accuracy_m: f64,
+    margin_m: f64,
+) -> Result<(), String> {
+    match area.water_map() {
+        Some(w) if accuracy_m > 0.0 => water_left(w, accuracy_m, margin_m),
+        _ => Ok(()),
+    }
 }

@@ -135,6 +135,11 @@ impl WaterMap {
         self.water_cells - self.seeable.count_ones()
     }
 
+    /// [`Self::unreachable_cells`] as an area, m².
+    pub fn unreachable_m2(&self) -> f64 {
+        self.unreachable_cells() as f64 * self.geom.cell * self.geom.cell
+    }
+
     pub fn navigable_cells(&self) -> usize {
         self.navigable.count_ones()
     }

@@ -101,7 +101,7 @@ impl<E: MapEngine> Strategy<E> for Lawnmower {
 
     fn target(&self, i: usize, slot: &Slot, _: Option<Guidance>) -> Option<[f64; 2]> {
         if self.mop.is_some() && Self::swept(&self.sweeps, i) {
-            return (slot.seen && !slot.holding).then_some([slot.target.x, slot.target.y]);
+            return slot.shown_target();
         }
         self.sweeps[i].as_ref().map(|w| {
             let p = self.swap(w.waypoint());

@@ -140,7 +140,7 @@ pub(crate) trait Strategy<E: MapEngine>: Send + Sync {
     /// Boat `i`'s target as viewers see it (`last`: its last guidance).
     fn target(&self, i: usize, slot: &Slot, last: Option<Guidance>) -> Option<[f64; 2]> {
         let _ = (i, last);
-        (slot.seen && !slot.holding).then_some([slot.target.x, slot.target.y])
+        slot.shown_target()
     }
 
     /// With one map for all: another boat's new cells count as a merge
@@ -199,6 +199,12 @@ pub(crate) struct Slot {
 const DECEL_SMOOTH_S: f64 = 0.3;
 
 impl Slot {
+    /// The target as viewers see it: none before the boat is seen or
+    /// while it holds.
+    pub fn shown_target(&self) -> Option<[f64; 2]> {
+        (self.seen && !self.holding).then_some([self.target.x, self.target.y])
+    }
+
     /// The boat's yaw rate (a heading difference over the tick) and how
     /// fast it is slowing, from this tick's observation (none: forgotten).
     pub fn observe_motion(&mut self, o: Option<&Observation>, dt: f64, surge_tau: f64) {
