@@ -139,16 +139,27 @@ fn way_out(v: &Vessel, s: &ShoreReq<'_>, tau: f64) -> f64 {
     let h0 = v.state.heading;
     let dt = v.params().control_dt;
     let mut best = f64::NEG_INFINITY;
+    let drifting = s.shore.drift.norm_squared() > 0.0;
     for side in [1.0, -1.0] {
         let mut w = *v;
         let mut worst = f64::INFINITY;
-        for k in 1..=100 {
-            w.step(h0 + side * 0.6 * PI, 0.5 * w.params().u_max);
+        let mut last = f64::INFINITY;
+        for k in 1..=160 {
+            // a quarter turn, and in a drift on until the boat gains water
+            // (a boat that has turned across a current setting onto the
+            // shore is still carried in)
+            let turned = side * wrap_angle(w.state.heading - h0);
+            let h = if turned >= FRAC_PI_2 { PI } else { 0.6 * PI };
+            w.step(h0 + side * h, 0.5 * w.params().u_max);
             let p = Vec2::new(w.state.x, w.state.y) + s.shore.drift * (tau + k as f64 * dt);
-            worst = worst.min((s.shore.distance)(p) - s.keep);
-            if worst <= best || side * wrap_angle(w.state.heading - h0) >= FRAC_PI_2 {
+            let d = (s.shore.distance)(p);
+            worst = worst.min(d - s.keep);
+            let turned = side * wrap_angle(w.state.heading - h0);
+            let out = turned >= FRAC_PI_2 && (!drifting || d > last || turned >= 0.95 * PI);
+            if worst <= best || out {
                 break;
             }
+            last = d;
         }
         best = best.max(worst);
     }

@@ -47,3 +47,34 @@ fn the_lawnmower_finishes_on_real_water() {
     );
     assert!(t < 200.0, "{t:.0} s");
 }
+
+/// Issue 31, part 2: in the concave bay with a 0.2 m/s current setting
+/// north-east, gusts and a boat lost at 30 s, `cells` boats stopped near
+/// a corner drifted in for good: 11.7, 6.3, 8.4 and 20.1 m ashore in
+/// these seeds. The way out the filter keeps after every stop was a
+/// quarter turn, after which a boat across the current is still carried
+/// onto the shore; it now turns on until the boat gains water.
+#[test]
+fn boats_in_a_current_keep_a_way_out_that_gains_water() {
+    let (cfg, w) =
+        Water::upload(include_bytes!("../../tests/fixtures/concave-bay.geojson")).unwrap();
+    // (`--current 0.2@37 --gusts 0.2 --lose 2@30`)
+    let to = 37f64.to_radians();
+    for seed in [3, 7, 15, 19] {
+        let mut s = RunSpec::new(Method::Cells, seed, 4, cfg.clone());
+        s.water = Some(w.clone());
+        s.world = crate::simulate::World {
+            current: (0.2 * to.sin(), 0.2 * to.cos()),
+            gust_mps: 0.2,
+            lost: Some((1, 30.0)),
+        };
+        let (r, _) = run(&s).unwrap();
+        let ashore = r.outside_water.map_or(0.0, |o| o.max_m);
+        assert!(
+            r.completed,
+            "seed {seed}: {:.1} %",
+            r.final_coverage * 100.0
+        );
+        assert!(ashore < 1.0, "seed {seed}: {ashore:.2} m ashore");
+    }
+}
