@@ -41,7 +41,7 @@ pub use frame::RxCounters;
 use frame::encode_v2;
 use routes::Route;
 use signing::Signer;
-pub use signing::{Rejection, SigningConfig, SigningCounters, SigningKey};
+pub use signing::{Passed, Rejection, SigningConfig, SigningCounters, SigningKey};
 use tasks::{heartbeat_task, timeout_task};
 use tlog::TlogWriter;
 

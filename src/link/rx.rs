@@ -12,7 +12,7 @@ use mavlink::dialects::ardupilotmega::MavMessage;
 use super::fence;
 use super::frame::{self, RawFrame, RxCounters, decode};
 use super::routes::{Heard, hear};
-use super::signing::Signer;
+use super::signing::{Passed, Signer};
 use super::tlog::TlogWriter;
 use super::{Inner, Link, LinkEvent, State, lock, reports};
 
@@ -34,7 +34,14 @@ struct Rx<'a> {
 impl Rx<'_> {
     fn frame(&mut self, raw: RawFrame) {
         let sys = raw.header.system_id as u8;
-        if !self.verify(&raw, sys) || sys == self.inner.cfg.system_id || !self.route(sys) {
+        // (an unsigned radio's RADIO_STATUS on a signed link is counted by
+        // the signer and goes no further: its system id is anyone's claim)
+        if !matches!(
+            self.verify(&raw, sys),
+            Some(Passed::Signed | Passed::Unsigned)
+        ) || sys == self.inner.cfg.system_id
+            || !self.route(sys)
+        {
             return;
         }
         self.record(sys, raw.bytes);
@@ -51,10 +58,13 @@ impl Rx<'_> {
         self.match_ack(sys, &f.message);
     }
 
-    /// A signed endpoint takes only well-signed frames (rate-limited reports).
-    fn verify(&mut self, raw: &RawFrame, sys: u8) -> bool {
-        let Some(Err(why)) = self.signer.as_mut().map(|s| s.check(raw)) else {
-            return true;
+    /// A signed endpoint takes only well-signed frames (rate-limited
+    /// reports); what passed, or `None`. An unsigned endpoint passes all.
+    fn verify(&mut self, raw: &RawFrame, sys: u8) -> Option<Passed> {
+        let why = match self.signer.as_mut().map(|s| s.check(raw)) {
+            None => return Some(Passed::Unsigned),
+            Some(Ok(p)) => return Some(p),
+            Some(Err(why)) => why,
         };
         let address = self.address.clone();
         if self.reports().admit(why.as_str(), sys, &address) {
@@ -65,7 +75,7 @@ impl Rx<'_> {
                 reason: why,
             });
         }
-        false
+        None
     }
 
     fn reports(&mut self) -> &mut reports::Reports {

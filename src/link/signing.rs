@@ -7,8 +7,11 @@
 //!
 //! One [`Signer`] per signed endpoint: it signs what we send and checks what
 //! arrives. On a signed link an unsigned frame (MAVLink 1 included) is
-//! dropped unless `allow_unsigned` (RADIO_STATUS excepted, as ArduPilot and
-//! MAVProxy do: a telemetry radio cannot sign). A correctly signed frame is
+//! dropped unless `allow_unsigned`. RADIO_STATUS from a telemetry radio's
+//! own component id is excepted, as ArduPilot and MAVProxy except it (a
+//! radio cannot sign), but only as radio statistics: it is counted apart
+//! ([`Passed::Radio`]) and never creates, refreshes or moves a boat's
+//! route, nor reaches the fleet or the tlog. A correctly signed frame is
 //! still dropped when its timestamp is not newer than the last one from the
 //! same (link id, system, component) stream, or when it opens a new stream
 //! more than a minute behind our timestamp. Our timestamp never goes
@@ -37,6 +40,9 @@ const ONE_MINUTE: u64 = 6_000_000;
 /// How often the state is written while the link runs, in timestamp units.
 pub const SAVE_EVERY: u64 = 10 * 100_000;
 const RADIO_STATUS_ID: u32 = 109;
+/// MAV_COMP_ID_TELEMETRY_RADIO: the component id SiK radios (and mLRS)
+/// send their RADIO_STATUS as.
+pub const RADIO_COMPONENT_ID: u8 = 68;
 
 /// A 32-byte secret. Never printed.
 #[derive(Clone, PartialEq, Eq)]
@@ -128,8 +134,11 @@ pub struct SigningCounters {
     pub signed_out: u64,
     /// Unsigned frames dropped on a signed link.
     pub unsigned_dropped: u64,
-    /// Unsigned frames let through (RADIO_STATUS, or `allow_unsigned`).
+    /// Unsigned frames let through (`allow_unsigned`).
     pub unsigned_accepted: u64,
+    /// Unsigned RADIO_STATUS from a radio: radio statistics only, never a
+    /// boat's frame.
+    pub radio_unsigned: u64,
     /// Signature did not match the key.
     pub bad_signature: u64,
     /// Timestamp not newer than its stream's last one.
@@ -144,6 +153,7 @@ impl SigningCounters {
         self.signed_out += o.signed_out;
         self.unsigned_dropped += o.unsigned_dropped;
         self.unsigned_accepted += o.unsigned_accepted;
+        self.radio_unsigned += o.radio_unsigned;
         self.bad_signature += o.bad_signature;
         self.replayed += o.replayed;
         self.stale += o.stale;
@@ -152,6 +162,18 @@ impl SigningCounters {
     pub fn dropped(&self) -> u64 {
         self.unsigned_dropped + self.bad_signature + self.replayed + self.stale
     }
+}
+
+/// What an incoming frame that passed is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Passed {
+    /// Well signed.
+    Signed,
+    /// Unsigned, on a link that allows it (`allow_unsigned`).
+    Unsigned,
+    /// An unsigned RADIO_STATUS from a radio's own component: radio
+    /// statistics, not a frame of the boat whose system id it carries.
+    Radio,
 }
 
 /// Why an incoming frame was refused.
@@ -278,11 +300,15 @@ impl Signer {
     }
 
     /// Checks one incoming frame.
-    pub fn check(&mut self, raw: &RawFrame) -> Result<(), Rejection> {
+    pub fn check(&mut self, raw: &RawFrame) -> Result<Passed, Rejection> {
         if !raw.signed {
-            if self.cfg.allow_unsigned || raw.msgid == RADIO_STATUS_ID {
+            if self.cfg.allow_unsigned {
                 self.counters.unsigned_accepted += 1;
-                return Ok(());
+                return Ok(Passed::Unsigned);
+            }
+            if raw.msgid == RADIO_STATUS_ID && raw.header.component_id == RADIO_COMPONENT_ID {
+                self.counters.radio_unsigned += 1;
+                return Ok(Passed::Radio);
             }
             self.counters.unsigned_dropped += 1;
             return Err(Rejection::Unsigned);
@@ -315,7 +341,7 @@ impl Signer {
         self.streams.insert(key, ts);
         self.timestamp = self.timestamp.max(ts);
         self.counters.accepted += 1;
-        Ok(())
+        Ok(Passed::Signed)
     }
 
     /// Whether the state has moved on enough since the last save to write it.

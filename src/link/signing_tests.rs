@@ -18,7 +18,7 @@ fn key() -> SigningKey {
     SigningKey::from_passphrase("harbour")
 }
 
-fn check(s: &mut Signer, bytes: &[u8]) -> Vec<Result<(), Rejection>> {
+fn check(s: &mut Signer, bytes: &[u8]) -> Vec<Result<Passed, Rejection>> {
     let mut out = Vec::new();
     let mut c = RxCounters::default();
     for_each_raw(bytes, &mut c, |raw| out.push(s.check(&raw)));
@@ -57,13 +57,13 @@ fn signed_frames_pass_and_everything_else_is_refused() {
     let mut f = hb_frame(3, 0);
     tx.sign(&mut f);
     assert_eq!(f.len(), hb_frame(3, 0).len() + 13);
-    assert_eq!(check(&mut rx, &f), vec![Ok(())]);
+    assert_eq!(check(&mut rx, &f), vec![Ok(Passed::Signed)]);
     // the same frame again: replay
     assert_eq!(check(&mut rx, &f), vec![Err(Rejection::Replayed)]);
     // a newer one passes
     let mut g = hb_frame(3, 1);
     tx.sign(&mut g);
-    assert_eq!(check(&mut rx, &g), vec![Ok(())]);
+    assert_eq!(check(&mut rx, &g), vec![Ok(Passed::Signed)]);
     // unsigned: dropped
     assert_eq!(
         check(&mut rx, &hb_frame(3, 2)),
@@ -108,7 +108,7 @@ fn a_new_stream_more_than_a_minute_old_is_stale_and_radio_status_may_be_unsigned
     let sig = signature(&key(), &g[..end + 9]);
     g.extend_from_slice(&sig);
     assert_eq!(check(&mut rx, &g), vec![Err(Rejection::Stale)]);
-    assert_eq!(check(&mut rx, &f), vec![Ok(())]);
+    assert_eq!(check(&mut rx, &f), vec![Ok(Passed::Signed)]);
     let radio = encode_v2(
         MavHeader {
             system_id: 51,
@@ -117,11 +117,23 @@ fn a_new_stream_more_than_a_minute_old_is_stale_and_radio_status_may_be_unsigned
         },
         &MavMessage::RADIO_STATUS(RADIO_STATUS_DATA::default()),
     );
-    assert_eq!(check(&mut rx, &radio), vec![Ok(())]);
+    assert_eq!(check(&mut rx, &radio), vec![Ok(Passed::Radio)]);
+    assert_eq!(rx.counters().radio_unsigned, 1);
+    // a RADIO_STATUS from a boat's own component is the boat's frame: signed
+    // or dropped (issue 32: a stranger's unsigned one held a boat's route)
+    let posing = encode_v2(
+        MavHeader {
+            system_id: 7,
+            component_id: 1,
+            sequence: 0,
+        },
+        &MavMessage::RADIO_STATUS(RADIO_STATUS_DATA::default()),
+    );
+    assert_eq!(check(&mut rx, &posing), vec![Err(Rejection::Unsigned)]);
     let mut lax = SigningConfig::new(key());
     lax.allow_unsigned = true;
     let mut lax = Signer::new(lax).unwrap();
-    assert_eq!(check(&mut lax, &hb_frame(1, 0)), vec![Ok(())]);
+    assert_eq!(check(&mut lax, &hb_frame(1, 0)), vec![Ok(Passed::Unsigned)]);
     assert_eq!(lax.counters().unsigned_accepted, 1);
 }
 
@@ -136,7 +148,7 @@ fn timestamps_survive_a_restart_and_never_go_back() {
     let mut f = hb_frame(9, 0);
     tx.sign(&mut f);
     let mut a = Signer::new(cfg.clone()).unwrap();
-    assert_eq!(check(&mut a, &f), vec![Ok(())]);
+    assert_eq!(check(&mut a, &f), vec![Ok(Passed::Signed)]);
     let seen = a.timestamp();
     assert!(seen >= clock_timestamp() + 49 * ONE_MINUTE);
     assert!(a.save_due());
