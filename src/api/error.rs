@@ -77,6 +77,27 @@ impl ApiError {
     }
 }
 
+impl ApiError {
+    /// A request the server failed on its own account (a panic in its
+    /// handler or its heavy work): a 500 that says so and nothing of why —
+    /// `what`, the panic's text, is logged with the request's span, never
+    /// sent (it names our code, and may quote the upload).
+    pub fn failed_inside(what: &str) -> Self {
+        tracing::error!(panic = %what, "a request failed inside the server");
+        ApiError::internal("the server failed on this request; the reason is in its log")
+    }
+
+    /// [`Self::failed_inside`] for a caught panic's payload.
+    pub fn from_panic(payload: &(dyn std::any::Any + Send)) -> Self {
+        let what = payload
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .or_else(|| payload.downcast_ref::<&str>().copied())
+            .unwrap_or("(no message)");
+        ApiError::failed_inside(what)
+    }
+}
+
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
         (self.status, Json(self.body())).into_response()

@@ -106,8 +106,9 @@ impl Heavy {
         let input = prep.await?;
         let out = tokio::task::spawn_blocking(move || work(input))
             .await
-            .map_err(|e| {
-                ApiError::new(StatusCode::INTERNAL_SERVER_ERROR, "internal", e.to_string())
+            .map_err(|e| match e.try_into_panic() {
+                Ok(payload) => ApiError::from_panic(payload.as_ref()),
+                Err(e) => ApiError::failed_inside(&e.to_string()),
             })??;
         let out = Arc::new(out);
         if let Some(k) = key {
@@ -155,5 +156,29 @@ mod tests {
         }
         // 6 uncached runs + the keyed one once
         assert_eq!(runs.load(Ordering::SeqCst), 7);
+    }
+
+    /// Issue 32: an upload whose work panicked answered 500 with the
+    /// panic's text ("index out of bounds … upload.rs"): it says only that
+    /// the server failed, and the slot is free again.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn work_that_panics_is_a_500_without_its_text() {
+        let h = Heavy::default();
+        let e = h
+            .run(None, async { Ok(()) }, |_| -> Result<(), ApiError> {
+                let v: Vec<u8> = Vec::new();
+                let _ = v[std::hint::black_box(3)];
+                Ok(())
+            })
+            .await
+            .unwrap_err();
+        assert_eq!(e.status, StatusCode::INTERNAL_SERVER_ERROR);
+        let body = serde_json::to_string(&e.body()).unwrap();
+        assert!(
+            !body.contains("index out of bounds") && !body.contains("panic"),
+            "{body}"
+        );
+        let ok = h.run(None, async { Ok(()) }, |_| Ok(1)).await.unwrap();
+        assert_eq!(*ok, 1);
     }
 }

@@ -236,6 +236,12 @@ pub fn router(state: AppState) -> Router {
             state.clone(),
             guard::headers,
         ))
+        // a handler's panic is a 500 without its text (logged in the span)
+        .layer(tower_http::catch_panic::CatchPanicLayer::custom(
+            |payload: Box<dyn std::any::Any + Send>| {
+                error::ApiError::from_panic(payload.as_ref()).into_response()
+            },
+        ))
         // a span per request (method, path) at info: the lines a handler
         // logs carry it, and JSON logs name the request
         .layer(

@@ -11,46 +11,46 @@ use serde_json::Value;
 use super::SpecError;
 
 /// One polygon found in an upload: where it is, its rings (outer first,
-/// `[lon, lat]` as given), and the properties of its feature.
-#[derive(Clone, Debug)]
-pub struct Found {
+/// `[lon, lat]` as given; never none), and the properties of its feature —
+/// borrowed from the upload, so that a file of many parts costs a few words
+/// a part, not a copy of its properties each (a 962 KB Feature of 150 000
+/// empty parts and 500 KB of properties asked for 75 GB).
+#[derive(Clone, Copy, Debug)]
+pub struct Found<'a> {
     pub feature: usize,
     pub part: usize,
-    pub rings: Vec<Value>,
-    pub properties: Option<Value>,
+    pub rings: &'a [Value],
+    pub properties: Option<&'a Value>,
 }
 
-/// The polygons of a GeoJSON object, and the other geometry types seen.
-fn polygons(
-    v: &Value,
+/// The polygons of a GeoJSON object, and the other geometry types seen
+/// (an empty Polygon among them: it has no outline to be an area).
+fn polygons<'a>(
+    v: &'a Value,
     feature: usize,
-    props: Option<&Value>,
-    out: &mut Vec<Found>,
+    props: Option<&'a Value>,
+    out: &mut Vec<Found<'a>>,
     other: &mut Vec<String>,
 ) {
     let kind = v.get("type").and_then(Value::as_str).unwrap_or("(no type)");
-    let coords = || v.get("coordinates").and_then(Value::as_array);
+    let mut found = |part: usize, rings: &'a Value, what: &str| match rings.as_array() {
+        Some(rings) if !rings.is_empty() => out.push(Found {
+            feature,
+            part,
+            rings,
+            properties: props,
+        }),
+        _ => other.push(format!("empty {what}")),
+    };
     match kind {
-        "Polygon" => {
-            if let Some(rings) = coords() {
-                out.push(Found {
-                    feature,
-                    part: 0,
-                    rings: rings.clone(),
-                    properties: props.cloned(),
-                });
-            }
-        }
+        "Polygon" => match v.get("coordinates") {
+            Some(rings) => found(0, rings, "Polygon"),
+            None => other.push("Polygon without coordinates".into()),
+        },
         "MultiPolygon" => {
-            for (part, p) in coords().into_iter().flatten().enumerate() {
-                if let Some(rings) = p.as_array() {
-                    out.push(Found {
-                        feature,
-                        part,
-                        rings: rings.clone(),
-                        properties: props.cloned(),
-                    });
-                }
+            let parts = v.get("coordinates").and_then(Value::as_array);
+            for (part, p) in parts.into_iter().flatten().enumerate() {
+                found(part, p, "MultiPolygon part");
             }
         }
         "GeometryCollection" => {
@@ -132,6 +132,9 @@ pub fn check_crs(v: &Value) -> Result<(), SpecError> {
     ))
 }
 
+/// How many of an upload's polygons an error lists.
+const LISTED: usize = 12;
+
 /// The one polygon of a GeoJSON upload a mission can take (its holes are
 /// islands): the only one, or the one `feature` / `part` choose. Refused,
 /// naming what was found: none, several without a choice, a choice that is
@@ -140,7 +143,7 @@ pub fn choose_geojson(
     v: &Value,
     feature: Option<usize>,
     part: Option<usize>,
-) -> Result<Found, SpecError> {
+) -> Result<Found<'_>, SpecError> {
     let (mut found, mut other) = (Vec::new(), Vec::new());
     polygons(v, 0, None, &mut found, &mut other);
     if found.is_empty() {
@@ -158,15 +161,21 @@ pub fn choose_geojson(
         .iter()
         .filter(|f| feature.is_none_or(|k| f.feature == k) && part.is_none_or(|k| f.part == k))
         .collect();
+    // (the first few: an upload may hold a hundred thousand)
     let listing = || {
-        found
+        let mut l = found
             .iter()
+            .take(LISTED)
             .map(|f| format!("feature {} part {}", f.feature, f.part))
             .collect::<Vec<_>>()
-            .join(", ")
+            .join(", ");
+        if found.len() > LISTED {
+            l.push_str(&format!(", … ({} in all)", found.len()));
+        }
+        l
     };
     let one = match picked.as_slice() {
-        [one] => (*one).clone(),
+        [one] => **one,
         [] => {
             return Err(SpecError::new(
                 "feature",
