@@ -184,3 +184,92 @@ async fn missions_count(http: std::net::SocketAddr) -> usize {
     assert_eq!(r.status, 200);
     r.json().as_array().unwrap().len()
 }
+
+/// §4: 64 TCP connections that never sent a byte locked every later boat
+/// or radio bridge out of a `tcpin` endpoint ("too many clients; refused")
+/// for good. A client that sends no frame the link takes within
+/// `TCP_FIRST_FRAME` (5 s) is dropped, a full endpoint drops its idlest
+/// client for a new one, and one address holds at most
+/// `MAX_TCP_CLIENTS_PER_IP` (8): a boat that reconnects, as bridges do, is in
+/// within seconds, and it stays.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn idle_tcp_clients_cannot_lock_a_tcpin_endpoint() {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    use usv_gcs::link::{
+        EndpointConfig, Link, LinkConfig, MAX_TCP_CLIENTS, MAX_TCP_CLIENTS_PER_IP, TCP_FIRST_FRAME,
+        rover,
+    };
+    let link = Link::start(LinkConfig {
+        endpoints: vec![EndpointConfig::TcpIn("127.0.0.1:0".parse().unwrap())],
+        request_streams: false,
+        ..Default::default()
+    })
+    .await
+    .unwrap();
+    let addr = link.local_addrs()[0].unwrap();
+    // every slot taken by silent clients, from as many loopback addresses
+    let mut idle = Vec::new();
+    for k in 0..MAX_TCP_CLIENTS {
+        let ip = format!("127.0.0.{}", 2 + k / MAX_TCP_CLIENTS_PER_IP);
+        let s = tokio::net::TcpSocket::new_v4().unwrap();
+        s.bind(format!("{ip}:0").parse().unwrap()).unwrap();
+        idle.push(s.connect(addr).await.unwrap());
+    }
+    // one more from an address that has its share: closed at once
+    let s = tokio::net::TcpSocket::new_v4().unwrap();
+    s.bind("127.0.0.2:0".parse().unwrap()).unwrap();
+    let mut extra = s.connect(addr).await.unwrap();
+    let mut b = [0u8; 16];
+    let n = tokio::time::timeout(Duration::from_secs(5), extra.read(&mut b)).await;
+    assert!(matches!(n, Ok(Ok(0)) | Ok(Err(_))), "{n:?}");
+    // a boat that reconnects until it is served
+    let t0 = Instant::now();
+    let hb = encode_v2(
+        MavHeader {
+            system_id: 3,
+            component_id: 1,
+            sequence: 0,
+        },
+        &boat_heartbeat(rover::MANUAL),
+    );
+    let mut boat = None;
+    while boat.is_none() {
+        assert!(
+            t0.elapsed() < TCP_FIRST_FRAME * 4,
+            "the boat was never let in"
+        );
+        let mut c = tokio::net::TcpStream::connect(addr).await.unwrap();
+        let _ = c.write_all(&hb).await;
+        let deadline = Instant::now() + Duration::from_millis(500);
+        while Instant::now() < deadline && link.vehicle(3).is_none() {
+            tokio::time::sleep(Duration::from_millis(25)).await;
+        }
+        if link.vehicle(3).is_some() {
+            boat = Some(c);
+        }
+    }
+    println!("the boat was in after {:.1} s", t0.elapsed().as_secs_f64());
+    // the silent ones are gone
+    for mut c in idle {
+        let n = tokio::time::timeout(TCP_FIRST_FRAME * 2, c.read(&mut b)).await;
+        assert!(
+            matches!(n, Ok(Ok(0)) | Ok(Err(_))),
+            "an idle client is still served: {n:?}"
+        );
+    }
+    // the boat, sending, is still served after the first-frame deadline
+    let mut boat = boat.unwrap();
+    let until = Instant::now() + TCP_FIRST_FRAME + Duration::from_secs(2);
+    while Instant::now() < until {
+        boat.write_all(&hb).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(500)).await;
+    }
+    let sent = link.stats().tx_frames;
+    link.send(3, &boat_heartbeat(rover::MANUAL)).unwrap();
+    let n = tokio::time::timeout(Duration::from_secs(5), boat.read(&mut b)).await;
+    assert!(
+        matches!(n, Ok(Ok(k)) if k > 0),
+        "the boat's connection: {n:?} (sent {sent})"
+    );
+    link.shutdown();
+}

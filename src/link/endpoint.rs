@@ -18,6 +18,15 @@ use super::{EndpointConfig, EndpointHandle, Inner, Target, Tx};
 
 /// Most TCP clients a `tcpin` endpoint serves at once.
 pub const MAX_TCP_CLIENTS: usize = 64;
+/// Most of them from one IP address (mavlink-router or a radio bridge
+/// opens one or two).
+pub const MAX_TCP_CLIENTS_PER_IP: usize = 8;
+/// A TCP client that sends no frame the link takes within this long of
+/// connecting is dropped (64 silent connections held every slot for good).
+pub const TCP_FIRST_FRAME: Duration = Duration::from_secs(5);
+/// A full endpoint makes room for a new client by dropping the one longest
+/// without a frame the link took, if that is longer than this.
+pub const TCP_IDLE: Duration = Duration::from_secs(10);
 /// How often a `udpout` peer's name is resolved again.
 const RESOLVE_EVERY: Duration = Duration::from_secs(10);
 /// The receive buffer asked for a UDP endpoint, bytes: one socket serves
@@ -48,23 +57,118 @@ fn udp_bind(addr: SocketAddr) -> std::io::Result<UdpSocket> {
     UdpSocket::from_std(s.into())
 }
 
+/// One client of a TCP server endpoint.
+struct Client {
+    /// Its own number (an address may come back on a new connection).
+    id: u64,
+    tx: mpsc::UnboundedSender<Vec<u8>>,
+    guard: Arc<Guard>,
+}
+
+/// What a TCP client's task and the endpoint share: when it last sent a
+/// frame the link took, and the endpoint's word that it must go.
+pub(crate) struct Guard {
+    heard: Mutex<Option<std::time::Instant>>,
+    since: std::time::Instant,
+    go: tokio::sync::Notify,
+}
+
+impl Guard {
+    fn new() -> Guard {
+        Guard {
+            heard: Mutex::new(None),
+            since: std::time::Instant::now(),
+            go: tokio::sync::Notify::new(),
+        }
+    }
+
+    fn heard_now(&self) {
+        *self.heard.lock().unwrap_or_else(|p| p.into_inner()) = Some(std::time::Instant::now());
+    }
+
+    /// When it last sent a frame the link took, or connected.
+    fn last(&self) -> std::time::Instant {
+        self.heard
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .unwrap_or(self.since)
+    }
+
+    fn heard_any(&self) -> bool {
+        self.heard
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .is_some()
+    }
+}
+
 /// The clients of a TCP server endpoint, by address.
 #[derive(Clone, Default)]
-pub(crate) struct Clients(Arc<Mutex<HashMap<SocketAddr, mpsc::UnboundedSender<Vec<u8>>>>>);
+pub(crate) struct Clients(Arc<Mutex<HashMap<SocketAddr, Client>>>);
 
 impl Clients {
-    fn lock(
-        &self,
-    ) -> std::sync::MutexGuard<'_, HashMap<SocketAddr, mpsc::UnboundedSender<Vec<u8>>>> {
+    fn lock(&self) -> std::sync::MutexGuard<'_, HashMap<SocketAddr, Client>> {
         self.0.lock().unwrap_or_else(|p| p.into_inner())
     }
 
     pub(crate) fn send(&self, to: SocketAddr, bytes: &[u8]) -> std::io::Result<()> {
         match self.lock().get(&to) {
-            Some(tx) => tx
-                .send(bytes.to_vec())
-                .map_err(|_| std::io::Error::other("TCP client gone")),
+            Some(c) => {
+                c.tx.send(bytes.to_vec())
+                    .map_err(|_| std::io::Error::other("TCP client gone"))
+            }
             None => Err(std::io::Error::other("no such TCP client")),
+        }
+    }
+
+    /// Whether a client from `addr` may be served now, making room if it
+    /// must: refused beyond [`MAX_TCP_CLIENTS_PER_IP`] from its address;
+    /// on a full endpoint the client longest without a frame the link took
+    /// is dropped if that is longer than [`TCP_IDLE`], else the new one is
+    /// refused. Why, when refused.
+    fn admit(&self, addr: SocketAddr) -> Result<(), &'static str> {
+        let mut map = self.lock();
+        if map.keys().filter(|a| a.ip() == addr.ip()).count() >= MAX_TCP_CLIENTS_PER_IP {
+            return Err("too many clients from this address");
+        }
+        if map.len() < MAX_TCP_CLIENTS {
+            return Ok(());
+        }
+        let idlest = map
+            .iter()
+            .map(|(a, c)| (c.guard.last(), *a))
+            .min()
+            .filter(|(last, _)| last.elapsed() >= TCP_IDLE);
+        match idlest {
+            Some((_, a)) => {
+                if let Some(c) = map.remove(&a) {
+                    tracing::warn!(address = %a, "TCP endpoint full: dropped the client longest without a frame");
+                    c.guard.go.notify_one();
+                }
+                Ok(())
+            }
+            None => Err("too many clients"),
+        }
+    }
+
+    /// Takes a client in; its number.
+    fn insert(
+        &self,
+        addr: SocketAddr,
+        tx: mpsc::UnboundedSender<Vec<u8>>,
+        guard: Arc<Guard>,
+    ) -> u64 {
+        static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
+        let id = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        self.lock().insert(addr, Client { id, tx, guard });
+        id
+    }
+
+    /// Lets client `id` go (not a later one at the same address).
+    fn remove(&self, addr: SocketAddr, id: u64) {
+        let mut map = self.lock();
+        if map.get(&addr).is_some_and(|c| c.id == id) {
+            map.remove(&addr);
         }
     }
 }
@@ -179,22 +283,42 @@ async fn serve_stream<S: AsyncRead + AsyncWrite + Unpin>(
     from: Option<SocketAddr>,
     stream: S,
     outgoing: &mut mpsc::UnboundedReceiver<Vec<u8>>,
+    guard: Option<&Guard>,
 ) -> bool {
     let (mut r, mut w) = tokio::io::split(stream);
     let mut buf = vec![0u8; 16_384];
     let mut pending: Vec<u8> = Vec::new();
+    // a TCP server's client: its first frame by a deadline, and gone when
+    // the endpoint makes room
+    let first_by = tokio::time::sleep(TCP_FIRST_FRAME);
+    tokio::pin!(first_by);
+    let go = async {
+        match guard {
+            Some(g) => g.go.notified().await,
+            None => std::future::pending().await,
+        }
+    };
+    tokio::pin!(go);
     loop {
         tokio::select! {
             read = r.read(&mut buf) => {
                 let n = match read { Ok(0) | Err(_) => return true, Ok(n) => n };
                 let Some(i) = inner.upgrade() else { return false };
                 pending.extend_from_slice(&buf[..n]);
-                let used = i.handle_bytes(idx, from, &pending, true);
+                let (used, accepted) = i.handle_bytes(idx, from, &pending, true);
                 pending.drain(..used);
                 if pending.len() > 65_536 {
                     pending.clear();
                 }
+                if let (Some(g), true) = (guard, accepted > 0) {
+                    g.heard_now();
+                }
             }
+            () = &mut first_by, if guard.is_some_and(|g| !g.heard_any()) => {
+                tracing::warn!(address = ?from, "TCP client sent no MAVLink frame the link takes in {} s: dropped", TCP_FIRST_FRAME.as_secs());
+                return true;
+            }
+            () = &mut go => return true,
             out = outgoing.recv() => {
                 let Some(bytes) = out else { return false };
                 if w.write_all(&bytes).await.is_err() {
@@ -265,35 +389,48 @@ pub(crate) async fn run(inner: Weak<Inner>, idx: usize, rx: Rx) {
             };
             tracing::info!(%target, "TCP endpoint connected");
             let _ = stream.set_nodelay(true);
-            if !serve_stream(&inner, idx, None, stream, &mut outgoing).await {
+            if !serve_stream(&inner, idx, None, stream, &mut outgoing, None).await {
                 return;
             }
             tracing::warn!(%target, "TCP endpoint disconnected; reconnecting");
             tokio::time::sleep(Duration::from_millis(500)).await;
         },
-        Rx::TcpIn { listener, clients } => loop {
-            let Ok((stream, addr)) = listener.accept().await else {
-                tokio::time::sleep(Duration::from_millis(50)).await;
-                continue;
-            };
-            if inner.strong_count() == 0 {
-                return;
+        Rx::TcpIn { listener, clients } => {
+            // refusals are told at most once every 10 s (a client may
+            // reconnect in a loop), with how many there were
+            let mut refused: (Option<std::time::Instant>, u64) = (None, 0);
+            loop {
+                let Ok((stream, addr)) = listener.accept().await else {
+                    tokio::time::sleep(Duration::from_millis(50)).await;
+                    continue;
+                };
+                if inner.strong_count() == 0 {
+                    return;
+                }
+                if let Err(why) = clients.admit(addr) {
+                    refused.1 += 1;
+                    if refused
+                        .0
+                        .is_none_or(|t| t.elapsed() >= Duration::from_secs(10))
+                    {
+                        tracing::warn!(%addr, refused = refused.1, "TCP endpoint: {why}; refused");
+                        refused = (Some(std::time::Instant::now()), 0);
+                    }
+                    continue;
+                }
+                let (tx, mut rx) = mpsc::unbounded_channel();
+                let guard = Arc::new(Guard::new());
+                let id = clients.insert(addr, tx, guard.clone());
+                let (inner, clients) = (inner.clone(), clients.clone());
+                tokio::spawn(async move {
+                    tracing::info!(%addr, "TCP client connected");
+                    let _ = stream.set_nodelay(true);
+                    serve_stream(&inner, idx, Some(addr), stream, &mut rx, Some(&guard)).await;
+                    clients.remove(addr, id);
+                    tracing::info!(%addr, "TCP client left");
+                });
             }
-            if clients.lock().len() >= MAX_TCP_CLIENTS {
-                tracing::warn!(%addr, "TCP endpoint: too many clients; refused");
-                continue;
-            }
-            let (tx, mut rx) = mpsc::unbounded_channel();
-            clients.lock().insert(addr, tx);
-            let (inner, clients) = (inner.clone(), clients.clone());
-            tokio::spawn(async move {
-                tracing::info!(%addr, "TCP client connected");
-                let _ = stream.set_nodelay(true);
-                serve_stream(&inner, idx, Some(addr), stream, &mut rx).await;
-                clients.lock().remove(&addr);
-                tracing::info!(%addr, "TCP client left");
-            });
-        },
+        }
         Rx::Serial {
             path,
             baud,
@@ -303,7 +440,7 @@ pub(crate) async fn run(inner: Weak<Inner>, idx: usize, rx: Rx) {
             match tokio_serial::new(&path, baud).open_native_async() {
                 Ok(port) => {
                     tracing::info!(%path, baud, "serial endpoint open");
-                    if !serve_stream(&inner, idx, None, port, &mut outgoing).await {
+                    if !serve_stream(&inner, idx, None, port, &mut outgoing, None).await {
                         return;
                     }
                     tracing::warn!(%path, "serial endpoint closed; reopening");

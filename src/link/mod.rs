@@ -36,6 +36,7 @@ use tokio::task::JoinHandle;
 pub use ardupilot::rover;
 pub use command::{CommandError, CommandOutcome, Setpoint};
 pub use config::{EndpointConfig, EndpointSpec, LinkConfig, LinkError, Target};
+pub use endpoint::{MAX_TCP_CLIENTS, MAX_TCP_CLIENTS_PER_IP, TCP_FIRST_FRAME, TCP_IDLE};
 pub use fleet::{LinkEvent, LinkStatus, VehicleState, VehicleView};
 pub use frame::RxCounters;
 use frame::encode_v2;

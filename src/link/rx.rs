@@ -29,6 +29,8 @@ struct Rx<'a> {
     events: Vec<LinkEvent>,
     /// Boats heard for the first time.
     appeared: Vec<u8>,
+    /// Frames the link took (verified and routed).
+    accepted: usize,
 }
 
 impl Rx<'_> {
@@ -44,6 +46,7 @@ impl Rx<'_> {
         {
             return;
         }
+        self.accepted += 1;
         self.record(sys, raw.bytes);
         let mut dec = RxCounters::default();
         let Some(f) = decode(&raw, &mut dec) else {
@@ -168,22 +171,23 @@ impl Rx<'_> {
 
 impl Inner {
     /// Everything that arrives on any endpoint comes through here; returns
-    /// the bytes used (a stream keeps the rest for the next read).
+    /// the bytes used (a stream keeps the rest for the next read) and how
+    /// many frames the link took (a client that sends none is nobody's).
     pub(crate) fn handle_bytes(
         self: &Arc<Self>,
         endpoint: usize,
         from: Option<SocketAddr>,
         buf: &[u8],
         stream: bool,
-    ) -> usize {
+    ) -> (usize, usize) {
         if self.stopped.load(std::sync::atomic::Ordering::SeqCst) {
-            return buf.len();
+            return (buf.len(), 0);
         }
         let address = match from {
             Some(a) => a.to_string(),
             None => self.endpoints[endpoint].name.clone(),
         };
-        let (used, events, appeared) = {
+        let (used, accepted, events, appeared) = {
             let mut guard = lock(&self.state);
             let mut rx = Rx {
                 inner: self,
@@ -199,6 +203,7 @@ impl Inner {
                 now: Instant::now(),
                 events: Vec::new(),
                 appeared: Vec::new(),
+                accepted: 0,
             };
             let mut counts = RxCounters::default();
             let used = if stream {
@@ -208,7 +213,7 @@ impl Inner {
                 buf.len()
             };
             rx.st.stats.rx.add(&counts);
-            (used, rx.events, rx.appeared)
+            (used, rx.accepted, rx.events, rx.appeared)
         };
         for e in events {
             let _ = self.events.send(e);
@@ -223,6 +228,6 @@ impl Inner {
                 });
             }
         }
-        used
+        (used, accepted)
     }
 }
