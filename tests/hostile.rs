@@ -273,3 +273,24 @@ async fn idle_tcp_clients_cannot_lock_a_tcpin_endpoint() {
     );
     link.shutdown();
 }
+
+/// §6: `serve --sim 100000` (or `sim = 100000` in the config file) said
+/// "--boats 100000: must be 1..=250", a flag `serve` does not have.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_built_in_fleet_too_large_names_the_flag_given() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = config(dir.path().join("t.db"), "127.0.0.1:0".parse().unwrap(), K);
+    cfg.sim = 100_000;
+    let e = match App::start(cfg).await {
+        Ok(app) => {
+            app.stop().await;
+            panic!("100 000 built-in boats started");
+        }
+        Err(e) => e.to_string(),
+    };
+    assert!(
+        e.contains("--sim") && e.contains("`sim`") && e.contains("1..=250"),
+        "{e}"
+    );
+    assert!(!e.contains("--boats"), "{e}");
+}

@@ -447,6 +447,22 @@ impl MissionSpec {
         if self.name.trim().is_empty() || self.name.len() > 200 {
             return Err(SpecError::new("name", "must be 1 to 200 characters"));
         }
+        // (a name is shown in the console, the logs and exports: a CR, LF,
+        // ESC or NUL in it forged log lines, a bidirectional override would
+        // disguise it)
+        if let Some(c) = self
+            .name
+            .chars()
+            .find(|&c| c.is_control() || crate::logging::is_bidi_control(c))
+        {
+            return Err(SpecError::new(
+                "name",
+                format!(
+                    "must not contain control characters (found {})",
+                    c.escape_unicode()
+                ),
+            ));
+        }
         let mut cfg = self.planner_config()?;
         self.check_fleet()?;
         let (frame, ring, water, s0, rate) = match &self.area {

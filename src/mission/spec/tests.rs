@@ -447,3 +447,28 @@ fn projected_geojson_is_refused_and_old_plan_fences_are_taken() {
     let (dx, _) = extent(s.resolve().unwrap().ring.as_ref().unwrap());
     assert!((dx - 37.8).abs() < 1.0, "{dx}");
 }
+
+/// Issue 32: ESC, CR, LF, NUL and U+202E in a mission's name were stored
+/// and reached the text log raw (a forged `FAKE LOG LINE level=ERROR`).
+/// Such a name is refused at upload, naming the character; accents and
+/// other scripts are names like any.
+#[test]
+fn a_name_with_control_characters_is_refused() {
+    let named = |name: &str| {
+        let body = serde_json::json!({"name": name, "origin": {"lat": 22.5, "lon": 113.9},
+            "area": {"type": "rectangle"}});
+        parse_upload(body.to_string().as_bytes(), &UploadOptions::default())
+            .and_then(|s| s.resolve().map(|_| ()))
+    };
+    for bad in [
+        "\u{1b}[31mRED\u{1b}[0m",
+        "spill\r\nFAKE LOG LINE level=ERROR",
+        "a\u{0}b",
+        "harbour \u{202e}llips",
+    ] {
+        let e = named(bad).unwrap_err();
+        assert_eq!(e.field, "name", "{bad:?}: {e}");
+        assert!(e.message.contains("control characters"), "{e}");
+    }
+    named("Lac d'Annecy – nappe n°2, 港口").unwrap();
+}
