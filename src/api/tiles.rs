@@ -90,7 +90,8 @@ pub struct MapInfo {
     pub attribution: String,
     pub min_zoom: u32,
     pub max_zoom: u32,
-    /// West, south, east, north, degrees (MBTiles `bounds`), if known.
+    /// West, south, east, north, degrees (MBTiles `bounds`), if known and
+    /// a box on the Earth.
     pub bounds: Option<[f64; 4]>,
 }
 
@@ -160,10 +161,7 @@ impl Tiles {
                 .and_then(|z| z.trim().parse().ok())
                 .map_or(d, |z: u32| z.min(MAX_ZOOM))
         };
-        let bounds = meta("bounds").and_then(|b| {
-            let v: Vec<f64> = b.split(',').filter_map(|x| x.trim().parse().ok()).collect();
-            <[f64; 4]>::try_from(v).ok()
-        });
+        let bounds = meta("bounds").and_then(|b| parse_bounds(&b));
         let attribution = if attribution.is_empty() {
             meta("attribution").unwrap_or_default()
         } else {
@@ -263,6 +261,21 @@ pub async fn tile(State(s): S, Path((z, x, y)): Path<(String, String, String)>) 
     }
 }
 
+/// MBTiles `bounds` ("W,S,E,N" in degrees) if it is a box on the Earth:
+/// four finite numbers, longitudes within ±180, latitudes within ±90, west
+/// of east and south of north. Anything else is no bounds (`nan,inf,…`
+/// reached the console as `[null,null,-1e+308,null]` and its fitBounds).
+pub fn parse_bounds(b: &str) -> Option<[f64; 4]> {
+    let v: Vec<f64> = b
+        .split(',')
+        .map(|x| x.trim().parse::<f64>().ok())
+        .collect::<Option<_>>()?;
+    let [w, s, e, n] = <[f64; 4]>::try_from(v).ok()?;
+    let lon = |x: f64| x.is_finite() && (-180.0..=180.0).contains(&x);
+    let lat = |x: f64| x.is_finite() && (-90.0..=90.0).contains(&x);
+    (lon(w) && lon(e) && lat(s) && lat(n) && w < e && s < n).then_some([w, s, e, n])
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -281,5 +294,27 @@ mod tests {
             img_origin("https://{s}.tile.example.org/{z}/{x}/{y}.png").as_deref(),
             Some("https://*.tile.example.org")
         );
+    }
+
+    /// Issue 32: MBTiles `bounds = nan,inf,…` reached the console as
+    /// `[null,null,-1e+308,null]`; only a box on the Earth is bounds.
+    #[test]
+    fn bounds_are_a_box_on_the_earth_or_none() {
+        assert_eq!(
+            parse_bounds("6.1, 45.8,6.3,45.95"),
+            Some([6.1, 45.8, 6.3, 45.95])
+        );
+        for bad in [
+            "nan,inf,-1e308,NaN",
+            "6.1,45.8,inf,45.9",
+            "6.1,45.8,6.3",
+            "6.1,45.8,6.3,45.9,1",
+            "200,45.8,210,45.9",
+            "6.3,45.8,6.1,45.9",
+            "6.1,x,6.3,45.9",
+            "",
+        ] {
+            assert_eq!(parse_bounds(bad), None, "{bad}");
+        }
     }
 }
