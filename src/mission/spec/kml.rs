@@ -55,12 +55,18 @@ pub fn to_geojson(body: &[u8]) -> Result<Value, SpecError> {
     let text =
         std::str::from_utf8(body).map_err(|e| SpecError::syntax(format!("KML: not UTF-8: {e}")))?;
     let mut reader = Reader::from_str(text);
-    reader.config_mut().trim_text(true);
+    // (not trimmed: a text is split at every entity, `Lac d&apos;Annecy
+    // &amp; Port` into five events, and trimming each lost its spaces)
     let mut path: Vec<String> = Vec::new();
     let mut features = Vec::new();
     let mut current: Option<Placemark> = None;
     let (mut other, mut vertices, mut root) = (0usize, 0usize, None::<String>);
     let mut placemarks = 0usize;
+    // the whole text of the element being read in a placemark: its text,
+    // entities and CDATA (the last alone was taken: the name above became
+    // "Port", a CDATA name was ignored, coordinates split by `&#10;` lost
+    // all but their last vertices)
+    let mut text = String::new();
     loop {
         let event = reader.read_event().map_err(|e| {
             SpecError::syntax(format!(
@@ -70,6 +76,7 @@ pub fn to_geojson(body: &[u8]) -> Result<Value, SpecError> {
         })?;
         match event {
             Event::Start(s) => {
+                text.clear();
                 let tag = String::from_utf8_lossy(s.local_name().as_ref()).to_string();
                 root.get_or_insert_with(|| tag.clone());
                 match tag.as_str() {
@@ -88,23 +95,48 @@ pub fn to_geojson(body: &[u8]) -> Result<Value, SpecError> {
                 path.push(tag);
             }
             Event::End(_) => {
+                if let Some(p) = current.as_mut()
+                    && !text.trim().is_empty()
+                {
+                    vertices += on_text(p, &path, text.trim(), features.len())?;
+                    if vertices > MAX_VERTICES {
+                        return Err(SpecError::new(
+                            "area",
+                            format!("KML: more than {MAX_VERTICES} vertices"),
+                        ));
+                    }
+                }
+                text.clear();
                 if path.pop().as_deref() == Some("Placemark")
                     && let Some(p) = current.take()
                 {
                     push_feature(&mut features, p);
                 }
             }
-            Event::Text(t) => {
-                let Some(p) = current.as_mut() else { continue };
-                let text = t
-                    .decode()
-                    .map_err(|e| SpecError::syntax(format!("KML: {e}")))?;
-                vertices += on_text(p, &path, &text, features.len())?;
-                if vertices > MAX_VERTICES {
-                    return Err(SpecError::new(
-                        "area",
-                        format!("KML: more than {MAX_VERTICES} vertices"),
-                    ));
+            Event::Text(t) if current.is_some() => {
+                text.push_str(
+                    &t.decode()
+                        .map_err(|e| SpecError::syntax(format!("KML: {e}")))?,
+                );
+            }
+            Event::CData(t) if current.is_some() => {
+                text.push_str(
+                    &t.decode()
+                        .map_err(|e| SpecError::syntax(format!("KML: {e}")))?,
+                );
+            }
+            Event::GeneralRef(r) if current.is_some() => {
+                let bad = |e: &dyn std::fmt::Display| SpecError::syntax(format!("KML: {e}"));
+                match r.resolve_char_ref().map_err(|e| bad(&e))? {
+                    Some(c) => text.push(c),
+                    None => {
+                        let name = r.decode().map_err(|e| bad(&e))?;
+                        let Some(s) = quick_xml::escape::resolve_predefined_entity(&name) else {
+                            let shown: String = name.chars().take(40).collect();
+                            return Err(bad(&format!("unknown entity &{shown};")));
+                        };
+                        text.push_str(s);
+                    }
                 }
             }
             Event::Eof => break,
@@ -140,7 +172,9 @@ fn on_text(
     let leaf = path.last().map(String::as_str);
     let parent = path.iter().rev().nth(1).map(String::as_str);
     if leaf == Some("name") && parent == Some("Placemark") {
-        p.name = Some(s.trim().chars().take(200).collect());
+        // (its lines and indents one space: a name wrapped in the file)
+        let words: Vec<&str> = s.split_whitespace().collect();
+        p.name = Some(words.join(" ").chars().take(200).collect());
         return Ok(0);
     }
     if leaf != Some("coordinates") || !path.iter().any(|t| t == "Polygon") {

@@ -472,3 +472,42 @@ fn a_name_with_control_characters_is_refused() {
     }
     named("Lac d'Annecy – nappe n°2, 港口").unwrap();
 }
+
+/// Issue 32: KML text is split at every entity and CDATA, and only its
+/// last piece was read: `Lac d&apos;Annecy &amp; Port` became "Port", a
+/// CDATA name was ignored, and coordinates separated by `&#10;` were
+/// refused as "a polygon needs at least 3 distinct vertices". Each
+/// element's whole text is read.
+#[test]
+fn kml_text_is_read_whole_across_entities_and_cdata() {
+    let kml = |name: &str, sep: &str| {
+        let ring = [
+            "6.13,45.86",
+            "6.16,45.86",
+            "6.16,45.88",
+            "6.13,45.88",
+            "6.13,45.86",
+        ]
+        .join(sep);
+        format!(
+            r#"<kml xmlns="http://www.opengis.net/kml/2.2"><Document><Placemark><name>{name}</name><Polygon><outerBoundaryIs><LinearRing><coordinates>{ring}</coordinates></LinearRing></outerBoundaryIs></Polygon></Placemark></Document></kml>"#
+        )
+    };
+    let read = |body: String| parse_upload(body.as_bytes(), &UploadOptions::default());
+    let s = read(kml("Lac d&apos;Annecy &amp; Port", " ")).unwrap();
+    assert_eq!(s.name, "Lac d'Annecy & Port");
+    s.resolve().unwrap();
+    let s = read(kml("<![CDATA[Étang <nord> & sud]]>", "&#10;")).unwrap();
+    assert_eq!(s.name, "Étang <nord> & sud");
+    assert_eq!(s.resolve().unwrap().water.unwrap().outer.len(), 4);
+    // a name wrapped over lines is one line; an escape is still refused
+    let s = read(kml("Lac\n      d'Annecy", "&#x20;")).unwrap();
+    assert_eq!(s.name, "Lac d'Annecy");
+    let e = read(kml("RED&#27;[31m", " "))
+        .unwrap()
+        .resolve()
+        .unwrap_err();
+    assert_eq!(e.field, "name", "{e}");
+    let e = read(kml("&bogus;", " ")).unwrap_err().to_string();
+    assert!(e.contains("unknown entity &bogus;"), "{e}");
+}
