@@ -40,6 +40,8 @@ pub enum StoreError {
     WriterGone,
     #[error("the database takes no writes now ({0} rows wait): try again")]
     Backlog(usize),
+    #[error("{0}")]
+    Foreign(String),
 }
 
 /// How long [`Store::flush`] waits for the writer at most, s.
@@ -148,6 +150,49 @@ fn make_private(path: &Path) {
     let _ = path;
 }
 
+/// Whether the file at `path` is ours to write: missing, empty, or an
+/// SQLite database with our migrations table (or no tables at all). Read
+/// only, before anything is written: a foreign database given as `--db`
+/// got our migrations table and its file mode changed before the first
+/// migration failed on "table missions already exists".
+async fn check_ours(path: &Path) -> Result<(), StoreError> {
+    use sqlx::Connection;
+    match std::fs::metadata(path) {
+        Ok(m) if m.len() > 0 => {}
+        _ => return Ok(()),
+    }
+    let opts = SqliteConnectOptions::new().filename(path).read_only(true);
+    let mut conn = sqlx::SqliteConnection::connect_with(&opts)
+        .await
+        .map_err(|e| {
+            StoreError::Foreign(format!(
+                "{}: not a database this server can open: {e}",
+                path.display()
+            ))
+        })?;
+    let tables: Vec<String> =
+        sqlx::query_scalar("SELECT name FROM sqlite_master WHERE type = 'table'")
+            .fetch_all(&mut conn)
+            .await
+            .map_err(|e| {
+                StoreError::Foreign(format!(
+                    "{}: not a database this server can open: {e}",
+                    path.display()
+                ))
+            })?;
+    let _ = conn.close().await;
+    if tables.is_empty() || tables.iter().any(|t| t == "_sqlx_migrations") {
+        return Ok(());
+    }
+    let shown: Vec<String> = tables.iter().take(5).map(|t| format!("{t:?}")).collect();
+    Err(StoreError::Foreign(format!(
+        "{} is another program's database (tables {}{}), not a usv-gcs one: nothing was written to it; give --db a new file or one this server made",
+        path.display(),
+        shown.join(", "),
+        if tables.len() > 5 { ", …" } else { "" }
+    )))
+}
+
 /// Link events (of no mission) kept at most; older ones are pruned.
 pub const MAX_LINK_EVENTS: i64 = 100_000;
 
@@ -169,6 +214,7 @@ impl Store {
         {
             let _ = std::fs::create_dir_all(dir);
         }
+        check_ours(path).await?;
         make_private(path);
         let opts = SqliteConnectOptions::from_str("sqlite://")?
             .filename(path)

@@ -231,3 +231,50 @@ async fn two_fault_changes_at_once_both_end() {
     store.set_fault(Fault::default()).await.unwrap();
     assert!(store.insert_mission("after", "{}").await.is_ok());
 }
+
+/// Issue 32: another program's SQLite file given as `--db` got our
+/// migrations table (8 KB → 16 KB) and its mode changed before "table
+/// missions already exists". It is refused, naming its tables, and left
+/// byte for byte and mode as it was; our own database still opens.
+#[cfg(unix)]
+#[tokio::test]
+async fn a_foreign_database_is_refused_untouched() {
+    use sqlx::Connection;
+    use std::os::unix::fs::PermissionsExt;
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("their.db");
+    {
+        let opts = SqliteConnectOptions::new()
+            .filename(&path)
+            .create_if_missing(true);
+        let mut c = sqlx::SqliteConnection::connect_with(&opts).await.unwrap();
+        for q in [
+            "CREATE TABLE missions (id INTEGER PRIMARY KEY, what TEXT)",
+            "CREATE TABLE cats (name TEXT)",
+            "INSERT INTO missions (what) VALUES ('theirs')",
+        ] {
+            sqlx::query(q).execute(&mut c).await.unwrap();
+        }
+        c.close().await.unwrap();
+    }
+    std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o644)).unwrap();
+    let before = std::fs::read(&path).unwrap();
+    let e = Store::open(&path).await.err().expect("refused").to_string();
+    assert!(e.contains("another program's database") && e.contains("\"cats\""), "{e}");
+    assert_eq!(std::fs::read(&path).unwrap(), before);
+    let mode = std::fs::metadata(&path).unwrap().permissions().mode() & 0o777;
+    assert_eq!(mode, 0o644);
+    // not SQLite at all: refused, untouched
+    let junk = dir.path().join("junk.db");
+    std::fs::write(&junk, b"this is not a database, it is a shopping list\n").unwrap();
+    let before = std::fs::read(&junk).unwrap();
+    assert!(Store::open(&junk).await.is_err());
+    assert_eq!(std::fs::read(&junk).unwrap(), before);
+    // ours, closed and opened again
+    let ours = dir.path().join("ours.db");
+    let s = Store::open(&ours).await.unwrap();
+    s.insert_mission("m", "{}").await.unwrap();
+    s.flush().await.unwrap();
+    drop(s);
+    Store::open(&ours).await.unwrap();
+}
