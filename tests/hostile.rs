@@ -294,3 +294,71 @@ async fn a_built_in_fleet_too_large_names_the_flag_given() {
     );
     assert!(!e.contains("--boats"), "{e}");
 }
+
+/// §5: a boat sending ~1 900 STATUSTEXT a second (a companion computer
+/// behind mavlink-router) was an event each: 56 494 rows in 30 s, 25× the
+/// WebSocket traffic, the control loop 20× late. Each text now goes out
+/// once a window, at most ten a boat; the rest are summed up in one
+/// `suppressed` event; every one still counts for the vehicle.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_statustext_flood_is_a_few_events_and_a_summary() {
+    use mavlink::dialects::ardupilotmega::{MavSeverity, STATUSTEXT_DATA};
+    use usv_gcs::link::{EndpointConfig, Link, LinkConfig, rover};
+    let link = Link::start(LinkConfig {
+        endpoints: vec![EndpointConfig::UdpIn("127.0.0.1:0".parse().unwrap())],
+        request_streams: false,
+        ..Default::default()
+    })
+    .await
+    .unwrap();
+    let addr = link.local_addrs()[0].unwrap();
+    let mut events = link.subscribe();
+    let sock = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let header = |seq: u8| MavHeader {
+        system_id: 3,
+        component_id: 1,
+        sequence: seq,
+    };
+    sock.send_to(&encode_v2(header(0), &boat_heartbeat(rover::MANUAL)), addr)
+        .await
+        .unwrap();
+    wait_for("the boat", 5.0, || link.vehicle(3).is_some()).await;
+    const FLOOD: u64 = 1900;
+    for k in 0..FLOOD {
+        let text = if k % 2 == 0 {
+            "Bad AHRS".to_string()
+        } else {
+            format!("EKF3 lane {} switch", k % 40)
+        };
+        let msg = MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+            severity: MavSeverity::MAV_SEVERITY_WARNING,
+            text: text.as_str().into(),
+            ..Default::default()
+        });
+        sock.send_to(&encode_v2(header(k as u8), &msg), addr)
+            .await
+            .unwrap();
+        if k % 100 == 99 {
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        }
+    }
+    wait_for("every text heard", 10.0, || {
+        link.vehicle(3).is_some_and(|v| v.statustexts == FLOOD)
+    })
+    .await;
+    let (mut texts, mut held) = (0, None);
+    let deadline = Instant::now() + Duration::from_secs(15);
+    while held.is_none() && Instant::now() < deadline {
+        match tokio::time::timeout(Duration::from_millis(200), events.recv()).await {
+            Ok(Ok(LinkEvent::StatusText { .. })) => texts += 1,
+            Ok(Ok(LinkEvent::Suppressed { kind, count, .. })) if kind == "statustext" => {
+                held = Some(count)
+            }
+            _ => {}
+        }
+    }
+    println!("{FLOOD} STATUSTEXT: {texts} events, {held:?} held back");
+    assert!((1..=10).contains(&texts), "{texts} events");
+    assert_eq!(held, Some(FLOOD - texts));
+    link.shutdown();
+}

@@ -287,8 +287,14 @@ impl Link {
         f: impl std::future::Future<Output = T>,
     ) -> (T, Option<String>) {
         let mut events = self.subscribe();
+        let heard = |l: &Self| l.vehicle(sysid).map_or(0, |v| v.statustexts);
+        let before = heard(self);
         let out = f.await;
-        let mut reason = None;
+        // (a text repeated within the events' window is no event: then the
+        // vehicle's last one, if it sent any meanwhile)
+        let mut reason = (heard(self) != before)
+            .then(|| self.vehicle(sysid).and_then(|v| v.last_statustext))
+            .flatten();
         while let Ok(e) = events.try_recv() {
             if let LinkEvent::StatusText {
                 system_id, text, ..

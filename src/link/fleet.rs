@@ -62,6 +62,8 @@ pub struct VehicleState {
     pub packets_received: u64,
     pub packets_lost: u64,
     pub last_statustext: Option<String>,
+    /// STATUSTEXTs heard from it (every one, events or not).
+    pub statustexts: u64,
     /// Where its frames come from (endpoint and address).
     pub address: String,
     /// Seconds since the last position report (GLOBAL_POSITION_INT), at the
@@ -440,6 +442,7 @@ impl Fleet {
                             packets_received: 1,
                             packets_lost: 0,
                             last_statustext: None,
+                            statustexts: 0,
                             address: address.to_string(),
                             position_age_s: f64::INFINITY,
                             readiness: Readiness::default(),
@@ -542,6 +545,7 @@ impl Fleet {
                     .trim_end_matches('\0')
                     .to_string();
                 v.last_statustext = Some(text.clone());
+                v.statustexts += 1;
                 v.readiness.note_text(&text, now);
                 events.push(LinkEvent::StatusText {
                     system_id: sysid,

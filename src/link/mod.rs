@@ -103,6 +103,8 @@ struct State {
     transfers: Vec<fence::Transfer>,
     stats: LinkStats,
     reports: Option<reports::Reports>,
+    /// The boats' STATUSTEXTs that go out as events.
+    texts: reports::Texts,
 }
 
 pub(crate) struct Inner {

@@ -89,6 +89,59 @@ impl Reports {
     }
 }
 
+/// A boat's STATUSTEXTs that go out as events per [`WINDOW`]: distinct
+/// texts (ArduPilot repeats itself: "PreArm: …" every 30 s, a failing
+/// sensor every loop). A companion computer behind mavlink-router sent
+/// 1 900 a second: each was a database row and a WebSocket message, and
+/// the control loop ran 20× late.
+pub const TEXTS_PER_BOAT: usize = 10;
+
+/// The STATUSTEXT limiter of one link: per boat and window, each text once
+/// and at most [`TEXTS_PER_BOAT`] of them; the rest counted and summed up
+/// in one [`LinkEvent::Suppressed`] (`kind` "statustext", `sources` the
+/// boats) when the window closes.
+#[derive(Default)]
+pub struct Texts {
+    started: Option<Instant>,
+    boats: HashMap<u8, (HashSet<String>, u64)>,
+}
+
+impl Texts {
+    /// Whether boat `sysid`'s `text` goes out as an event now.
+    pub fn admit(&mut self, sysid: u8, text: &str, now: Instant) -> bool {
+        self.started.get_or_insert(now);
+        let (seen, held) = self.boats.entry(sysid).or_default();
+        if !seen.contains(text) && seen.len() < TEXTS_PER_BOAT {
+            seen.insert(text.to_string());
+            return true;
+        }
+        *held += 1;
+        false
+    }
+
+    /// Closes the window when it is over: the summary of what was held.
+    pub fn roll(&mut self, now: Instant) -> Option<LinkEvent> {
+        let started = self.started?;
+        let window = now.saturating_duration_since(started);
+        if window < WINDOW {
+            return None;
+        }
+        let (count, boats) = self
+            .boats
+            .values()
+            .filter(|(_, held)| *held > 0)
+            .fold((0, 0), |(c, b), (_, held)| (c + held, b + 1));
+        *self = Texts::default();
+        (count > 0).then(|| LinkEvent::Suppressed {
+            kind: "statustext".into(),
+            count,
+            sources: boats,
+            sources_at_least: false,
+            window_s: window.as_secs_f64(),
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -129,5 +182,39 @@ mod tests {
         // a new window reports again, and remembers nothing of the old one
         assert!(r.admit("sysid_conflict", 1, "10.0.0.9:0"));
         assert!(r.kinds.values().all(|w| w.sources.is_empty()));
+    }
+
+    #[test]
+    fn a_boats_text_flood_is_each_text_once_and_a_summary() {
+        let t0 = Instant::now();
+        let mut t = Texts::default();
+        let mut out = 0;
+        for k in 0..1900 {
+            if t.admit(3, "Bad AHRS", t0) {
+                out += 1;
+            }
+            if t.admit(3, &format!("EKF lane {}", k % 50), t0) {
+                out += 1;
+            }
+        }
+        assert_eq!(out, TEXTS_PER_BOAT);
+        // another boat has its own share
+        assert!(t.admit(4, "Bad AHRS", t0));
+        assert!(t.roll(t0 + Duration::from_secs(1)).is_none());
+        match t.roll(t0 + WINDOW) {
+            Some(LinkEvent::Suppressed {
+                kind,
+                count,
+                sources,
+                ..
+            }) => {
+                assert_eq!(kind, "statustext");
+                assert_eq!(count, 2 * 1900 - TEXTS_PER_BOAT as u64);
+                assert_eq!(sources, 1);
+            }
+            e => panic!("{e:?}"),
+        }
+        // a new window: the text goes out again
+        assert!(t.admit(3, "Bad AHRS", t0 + WINDOW));
     }
 }

@@ -94,6 +94,10 @@ pub(super) async fn timeout_task(inner: Weak<Inner>) {
                     events.push(e);
                 }
             }
+            if let Some(e) = st.texts.roll(now) {
+                tracing::warn!(?e, "boats' STATUSTEXTs held back in the last window");
+                events.push(e);
+            }
         }
         for e in events {
             tracing::info!(?e, "link");
