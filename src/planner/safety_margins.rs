@@ -129,8 +129,14 @@ fn stop_margin(v: Vessel, h: f64, s: &ShoreReq<'_>, tau: f64) -> (f64, f64) {
     best.unwrap_or((f64::NEG_INFINITY, f64::NEG_INFINITY))
 }
 
-/// The better worst shore margin of a quarter turn to either side from a
-/// boat stopped at `v`, at half speed (a speed the filter can always
+/// A drift at least this strong is a current the way out must allow for,
+/// m/s: below it (a few centimetres a second of velocity noise in calm
+/// water reads as drift) a quarter turn is out, as in still water.
+const CURRENT_MPS: f64 = 0.1;
+
+/// The better worst shore margin of a quarter turn (a half turn in a
+/// current, [`CURRENT_MPS`]) to either side from a boat stopped at `v`, at
+/// half speed (a speed the filter can always
 /// command): a boat with a rudder and no reverse turns on a circle of one
 /// radius whatever its speed, so one stopped facing the shore nearer than
 /// that can never leave it (live, boats sat at the edge of a 44 m square
@@ -139,27 +145,25 @@ fn way_out(v: &Vessel, s: &ShoreReq<'_>, tau: f64) -> f64 {
     let h0 = v.state.heading;
     let dt = v.params().control_dt;
     let mut best = f64::NEG_INFINITY;
-    let drifting = s.shore.drift.norm_squared() > 0.0;
+    // a quarter turn; in a current, a half turn: a boat turned across a
+    // current setting onto the shore is still carried in, and one that
+    // kept room for only a quarter turn drifted in for good (concave bay,
+    // 11.7–20.1 m ashore)
+    let half = s.shore.drift.norm() >= CURRENT_MPS;
     for side in [1.0, -1.0] {
         let mut w = *v;
         let mut worst = f64::INFINITY;
-        let mut last = f64::INFINITY;
         for k in 1..=160 {
-            // a quarter turn, and in a drift on until the boat gains water
-            // (a boat that has turned across a current setting onto the
-            // shore is still carried in)
             let turned = side * wrap_angle(w.state.heading - h0);
             let h = if turned >= FRAC_PI_2 { PI } else { 0.6 * PI };
             w.step(h0 + side * h, 0.5 * w.params().u_max);
             let p = Vec2::new(w.state.x, w.state.y) + s.shore.drift * (tau + k as f64 * dt);
-            let d = (s.shore.distance)(p);
-            worst = worst.min(d - s.keep);
+            worst = worst.min((s.shore.distance)(p) - s.keep);
             let turned = side * wrap_angle(w.state.heading - h0);
-            let out = turned >= FRAC_PI_2 && (!drifting || d > last || turned >= 0.95 * PI);
-            if worst <= best || out {
+            let out = if half { 0.95 * PI } else { FRAC_PI_2 };
+            if worst <= best || turned >= out {
                 break;
             }
-            last = d;
         }
         best = best.max(worst);
     }

@@ -260,7 +260,10 @@ async fn a_foreign_database_is_refused_untouched() {
     std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o644)).unwrap();
     let before = std::fs::read(&path).unwrap();
     let e = Store::open(&path).await.err().expect("refused").to_string();
-    assert!(e.contains("another program's database") && e.contains("\"cats\""), "{e}");
+    assert!(
+        e.contains("another program's database") && e.contains("\"cats\""),
+        "{e}"
+    );
     assert_eq!(std::fs::read(&path).unwrap(), before);
     let mode = std::fs::metadata(&path).unwrap().permissions().mode() & 0o777;
     assert_eq!(mode, 0o644);
