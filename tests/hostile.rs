@@ -362,3 +362,72 @@ async fn a_statustext_flood_is_a_few_events_and_a_summary() {
     assert_eq!(held, Some(FLOOD - texts));
     link.shutdown();
 }
+
+/// §3: a rehearsal's budget was checked every 256 ticks inside a run and
+/// not before each run's set-up, so a large draft answered 504 after 60 s
+/// with nothing, six at once held the one heavy-work slot, and the work
+/// went on after the request was gone. Now one rehearsal a mission runs at
+/// a time (a second is a 409), the budget is checked before each run's
+/// set-up and every 16 ticks, and the answer comes within it with what was
+/// computed and how far it got; a request dropped (its timeout) stops its
+/// work.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_rehearsal_is_one_at_a_time_and_bounded() {
+    use serde_json::json;
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let srv = server(K).await;
+    let http = srv.app.http_addr;
+    let _sim = boats(&srv.app, 3, K).await;
+    ready(&srv.app, 3).await;
+    let big = json!({"name": "a square kilometre", "origin": {"lat": 22.5, "lon": 113.9},
+        "area": {"type": "rectangle", "initial": 1000, "final": 1000, "growth": 0.0}});
+    let id = create_mission(http, &big).await;
+    let path = format!("/api/v1/missions/{id}/estimate");
+    // the first asker
+    let mut first = tokio::net::TcpStream::connect(http).await.unwrap();
+    let head = format!(
+        "POST {path} HTTP/1.1\r\nHost: {http}\r\nAuthorization: Bearer {TOKEN}\r\nContent-Type: application/json\r\nContent-Length: 2\r\nConnection: close\r\n\r\n{{}}"
+    );
+    first.write_all(head.as_bytes()).await.unwrap();
+    // a second while it runs: refused at once
+    let mut refused = None;
+    for _ in 0..50 {
+        let r = tokio::time::timeout(
+            Duration::from_millis(200),
+            request(http, "POST", &path, Some(b"{}")),
+        )
+        .await;
+        if let Ok(r) = r
+            && r.status == 409
+        {
+            refused = Some(r.error_message());
+            break;
+        }
+    }
+    let msg = refused.expect("a second rehearsal of the mission was refused");
+    assert!(msg.contains("under way"), "{msg}");
+    // the first answer comes within the budget, saying how far it got
+    let mut raw = Vec::new();
+    tokio::time::timeout(Duration::from_secs(55), first.read_to_end(&mut raw))
+        .await
+        .expect("an answer before the request timeout")
+        .unwrap();
+    let text = String::from_utf8_lossy(&raw);
+    assert!(text.starts_with("HTTP/1.1 200"), "{text}");
+    let body: serde_json::Value =
+        serde_json::from_str(&text[text.find("\r\n\r\n").unwrap() + 4..]).unwrap();
+    let warnings = body["warnings"].to_string();
+    assert!(
+        warnings.contains("cut short") && warnings.contains("runs begun"),
+        "{warnings}"
+    );
+    assert!(body["plan"]["runs"].as_u64().unwrap() >= 1, "{body}");
+    // and the mission may be rehearsed again (a try cut off by the client)
+    let again = tokio::time::timeout(
+        Duration::from_millis(500),
+        request(http, "POST", &path, Some(b"{}")),
+    )
+    .await;
+    assert!(again.is_err() || again.is_ok_and(|r| r.status != 409));
+    srv.app.stop().await;
+}

@@ -48,6 +48,23 @@ type Entry = (Key, Arc<dyn Any + Send + Sync>);
 pub struct Heavy {
     permits: Semaphore,
     cache: Mutex<VecDeque<Entry>>,
+    /// The (kind, mission) jobs under way that a mission may have one of.
+    sole: Arc<Mutex<std::collections::HashSet<(&'static str, i64)>>>,
+}
+
+/// A mission's one job of its kind, while it runs (see [`Heavy::sole`]).
+pub struct Sole {
+    key: (&'static str, i64),
+    set: Arc<Mutex<std::collections::HashSet<(&'static str, i64)>>>,
+}
+
+impl Drop for Sole {
+    fn drop(&mut self) {
+        self.set
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .remove(&self.key);
+    }
 }
 
 impl Default for Heavy {
@@ -55,11 +72,28 @@ impl Default for Heavy {
         Heavy {
             permits: Semaphore::new(PERMITS),
             cache: Mutex::new(VecDeque::new()),
+            sole: Arc::default(),
         }
     }
 }
 
 impl Heavy {
+    /// The mission's one `what` job (a rehearsal): refused (409) while
+    /// another runs; held until the returned guard is dropped (the request
+    /// done or gone).
+    pub fn sole(&self, what: &'static str, mission: i64) -> Result<Sole, ApiError> {
+        let mut set = self.sole.lock().unwrap_or_else(|p| p.into_inner());
+        if !set.insert((what, mission)) {
+            return Err(ApiError::conflict(format!(
+                "mission {mission} has a {what} under way: wait for its answer"
+            )));
+        }
+        Ok(Sole {
+            key: (what, mission),
+            set: self.sole.clone(),
+        })
+    }
+
     fn cached<T: Send + Sync + 'static>(&self, key: &Key) -> Option<Arc<T>> {
         let c = self.cache.lock().unwrap_or_else(|p| p.into_inner());
         c.iter()

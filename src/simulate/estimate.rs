@@ -80,7 +80,11 @@ pub struct Estimate {
 
 /// Rehearses `resolved` from the boats' positions (sysid, where it is).
 /// CPU-heavy: run it off the async workers.
-pub fn estimate(resolved: &Resolved, boats: &[(u8, LatLon)]) -> Result<Estimate, MissionError> {
+pub fn estimate(
+    resolved: &Resolved,
+    boats: &[(u8, LatLon)],
+    stop: tokio_util::sync::CancellationToken,
+) -> Result<Estimate, MissionError> {
     if boats.is_empty() {
         return Err(MissionError::Conflict(
             "no boat is connected with a position".into(),
@@ -94,34 +98,52 @@ pub fn estimate(resolved: &Resolved, boats: &[(u8, LatLon)]) -> Result<Estimate,
     let water = Water::of(resolved).map(std::sync::Arc::new);
     let method = resolved.spec.method;
     // a huge area or fleet must not hold a worker for minutes: the runs
-    // share a budget, and what it cut short is said
-    let deadline = std::time::Instant::now() + BUDGET;
-    let rehearse = |m: Method| -> Result<Rehearsal, MissionError> {
+    // share a budget, checked before each run's set-up and every 16 ticks
+    // in it, and end when the request goes away; what it cut short is said
+    let budget = super::Budget {
+        until: std::time::Instant::now() + BUDGET,
+        stop,
+    };
+    let mut cut: Vec<String> = Vec::new();
+    let mut rehearse = |m: Method| -> Result<Option<Rehearsal>, MissionError> {
         let mut results = Vec::with_capacity(RUNS);
         for seed in 0..RUNS as u64 {
+            if budget.over() {
+                break;
+            }
             let mut spec = RunSpec::new(m, seed, boats.len(), resolved.cfg.clone());
             spec.init = Some(jittered(&starts, seed));
             spec.max_time = MAX_TIME_S;
             spec.water = water.clone();
-            spec.deadline = Some(deadline);
+            spec.deadline = Some(budget.clone());
             let (r, _) =
                 super::run(&spec).map_err(|e| MissionError::Internal(format!("rehearsal: {e}")))?;
             results.push(r);
         }
-        Ok(summarise(m, results))
+        if budget.over() {
+            let reached = results.last().map_or(0.0, |r| r.sim_time);
+            cut.push(format!(
+                "{m}: {} of {RUNS} runs begun, the last to t = {reached:.0} s",
+                results.len()
+            ));
+        }
+        Ok((!results.is_empty()).then(|| summarise(m, results)))
     };
-    let plan = rehearse(method)?;
+    let plan = rehearse(method)?.ok_or_else(|| {
+        MissionError::Conflict("the rehearsal was stopped before its first run".into())
+    })?;
     // the lawnmower knows no keep-out zones or islands: it is the
     // baseline for open water only
     let lawnmower = if method != Method::Lawnmower && resolved.water.is_none() {
-        Some(rehearse(Method::Lawnmower)?)
+        rehearse(Method::Lawnmower)?
     } else {
         None
     };
-    if std::time::Instant::now() > deadline {
+    if !cut.is_empty() {
         warnings.push(format!(
-            "the rehearsal was cut short after {} s of computing: a large area or fleet; its figures are partial",
-            BUDGET.as_secs()
+            "the rehearsal was cut short after {} s of computing (a large area or fleet; its figures are partial): {}",
+            BUDGET.as_secs(),
+            cut.join("; ")
         ));
     }
     if plan.completed < plan.runs {
