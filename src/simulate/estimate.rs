@@ -26,6 +26,21 @@ pub const BUDGET: std::time::Duration = std::time::Duration::from_secs(30);
 /// Boats farther than this from the area are named in a warning, m.
 pub const FAR_M: f64 = 100.0;
 
+/// A bound on computing: a moment, and the asker's going away (a request
+/// whose client left, or that timed out, is cancelled).
+#[derive(Clone, Debug)]
+pub struct Budget {
+    pub until: std::time::Instant,
+    pub stop: tokio_util::sync::CancellationToken,
+}
+
+impl Budget {
+    /// Whether the work must stop now.
+    pub fn over(&self) -> bool {
+        self.stop.is_cancelled() || std::time::Instant::now() > self.until
+    }
+}
+
 /// Median and range of a figure over the runs.
 #[derive(Clone, Debug, PartialEq, Serialize, utoipa::ToSchema)]
 pub struct Spread {
@@ -100,34 +115,19 @@ pub fn estimate(
     // a huge area or fleet must not hold a worker for minutes: the runs
     // share a budget, checked before each run's set-up and every 16 ticks
     // in it, and end when the request goes away; what it cut short is said
-    let budget = super::Budget {
+    let budget = Budget {
         until: std::time::Instant::now() + BUDGET,
         stop,
     };
     let mut cut: Vec<String> = Vec::new();
-    let mut rehearse = |m: Method| -> Result<Option<Rehearsal>, MissionError> {
-        let mut results = Vec::with_capacity(RUNS);
-        for seed in 0..RUNS as u64 {
-            if budget.over() {
-                break;
-            }
-            let mut spec = RunSpec::new(m, seed, boats.len(), resolved.cfg.clone());
-            spec.init = Some(jittered(&starts, seed));
-            spec.max_time = MAX_TIME_S;
-            spec.water = water.clone();
-            spec.deadline = Some(budget.clone());
-            let (r, _) =
-                super::run(&spec).map_err(|e| MissionError::Internal(format!("rehearsal: {e}")))?;
-            results.push(r);
-        }
-        if budget.over() {
-            let reached = results.last().map_or(0.0, |r| r.sim_time);
-            cut.push(format!(
-                "{m}: {} of {RUNS} runs begun, the last to t = {reached:.0} s",
-                results.len()
-            ));
-        }
-        Ok((!results.is_empty()).then(|| summarise(m, results)))
+    let mut rehearse = |m: Method| {
+        let r = Rehearse {
+            resolved,
+            starts: &starts,
+            water: &water,
+            budget: &budget,
+        };
+        r.run(m, &mut cut)
     };
     let plan = rehearse(method)?.ok_or_else(|| {
         MissionError::Conflict("the rehearsal was stopped before its first run".into())
@@ -161,6 +161,44 @@ pub fn estimate(
         lawnmower,
         warnings,
     })
+}
+
+/// What each of a rehearsal's runs shares.
+struct Rehearse<'a> {
+    resolved: &'a Resolved,
+    starts: &'a [(f64, f64)],
+    water: &'a Option<std::sync::Arc<Water>>,
+    budget: &'a Budget,
+}
+
+impl Rehearse<'_> {
+    /// Up to [`RUNS`] runs of `m`, each begun only while the budget lasts;
+    /// what it cut short is said in `cut`. None if not one was begun.
+    fn run(&self, m: Method, cut: &mut Vec<String>) -> Result<Option<Rehearsal>, MissionError> {
+        let mut results = Vec::with_capacity(RUNS);
+        for seed in 0..RUNS as u64 {
+            if self.budget.over() {
+                break;
+            }
+            let n = self.starts.len();
+            let mut spec = RunSpec::new(m, seed, n, self.resolved.cfg.clone());
+            spec.init = Some(jittered(self.starts, seed));
+            spec.max_time = MAX_TIME_S;
+            spec.water = self.water.clone();
+            spec.deadline = Some(self.budget.clone());
+            let (r, _) =
+                super::run(&spec).map_err(|e| MissionError::Internal(format!("rehearsal: {e}")))?;
+            results.push(r);
+        }
+        if self.budget.over() {
+            let reached = results.last().map_or(0.0, |r| r.sim_time);
+            cut.push(format!(
+                "{m}: {} of {RUNS} runs begun, the last to t = {reached:.0} s",
+                results.len()
+            ));
+        }
+        Ok((!results.is_empty()).then(|| summarise(m, results)))
+    }
 }
 
 /// How far each boat is from the area; refused for one too far (as the

@@ -53,21 +53,6 @@ use truth::Truth;
 pub mod estimate;
 mod truth;
 
-/// A bound on computing: a moment, and the asker's going away (a request
-/// whose client left, or that timed out, is cancelled).
-#[derive(Clone, Debug)]
-pub struct Budget {
-    pub until: std::time::Instant,
-    pub stop: tokio_util::sync::CancellationToken,
-}
-
-impl Budget {
-    /// Whether the work must stop now.
-    pub fn over(&self) -> bool {
-        self.stop.is_cancelled() || std::time::Instant::now() > self.until
-    }
-}
-
 /// One headless run.
 #[derive(Clone, Debug)]
 pub struct RunSpec {
@@ -90,7 +75,7 @@ pub struct RunSpec {
     pub gnss: crate::gnss::Gnss,
     /// Stop computing when this is over (the run ends there, incomplete if
     /// it had not finished): a bound on the work a request may ask for.
-    pub deadline: Option<Budget>,
+    pub deadline: Option<estimate::Budget>,
     /// Current, gusts and a lost boat (`world.rs`).
     pub world: World,
 }
@@ -387,7 +372,7 @@ pub fn run(spec: &RunSpec) -> Result<(RunResult, Vec<TraceTick>), SimulateError>
     let per_second = (1.0 / cfg.dt).round().max(1.0) as u64;
     let max_ticks = (spec.max_time / cfg.dt).ceil() as u64;
     for k in 0..=max_ticks {
-        if k % 16 == 0 && spec.deadline.as_ref().is_some_and(Budget::over) {
+        if k % 16 == 0 && spec.deadline.as_ref().is_some_and(estimate::Budget::over) {
             break;
         }
         t = k as f64 * cfg.dt;

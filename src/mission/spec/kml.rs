@@ -62,10 +62,9 @@ pub fn to_geojson(body: &[u8]) -> Result<Value, SpecError> {
     let mut current: Option<Placemark> = None;
     let (mut other, mut vertices, mut root) = (0usize, 0usize, None::<String>);
     let mut placemarks = 0usize;
-    // the whole text of the element being read in a placemark: its text,
-    // entities and CDATA (the last alone was taken: the name above became
-    // "Port", a CDATA name was ignored, coordinates split by `&#10;` lost
-    // all but their last vertices)
+    // the whole text of the element being read in a placemark, entities
+    // and CDATA too (only the last piece was read: `Lac d&apos;Annecy
+    // &amp; Port` became "Port")
     let mut text = String::new();
     loop {
         let event = reader.read_event().map_err(|e| {
@@ -99,14 +98,14 @@ pub fn to_geojson(body: &[u8]) -> Result<Value, SpecError> {
                     && !text.trim().is_empty()
                 {
                     vertices += on_text(p, &path, text.trim(), features.len())?;
-                    if vertices > MAX_VERTICES {
-                        return Err(SpecError::new(
-                            "area",
-                            format!("KML: more than {MAX_VERTICES} vertices"),
-                        ));
-                    }
                 }
                 text.clear();
+                if vertices > MAX_VERTICES {
+                    return Err(SpecError::new(
+                        "area",
+                        format!("KML: more than {MAX_VERTICES} vertices"),
+                    ));
+                }
                 if path.pop().as_deref() == Some("Placemark")
                     && let Some(p) = current.take()
                 {
@@ -125,24 +124,22 @@ pub fn to_geojson(body: &[u8]) -> Result<Value, SpecError> {
                         .map_err(|e| SpecError::syntax(format!("KML: {e}")))?,
                 );
             }
-            Event::GeneralRef(r) if current.is_some() => {
-                let bad = |e: &dyn std::fmt::Display| SpecError::syntax(format!("KML: {e}"));
-                match r.resolve_char_ref().map_err(|e| bad(&e))? {
-                    Some(c) => text.push(c),
-                    None => {
-                        let name = r.decode().map_err(|e| bad(&e))?;
-                        let Some(s) = quick_xml::escape::resolve_predefined_entity(&name) else {
-                            let shown: String = name.chars().take(40).collect();
-                            return Err(bad(&format!("unknown entity &{shown};")));
-                        };
-                        text.push_str(s);
-                    }
-                }
-            }
+            Event::GeneralRef(r) if current.is_some() => push_ref(&mut text, &r)?,
             Event::Eof => break,
             _ => {}
         }
     }
+    collected(root, features, placemarks, other)
+}
+
+/// The placemarks read, as a FeatureCollection; refused, saying what was
+/// found, when the file is not KML or has no polygon.
+fn collected(
+    root: Option<String>,
+    features: Vec<Value>,
+    placemarks: usize,
+    other: usize,
+) -> Result<Value, SpecError> {
     if root.as_deref() != Some("kml") {
         return Err(SpecError::syntax(format!(
             "an XML upload must be KML (<kml> root), found <{}>; also accepted: our mission JSON, GeoJSON, a QGroundControl .plan",
@@ -159,6 +156,23 @@ pub fn to_geojson(body: &[u8]) -> Result<Value, SpecError> {
         ));
     }
     Ok(json!({"type": "FeatureCollection", "features": features}))
+}
+
+/// An entity or character reference in a placemark's text, resolved onto
+/// `text`: the five XML entities and `&#…;` (a KML file has no others).
+fn push_ref(text: &mut String, r: &quick_xml::events::BytesRef<'_>) -> Result<(), SpecError> {
+    let bad = |e: &dyn std::fmt::Display| SpecError::syntax(format!("KML: {e}"));
+    if let Some(c) = r.resolve_char_ref().map_err(|e| bad(&e))? {
+        text.push(c);
+        return Ok(());
+    }
+    let name = r.decode().map_err(|e| bad(&e))?;
+    let Some(s) = quick_xml::escape::resolve_predefined_entity(&name) else {
+        let shown: String = name.chars().take(40).collect();
+        return Err(bad(&format!("unknown entity &{shown};")));
+    };
+    text.push_str(s);
+    Ok(())
 }
 
 /// The text of an element inside a placemark: its name, or a polygon
