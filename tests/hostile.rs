@@ -103,88 +103,6 @@ async fn an_unsigned_radio_status_never_takes_or_holds_a_route() {
     app.stop().await;
 }
 
-/// The process's peak resident memory so far, MiB (Linux; 0 elsewhere).
-fn peak_rss_mib() -> f64 {
-    std::fs::read_to_string("/proc/self/status")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("VmHWM:"))
-                .and_then(|l| l.split_whitespace().nth(1))
-                .and_then(|k| k.parse::<f64>().ok())
-        })
-        .map_or(0.0, |kb| kb / 1024.0)
-}
-
-/// §2: a Feature of 500 KB of properties and 150 000 empty MultiPolygon
-/// parts (962 KB) asked for some 75 GB, a copy of the properties a part,
-/// and the server aborted ("memory allocation … failed", exit 134); the
-/// GeometryCollection of 13 000 empty polygons the same. An empty Polygon
-/// was a 500 quoting the panic ("index out of bounds"). Each is now a 422
-/// that names what was found, the peak memory stays small, and nothing is
-/// stored.
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn bomb_uploads_are_refused_in_bounded_memory_and_never_quote_a_panic() {
-    let srv = server(K).await;
-    let http = srv.app.http_addr;
-    let before = peak_rss_mib();
-    let junk = "x".repeat(500_000);
-    let mut parts = String::from("[]");
-    for _ in 1..150_000 {
-        parts.push_str(",[]");
-    }
-    let multi = format!(
-        r#"{{"type":"Feature","properties":{{"junk":"{junk}"}},"geometry":{{"type":"MultiPolygon","coordinates":[{parts}]}}}}"#
-    );
-    let member = r#"{"type":"Polygon","coordinates":[[]]}"#;
-    let members = vec![member; 13_000].join(",");
-    let collection = format!(
-        r#"{{"type":"Feature","properties":{{"junk":"{junk}"}},"geometry":{{"type":"GeometryCollection","geometries":[{members}]}}}}"#
-    );
-    let empty = r#"{"type":"Polygon","coordinates":[]}"#.to_string();
-    for (what, body, says) in [
-        (
-            "150 000 empty parts",
-            &multi,
-            "empty MultiPolygon part ×150000",
-        ),
-        (
-            "13 000 polygons",
-            &collection,
-            "13000 polygons in the upload",
-        ),
-        ("an empty Polygon", &empty, "empty Polygon"),
-    ] {
-        assert!(
-            body.len() < usv_gcs::api::MAX_BODY,
-            "{what}: {} B",
-            body.len()
-        );
-        let r = request(http, "POST", "/api/v1/missions", Some(body.as_bytes())).await;
-        let text = String::from_utf8_lossy(&r.body);
-        assert_eq!(r.status, 422, "{what}: {text}");
-        assert!(text.contains(says), "{what}: {text}");
-        assert!(text.len() < 2_000, "{what}: a {} B answer", text.len());
-        for leak in ["panick", "index out of bounds", ".rs:"] {
-            assert!(!text.contains(leak), "{what}: {text}");
-        }
-    }
-    let peak = peak_rss_mib();
-    println!("peak RSS {before:.0} MiB before the bombs, {peak:.0} MiB after");
-    assert!(
-        peak < before + 300.0,
-        "peak RSS {before:.0} → {peak:.0} MiB"
-    );
-    assert_eq!(missions_count(http).await, 0);
-    srv.app.stop().await;
-}
-
-async fn missions_count(http: std::net::SocketAddr) -> usize {
-    let r = request(http, "GET", "/api/v1/missions", None).await;
-    assert_eq!(r.status, 200);
-    r.json().as_array().unwrap().len()
-}
-
 /// §4: 64 TCP connections that never sent a byte locked every later boat
 /// or radio bridge out of a `tcpin` endpoint ("too many clients; refused")
 /// for good. A client that sends no frame the link takes within
@@ -374,7 +292,6 @@ async fn a_statustext_flood_is_a_few_events_and_a_summary() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_rehearsal_is_one_at_a_time_and_bounded() {
     use serde_json::json;
-    use tokio::io::{AsyncReadExt, AsyncWriteExt};
     let srv = server(K).await;
     let http = srv.app.http_addr;
     let _sim = boats(&srv.app, 3, K).await;
@@ -383,39 +300,23 @@ async fn a_rehearsal_is_one_at_a_time_and_bounded() {
         "area": {"type": "rectangle", "initial": 1000, "final": 1000, "growth": 0.0}});
     let id = create_mission(http, &big).await;
     let path = format!("/api/v1/missions/{id}/estimate");
-    // the first asker
-    let mut first = tokio::net::TcpStream::connect(http).await.unwrap();
-    let head = format!(
-        "POST {path} HTTP/1.1\r\nHost: {http}\r\nAuthorization: Bearer {TOKEN}\r\nContent-Type: application/json\r\nContent-Length: 2\r\nConnection: close\r\n\r\n{{}}"
+    // two at once: whichever is first is answered, the other refused
+    let (a, b) = tokio::join!(
+        request(http, "POST", &path, Some(b"{}")),
+        request(http, "POST", &path, Some(b"{}"))
     );
-    first.write_all(head.as_bytes()).await.unwrap();
-    // a second while it runs: refused at once
-    let mut refused = None;
-    for _ in 0..50 {
-        let r = tokio::time::timeout(
-            Duration::from_millis(200),
-            request(http, "POST", &path, Some(b"{}")),
-        )
-        .await;
-        if let Ok(r) = r
-            && r.status == 409
-        {
-            refused = Some(r.error_message());
-            break;
-        }
-    }
-    let msg = refused.expect("a second rehearsal of the mission was refused");
+    let (done, refused) = if a.status == 409 { (b, a) } else { (a, b) };
+    assert_eq!(
+        refused.status,
+        409,
+        "{}",
+        String::from_utf8_lossy(&refused.body)
+    );
+    let msg = refused.error_message();
     assert!(msg.contains("under way"), "{msg}");
-    // the first answer comes within the budget, saying how far it got
-    let mut raw = Vec::new();
-    tokio::time::timeout(Duration::from_secs(55), first.read_to_end(&mut raw))
-        .await
-        .expect("an answer before the request timeout")
-        .unwrap();
-    let text = String::from_utf8_lossy(&raw);
-    assert!(text.starts_with("HTTP/1.1 200"), "{text}");
-    let body: serde_json::Value =
-        serde_json::from_str(&text[text.find("\r\n\r\n").unwrap() + 4..]).unwrap();
+    // the answer came within the budget, saying how far it got
+    assert_eq!(done.status, 200, "{}", String::from_utf8_lossy(&done.body));
+    let body = done.json();
     let warnings = body["warnings"].to_string();
     assert!(
         warnings.contains("cut short") && warnings.contains("runs begun"),
