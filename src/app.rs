@@ -114,20 +114,19 @@ pub enum AppError {
     Config(String),
 }
 
-/// A built-in fleet's error in the words of `serve`, whose flags (and
-/// config file keys) set it: `sim --boats` is `serve --sim`, `sim --gnss`
-/// is `serve --sim-gnss`.
-fn as_serve_flags(e: &str) -> String {
-    for (sim, serve) in [
-        ("--boats ", "--sim (`sim` in the config file) "),
-        ("--gnss", "--sim-gnss (`sim_gnss`)"),
-    ] {
-        if let Some(rest) = e.strip_prefix(sim) {
-            return format!("{serve}{rest}");
-        }
-    }
-    e.to_string()
-}
+/// `serve`'s names for its built-in fleet's settings (flag, and config
+/// file key where they differ): `sim --boats` is `serve --sim`.
+const SERVE_SIM_FLAGS: crate::sim::Flags = crate::sim::Flags {
+    boats: "--sim (`sim` in the config file)",
+    speedup: "--speedup",
+    loss: "the built-in boats' loss",
+    origin: "--origin",
+    gnss: "--sim-gnss (`sim_gnss`)",
+    prearm: "--sim-prearm (`sim_prearm`)",
+    current: "--sim-current (`sim_current`)",
+    current_to: "the built-in current's direction",
+    gusts: "--sim-gusts (`sim_gusts`)",
+};
 
 /// The endpoints as configured, and with `sign_all` every unsigned one
 /// signed with the key file beside the database (made on first use, 0600;
@@ -570,8 +569,7 @@ async fn built_in_boats(
     if let Some(mah) = cfg.sim_battery_mah {
         sc.params.push(("BATT_CAPACITY".into(), mah as f32));
     }
-    sc.validate()
-        .map_err(|e| AppError::Config(as_serve_flags(&e)))?;
+    sc.validate_as(&SERVE_SIM_FLAGS).map_err(AppError::Config)?;
     sc.signing = signing;
     Ok(Some(SimFleet::spawn(sc).await.map_err(AppError::Sim)?))
 }

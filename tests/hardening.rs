@@ -327,18 +327,6 @@ async fn ws_connect(
         .map(|(ws, _)| ws)
 }
 
-fn rss_mib() -> f64 {
-    std::fs::read_to_string("/proc/self/status")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("VmRSS:"))
-                .and_then(|l| l.split_whitespace().nth(1))
-                .and_then(|k| k.parse::<f64>().ok())
-        })
-        .map_or(0.0, |kb| kb / 1024.0)
-}
-
 /// §6 and §9: a WebSocket frame larger than a command closes the
 /// connection before it costs memory, an `id` must be a scalar, a WebSocket
 /// opened with an `Authorization` header may command, and one from a
@@ -353,7 +341,7 @@ async fn websocket_messages_are_bounded_and_origins_checked() {
     // before auth (public reads): ten 15 MiB frames with a large id array
     let ids = "1,".repeat(15 << 19);
     let huge = format!(r#"{{"type":"command","id":[{ids}1],"action":"start","mission":1}}"#);
-    let rss0 = rss_mib();
+    let rss0 = proc_mib("VmRSS");
     for _ in 0..10 {
         let mut ws = ws_connect(http, &[]).await.unwrap();
         let _ = ws.send(Message::Text(huge.clone().into())).await;
@@ -370,7 +358,7 @@ async fn websocket_messages_are_bounded_and_origins_checked() {
         .unwrap_or(false);
         assert!(closed, "an oversized frame must close the connection");
     }
-    let grown = rss_mib() - rss0;
+    let grown = proc_mib("VmRSS") - rss0;
     assert!(
         grown < 400.0,
         "RSS grew by {grown:.0} MiB for ten 15 MiB frames"

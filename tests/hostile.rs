@@ -16,19 +16,35 @@ use usv_gcs::link::{LinkEvent, SigningKey};
 
 const K: f64 = 10.0;
 
-fn radio_status(sysid: u8, compid: u8, seq: u8) -> Vec<u8> {
+fn frame(sysid: u8, compid: u8, seq: u8, msg: &MavMessage) -> Vec<u8> {
     encode_v2(
         MavHeader {
             system_id: sysid as u32,
             component_id: compid,
             sequence: seq,
         },
-        &MavMessage::RADIO_STATUS(RADIO_STATUS_DATA {
-            rssi: 200,
-            remrssi: 190,
-            ..Default::default()
-        }),
+        msg,
     )
+}
+
+fn radio_status(sysid: u8, compid: u8, seq: u8) -> Vec<u8> {
+    let status = RADIO_STATUS_DATA {
+        rssi: 200,
+        remrssi: 190,
+        ..Default::default()
+    };
+    frame(sysid, compid, seq, &MavMessage::RADIO_STATUS(status))
+}
+
+/// A link with one endpoint that asks for no streams.
+async fn link_on(endpoint: usv_gcs::link::EndpointConfig) -> usv_gcs::link::Link {
+    usv_gcs::link::Link::start(usv_gcs::link::LinkConfig {
+        endpoints: vec![endpoint],
+        request_streams: false,
+        ..Default::default()
+    })
+    .await
+    .unwrap()
 }
 
 /// §1: on a signed link a stranger's unsigned RADIO_STATUS (4 Hz, as
@@ -114,16 +130,9 @@ async fn an_unsigned_radio_status_never_takes_or_holds_a_route() {
 async fn idle_tcp_clients_cannot_lock_a_tcpin_endpoint() {
     use tokio::io::{AsyncReadExt, AsyncWriteExt};
     use usv_gcs::link::{
-        EndpointConfig, Link, LinkConfig, MAX_TCP_CLIENTS, MAX_TCP_CLIENTS_PER_IP, TCP_FIRST_FRAME,
-        rover,
+        EndpointConfig, MAX_TCP_CLIENTS, MAX_TCP_CLIENTS_PER_IP, TCP_FIRST_FRAME, rover,
     };
-    let link = Link::start(LinkConfig {
-        endpoints: vec![EndpointConfig::TcpIn("127.0.0.1:0".parse().unwrap())],
-        request_streams: false,
-        ..Default::default()
-    })
-    .await
-    .unwrap();
+    let link = link_on(EndpointConfig::TcpIn("127.0.0.1:0".parse().unwrap())).await;
     let addr = link.local_addrs()[0].unwrap();
     // every slot taken by silent clients, from as many loopback addresses
     let mut idle = Vec::new();
@@ -142,14 +151,7 @@ async fn idle_tcp_clients_cannot_lock_a_tcpin_endpoint() {
     assert!(matches!(n, Ok(Ok(0)) | Ok(Err(_))), "{n:?}");
     // a boat that reconnects until it is served
     let t0 = Instant::now();
-    let hb = encode_v2(
-        MavHeader {
-            system_id: 3,
-            component_id: 1,
-            sequence: 0,
-        },
-        &boat_heartbeat(rover::MANUAL),
-    );
+    let hb = frame(3, 1, 0, &boat_heartbeat(rover::MANUAL));
     let mut boat = None;
     while boat.is_none() {
         assert!(
@@ -193,7 +195,8 @@ async fn idle_tcp_clients_cannot_lock_a_tcpin_endpoint() {
 }
 
 /// §6: `serve --sim 100000` (or `sim = 100000` in the config file) said
-/// "--boats 100000: must be 1..=250", a flag `serve` does not have.
+/// "--boats 100000: must be 1..=250", a flag `serve` does not have; its
+/// other built-in fleet settings the same.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_built_in_fleet_too_large_names_the_flag_given() {
     let dir = tempfile::tempdir().unwrap();
@@ -211,6 +214,12 @@ async fn a_built_in_fleet_too_large_names_the_flag_given() {
         "{e}"
     );
     assert!(!e.contains("--boats"), "{e}");
+    // every setting by serve's own name (`sim --gusts` is `serve --sim-gusts`)
+    let mut cfg = config(dir.path().join("t.db"), "127.0.0.1:0".parse().unwrap(), K);
+    cfg.sim = 2;
+    cfg.sim_gust_mps = 5.0;
+    let e = App::start(cfg).await.err().expect("refused").to_string();
+    assert!(e.contains("--sim-gusts (`sim_gusts`) 5"), "{e}");
 }
 
 /// §5: a boat sending ~1 900 STATUSTEXT a second (a companion computer
@@ -221,23 +230,12 @@ async fn a_built_in_fleet_too_large_names_the_flag_given() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_statustext_flood_is_a_few_events_and_a_summary() {
     use mavlink::dialects::ardupilotmega::{MavSeverity, STATUSTEXT_DATA};
-    use usv_gcs::link::{EndpointConfig, Link, LinkConfig, rover};
-    let link = Link::start(LinkConfig {
-        endpoints: vec![EndpointConfig::UdpIn("127.0.0.1:0".parse().unwrap())],
-        request_streams: false,
-        ..Default::default()
-    })
-    .await
-    .unwrap();
+    use usv_gcs::link::{EndpointConfig, rover};
+    let link = link_on(EndpointConfig::UdpIn("127.0.0.1:0".parse().unwrap())).await;
     let addr = link.local_addrs()[0].unwrap();
     let mut events = link.subscribe();
     let sock = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
-    let header = |seq: u8| MavHeader {
-        system_id: 3,
-        component_id: 1,
-        sequence: seq,
-    };
-    sock.send_to(&encode_v2(header(0), &boat_heartbeat(rover::MANUAL)), addr)
+    sock.send_to(&frame(3, 1, 0, &boat_heartbeat(rover::MANUAL)), addr)
         .await
         .unwrap();
     wait_for("the boat", 5.0, || link.vehicle(3).is_some()).await;
@@ -253,7 +251,7 @@ async fn a_statustext_flood_is_a_few_events_and_a_summary() {
             text: text.as_str().into(),
             ..Default::default()
         });
-        sock.send_to(&encode_v2(header(k as u8), &msg), addr)
+        sock.send_to(&frame(3, 1, k as u8, &msg), addr)
             .await
             .unwrap();
         if k % 100 == 99 {

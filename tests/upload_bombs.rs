@@ -7,19 +7,6 @@ use common::*;
 
 const K: f64 = 10.0;
 
-/// The process's peak resident memory so far, MiB (Linux; 0 elsewhere).
-fn peak_rss_mib() -> f64 {
-    std::fs::read_to_string("/proc/self/status")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("VmHWM:"))
-                .and_then(|l| l.split_whitespace().nth(1))
-                .and_then(|k| k.parse::<f64>().ok())
-        })
-        .map_or(0.0, |kb| kb / 1024.0)
-}
-
 /// §2: a Feature of 500 KB of properties and 150 000 empty MultiPolygon
 /// parts (962 KB) asked for some 75 GB, a copy of the properties a part,
 /// and the server aborted ("memory allocation … failed", exit 134); the
@@ -31,7 +18,7 @@ fn peak_rss_mib() -> f64 {
 async fn bomb_uploads_are_refused_in_bounded_memory_and_never_quote_a_panic() {
     let srv = server(K).await;
     let http = srv.app.http_addr;
-    let before = peak_rss_mib();
+    let before = proc_mib("VmHWM");
     let junk = "x".repeat(500_000);
     let mut parts = String::from("[]");
     for _ in 1..150_000 {
@@ -73,7 +60,7 @@ async fn bomb_uploads_are_refused_in_bounded_memory_and_never_quote_a_panic() {
             assert!(!text.contains(leak), "{what}: {text}");
         }
     }
-    let peak = peak_rss_mib();
+    let peak = proc_mib("VmHWM");
     println!("peak RSS {before:.0} MiB before the bombs, {peak:.0} MiB after");
     assert!(
         peak < before + 300.0,

@@ -147,14 +147,17 @@ impl Rx<'_> {
             .apply(sys, compid, msg, address, now, &mut self.events);
         // a boat's STATUSTEXTs as events: each text once a window, a few
         // (the vehicle's last text and count are kept for every one)
-        let texts = &mut self.st.texts;
-        let mut k = 0;
-        self.events.retain(|e| {
-            k += 1;
-            k <= before
-                || !matches!(e, LinkEvent::StatusText { system_id, text, .. }
-                    if !texts.admit(*system_id, text, now))
-        });
+        if let (
+            MavMessage::STATUSTEXT(_),
+            Some(LinkEvent::StatusText {
+                system_id, text, ..
+            }),
+        ) = (msg, self.events.last())
+            && self.events.len() > before
+            && !self.st.texts.admit(*system_id, text, now)
+        {
+            self.events.pop();
+        }
         for e in &self.events[before..] {
             if let LinkEvent::Appeared { system_id, .. } = e {
                 self.appeared.push(*system_id);

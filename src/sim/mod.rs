@@ -101,48 +101,91 @@ impl SimConfig {
         }
     }
 
-    /// Checks the numbers a user typed.
+    /// Checks the numbers a user typed, naming the `sim` command's flags.
     pub fn validate(&self) -> Result<(), String> {
+        self.validate_as(&SIM_FLAGS)
+    }
+
+    /// [`Self::validate`], naming each setting as the user gave it (`serve`
+    /// sets the built-in fleet with flags of its own).
+    pub fn validate_as(&self, f: &Flags) -> Result<(), String> {
         if self.boats == 0 || self.boats > 250 {
-            return Err(format!("--boats {}: must be 1..=250", self.boats));
+            return Err(format!("{} {}: must be 1..=250", f.boats, self.boats));
         }
         if self.first_sysid as usize + self.boats - 1 > 254 {
             return Err("system ids would pass 254".into());
         }
         if !(self.speedup.is_finite() && self.speedup > 0.0 && self.speedup <= 1000.0) {
-            return Err(format!("--speedup {}: must be in (0, 1000]", self.speedup));
+            return Err(format!(
+                "{} {}: must be in (0, 1000]",
+                f.speedup, self.speedup
+            ));
         }
         if !(0.0..=100.0).contains(&self.loss_pct) {
             return Err(format!(
-                "--loss {}: must be a percentage 0..=100",
-                self.loss_pct
+                "{} {}: must be a percentage 0..=100",
+                f.loss, self.loss_pct
             ));
         }
         if !self.origin.is_valid() {
             return Err(format!(
-                "--origin {},{}: not a position",
-                self.origin.lat, self.origin.lon
+                "{} {},{}: not a position",
+                f.origin, self.origin.lat, self.origin.lon
             ));
         }
-        self.gnss.validate().map_err(|e| format!("--gnss: {e}"))?;
+        self.gnss
+            .validate()
+            .map_err(|e| format!("{}: {e}", f.gnss))?;
         if !(self.prearm_s.is_finite() && (0.0..=600.0).contains(&self.prearm_s)) {
-            return Err(format!("--prearm {}: must be in [0, 600] s", self.prearm_s));
+            return Err(format!(
+                "{} {}: must be in [0, 600] s",
+                f.prearm, self.prearm_s
+            ));
         }
         if !(self.current_mps.is_finite() && (0.0..=3.0).contains(&self.current_mps)) {
             return Err(format!(
-                "--current {}: must be in [0, 3] m/s",
-                self.current_mps
+                "{} {}: must be in [0, 3] m/s",
+                f.current, self.current_mps
             ));
         }
         if !self.current_to_deg.is_finite() {
-            return Err("--current-to: not a direction".into());
+            return Err(format!("{}: not a direction", f.current_to));
         }
         if !(self.gust_mps.is_finite() && (0.0..=2.0).contains(&self.gust_mps)) {
-            return Err(format!("--gusts {}: must be in [0, 2] m/s", self.gust_mps));
+            return Err(format!(
+                "{} {}: must be in [0, 2] m/s",
+                f.gusts, self.gust_mps
+            ));
         }
         Ok(())
     }
 }
+
+/// How a user names each setting of a simulated fleet, for its errors.
+pub struct Flags {
+    pub boats: &'static str,
+    pub speedup: &'static str,
+    pub loss: &'static str,
+    pub origin: &'static str,
+    pub gnss: &'static str,
+    pub prearm: &'static str,
+    pub current: &'static str,
+    pub current_to: &'static str,
+    pub gusts: &'static str,
+}
+
+/// The `sim` command's flags.
+pub const SIM_FLAGS: Flags = Flags {
+    boats: "--boats",
+    speedup: "--speedup",
+    loss: "--loss",
+    origin: "--origin",
+    gnss: "--gnss",
+    prearm: "--prearm",
+    current: "--current",
+    current_to: "--current-to",
+    gusts: "--gusts",
+};
 
 /// One running boat: its address and a view of its state.
 #[derive(Clone)]

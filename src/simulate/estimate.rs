@@ -120,22 +120,19 @@ pub fn estimate(
         stop,
     };
     let mut cut: Vec<String> = Vec::new();
-    let mut rehearse = |m: Method| {
-        let r = Rehearse {
-            resolved,
-            starts: &starts,
-            water: &water,
-            budget: &budget,
-        };
-        r.run(m, &mut cut)
+    let rehearse = Rehearse {
+        resolved,
+        starts: &starts,
+        water: &water,
+        budget: &budget,
     };
-    let plan = rehearse(method)?.ok_or_else(|| {
+    let plan = rehearse.run(method, &mut cut)?.ok_or_else(|| {
         MissionError::Conflict("the rehearsal was stopped before its first run".into())
     })?;
     // the lawnmower knows no keep-out zones or islands: it is the
     // baseline for open water only
     let lawnmower = if method != Method::Lawnmower && resolved.water.is_none() {
-        rehearse(Method::Lawnmower)?
+        rehearse.run(Method::Lawnmower, &mut cut)?
     } else {
         None
     };

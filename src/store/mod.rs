@@ -161,25 +161,21 @@ async fn check_ours(path: &Path) -> Result<(), StoreError> {
         Ok(m) if m.len() > 0 => {}
         _ => return Ok(()),
     }
+    let unopenable = |e: sqlx::Error| {
+        StoreError::Foreign(format!(
+            "{}: not a database this server can open: {e}",
+            path.display()
+        ))
+    };
     let opts = SqliteConnectOptions::new().filename(path).read_only(true);
     let mut conn = sqlx::SqliteConnection::connect_with(&opts)
         .await
-        .map_err(|e| {
-            StoreError::Foreign(format!(
-                "{}: not a database this server can open: {e}",
-                path.display()
-            ))
-        })?;
+        .map_err(unopenable)?;
     let tables: Vec<String> =
         sqlx::query_scalar("SELECT name FROM sqlite_master WHERE type = 'table'")
             .fetch_all(&mut conn)
             .await
-            .map_err(|e| {
-                StoreError::Foreign(format!(
-                    "{}: not a database this server can open: {e}",
-                    path.display()
-                ))
-            })?;
+            .map_err(unopenable)?;
     let _ = conn.close().await;
     if tables.is_empty() || tables.iter().any(|t| t == "_sqlx_migrations") {
         return Ok(());

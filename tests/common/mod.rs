@@ -322,3 +322,17 @@ pub async fn printed_address(stdout: tokio::process::ChildStdout) -> Option<std:
     tokio::spawn(async move { while let Ok(Some(_)) = lines.next_line().await {} });
     addr
 }
+
+/// A memory figure of this process from /proc/self/status (`VmRSS`, now;
+/// `VmHWM`, its peak so far), MiB; 0 where there is none.
+pub fn proc_mib(field: &str) -> f64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.strip_prefix(field).is_some_and(|r| r.starts_with(':')))
+                .and_then(|l| l.split_whitespace().nth(1))
+                .and_then(|k| k.parse::<f64>().ok())
+        })
+        .map_or(0.0, |kb| kb / 1024.0)
+}
